@@ -1,0 +1,1 @@
+"""ROS-free core of the perimeter pipeline. Nothing under this package imports rclpy."""

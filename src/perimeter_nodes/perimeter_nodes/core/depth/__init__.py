@@ -1,0 +1,1 @@
+"""depth stage of the ROS-free core."""

@@ -1,0 +1,1 @@
+"""fusion stage of the ROS-free core."""

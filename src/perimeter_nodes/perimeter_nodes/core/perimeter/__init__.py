@@ -1,0 +1,1 @@
+"""perimeter stage of the ROS-free core."""

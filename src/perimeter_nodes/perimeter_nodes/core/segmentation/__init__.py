@@ -1,0 +1,1 @@
+"""segmentation stage of the ROS-free core."""
