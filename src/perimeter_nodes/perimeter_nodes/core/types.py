@@ -8,6 +8,9 @@ import numpy as np
 
 from .errors import InputError
 
+# Semantic label codes of /perimeter/labels and /groundtruth/labels (mono8).
+LABEL_OTHER, LABEL_FLOOR, LABEL_WALL, LABEL_CEILING = 0, 1, 2, 3
+
 
 @dataclass(frozen=True)
 class Intrinsics:

@@ -1,0 +1,133 @@
+"""Multi-view-stereo depth benchmark: cost-volume speed and classical-depth accuracy on real captures.
+
+    .venv/bin/python benchmarks/depth_bench.py [--data DIR] [--frames 30] [--split report|tune]
+
+(a) speed: ms per neighbour pair of `build_cost_volume` at 320x256 with 64 planes, median of >= 7
+    runs, torch.set_num_threads(2) (the only place with two threads).
+(b) accuracy: for each capture, `--frames` reference frames taken evenly over the sequence from one
+    half of an even/odd split (`tune` = even, used for choosing parameters; `report` = odd, never
+    used for tuning), neighbours chosen from the frames before the reference by `FrameBuffer`, depth at
+    320 px width, scored against the sensor depth in 0.5-5 m. Prints a markdown table.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from perimeter_nodes.core.depth.classical import ClassicalConfig, estimate_depth_classical
+from perimeter_nodes.core.depth.cost_volume import build_cost_volume, inverse_depth_planes
+from perimeter_nodes.core.depth.evaluation import DepthErrorSums, depth_error_sums, reference_at
+from perimeter_nodes.core.depth.keyframes import FrameBuffer, NeighbourConfig
+from perimeter_nodes.core.io.captures import iter_capture
+
+CAPTURES = (('hololens_office', 'hololens'), ('7scenes_redkitchen', '7scenes'))
+NEIGHBOUR_COUNTS = ('1', '2', 'all')
+ALL_NEIGHBOURS = 8
+
+
+def default_data_dir() -> Path:
+    return Path(os.environ.get('PERIMETER_SHARED_DATA', Path(__file__).resolve().parents[1].parent / 'shared' / 'data'))
+
+
+def cost_volume_speed_ms(n_neighbours: int, runs: int = 7) -> float:
+    """Median ms per neighbour pair of one `build_cost_volume` call at 320x256, 64 planes."""
+    height, width = 256, 320
+    rng = np.random.default_rng(0)
+    K_33 = np.array([[260.0, 0.0, 159.5], [0.0, 260.0, 127.5], [0.0, 0.0, 1.0]])
+    ref_gray_hw = rng.random((height, width), dtype=np.float32)
+    nbr_gray_nhw = rng.random((n_neighbours, height, width), dtype=np.float32)
+    nbr_world_T_cam_n44 = np.tile(np.eye(4), (n_neighbours, 1, 1))
+    nbr_world_T_cam_n44[:, 0, 3] = np.linspace(0.05, 0.2, n_neighbours)
+    depths_d = inverse_depth_planes(0.4, 8.0, 64)
+    times_s = []
+    for _ in range(runs + 1):  # the first run warms up allocators and is not counted
+        start = time.perf_counter()
+        build_cost_volume(ref_gray_hw, np.eye(4), nbr_gray_nhw, nbr_world_T_cam_n44, K_33, depths_d)
+        times_s.append(time.perf_counter() - start)
+    return 1e3 * statistics.median(times_s[1:]) / n_neighbours
+
+
+def reference_indices(n_total: int, n_frames: int, split: str, first_usable: int) -> list[int]:
+    """Evenly spread indices of one half (even or odd positions) of the usable frames."""
+    parity = 0 if split == 'tune' else 1
+    candidates = [i for i in range(first_usable, n_total) if i % 2 == parity]
+    picks = np.linspace(0, len(candidates) - 1, min(n_frames, len(candidates))).round().astype(int)
+    return [candidates[i] for i in picks]
+
+
+def evaluate_capture(folder: Path, fmt: str, n_frames: int, split: str, config: ClassicalConfig,
+                     neighbour_config: NeighbourConfig) -> dict[str, tuple[DepthErrorSums, float, int]]:
+    """Pooled error sums, mean ms per frame and frames scored for each neighbour count."""
+    frames = list(iter_capture(fmt, folder))
+    buffer_config = replace(neighbour_config, max_neighbours=ALL_NEIGHBOURS)
+    results = {}
+    refs = reference_indices(len(frames), n_frames, split, first_usable=1)
+    for label in NEIGHBOUR_COUNTS:
+        limit = ALL_NEIGHBOURS if label == 'all' else int(label)
+        total, times_ms, scored = DepthErrorSums(), [], 0
+        for index in refs:
+            buffer = FrameBuffer(buffer_config)
+            for frame in frames[max(0, index - buffer_config.buffer_size):index]:
+                buffer.add(frame)
+            neighbours = buffer.neighbours(frames[index])[:limit]
+            if not neighbours:
+                continue
+            start = time.perf_counter()
+            estimate = estimate_depth_classical(frames[index], neighbours, config=config)
+            times_ms.append(1e3 * (time.perf_counter() - start))
+            reference_hw = reference_at(frames[index].depth_hw, *estimate.depth_hw.shape)
+            total = total + depth_error_sums(estimate.depth_hw, reference_hw)
+            scored += 1
+        results[label] = (total, statistics.mean(times_ms) if times_ms else float('nan'), scored)
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--data', type=Path, default=default_data_dir(), help='folder holding the captures')
+    parser.add_argument('--frames', type=int, default=30, help='reference frames per capture')
+    parser.add_argument('--split', choices=('report', 'tune'), default='report')
+    parser.add_argument('--skip-speed', action='store_true')
+    args = parser.parse_args(argv)
+    cv2.setNumThreads(1)
+
+    if not args.skip_speed:
+        torch.set_num_threads(2)
+        print('## Cost volume speed (320x256, 64 planes, 2 threads, median of 7)\n')
+        print('| neighbours per call | ms per neighbour pair |\n|---|---|')
+        for n_neighbours in (1, 2, 4):
+            print(f'| {n_neighbours} | {cost_volume_speed_ms(n_neighbours):.1f} |')
+        print()
+    torch.set_num_threads(1)
+
+    if not args.data.is_dir():
+        print(f'no captures at {args.data}: set PERIMETER_SHARED_DATA or --data to run the accuracy part')
+        return 0
+    config, neighbour_config = ClassicalConfig(), NeighbourConfig()
+    print(f'## Classical depth accuracy ({args.split} half, {args.frames} frames per capture, 0.5-5 m, '
+          f'width {config.working_width}, 1 thread)\n')
+    print('| capture | neighbours | Rel | RMSE (m) | kept fraction | ms per frame | frames |\n|---|---|---|---|---|---|---|')
+    for name, fmt in CAPTURES:
+        folder = args.data / name
+        if not folder.is_dir():
+            print(f'| {name} | missing at {folder} | | | | | |')
+            continue
+        for label, (sums, ms, scored) in evaluate_capture(folder, fmt, args.frames, args.split, config,
+                                                          neighbour_config).items():
+            m = sums.metrics()
+            print(f'| {name} | {label} | {m.abs_rel:.3f} | {m.rmse_m:.3f} | {m.kept_fraction:.2f} | {ms:.0f} | {scored} |')
+        sys.stdout.flush()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

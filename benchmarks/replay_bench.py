@@ -1,0 +1,77 @@
+"""End-to-end accuracy of the node graph on synthetic RGB-D (or RGB-only) bags the tests never see.
+
+For each room kind and seed: `perimeter synth` a bag, `perimeter replay` it through the real
+DDS graph (one process per node), and score perimeter.json against <name>.gt.json.
+
+    python benchmarks/replay_bench.py [--kinds rectangle L T U] [--seeds 5001 5002] [--no-depth]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from perimeter_nodes.core.evaluation.metrics import evaluate_polygon
+from perimeter_nodes.core.io.report import read_polygon_json
+
+
+def perimeter(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, '-m', 'perimeter_nodes.cli', *args], capture_output=True, text=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--kinds', nargs='+', default=['rectangle', 'L', 'T', 'U'])
+    ap.add_argument('--seeds', nargs='+', type=int, default=[5001, 5002])
+    ap.add_argument('--frames', type=int, default=240)
+    ap.add_argument('--no-depth', action='store_true', help='RGB-only replay (multi-view stereo depth)')
+    ap.add_argument('--single-process', action='store_true')
+    ap.add_argument('--workdir', type=Path, default=None)
+    args = ap.parse_args()
+    work = args.workdir or Path(tempfile.mkdtemp(prefix='replay_bench_'))
+    rows = []
+    for kind in args.kinds:
+        for seed in args.seeds:
+            bag = work / f'{kind}_{seed}.mcap'
+            if not bag.exists():
+                r = perimeter('synth', str(bag), '--kind', kind, '--seed', str(seed), '--frames', str(args.frames))
+                if r.returncode:
+                    print(r.stdout, r.stderr, file=sys.stderr)
+                    return 1
+            out = work / f'{kind}_{seed}{"_rgb" if args.no_depth else ""}'
+            start = time.perf_counter()
+            extra = (['--no-depth'] if args.no_depth else []) + (['--single-process'] if args.single_process else [])
+            r = perimeter('replay', str(bag), '--out', str(out), '--no-progress', *extra)
+            wall_s = time.perf_counter() - start
+            gt = read_polygon_json(work / f'{kind}_{seed}.gt.json')
+            if r.returncode or not (out / 'perimeter.json').exists():
+                rows.append((kind, seed, 0.0, float('nan'), float('nan'), wall_s, 0))
+                print(f'{kind} {seed}: no polygon\n{r.stdout[-2000:]}{r.stderr[-2000:]}', file=sys.stderr)
+                continue
+            pred = json.loads((out / 'perimeter.json').read_text())
+            metrics = evaluate_polygon(np.asarray(pred['polygon']), gt)
+            rows.append((kind, seed, metrics.iou, metrics.corner_error_m, metrics.spurious_corners, wall_s,
+                         pred['frames_in']))
+            print(f'{kind:10s} seed {seed}: IoU {metrics.iou:.3f}, corner error {metrics.corner_error_m:.3f} m, '
+                  f'{wall_s:.0f} s', file=sys.stderr)
+    mode = 'RGB-only (MVS depth)' if args.no_depth else 'RGB-D (sensor depth)'
+    print(f'\n{mode}, {args.frames} frames per bag, 320x240, seeds {args.seeds}\n')
+    print('| room | seed | 2D IoU | corner error (m) | spurious corners | frames | replay wall time (s) |')
+    print('|---|---|---|---|---|---|---|')
+    for kind, seed, iou, ce, sp, wall_s, n in rows:
+        print(f'| {kind} | {seed} | {iou:.3f} | {ce:.3f} | {sp:.2f} | {n} | {wall_s:.0f} |')
+    ious = [r[2] for r in rows]
+    print(f'| **mean** | | **{statistics.mean(ious):.3f}** | {np.nanmean([r[3] for r in rows]):.3f} | '
+          f'{np.nanmean([r[4] for r in rows]):.2f} | | |')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

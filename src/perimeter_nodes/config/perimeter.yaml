@@ -1,0 +1,59 @@
+# Parameters of the perimeter node graph: one block per node. Every topic is a parameter.
+mvs_depth:
+  ros__parameters:
+    depth_source: auto            # auto | sensor | mvs
+    stamp_tolerance_ms: 20.0
+    image_topic: /camera/image_raw
+    compressed_image_topic: /camera/image_raw/compressed
+    camera_info_topic: /camera/camera_info
+    pose_topic: /camera/pose
+    depth_topic: /camera/depth/image_raw
+    output_topic: /perimeter/depth
+    sensor_qos_reliability: best_effort
+    sensor_qos_depth: 5
+
+wall_seg:
+  ros__parameters:
+    stamp_tolerance_ms: 20.0
+    vertical_max_abs_nz: 0.26
+    horizontal_min_abs_nz: 0.9
+    wall_min_height_m: 0.15
+    input_depth_topic: /perimeter/depth
+    camera_info_topic: /camera/camera_info
+    pose_topic: /camera/pose
+    output_topic: /perimeter/labels
+    sensor_qos_reliability: best_effort
+    sensor_qos_depth: 5
+
+tsdf_fuser:
+  ros__parameters:
+    stamp_tolerance_ms: 20.0
+    voxel_size_m: 0.04
+    truncation_m: 0.12
+    max_depth_m: 6.0
+    min_depth_m: 0.3
+    publish_period_s: 1.0
+    input_depth_topic: /perimeter/depth
+    labels_topic: /perimeter/labels
+    camera_info_topic: /camera/camera_info
+    pose_topic: /camera/pose
+    output_topic: /perimeter/wall_points
+    world_frame: map
+    sensor_qos_reliability: best_effort
+    sensor_qos_depth: 5
+
+perimeter_estimator:
+  ros__parameters:
+    input_topic: /perimeter/wall_points
+    polygon_topic: /perimeter/polygon
+    markers_topic: /perimeter/markers
+    world_frame: map
+    change_tolerance_m: 0.02
+    alpha_per_m: 0.5
+    d_cull_m: 0.5
+    n_points: 1280
+    use_culling: true
+    clusterer: ransac
+    orientation: auto
+    theta_merge_deg: 30.0
+    e_merge_m: 0.3

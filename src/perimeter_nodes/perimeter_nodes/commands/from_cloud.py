@@ -1,0 +1,59 @@
+"""`perimeter from-cloud CLOUD --out DIR`: room perimeter of a wall point cloud (.ply, .pcd,
+.npy, .bin; metres), written to DIR/perimeter.json and DIR/perimeter.png."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from ..core.io.clouds import DEFAULT_MAX_BYTES, read_cloud
+from ..core.io.report import plot_topdown, write_perimeter_json
+from ..core.perimeter.clustering import available_clusterers
+from ..core.perimeter.estimator import PerimeterConfig, estimate_perimeter, wall_band
+from ..core.perimeter.walls import ORIENTATION_MODES
+
+_DEFAULTS = PerimeterConfig()
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser('from-cloud', help='perimeter of a wall point cloud file',
+                                   description=__doc__)
+    parser.add_argument('cloud', metavar='CLOUD', help='.ply, .pcd, .npy or .bin (float32 x y z [r g b]) file')
+    parser.add_argument('--out', required=True, type=Path, help='output folder (created)')
+    parser.add_argument('--up', choices=('z', 'y'), default='z', help='up axis of the cloud (default z)')
+    parser.add_argument('--clusterer', default=_DEFAULTS.clusterer,
+                        help=f'wall clusterer (registered: {", ".join(available_clusterers())})')
+    parser.add_argument('--orientation', choices=ORIENTATION_MODES, default=_DEFAULTS.orientation,
+                        help='wall angle snapping (default auto: per wall from the evidence)')
+    parser.add_argument('--max-bytes', type=int, default=DEFAULT_MAX_BYTES,
+                        help='refuse clouds larger than this many bytes (default %(default)s)')
+    parser.add_argument('--alpha', type=float, default=_DEFAULTS.alpha_per_m,
+                        help='alpha-shape parameter, 1/m (default %(default)s)')
+    parser.add_argument('--d-cull', type=float, default=_DEFAULTS.d_cull_m,
+                        help='cull points farther than this from the outer contour, m (default %(default)s)')
+    parser.add_argument('--n-points', type=int, default=_DEFAULTS.n_points,
+                        help='points kept after culling (default %(default)s)')
+    parser.add_argument('--z-min', type=float, default=_DEFAULTS.z_min_m,
+                        help='wall band bottom above the floor, m (default %(default)s)')
+    parser.add_argument('--z-max', type=float, default=_DEFAULTS.z_max_m,
+                        help='wall band top above the floor, m (default %(default)s)')
+    parser.add_argument('--seed', type=int, default=0, help='random seed of subsampling and RANSAC')
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    points_n3 = read_cloud(args.cloud, up=args.up, max_bytes=args.max_bytes)
+    config = PerimeterConfig(alpha_per_m=args.alpha, d_cull_m=args.d_cull, n_points=args.n_points,
+                             clusterer=args.clusterer, orientation=args.orientation,
+                             z_min_m=args.z_min, z_max_m=args.z_max)
+    estimate = estimate_perimeter(points_n3, config, np.random.default_rng(args.seed))
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_perimeter_json(args.out / 'perimeter.json', estimate, stamp_ns=Path(args.cloud).stat().st_mtime_ns,
+                         frames_in=0, keyframes_used=0, timings_ms=estimate.timings_ms)
+    plot_topdown(args.out / 'perimeter.png', wall_points_n3=wall_band(points_n3, config.z_min_m, config.z_max_m),
+                 polygon_n2=estimate.polygon_n2, title=f'{Path(args.cloud).name}: {estimate.area_m2:.2f} m2')
+    n_measured = sum(w.measured for w in estimate.walls)
+    print(f'{args.out / "perimeter.json"}: {len(estimate.polygon_n2)} corners, {estimate.area_m2:.2f} m2, '
+          f'perimeter {estimate.perimeter_m:.2f} m, {n_measured}/{len(estimate.walls)} walls measured')
+    return 0

@@ -1,0 +1,48 @@
+"""`perimeter replay BAG --out DIR`: play a bag through the node graph and summarise the result."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser('replay', help='play a rosbag2 through the node graph, record outputs',
+                       description='Plays a rosbag2 (directory with metadata.yaml, MCAP or sqlite3, or a bare '
+                                   '.mcap) onto the contract topics, runs the node graph, records every '
+                                   '/perimeter/* topic into DIR/output.mcap and writes DIR/perimeter.json '
+                                   'and DIR/perimeter.png.')
+    p.add_argument('bag', type=Path)
+    p.add_argument('--out', type=Path, required=True, help='output directory')
+    p.add_argument('--rate', type=float, default=0.0,
+                   help='1: recorded rate; R: R times faster; 0 (default): as fast as the graph takes it')
+    p.add_argument('--no-depth', action='store_true', help="ignore the bag's depth topic (RGB-only run)")
+    p.add_argument('--single-process', action='store_true', help='run the four nodes in this process')
+    p.add_argument('--params', type=Path, default=None, help='params file (default: config/perimeter.yaml)')
+    p.add_argument('--domain-id', type=int, default=None,
+                   help='ROS_DOMAIN_ID to run on (default: a random one, so other graphs do not interfere)')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..core.errors import ConfigError
+    from ..ros.replay import ReplayOptions, replay
+    if args.rate < 0:
+        raise ConfigError(f'--rate must be >= 0, got {args.rate}')
+    result = replay(ReplayOptions(bag=args.bag, out_dir=args.out, rate=args.rate, use_depth=not args.no_depth,
+                                  single_process=args.single_process, params_file=args.params,
+                                  domain_id=args.domain_id, progress=not args.no_progress))
+    print(f'frames: {result.frames_in} in, {result.frames_fused} fused, {result.frames_dropped} dropped, '
+          f'{result.frames_lost} lost; {result.skipped_messages} unreadable messages skipped')
+    print(f'recording: {result.mcap_path}')
+    if result.polygon_n2 is None:
+        print('no polygon: the graph did not see enough of the walls (see the logs in the output folder)')
+        print(f'picture: {result.png_path}')
+        return 1
+    data = json.loads(result.json_path.read_text())
+    print(f'polygon ({len(result.polygon_n2)} corners, {data["area_m2"]:.2f} m2, {data["perimeter_m"]:.2f} m):')
+    print('  ' + json.dumps([[round(x, 3), round(y, 3)] for x, y in result.polygon_n2]))
+    print(f'perimeter: {result.json_path}')
+    print(f'picture: {result.png_path}')
+    return 0

@@ -1,0 +1,44 @@
+"""`perimeter synth OUT`: render a synthetic posed room into a contract bag plus `<name>.gt.json`."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from ..core.synthetic.rooms import FLOORPLAN_KINDS
+    p = sub.add_parser('synth', help='render a synthetic posed room into a bag',
+                       description='Renders RGB, depth and labels of a synthetic room along a scanning camera path '
+                                   'with Open3D raycasting, and writes them on the contract topics.')
+    p.add_argument('out', type=Path, help='bag path: NAME.mcap (bare MCAP) or a directory (rosbag2)')
+    p.add_argument('--kind', choices=FLOORPLAN_KINDS, default=None, help='room shape (default: random)')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--frames', type=int, default=240)
+    p.add_argument('--width', type=int, default=320)
+    p.add_argument('--height', type=int, default=240)
+    p.add_argument('--rate', type=float, default=15.0, help='frame rate (Hz)')
+    p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
+    p.add_argument('--compressed', action='store_true', help='JPEG images on /camera/image_raw/compressed')
+    p.add_argument('--jpeg-quality', type=int, default=90)
+    p.add_argument('--depth', choices=('32FC1', '16UC1', 'none'), default='32FC1', help='depth topic encoding')
+    p.add_argument('--no-clutter', action='store_true', help='no furniture')
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from ..core.errors import ConfigError
+    from ..core.synthetic.recording import write_sequence_bag
+    from ..core.synthetic.sequence import generate_sequence
+    if args.frames < 1 or args.width < 16 or args.height < 16 or args.rate <= 0:
+        raise ConfigError('need --frames >= 1, --width/--height >= 16 and --rate > 0')
+    seq = generate_sequence(seed=args.seed, kind=args.kind, n_frames=args.frames, width=args.width,
+                            height=args.height, rate_hz=args.rate, clutter=not args.no_clutter)
+    with tqdm(total=args.frames, unit='frame', desc='synth') as bar:
+        gt = write_sequence_bag(seq, args.out, storage=args.storage, compressed=args.compressed,
+                                jpeg_quality=args.jpeg_quality, depth_encoding=None if args.depth == 'none'
+                                else args.depth, progress=bar)
+    print(f'{seq.plan.kind} room, {len(seq.plan.polygon_n2)} corners, {seq.plan.area_m2:.1f} m2: {args.out}')
+    print(f'ground truth: {gt}')
+    return 0

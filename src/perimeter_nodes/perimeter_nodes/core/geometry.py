@@ -1,0 +1,89 @@
+"""Rigid-body helpers. Quaternions are (x, y, z, w) as in geometry_msgs; poses are 4x4
+`world_T_cam` matrices mapping camera coordinates to world coordinates (metres)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import InputError
+
+# Quaternions whose norm is this far from 1 are rejected rather than silently normalised.
+QUATERNION_NORM_TOLERANCE = 1e-2
+
+
+def quaternion_to_matrix(q_xyzw: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) -> 3x3 rotation matrix.
+
+    Raises InputError for NaN/inf or a norm farther than QUATERNION_NORM_TOLERANCE from 1.
+    """
+    q = np.asarray(q_xyzw, dtype=np.float64).reshape(4)
+    if not np.all(np.isfinite(q)):
+        raise InputError(f'quaternion {q.tolist()} has NaN or inf components')
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        raise InputError(f'quaternion {q.tolist()} has norm {norm:.4f}, expected 1: publish unit quaternions')
+    x, y, z, w = q / norm
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def matrix_to_quaternion(R_33: np.ndarray) -> np.ndarray:
+    """3x3 rotation matrix -> unit quaternion (x, y, z, w) with w >= 0."""
+    R = np.asarray(R_33, dtype=np.float64)
+    trace = R[0, 0] + R[1, 1] + R[2, 2]
+    if trace > 0:
+        s = 2.0 * np.sqrt(trace + 1.0)
+        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = [0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s]
+    elif R[1, 1] > R[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        q = [(R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        q = [(R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s, (R[1, 0] - R[0, 1]) / s]
+    q = np.asarray(q)
+    q /= np.linalg.norm(q)
+    return -q if q[3] < 0 else q
+
+
+def pose_matrix(R_33: np.ndarray, t_3: np.ndarray) -> np.ndarray:
+    """Rotation and translation (metres) -> 4x4 homogeneous transform."""
+    T = np.eye(4)
+    T[:3, :3] = R_33
+    T[:3, 3] = np.asarray(t_3, dtype=np.float64).reshape(3)
+    return T
+
+
+def validate_pose(world_T_cam: np.ndarray) -> np.ndarray:
+    """Check a 4x4 pose is finite and rigid; returns it as float64."""
+    T = np.asarray(world_T_cam, dtype=np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise InputError(f'pose must be a finite 4x4 matrix, got shape {T.shape}')
+    R = T[:3, :3]
+    if np.abs(R @ R.T - np.eye(3)).max() > 1e-3 or np.linalg.det(R) < 0:
+        raise InputError('pose rotation is not orthonormal with determinant +1')
+    return T
+
+
+def rotation_angle_deg(a_T_b: np.ndarray, c_T_d: np.ndarray) -> float:
+    """Angle in degrees of the relative rotation between two 4x4 poses."""
+    R = a_T_b[:3, :3].T @ c_T_d[:3, :3]
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+def backproject(depth_hw: np.ndarray, K_33: np.ndarray, mask_hw: np.ndarray | None = None) -> np.ndarray:
+    """Pixels with depth > 0 (and mask) -> camera-frame points (N, 3) in metres (optical frame)."""
+    v, u = np.nonzero((depth_hw > 0) if mask_hw is None else ((depth_hw > 0) & mask_hw))
+    z = depth_hw[v, u].astype(np.float64)
+    x = (u - K_33[0, 2]) * z / K_33[0, 0]
+    y = (v - K_33[1, 2]) * z / K_33[1, 1]
+    return np.stack([x, y, z], axis=1)
+
+
+def transform_points(a_T_b: np.ndarray, points_b_n3: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 transform to (N, 3) points: returns points in frame a."""
+    return points_b_n3 @ a_T_b[:3, :3].T + a_T_b[:3, 3]

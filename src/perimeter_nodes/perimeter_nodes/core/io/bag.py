@@ -1,0 +1,166 @@
+"""rosbag2 reading and writing with raw CDR payloads.
+
+Reads a rosbag2 directory (metadata.yaml with MCAP or sqlite3 storage, via rosbags) or a bare
+`.mcap` file (via mcap, streamed so that a truncated file yields what it holds). Writes a bare
+`.mcap` file (ros2 profile, ros2msg schemas: opens in Foxglove and RViz) or a rosbag2 directory
+with MCAP or sqlite3 storage.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+from ..errors import BagError
+from . import messages
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    """One message: log time in nanoseconds and the serialized CDR payload."""
+
+    topic: str
+    msgtype: str
+    log_time_ns: int
+    raw: bytes
+
+
+def _is_mcap_file(path: Path) -> bool:
+    return path.is_file() and path.suffix == '.mcap'
+
+
+class BagReader:
+    """Iterate the messages of a bag in log-time order. `skipped` counts unreadable records."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.skipped = 0
+        self.truncated = False
+        if not self.path.exists():
+            raise BagError(f'bag {self.path} does not exist')
+        if self.path.is_file() and self.path.suffix == '.db3':
+            self.path = self.path.parent
+        if not (_is_mcap_file(self.path) or (self.path / 'metadata.yaml').is_file()):
+            raise BagError(f'{self.path} is neither a bare .mcap file nor a rosbag2 directory with metadata.yaml')
+        self.topics = self._scan_topics()
+
+    def _scan_topics(self) -> dict[str, tuple[str, int]]:
+        """topic -> (msgtype, message count)."""
+        if _is_mcap_file(self.path):
+            counts: Counter = Counter()
+            types: dict[str, str] = {}
+            for msg in self._iter_mcap(count_only=True):
+                counts[msg.topic] += 1
+                types[msg.topic] = msg.msgtype
+            self.skipped = 0
+            return {t: (types[t], counts[t]) for t in types}
+        from rosbags.rosbag2 import Reader
+        try:
+            with Reader(self.path) as reader:
+                return {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
+        except Exception as err:
+            raise BagError(f'cannot open rosbag2 {self.path}: {err}') from err
+
+    def _iter_mcap(self, topics: set | None = None, count_only: bool = False) -> Iterator[BagMessage]:
+        from mcap.reader import NonSeekingReader
+        from mcap.exceptions import McapError
+        try:
+            stream = self.path.open('rb')
+        except OSError as err:
+            raise BagError(f'cannot read {self.path}: {err}') from err
+        with stream:
+            try:
+                reader = NonSeekingReader(stream, validate_crcs=False)
+                for schema, channel, message in reader.iter_messages(topics=list(topics) if topics else None,
+                                                                     log_time_order=False):
+                    if schema is None or channel.message_encoding != 'cdr':
+                        self.skipped += 1
+                        continue
+                    yield BagMessage(channel.topic, schema.name, message.log_time,
+                                     b'' if count_only else bytes(message.data))
+            except (McapError, EOFError, ValueError, OSError) as err:
+                if 'magic' in str(err).lower() and self.skipped == 0:
+                    raise BagError(f'{self.path} is not an MCAP file ({err})') from err
+                self.truncated = True
+            except Exception as err:  # the mcap library raises plain struct/zstd errors on corrupt data
+                self.truncated = True
+                if not count_only:
+                    raise BagError(f'{self.path} is corrupt: {err}') from err
+
+    def messages(self, topics: list[str] | None = None) -> Iterator[BagMessage]:
+        wanted = set(topics) if topics else None
+        if _is_mcap_file(self.path):
+            yield from self._iter_mcap(wanted)
+            return
+        from rosbags.rosbag2 import Reader
+        try:
+            with Reader(self.path) as reader:
+                conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+                for conn, stamp, raw in reader.messages(connections=conns):
+                    yield BagMessage(conn.topic, conn.msgtype, int(stamp), bytes(raw))
+        except Exception as err:
+            raise BagError(f'cannot read rosbag2 {self.path}: {err}') from err
+
+    def __enter__(self) -> 'BagReader':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+
+class BagWriter:
+    """Write raw CDR messages. `path` ending in `.mcap` gives a bare MCAP file; anything else a
+    rosbag2 directory with `storage` 'mcap' or 'sqlite3'."""
+
+    def __init__(self, path: str | Path, storage: str = 'mcap'):
+        self.path = Path(path)
+        if storage not in ('mcap', 'sqlite3'):
+            raise BagError(f"unknown bag storage '{storage}': use mcap or sqlite3")
+        if self.path.exists():
+            raise BagError(f'{self.path} exists already: remove it or choose another path')
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._bare = self.path.suffix == '.mcap'
+        if self._bare and storage != 'mcap':
+            raise BagError('a path ending in .mcap is a bare MCAP file: use storage mcap, or a directory path')
+        self._channels: dict[str, object] = {}
+        if self._bare:
+            from mcap.writer import CompressionType, Writer
+            self._stream = self.path.open('wb')
+            self._mcap = Writer(self._stream, compression=CompressionType.ZSTD)
+            self._mcap.start(profile='ros2', library='perimeter')
+            self._schemas: dict[str, int] = {}
+        else:
+            from rosbags.rosbag2 import StoragePlugin, Writer
+            plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+            self._rosbag = Writer(self.path, version=9, storage_plugin=plugin)
+            self._rosbag.open()
+
+    def write(self, topic: str, msgtype: str, log_time_ns: int, raw: bytes) -> None:
+        if self._bare:
+            if msgtype not in self._schemas:
+                self._schemas[msgtype] = self._mcap.register_schema(msgtype, 'ros2msg', messages.msgdef(msgtype).encode())
+            if topic not in self._channels:
+                self._channels[topic] = self._mcap.register_channel(topic, 'cdr', self._schemas[msgtype])
+            self._mcap.add_message(self._channels[topic], int(log_time_ns), raw, int(log_time_ns))
+        else:
+            if topic not in self._channels:
+                self._channels[topic] = self._rosbag.add_connection(topic, msgtype, typestore=messages.TYPESTORE)
+            self._rosbag.write(self._channels[topic], int(log_time_ns), raw)
+
+    def write_msg(self, topic: str, log_time_ns: int, msg: object) -> None:
+        """Serialize a rosbags message object and write it."""
+        self.write(topic, msg.__msgtype__, log_time_ns, messages.serialize(msg))
+
+    def close(self) -> None:
+        if self._bare:
+            self._mcap.finish()
+            self._stream.close()
+        else:
+            self._rosbag.close()
+
+    def __enter__(self) -> 'BagWriter':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

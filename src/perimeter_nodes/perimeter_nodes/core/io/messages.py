@@ -1,0 +1,340 @@
+"""The one module that knows ROS message layouts.
+
+Messages are built and read with the pure-Python `rosbags` type store (ROS 2 Jazzy definitions),
+so the same code serves bags, live topics (nodes subscribe and publish serialized CDR) and tests,
+without rclpy. Everything here converts between CDR bytes / message objects and numpy arrays
+with units: depth in metres, poses as 4x4 `world_T_cam`, points as (N, 3) float metres.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+from rosbags.typesys import Stores, get_typestore
+
+from ..errors import InputError
+from ..geometry import matrix_to_quaternion, pose_matrix, quaternion_to_matrix
+from ..types import LABEL_CEILING, LABEL_FLOOR, LABEL_OTHER, LABEL_WALL, Intrinsics  # noqa: F401 (re-exported)
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+T = TYPESTORE.types
+
+IMAGE = 'sensor_msgs/msg/Image'
+COMPRESSED_IMAGE = 'sensor_msgs/msg/CompressedImage'
+CAMERA_INFO = 'sensor_msgs/msg/CameraInfo'
+POSE_STAMPED = 'geometry_msgs/msg/PoseStamped'
+POINT_CLOUD2 = 'sensor_msgs/msg/PointCloud2'
+POLYGON_STAMPED = 'geometry_msgs/msg/PolygonStamped'
+MARKER_ARRAY = 'visualization_msgs/msg/MarkerArray'
+DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
+HEADER = 'std_msgs/msg/Header'
+
+
+_COLOR_ENCODINGS = {'rgb8': 3, 'bgr8': 3, 'mono8': 1, 'rgba8': 4, 'bgra8': 4}
+_DEPTH_ENCODINGS = {'32FC1': np.dtype('<f4'), '16UC1': np.dtype('<u2'), 'mono16': np.dtype('<u2')}
+
+
+def serialize(msg: Any) -> bytes:
+    """Message object -> CDR bytes (what rclpy publishes raw and bags store)."""
+    return bytes(TYPESTORE.serialize_cdr(msg, msg.__msgtype__))
+
+
+def deserialize(raw: bytes, msgtype: str) -> Any:
+    """CDR bytes -> message object; InputError when the bytes do not parse as `msgtype`."""
+    try:
+        return TYPESTORE.deserialize_cdr(memoryview(raw), msgtype)
+    except Exception as err:  # rosbags raises several error types on truncated CDR
+        raise InputError(f'cannot decode a {msgtype} message ({len(raw)} bytes): {err}') from err
+
+
+def msgdef(msgtype: str) -> str:
+    """The ros2msg definition text of `msgtype` (for MCAP schemas)."""
+    return TYPESTORE.generate_msgdef(msgtype)[0]
+
+
+def stamp_to_ns(stamp: Any) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def make_header(stamp_ns: int, frame_id: str) -> Any:
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    return T[HEADER](stamp=T['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec), frame_id=frame_id)
+
+
+# ---------------------------------------------------------------------------------------- images
+def _check_image_layout(msg: Any, bytes_per_pixel: int) -> None:
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    if h <= 0 or w <= 0:
+        raise InputError(f'image has size {w}x{h}: nothing to process')
+    if step < w * bytes_per_pixel:
+        raise InputError(f'image step {step} is smaller than width*bytes_per_pixel = {w * bytes_per_pixel}')
+    if len(msg.data) < step * h:
+        raise InputError(f'image data has {len(msg.data)} bytes, expected step*height = {step * h}')
+
+
+def _rows(msg: Any, dtype: np.dtype, channels: int) -> np.ndarray:
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    buf = np.frombuffer(np.asarray(msg.data, dtype=np.uint8).tobytes()[:step * h], dtype=np.uint8).reshape(h, step)
+    row_bytes = w * channels * dtype.itemsize
+    arr = np.ascontiguousarray(buf[:, :row_bytes]).view(dtype).reshape(h, w, channels)
+    if msg.is_bigendian and dtype.itemsize > 1:
+        arr = arr.byteswap()
+    return arr
+
+
+def image_to_rgb(msg: Any) -> np.ndarray:
+    """sensor_msgs/Image (rgb8, bgr8, mono8, rgba8, bgra8) -> (H, W, 3) uint8 RGB."""
+    enc = str(msg.encoding)
+    if enc not in _COLOR_ENCODINGS:
+        raise InputError(f"unsupported colour encoding '{enc}': publish one of {sorted(_COLOR_ENCODINGS)}")
+    ch = _COLOR_ENCODINGS[enc]
+    _check_image_layout(msg, ch)
+    arr = _rows(msg, np.dtype(np.uint8), ch)
+    if enc == 'rgb8':
+        return arr
+    if enc == 'bgr8':
+        return np.ascontiguousarray(arr[..., ::-1])
+    if enc == 'mono8':
+        return np.repeat(arr, 3, axis=2)
+    if enc == 'rgba8':
+        return np.ascontiguousarray(arr[..., :3])
+    return np.ascontiguousarray(arr[..., 2::-1])  # bgra8
+
+
+def rgb_to_image(rgb_hw3: np.ndarray, stamp_ns: int, frame_id: str) -> Any:
+    """(H, W, 3) uint8 RGB -> sensor_msgs/Image rgb8."""
+    rgb = np.ascontiguousarray(rgb_hw3, dtype=np.uint8)
+    h, w = rgb.shape[:2]
+    return T[IMAGE](header=make_header(stamp_ns, frame_id), height=h, width=w, encoding='rgb8',
+                    is_bigendian=0, step=w * 3, data=rgb.reshape(-1))
+
+
+def image_to_depth(msg: Any) -> np.ndarray:
+    """sensor_msgs/Image 32FC1 (metres) or 16UC1/mono16 (millimetres) -> (H, W) float32 metres.
+
+    Invalid values (NaN, inf, negative, 0, and 65535 for 16-bit) become 0 ("no measurement").
+    """
+    enc = str(msg.encoding)
+    if enc not in _DEPTH_ENCODINGS:
+        raise InputError(f"unsupported depth encoding '{enc}': publish 32FC1 metres or 16UC1 millimetres")
+    dtype = _DEPTH_ENCODINGS[enc]
+    _check_image_layout(msg, dtype.itemsize)
+    raw = _rows(msg, dtype, 1)[..., 0]
+    if dtype.kind == 'u':
+        depth = raw.astype(np.float32) * np.float32(0.001)
+        depth[raw == np.iinfo(np.uint16).max] = 0.0
+    else:
+        depth = raw.astype(np.float32)
+        depth[~np.isfinite(depth) | (depth < 0)] = 0.0
+    return depth
+
+
+def depth_to_image(depth_hw: np.ndarray, stamp_ns: int, frame_id: str) -> Any:
+    """(H, W) float metres -> sensor_msgs/Image 32FC1 (0 = no depth)."""
+    d = np.ascontiguousarray(depth_hw, dtype='<f4')
+    h, w = d.shape
+    return T[IMAGE](header=make_header(stamp_ns, frame_id), height=h, width=w, encoding='32FC1',
+                    is_bigendian=0, step=w * 4, data=d.view(np.uint8).reshape(-1))
+
+
+def depth_mm_to_image(depth_hw: np.ndarray, stamp_ns: int, frame_id: str) -> Any:
+    """(H, W) float metres -> sensor_msgs/Image 16UC1 millimetres (0 = no depth, clipped at 65.534 m)."""
+    mm = np.clip(np.round(np.nan_to_num(depth_hw, nan=0.0) * 1000.0), 0, 65534).astype('<u2')
+    h, w = mm.shape
+    return T[IMAGE](header=make_header(stamp_ns, frame_id), height=h, width=w, encoding='16UC1',
+                    is_bigendian=0, step=w * 2, data=mm.view(np.uint8).reshape(-1))
+
+
+def labels_to_image(labels_hw: np.ndarray, stamp_ns: int, frame_id: str) -> Any:
+    """(H, W) uint8 label codes -> sensor_msgs/Image mono8."""
+    lab = np.ascontiguousarray(labels_hw, dtype=np.uint8)
+    h, w = lab.shape
+    return T[IMAGE](header=make_header(stamp_ns, frame_id), height=h, width=w, encoding='mono8',
+                    is_bigendian=0, step=w, data=lab.reshape(-1))
+
+
+def image_to_labels(msg: Any) -> np.ndarray:
+    """sensor_msgs/Image mono8 of label codes -> (H, W) uint8."""
+    if str(msg.encoding) != 'mono8':
+        raise InputError(f"label image must be mono8, got '{msg.encoding}'")
+    _check_image_layout(msg, 1)
+    return _rows(msg, np.dtype(np.uint8), 1)[..., 0].copy()
+
+
+def rgb_to_compressed(rgb_hw3: np.ndarray, stamp_ns: int, frame_id: str, fmt: str = 'jpeg',
+                      quality: int = 90) -> Any:
+    """(H, W, 3) uint8 RGB -> sensor_msgs/CompressedImage (jpeg or png)."""
+    bgr = np.ascontiguousarray(rgb_hw3[..., ::-1])
+    if fmt == 'jpeg':
+        ok, buf = cv2.imencode('.jpg', bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    elif fmt == 'png':
+        ok, buf = cv2.imencode('.png', bgr)
+    else:
+        raise InputError(f"unknown compressed format '{fmt}': use jpeg or png")
+    if not ok:
+        raise InputError('OpenCV failed to encode the image')
+    return T[COMPRESSED_IMAGE](header=make_header(stamp_ns, frame_id), format=fmt, data=buf.reshape(-1))
+
+
+def compressed_to_rgb(msg: Any) -> np.ndarray:
+    """sensor_msgs/CompressedImage (jpeg/png) -> (H, W, 3) uint8 RGB."""
+    data = np.asarray(msg.data, dtype=np.uint8)
+    if data.size == 0:
+        raise InputError('compressed image has no data')
+    bgr = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise InputError(f"compressed image ({data.size} bytes, format '{msg.format}') is corrupt or not jpeg/png")
+    return np.ascontiguousarray(bgr[..., ::-1])
+
+
+# ------------------------------------------------------------------------------ camera info, pose
+def camera_info_to_intrinsics(msg: Any) -> Intrinsics:
+    """sensor_msgs/CameraInfo -> Intrinsics (validated: non-zero focal lengths, positive size)."""
+    K = np.asarray(msg.k, dtype=np.float64)
+    if K.size != 9:
+        raise InputError(f'camera_info K has {K.size} entries, expected 9')
+    return Intrinsics.from_K(K.reshape(3, 3), int(msg.width), int(msg.height))
+
+
+def intrinsics_to_camera_info(intr: Intrinsics, stamp_ns: int, frame_id: str) -> Any:
+    K = intr.K_33
+    P = np.zeros((3, 4))
+    P[:, :3] = K
+    return T[CAMERA_INFO](
+        header=make_header(stamp_ns, frame_id), height=intr.height, width=intr.width,
+        distortion_model='plumb_bob', d=np.zeros(5), k=K.reshape(-1), r=np.eye(3).reshape(-1),
+        p=P.reshape(-1), binning_x=0, binning_y=0,
+        roi=T['sensor_msgs/msg/RegionOfInterest'](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False))
+
+
+def pose_to_matrix(msg: Any) -> np.ndarray:
+    """geometry_msgs/PoseStamped -> 4x4 world_T_cam (InputError on NaN or non-unit quaternion)."""
+    p, q = msg.pose.position, msg.pose.orientation
+    t = np.array([p.x, p.y, p.z], dtype=np.float64)
+    if not np.all(np.isfinite(t)):
+        raise InputError(f'pose position {t.tolist()} is not finite')
+    return pose_matrix(quaternion_to_matrix([q.x, q.y, q.z, q.w]), t)
+
+
+def matrix_to_pose(world_T_cam: np.ndarray, stamp_ns: int, frame_id: str = 'map') -> Any:
+    q = matrix_to_quaternion(world_T_cam[:3, :3])
+    t = world_T_cam[:3, 3]
+    G = 'geometry_msgs/msg/'
+    pose = T[G + 'Pose'](position=T[G + 'Point'](x=float(t[0]), y=float(t[1]), z=float(t[2])),
+                         orientation=T[G + 'Quaternion'](x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])))
+    return T[POSE_STAMPED](header=make_header(stamp_ns, frame_id), pose=pose)
+
+
+# ---------------------------------------------------------------------------------- point clouds
+_PF = 'sensor_msgs/msg/PointField'
+_PF_DTYPES = {1: 'i1', 2: 'u1', 3: 'i2', 4: 'u2', 5: 'i4', 6: 'u4', 7: 'f4', 8: 'f8'}
+
+
+def points_to_cloud(points_n3: np.ndarray, stamp_ns: int, frame_id: str = 'map') -> Any:
+    """(N, 3) metres -> sensor_msgs/PointCloud2 with float32 x, y, z (dense, little-endian)."""
+    pts = np.ascontiguousarray(np.asarray(points_n3, dtype='<f4').reshape(-1, 3))
+    fields = [T[_PF](name=n, offset=4 * i, datatype=7, count=1) for i, n in enumerate('xyz')]
+    return T[POINT_CLOUD2](header=make_header(stamp_ns, frame_id), height=1, width=len(pts), fields=fields,
+                           is_bigendian=False, point_step=12, row_step=12 * len(pts),
+                           data=pts.view(np.uint8).reshape(-1), is_dense=True)
+
+
+def cloud_to_points(msg: Any) -> np.ndarray:
+    """sensor_msgs/PointCloud2 with x, y, z fields of any numeric type -> (N, 3) float64 metres.
+
+    Rows with NaN or inf coordinates are dropped.
+    """
+    n = int(msg.width) * int(msg.height)
+    if n == 0:
+        return np.zeros((0, 3))
+    names = {f.name: f for f in msg.fields}
+    missing = [c for c in 'xyz' if c not in names]
+    if missing:
+        raise InputError(f'PointCloud2 lacks fields {missing}; it has {sorted(names)}')
+    step = int(msg.point_step)
+    data = np.asarray(msg.data, dtype=np.uint8)
+    if step <= 0 or data.size < n * step:
+        raise InputError(f'PointCloud2 data has {data.size} bytes, expected {n} points x {step} bytes')
+    order = '>' if msg.is_bigendian else '<'
+    cols = []
+    for name in 'xyz':
+        f = names[name]
+        if f.datatype not in _PF_DTYPES:
+            raise InputError(f'PointCloud2 field {name} has unknown datatype {f.datatype}')
+        dt = np.dtype(order + _PF_DTYPES[f.datatype])
+        if f.offset + dt.itemsize > step:
+            raise InputError(f'PointCloud2 field {name} at offset {f.offset} overruns point_step {step}')
+        rows = data[:n * step].reshape(n, step)[:, f.offset:f.offset + dt.itemsize]
+        cols.append(np.ascontiguousarray(rows).view(dt).reshape(n).astype(np.float64))
+    pts = np.stack(cols, axis=1)
+    return pts[np.all(np.isfinite(pts), axis=1)]
+
+
+# ------------------------------------------------------------------------------- outputs
+def polygon_to_msg(polygon_n2: np.ndarray, stamp_ns: int, frame_id: str = 'map', z_m: float = 0.0) -> Any:
+    """(N, 2) counter-clockwise vertices in metres -> geometry_msgs/PolygonStamped."""
+    pts = [T['geometry_msgs/msg/Point32'](x=float(x), y=float(y), z=float(z_m)) for x, y in polygon_n2]
+    return T[POLYGON_STAMPED](header=make_header(stamp_ns, frame_id), polygon=T['geometry_msgs/msg/Polygon'](points=pts))
+
+
+def msg_to_polygon(msg: Any) -> np.ndarray:
+    return np.array([[p.x, p.y] for p in msg.polygon.points], dtype=np.float64).reshape(-1, 2)
+
+
+def _color(r: float, g: float, b: float, a: float = 1.0) -> Any:
+    return T['std_msgs/msg/ColorRGBA'](r=r, g=g, b=b, a=a)
+
+
+def _point(x: float, y: float, z: float) -> Any:
+    return T['geometry_msgs/msg/Point'](x=float(x), y=float(y), z=float(z))
+
+
+def _marker(ns: str, mid: int, mtype: int, stamp_ns: int, frame_id: str, scale: float, color: Any,
+            points: list) -> Any:
+    G = 'geometry_msgs/msg/'
+    identity = T[G + 'Pose'](position=_point(0, 0, 0), orientation=T[G + 'Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0))
+    return T['visualization_msgs/msg/Marker'](
+        header=make_header(stamp_ns, frame_id), ns=ns, id=mid, type=mtype, action=0, pose=identity,
+        scale=T[G + 'Vector3'](x=scale, y=scale, z=scale), color=color,
+        lifetime=T['builtin_interfaces/msg/Duration'](sec=0, nanosec=0), frame_locked=False, points=points,
+        colors=[], texture_resource='', texture=T['sensor_msgs/msg/CompressedImage'](
+            header=make_header(0, ''), format='', data=np.zeros(0, np.uint8)),
+        uv_coordinates=[], text='', mesh_resource='',
+        mesh_file=T['visualization_msgs/msg/MeshFile'](filename='', data=np.zeros(0, np.uint8)),
+        mesh_use_embedded_materials=False)
+
+
+MARKER_LINE_LIST, MARKER_SPHERE_LIST, MARKER_POINTS = 5, 7, 8
+
+
+def perimeter_markers(polygon_n2: np.ndarray, measured_n: np.ndarray | None, wall_points_n3: np.ndarray | None,
+                      stamp_ns: int, frame_id: str = 'map', height_m: float = 0.0) -> Any:
+    """MarkerArray: measured walls (solid green lines), inferred walls (orange), corners (spheres),
+    and a subsample of the wall points. `measured_n` flags each edge i -> i+1."""
+    n = len(polygon_n2)
+    measured = np.ones(n, bool) if measured_n is None else np.asarray(measured_n, bool)
+    markers = []
+    for mid, (ns, flag, color) in enumerate((('walls_measured', True, _color(0.1, 0.8, 0.2)),
+                                             ('walls_inferred', False, _color(1.0, 0.6, 0.0)))):
+        pts = []
+        for i in np.nonzero(measured == flag)[0]:
+            a, b = polygon_n2[i], polygon_n2[(i + 1) % n]
+            pts += [_point(a[0], a[1], height_m), _point(b[0], b[1], height_m)]
+        markers.append(_marker(ns, mid, MARKER_LINE_LIST, stamp_ns, frame_id, 0.05, color, pts))
+    markers.append(_marker('corners', 2, MARKER_SPHERE_LIST, stamp_ns, frame_id, 0.15, _color(0.9, 0.1, 0.1),
+                           [_point(x, y, height_m) for x, y in polygon_n2]))
+    if wall_points_n3 is not None and len(wall_points_n3):
+        sub = wall_points_n3[:: max(1, len(wall_points_n3) // 5000)]
+        markers.append(_marker('wall_points', 3, MARKER_POINTS, stamp_ns, frame_id, 0.03,
+                               _color(0.3, 0.5, 1.0, 0.8), [_point(*p) for p in sub]))
+    return T[MARKER_ARRAY](markers=markers)
+
+
+def diagnostic_array(stamp_ns: int, node: str, level: int, message: str, values: dict) -> Any:
+    """diagnostic_msgs/DiagnosticArray with one status `node` and key/value pairs (str())."""
+    D = 'diagnostic_msgs/msg/'
+    status = T[D + 'DiagnosticStatus'](
+        level=int(level), name=node, message=message, hardware_id='perimeter',
+        values=[T[D + 'KeyValue'](key=str(k), value=str(v)) for k, v in values.items()])
+    return T[DIAGNOSTIC_ARRAY](header=make_header(stamp_ns, ''), status=[status])

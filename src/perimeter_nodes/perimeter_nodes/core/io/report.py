@@ -1,0 +1,112 @@
+"""perimeter.json (the stage's output schema), ground-truth polygon files and top-down plots.
+
+perimeter.json: {"frame_id": "map", "stamp_ns": int, "polygon": [[x, y], ...] (ccw, metres,
+first vertex not repeated), "area_m2": float, "perimeter_m": float, "frames_in": int,
+"keyframes_used": int, "timings_ms": {stage: median ms}, "walls": [{"n_points", "observed_length_m",
+"measured"}, ...] (edge i = vertex i -> i+1)}. Ground truth: {"frame_id": "map", "polygon": [...],
+"height": h}.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..types import PerimeterEstimate
+
+
+def perimeter_json(estimate: PerimeterEstimate, *, stamp_ns: int, frames_in: int, keyframes_used: int,
+                   timings_ms: dict, frame_id: str = 'map') -> dict:
+    """The perimeter.json document of an estimate (timings_ms: stage -> median milliseconds)."""
+    return {
+        'frame_id': frame_id,
+        'stamp_ns': int(stamp_ns),
+        'polygon': [[float(x), float(y)] for x, y in np.asarray(estimate.polygon_n2)],
+        'area_m2': estimate.area_m2,
+        'perimeter_m': estimate.perimeter_m,
+        'frames_in': int(frames_in),
+        'keyframes_used': int(keyframes_used),
+        'timings_ms': {str(k): float(v) for k, v in timings_ms.items()},
+        'walls': [{'n_points': int(w.n_points), 'observed_length_m': float(w.observed_length_m),
+                   'measured': bool(w.measured)} for w in estimate.walls],
+    }
+
+
+def write_perimeter_json(path: str | Path, estimate: PerimeterEstimate, *, stamp_ns: int, frames_in: int,
+                         keyframes_used: int, timings_ms: dict, frame_id: str = 'map') -> dict:
+    """Write perimeter.json to `path` (parents created) and return the document."""
+    doc = perimeter_json(estimate, stamp_ns=stamp_ns, frames_in=frames_in, keyframes_used=keyframes_used,
+                         timings_ms=timings_ms, frame_id=frame_id)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc, indent=2) + '\n')
+    return doc
+
+
+def read_polygon_json(path: str | Path) -> np.ndarray:
+    """The (n, 2) float64 polygon (metres) of a perimeter.json or a ground-truth json file."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(f'{path}: no such file (give a perimeter.json or ground-truth json)') from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise InputError(f'{path}: not readable JSON ({err}); give a perimeter.json or ground-truth json') from err
+    if not isinstance(doc, dict) or 'polygon' not in doc:
+        raise InputError(f'{path}: no "polygon" key; expected {{"frame_id": "map", "polygon": [[x, y], ...], ...}}')
+    if doc.get('frame_id', 'map') != 'map':
+        raise InputError(f'{path}: polygon is in frame {doc["frame_id"]!r}; only "map" polygons can be compared')
+    try:
+        polygon_n2 = np.asarray(doc['polygon'], dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise InputError(f'{path}: "polygon" is not a list of [x, y] numbers ({err})') from err
+    if polygon_n2.ndim != 2 or polygon_n2.shape[1] != 2 or len(polygon_n2) < 3 or not np.isfinite(polygon_n2).all():
+        raise InputError(f'{path}: "polygon" must hold >= 3 finite [x, y] vertices, got shape {polygon_n2.shape}')
+    return polygon_n2
+
+
+def _closed(polygon_n2: np.ndarray) -> np.ndarray:
+    return np.vstack([polygon_n2, polygon_n2[:1]])
+
+
+def plot_topdown(path_png: str | Path, *, wall_points_n3: np.ndarray | None = None,
+                 polygon_n2: np.ndarray | None = None, camera_xyz_n3: np.ndarray | None = None,
+                 gt_polygon_n2: np.ndarray | None = None, title: str = '') -> None:
+    """Top-down PNG of `map` (x right, y up, metres, 1 m grid, equal aspect): wall points,
+    predicted polygon, ground-truth polygon and camera path, whichever are given."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MultipleLocator
+
+    fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
+    try:
+        if wall_points_n3 is not None and len(wall_points_n3):
+            pts = np.asarray(wall_points_n3)
+            step = max(1, len(pts) // 20000)
+            ax.scatter(pts[::step, 0], pts[::step, 1], s=0.5, c='0.55', label='wall points', rasterized=True)
+        if gt_polygon_n2 is not None:
+            ring = _closed(np.asarray(gt_polygon_n2))
+            ax.plot(ring[:, 0], ring[:, 1], '--', c='tab:green', lw=1.5, label='ground truth')
+        if polygon_n2 is not None:
+            ring = _closed(np.asarray(polygon_n2))
+            ax.plot(ring[:, 0], ring[:, 1], '-o', c='tab:red', lw=2, ms=4, label='perimeter')
+        if camera_xyz_n3 is not None and len(camera_xyz_n3):
+            cam = np.asarray(camera_xyz_n3)
+            ax.plot(cam[:, 0], cam[:, 1], '-', c='tab:blue', lw=1, label='camera path')
+        ax.set_aspect('equal', adjustable='datalim')
+        ax.xaxis.set_major_locator(MultipleLocator(1.0))
+        ax.yaxis.set_major_locator(MultipleLocator(1.0))
+        ax.grid(True, lw=0.4, alpha=0.6)
+        ax.set_xlabel('x [m] (map)')
+        ax.set_ylabel('y [m] (map)')
+        ax.set_title(title)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc='upper right', fontsize=8)
+        path_png = Path(path_png)
+        path_png.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path_png, bbox_inches='tight')
+    finally:
+        plt.close(fig)

@@ -1,0 +1,123 @@
+"""Clustering of culled wall points (XY of `map`, metres) into wall instances.
+
+Every clusterer implements `WallClusterer.cluster(points_n2, rng) -> labels_n` (int, -1 for
+points on no wall) and is built by name through `make_clusterer(name, **kw)`. A learned
+clusterer (the paper's ClusterNet) registers itself with `register_clusterer('clusternet', cls)`
+and becomes selectable by the same `clusterer` parameter as the default 'ransac'.
+"""
+from __future__ import annotations
+
+from typing import Callable, Protocol
+
+import numpy as np
+
+from ..errors import ConfigError
+from .lines import fit_line
+
+
+class WallClusterer(Protocol):
+    """Assigns each 2D wall point to a wall instance."""
+
+    def cluster(self, points_n2: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Labels (n,) int: 0..k-1 for the k walls found, -1 for points on no wall."""
+
+
+_REGISTRY: dict[str, Callable[..., WallClusterer]] = {}
+
+
+def register_clusterer(name: str, factory: Callable[..., WallClusterer]) -> None:
+    """Make `factory(**kw)` available as `make_clusterer(name, **kw)`."""
+    if name in _REGISTRY and _REGISTRY[name] is not factory:
+        raise ConfigError(f'a clusterer named {name!r} is already registered; pick another name')
+    _REGISTRY[name] = factory
+
+
+def available_clusterers() -> tuple[str, ...]:
+    return tuple(sorted(_REGISTRY))
+
+
+def make_clusterer(name: str, **kw) -> WallClusterer:
+    """The clusterer registered as `name`, built with keyword parameters `kw`."""
+    try:
+        factory = _REGISTRY[name]
+    except KeyError:
+        raise ConfigError(f'unknown clusterer {name!r}; available: {", ".join(available_clusterers())} '
+                          '(a learned one must be imported, which registers it, before use)') from None
+    try:
+        return factory(**kw)
+    except TypeError as err:
+        raise ConfigError(f'bad parameters for clusterer {name!r}: {err}') from err
+
+
+class RansacLineClusterer:
+    """Sequential RANSAC of 2D lines, each line's inliers split into contiguous segments.
+
+    inlier_m: point-to-line tolerance; min_points / min_length_m: smallest wall kept;
+    gap_m: an along-line gap wider than this splits a line into two walls (collinear walls
+    of a U room, or one wall interrupted by a door, which the polygon stage merges again);
+    n_hypotheses: line hypotheses per round; max_walls: rounds at most.
+    """
+
+    def __init__(self, inlier_m: float = 0.06, min_points: int = 15, min_length_m: float = 0.4,
+                 gap_m: float = 0.4, n_hypotheses: int = 256, max_walls: int = 40) -> None:
+        if inlier_m <= 0 or min_length_m < 0 or gap_m <= 0:
+            raise ConfigError(f'RANSAC clusterer needs inlier_m > 0, gap_m > 0, min_length_m >= 0; got '
+                              f'inlier_m={inlier_m}, gap_m={gap_m}, min_length_m={min_length_m}')
+        if min_points < 2 or n_hypotheses < 1 or max_walls < 1:
+            raise ConfigError(f'RANSAC clusterer needs min_points >= 2, n_hypotheses >= 1, max_walls >= 1; '
+                              f'got {min_points}, {n_hypotheses}, {max_walls}')
+        self.inlier_m = inlier_m
+        self.min_points = min_points
+        self.min_length_m = min_length_m
+        self.gap_m = gap_m
+        self.n_hypotheses = n_hypotheses
+        self.max_walls = max_walls
+
+    def _best_line_inliers(self, points_m2: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Boolean inliers of the line hypothesis (through two random points) with most support."""
+        m = len(points_m2)
+        i_h = rng.integers(0, m, self.n_hypotheses)
+        j_h = rng.integers(0, m, self.n_hypotheses)
+        d_h2 = points_m2[j_h] - points_m2[i_h]
+        length_h = np.linalg.norm(d_h2, axis=1)
+        valid = length_h > 1e-6
+        if not valid.any():
+            return np.zeros(m, dtype=bool)
+        normal_h2 = np.stack([-d_h2[valid, 1], d_h2[valid, 0]], axis=1) / length_h[valid, None]
+        offset_h = np.einsum('hd,hd->h', normal_h2, points_m2[i_h[valid]])
+        inlier_hm = np.abs(normal_h2 @ points_m2.T - offset_h[:, None]) <= self.inlier_m
+        best = inlier_hm[int(np.argmax(inlier_hm.sum(axis=1)))]
+        if best.sum() < 2:
+            return best
+        refined = fit_line(points_m2[best])
+        return refined.distances_m(points_m2) <= self.inlier_m
+
+    def _split_contiguous(self, points_k2: np.ndarray) -> list[np.ndarray]:
+        """Index arrays of the runs of points whose along-line gaps are <= gap_m."""
+        t_k = fit_line(points_k2).project_m(points_k2)
+        order = np.argsort(t_k)
+        breaks = np.flatnonzero(np.diff(t_k[order]) > self.gap_m) + 1
+        return np.split(order, breaks)
+
+    def cluster(self, points_n2: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        labels_n = np.full(len(points_n2), -1, dtype=np.int64)
+        remaining = np.arange(len(points_n2))
+        n_walls = 0
+        for _ in range(self.max_walls):
+            if len(remaining) < self.min_points:
+                break
+            inliers = self._best_line_inliers(points_n2[remaining], rng)
+            if inliers.sum() < self.min_points:
+                break
+            members = remaining[inliers]
+            for run in self._split_contiguous(points_n2[members]):
+                run_idx = members[run]
+                extent_m = np.ptp(fit_line(points_n2[run_idx]).project_m(points_n2[run_idx])) if len(run) > 1 else 0.0
+                if len(run_idx) >= self.min_points and extent_m >= self.min_length_m:
+                    labels_n[run_idx] = n_walls
+                    n_walls += 1
+            remaining = remaining[~inliers]
+        return labels_n
+
+
+register_clusterer('ransac', RansacLineClusterer)

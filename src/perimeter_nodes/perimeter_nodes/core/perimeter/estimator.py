@@ -1,0 +1,148 @@
+"""Room perimeter from wall points: band, alpha culling, wall clustering, closed polygon.
+
+`estimate_perimeter(points_n3, config, rng)` is the back half of DeepPerimeter, free of ROS.
+Input points are in `map` (z up, metres), e.g. the wall-labelled points of a TSDF fusion.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ConfigError, InputError
+from ..types import PerimeterEstimate
+from .clustering import make_clusterer
+from .culling import alpha_cull, subsample_exactly
+from .lines import angle_between_rad
+from .polygon import merge_consecutive, polygon_from_walls, shortest_tour
+from .walls import ORIENTATION_MODES, merge_overlapping, snap_walls, walls_from_labels
+
+
+@dataclass(frozen=True)
+class PerimeterConfig:
+    """Parameters of the perimeter stage (metres, degrees where named so).
+
+    z_min_m / z_max_m: wall band kept, relative to the floor (the 1st percentile of z).
+    voxel_m: 2D grid of the culling's downsampling. alpha_per_m: triangles with a circumradius
+    above 1/alpha are dropped; alpha_fine_per_m: the outside then grows into the room's bays
+    through triangles with a circumradius above 1/alpha_fine (None: the paper's single scale,
+    which also culls the walls of notches narrower than 2/alpha). d_cull_m: points farther from the outer contour are dropped.
+    n_points: culled points kept (exactly). use_culling: False skips culling (ablation).
+    clusterer / clusterer_params: name in the clusterer registry and its keyword parameters.
+    theta_merge_deg / e_merge_m: the paper's merge test. shadow_m: a parallel overlapping wall
+    closer than this to a larger one is a face in front of it and is dropped.
+    trim_m: points farther than this from a wall line are left out of its refit.
+    orientation: 'auto', 'manhattan', 'common_angles' or 'free'; auto_snap_deg: the auto mode
+    snaps a wall whose fitted angle is this close (or within 3 sigma) to a snapping angle.
+    parallel_deg: consecutive walls closer to parallel are joined by an orthogonal segment.
+    support_band_m: distance of the points counted as support of a polygon edge.
+    """
+
+    z_min_m: float = 0.1
+    z_max_m: float = 2.5
+    voxel_m: float = 0.03
+    alpha_per_m: float = 0.5
+    alpha_fine_per_m: float | None = 1.5
+    d_cull_m: float = 0.5
+    n_points: int = 1280
+    use_culling: bool = True
+    clusterer: str = 'ransac'
+    clusterer_params: tuple[tuple[str, object], ...] = ()
+    theta_merge_deg: float = 30.0
+    e_merge_m: float = 0.3
+    shadow_m: float = 0.5
+    trim_m: float = 0.1
+    orientation: str = 'auto'
+    auto_snap_deg: float = 5.0
+    parallel_deg: float = 10.0
+    support_band_m: float = 0.15
+
+    def __post_init__(self) -> None:
+        if not self.z_max_m > self.z_min_m:
+            raise ConfigError(f'wall band z_min_m={self.z_min_m} .. z_max_m={self.z_max_m} is empty: '
+                              'give z_max_m > z_min_m (metres above the floor)')
+        positive = {name: getattr(self, name) for name in
+                    ('voxel_m', 'alpha_per_m', 'd_cull_m', 'n_points', 'e_merge_m', 'trim_m', 'support_band_m')}
+        bad = {k: v for k, v in positive.items() if not v > 0}
+        if bad:
+            raise ConfigError(f'perimeter parameters must be positive: {bad}')
+        if not 0 < self.theta_merge_deg < 90 or not 0 <= self.parallel_deg < 45 or self.auto_snap_deg < 0:
+            raise ConfigError(f'angles out of range: theta_merge_deg={self.theta_merge_deg} (0..90), '
+                              f'parallel_deg={self.parallel_deg} (0..45), auto_snap_deg={self.auto_snap_deg} (>= 0)')
+        if self.orientation not in ORIENTATION_MODES:
+            raise ConfigError(f'unknown orientation mode {self.orientation!r}; use one of {", ".join(ORIENTATION_MODES)}')
+
+
+def wall_band(points_n3: np.ndarray, z_min_m: float, z_max_m: float) -> np.ndarray:
+    """The finite points (n, 3) whose height above the floor is in [z_min_m, z_max_m]; the floor
+    is the 1st percentile of z (robust to a few points below it)."""
+    points_n3 = np.asarray(points_n3, dtype=np.float64)
+    if points_n3.ndim != 2 or points_n3.shape[1] != 3:
+        raise InputError(f'wall points must have shape (n, 3), got {points_n3.shape}')
+    points_n3 = points_n3[np.isfinite(points_n3).all(axis=1)]
+    if len(points_n3) == 0:
+        raise InputError('no finite wall point: the cloud is empty')
+    floor_z = float(np.percentile(points_n3[:, 2], 1.0))
+    height_n = points_n3[:, 2] - floor_z
+    return points_n3[(height_n >= z_min_m) & (height_n <= z_max_m)]
+
+
+def _distinct_directions(angles_rad: list[float], tolerance_rad: float) -> int:
+    distinct: list[float] = []
+    for angle in angles_rad:
+        if all(angle_between_rad(angle, d) > tolerance_rad for d in distinct):
+            distinct.append(angle)
+    return len(distinct)
+
+
+def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = PerimeterConfig(),
+                       rng: np.random.Generator | None = None) -> PerimeterEstimate:
+    """Closed counter-clockwise room polygon (metres, `map`) with per-wall support.
+
+    points_n3: wall points in `map` (z up, metres); non-finite rows are ignored.
+    rng: randomness of subsampling and RANSAC (default: seeded, so results are repeatable).
+    timings_ms holds the wall-clock time of 'culling' (band included), 'clustering', 'polygon'.
+    Raises InputError when the points are not enough evidence for a polygon.
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    timings_ms = {}
+
+    start = time.perf_counter()
+    band_n3 = wall_band(points_n3, config.z_min_m, config.z_max_m)
+    if len(band_n3) < 3:
+        raise InputError(f'only {len(band_n3)} wall points between {config.z_min_m} and {config.z_max_m} m above '
+                         'the floor: record more of the walls or widen the band (z_min_m / z_max_m)')
+    band_n2 = band_n3[:, :2]
+    candidates_m = np.arange(len(band_n2))
+    if config.use_culling:
+        culled = alpha_cull(band_n2, alpha_per_m=config.alpha_per_m, d_cull_m=config.d_cull_m,
+                            voxel_m=config.voxel_m, alpha_fine_per_m=config.alpha_fine_per_m)
+        candidates_m = np.flatnonzero(culled.keep_mask_n)
+    points_k2 = band_n2[subsample_exactly(candidates_m, config.n_points, rng)]
+    timings_ms['culling'] = (time.perf_counter() - start) * 1e3
+
+    start = time.perf_counter()
+    clusterer = make_clusterer(config.clusterer, **dict(config.clusterer_params))
+    labels_k = clusterer.cluster(points_k2, rng)
+    timings_ms['clustering'] = (time.perf_counter() - start) * 1e3
+
+    start = time.perf_counter()
+    theta_merge_rad = np.deg2rad(config.theta_merge_deg)
+    walls = walls_from_labels(points_k2, labels_k, config.trim_m)
+    walls = merge_overlapping(walls, theta_merge_rad=theta_merge_rad, e_merge_m=config.e_merge_m,
+                              shadow_m=config.shadow_m, trim_m=config.trim_m)
+    n_directions = _distinct_directions([w.line.angle_rad for w in walls], theta_merge_rad)
+    if len(walls) < 3 or n_directions < 2:
+        raise InputError(f'found {len(walls)} wall(s) in {n_directions} direction(s): a closed perimeter needs '
+                         'at least three walls in two directions (the points are on one line or one wall '
+                         'only; record more of the room)')
+    walls = [walls[i] for i in shortest_tour(np.array([w.median_2 for w in walls]))]
+    walls = merge_consecutive(walls, theta_merge_rad=theta_merge_rad, e_merge_m=config.e_merge_m,
+                              trim_m=config.trim_m)
+    walls = snap_walls(walls, mode=config.orientation, auto_snap_rad=np.deg2rad(config.auto_snap_deg),
+                       trim_m=config.trim_m)
+    polygon_n2, supports = polygon_from_walls(walls, points_k2, parallel_rad=np.deg2rad(config.parallel_deg),
+                                              support_band_m=config.support_band_m)
+    timings_ms['polygon'] = (time.perf_counter() - start) * 1e3
+    return PerimeterEstimate(polygon_n2=polygon_n2, walls=supports, timings_ms=timings_ms)

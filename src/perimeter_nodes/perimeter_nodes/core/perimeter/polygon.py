@@ -1,0 +1,165 @@
+"""Closed room polygon from wall instances (paper, "Perimeter estimation").
+
+Walls are ordered by a closed shortest tour through their medians (nearest neighbour, then
+2-opt, Croes 1958), consecutive near-collinear walls of the tour are merged, consecutive lines
+are intersected into corners, and two consecutive parallel walls are joined by an inferred
+orthogonal segment. XY of `map`, metres.
+"""
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon
+
+from ..errors import InputError
+from ..types import WallSupport
+from .lines import Line2, angle_between_rad, intersect
+from .walls import Wall, can_merge, merge
+
+
+def tour_length_m(order: list[int], dist_kk: np.ndarray) -> float:
+    return float(sum(dist_kk[order[i - 1], order[i]] for i in range(len(order))))
+
+
+def shortest_tour(points_k2: np.ndarray) -> list[int]:
+    """Closed tour through all points: nearest-neighbour start, improved by 2-opt moves until
+    no reversal of a sub-path shortens it."""
+    k = len(points_k2)
+    dist_kk = np.linalg.norm(points_k2[:, None, :] - points_k2[None, :, :], axis=2)
+    order, left = [0], set(range(1, k))
+    while left:
+        nxt = min(left, key=lambda j: dist_kk[order[-1], j])
+        order.append(nxt)
+        left.remove(nxt)
+    improved = True
+    while improved and k > 3:
+        improved = False
+        for i in range(k - 1):
+            for j in range(i + 2, k if i > 0 else k - 1):
+                a, b, c, d = order[i], order[i + 1], order[j], order[(j + 1) % k]
+                if dist_kk[a, c] + dist_kk[b, d] < dist_kk[a, b] + dist_kk[c, d] - 1e-12:
+                    order[i + 1:j + 1] = order[i + 1:j + 1][::-1]
+                    improved = True
+    return order
+
+
+def merge_consecutive(walls: list[Wall], *, theta_merge_rad: float, e_merge_m: float,
+                      trim_m: float) -> list[Wall]:
+    """Merge neighbours of a closed wall sequence that pass the paper's merge test (one wall
+    interrupted by a door or an unseen part). Non-neighbours are never merged, so the collinear
+    arm ends of a U room stay two walls."""
+    walls = list(walls)
+    i = 0
+    while len(walls) > 2 and i < len(walls):
+        j = (i + 1) % len(walls)
+        if can_merge(walls[i], walls[j], theta_merge_rad, e_merge_m):
+            walls[min(i, j)] = merge(walls[i], walls[j], trim_m)
+            del walls[max(i, j)]
+            i = max(i - 1, 0)
+        else:
+            i += 1
+    return walls
+
+
+def _facing_endpoints(a: Wall, b: Wall) -> tuple[np.ndarray, np.ndarray]:
+    """The endpoint of `a` and the endpoint of `b` closest to each other."""
+    ends_a, ends_b = a.endpoints_22, b.endpoints_22
+    d_22 = np.linalg.norm(ends_a[:, None, :] - ends_b[None, :, :], axis=2)
+    i, j = np.unravel_index(int(np.argmin(d_22)), d_22.shape)
+    return ends_a[i], ends_b[j]
+
+
+def corners_from_walls(walls: list[Wall], parallel_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """Corners (n, 2) of the closed wall sequence, vertex i starting edge i, and (n,) bool:
+    edge i lies on a wall (False: inferred).
+
+    Consecutive walls within `parallel_rad` of parallel are joined by an inferred segment
+    orthogonal to the first, halfway between their facing endpoints.
+    """
+    vertices, measured = [], []
+    k = len(walls)
+    for i in range(k):
+        a, b = walls[i], walls[(i + 1) % k]
+        measured.append(True)
+        corner = None
+        if angle_between_rad(a.line.angle_rad, b.line.angle_rad) > parallel_rad:
+            corner = intersect(a.line, b.line)
+        if corner is not None:
+            vertices.append(corner)
+            continue
+        end_a, start_b = _facing_endpoints(a, b)
+        middle_2 = 0.5 * (end_a + start_b)
+        join = Line2(normal_2=a.line.direction_2, offset_m=float(a.line.direction_2 @ middle_2))
+        vertices.extend([intersect(a.line, join), intersect(join, b.line)])
+        measured.append(False)
+    # Vertex i above ends edge i; rotate so that vertex i starts edge i.
+    vertices_n2 = np.roll(np.array(vertices), 1, axis=0)
+    return vertices_n2, np.array(measured)
+
+
+def _edge_support(start_2: np.ndarray, end_2: np.ndarray, points_n2: np.ndarray, band_m: float,
+                  bin_m: float) -> tuple[int, float]:
+    """(number of points within band_m of the segment, length in metres of the segment covered
+    by them at a resolution of bin_m)."""
+    length_m = float(np.linalg.norm(end_2 - start_2))
+    if length_m <= 0:
+        return 0, 0.0
+    direction_2 = (end_2 - start_2) / length_m
+    rel_n2 = points_n2 - start_2
+    t_n = rel_n2 @ direction_2
+    off_n = np.abs(rel_n2 @ np.array([-direction_2[1], direction_2[0]]))
+    near = (off_n <= band_m) & (t_n >= 0) & (t_n <= length_m)
+    bins = np.unique(np.minimum((t_n[near] / bin_m).astype(np.int64), int(length_m // bin_m)))
+    return int(near.sum()), float(min(len(bins) * bin_m, length_m))
+
+
+def _drop_redundant_vertices(vertices_n2: np.ndarray, measured_n: np.ndarray,
+                             tol_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Remove repeated vertices and vertices within tol_m of the line through their neighbours;
+    an edge made of a measured and an inferred part counts as measured."""
+    vertices, measured = list(vertices_n2), list(measured_n)
+    changed = True
+    while changed and len(vertices) > 3:
+        changed = False
+        n = len(vertices)
+        for i in range(n):
+            prev, cur, nxt = vertices[i - 1], vertices[i], vertices[(i + 1) % n]
+            chord = nxt - prev
+            chord_len = float(np.linalg.norm(chord))
+            if chord_len < tol_m:
+                deviation = float(np.linalg.norm(cur - prev))
+            else:
+                deviation = abs(float(chord[0] * (cur - prev)[1] - chord[1] * (cur - prev)[0])) / chord_len
+            on_chord = float((cur - prev) @ chord) >= -tol_m and float((nxt - cur) @ chord) >= -tol_m
+            if (deviation < tol_m and on_chord) or float(np.linalg.norm(cur - prev)) < tol_m:
+                measured[i - 1] = measured[i - 1] or measured[i]
+                del vertices[i], measured[i]
+                changed = True
+                break
+    return np.array(vertices), np.array(measured, dtype=bool)
+
+
+def polygon_from_walls(walls: list[Wall], points_n2: np.ndarray, *, parallel_rad: float,
+                       support_band_m: float, collinear_tol_m: float = 0.01,
+                       bin_m: float = 0.1) -> tuple[np.ndarray, tuple[WallSupport, ...]]:
+    """Simple counter-clockwise polygon (n, 2) without collinear vertices, and the support of
+    each edge (edge i = vertex i -> i+1) by `points_n2` within `support_band_m`.
+
+    Raises InputError when the walls do not close into a simple polygon.
+    """
+    vertices_n2, measured_n = corners_from_walls(walls, parallel_rad)
+    vertices_n2, measured_n = _drop_redundant_vertices(vertices_n2, measured_n, collinear_tol_m)
+    ring = Polygon(vertices_n2)
+    if len(vertices_n2) < 3 or not ring.is_valid or ring.area <= 0:
+        raise InputError(f'the {len(walls)} walls found do not close into a simple polygon '
+                         f'(reason: {shapely.is_valid_reason(ring) if len(vertices_n2) >= 3 else "too few corners"}); '
+                         'the room is seen too partially: record the missing walls')
+    if ring.exterior.is_ccw is False:
+        vertices_n2 = vertices_n2[::-1]
+        measured_n = np.roll(measured_n[::-1], -1)
+    supports = []
+    for i in range(len(vertices_n2)):
+        n_points, observed_m = _edge_support(vertices_n2[i], vertices_n2[(i + 1) % len(vertices_n2)],
+                                             points_n2, support_band_m, bin_m)
+        supports.append(WallSupport(n_points=n_points, observed_length_m=observed_m, measured=bool(measured_n[i])))
+    return vertices_n2, tuple(supports)

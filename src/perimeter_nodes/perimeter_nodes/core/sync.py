@@ -1,0 +1,110 @@
+"""Header-stamp matching of several streams (image, pose, depth, labels ...), bounded in memory.
+
+The first stream named is the driver: each driver item is emitted once every required stream has
+an item within `tolerance_ns` of its stamp. A driver item is dropped, with a reason, when a
+required stream has moved past it without a match, or when too many items are pending.
+"""
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Matched:
+    """One driver item and its partners: `items[stream]` is the payload matched to `stamp_ns`."""
+
+    stamp_ns: int
+    items: dict
+
+
+@dataclass(frozen=True)
+class Dropped:
+    stamp_ns: int
+    reason: str
+
+
+class StampMatcher:
+    """Match streams by header stamp. `streams[0]` drives; all streams are required.
+
+    tolerance_ns: largest |stamp difference| accepted; max_pending: driver items kept waiting;
+    max_buffer: partner items kept per stream.
+    """
+
+    def __init__(self, streams: tuple[str, ...], tolerance_ns: int, max_pending: int = 30, max_buffer: int = 200):
+        if len(streams) < 1:
+            raise ValueError('StampMatcher needs at least one stream')
+        self.streams = tuple(streams)
+        self.tolerance_ns = int(tolerance_ns)
+        self.max_pending = int(max_pending)
+        self.max_buffer = int(max_buffer)
+        self._stamps: dict[str, list[int]] = {s: [] for s in streams}
+        self._payloads: dict[str, list[Any]] = {s: [] for s in streams}
+
+    def add(self, stream: str, stamp_ns: int, payload: Any) -> tuple[list[Matched], list[Dropped]]:
+        """Insert an item; returns the driver items completed and dropped by this insertion.
+
+        A driver item with the same stamp as a pending one replaces it (duplicated stamp)."""
+        if stream not in self._stamps:
+            raise KeyError(f'unknown stream {stream!r}; known: {self.streams}')
+        stamps, payloads = self._stamps[stream], self._payloads[stream]
+        i = bisect.bisect_left(stamps, stamp_ns)
+        if i < len(stamps) and stamps[i] == stamp_ns:
+            payloads[i] = payload
+        else:
+            stamps.insert(i, stamp_ns)
+            payloads.insert(i, payload)
+        dropped: list[Dropped] = []
+        limit = self.max_pending if stream == self.streams[0] else self.max_buffer
+        while len(stamps) > limit:
+            old = stamps.pop(0)
+            payloads.pop(0)
+            if stream == self.streams[0]:
+                dropped.append(Dropped(old, f'more than {limit} frames waiting for a match'))
+        matched, late = self._match()
+        return matched, dropped + late
+
+    def _nearest(self, stream: str, stamp_ns: int) -> int | None:
+        stamps = self._stamps[stream]
+        i = bisect.bisect_left(stamps, stamp_ns)
+        best = None
+        for j in (i - 1, i):
+            if 0 <= j < len(stamps) and abs(stamps[j] - stamp_ns) <= self.tolerance_ns:
+                if best is None or abs(stamps[j] - stamp_ns) < abs(stamps[best] - stamp_ns):
+                    best = j
+        return best
+
+    def _match(self) -> tuple[list[Matched], list[Dropped]]:
+        driver = self.streams[0]
+        matched, dropped, keep = [], [], []
+        for stamp, payload in zip(self._stamps[driver], self._payloads[driver]):
+            items, missing_for_good = {driver: payload}, None
+            for s in self.streams[1:]:
+                j = self._nearest(s, stamp)
+                if j is not None:
+                    items[s] = self._payloads[s][j]
+                elif self._stamps[s] and self._stamps[s][-1] > stamp + self.tolerance_ns:
+                    missing_for_good = s
+                    break
+                else:
+                    break
+            if missing_for_good is not None:
+                dropped.append(Dropped(stamp, f'no {missing_for_good} within '
+                                              f'{self.tolerance_ns / 1e6:.0f} ms of the frame stamp'))
+            elif len(items) == len(self.streams):
+                matched.append(Matched(stamp, items))
+            else:
+                keep.append((stamp, payload))
+        self._stamps[driver] = [k[0] for k in keep]
+        self._payloads[driver] = [k[1] for k in keep]
+        return matched, dropped
+
+    def drain(self, reason: str) -> list[Dropped]:
+        """Drop every pending driver item (e.g. when a stream is known to have stopped)."""
+        out = [Dropped(s, reason) for s in self._stamps[self.streams[0]]]
+        self._stamps[self.streams[0]], self._payloads[self.streams[0]] = [], []
+        return out
+
+    def pending(self) -> int:
+        return len(self._stamps[self.streams[0]])

@@ -1,0 +1,231 @@
+"""The 3D world of a floor plan, ready for ray casting (Open3D CPU `RaycastingScene`, `map` frame).
+
+Exterior walls are slabs extruded outward from the polygon with their doors and windows cut out, so
+rays leave the room through openings and hit an outdoor ground and backdrop. Inside there are the
+floor, the ceiling, interior partitions (with a lintel over their doorway) and, with clutter,
+furniture and posters/pictures hung on the walls.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+import shapely
+from shapely.geometry import Polygon
+
+from .furniture import add_furniture, footprint_m2, place_furniture
+from .materials import Palette, TexturePyramid, build_texture_pyramid, sample_palette
+from .mesh import LABEL_CEILING, LABEL_FLOOR, LABEL_OTHER, LABEL_WALL, MeshBuilder, TriangleSoup
+from .rooms import FloorPlan, interior_angles_deg
+
+WALL_THICKNESS_RANGE_M = (0.1, 0.25)
+PARTITION_THICKNESS_M = 0.1
+PARTITION_DOOR_HEIGHT_M = 2.1
+OUTSIDE_RADIUS_M = 25.0          # half side of the outdoor backdrop box around the room
+OUTSIDE_HEIGHT_M = 15.0
+OUTDOOR_EMISSION_RANGE = (1.0, 2.0)
+_Z_3 = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True, eq=False)
+class Lighting:
+    """Lambert lighting of the indoor surfaces, in linear RGB.
+
+    ambient_3: irradiance reaching every surface; positions_l3: point lights in `map` metres;
+    colours_l3: their irradiance on a facing surface at distance 0, falling off as
+    1 / (1 + (d / falloff_m)**2).
+    """
+
+    ambient_3: np.ndarray
+    positions_l3: np.ndarray
+    colours_l3: np.ndarray
+    falloff_m: float
+
+
+@dataclass(frozen=True, eq=False)
+class SynthScene:
+    """A ray-castable room.
+
+    raycaster: Open3D scene holding exactly the triangles of `surfaces`, in the same order.
+    normals_t3: float32 unit front-face normals of the triangles in `map`.
+    texture_map_t8: float32 [u_axis_3, u_offset, v_axis_3, v_offset] per triangle: a point p of the
+        triangle has texel coordinates u = u_axis . p + u_offset and v = v_axis . p + v_offset.
+    texels_per_m_t: float32 texture scale of each triangle.
+    textures: the materials' albedo with mip levels, indexed by surfaces.material_t.
+    furniture_footprints_m2: (4, 2) ccw footprint of every piece of furniture in `map` metres.
+    """
+
+    plan: FloorPlan
+    raycaster: o3d.t.geometry.RaycastingScene
+    surfaces: TriangleSoup
+    normals_t3: np.ndarray
+    texture_map_t8: np.ndarray
+    texels_per_m_t: np.ndarray
+    textures: TexturePyramid
+    lighting: Lighting
+    furniture_footprints_m2: tuple[np.ndarray, ...]
+
+
+def build_scene(plan: FloorPlan, rng: np.random.Generator, clutter: bool = True) -> SynthScene:
+    """Mesh `plan` with random materials and lights; with `clutter`, add furniture and wall posters.
+
+    Deterministic for a given `rng` state.
+    """
+    palette = sample_palette(rng, n_posters=int(rng.integers(2, 7)) if clutter else 0)
+    builder = MeshBuilder(np.array([m.texels_per_m for m in palette.materials]))
+    _add_exterior_walls(builder, plan, palette, rng.uniform(*WALL_THICKNESS_RANGE_M))
+    _add_partitions(builder, plan, palette)
+    _add_floor_and_ceiling(builder, plan, palette)
+    _add_outside(builder, plan, palette, rng.uniform(*OUTDOOR_EMISSION_RANGE))
+    placed = place_furniture(plan, rng) if clutter else []
+    add_furniture(builder, palette, rng, placed)
+    if clutter:
+        _add_wall_art(builder, plan, palette, rng)
+    surfaces = builder.build()
+
+    vertices_t33 = surfaces.vertices_t33
+    normals_t3 = np.cross(vertices_t33[:, 1] - vertices_t33[:, 0], vertices_t33[:, 2] - vertices_t33[:, 0])
+    normals_t3 /= np.linalg.norm(normals_t3, axis=1, keepdims=True)
+    u_t3, v_t3, origin_t3 = surfaces.texture_u_t3, surfaces.texture_v_t3, surfaces.texture_origin_t3
+    texture_map_t8 = np.concatenate([u_t3, -np.sum(u_t3 * origin_t3, axis=1, keepdims=True),
+                                     v_t3, -np.sum(v_t3 * origin_t3, axis=1, keepdims=True)], axis=1)
+    raycaster = o3d.t.geometry.RaycastingScene()
+    raycaster.add_triangles(o3d.core.Tensor(vertices_t33.reshape(-1, 3)),
+                            o3d.core.Tensor(np.arange(3 * len(vertices_t33), dtype=np.uint32).reshape(-1, 3)))
+    return SynthScene(plan, raycaster, surfaces, normals_t3.astype(np.float32), texture_map_t8.astype(np.float32),
+                      np.linalg.norm(u_t3, axis=1).astype(np.float32), build_texture_pyramid(palette.materials),
+                      _sample_lighting(plan, rng), tuple(footprint_m2(design, *pose) for design, *pose in placed))
+
+
+def _edge_frame(plan: FloorPlan, edge: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Start vertex (3,), unit direction (3,), unit outward normal (3,) and length of exterior edge `edge`."""
+    p0_2 = plan.polygon_n2[edge]
+    p1_2 = plan.polygon_n2[(edge + 1) % len(plan.polygon_n2)]
+    length_m = float(np.linalg.norm(p1_2 - p0_2))
+    along_2 = (p1_2 - p0_2) / length_m
+    return (np.array([*p0_2, 0.0]), np.array([*along_2, 0.0]), np.array([along_2[1], -along_2[0], 0.0]), length_m)
+
+
+def _add_exterior_walls(builder: MeshBuilder, plan: FloorPlan, palette: Palette, thickness_m: float) -> None:
+    """One slab per edge, split around its openings; slabs overlap at the outer side of every corner."""
+    angles_rad = np.radians(interior_angles_deg(plan.polygon_n2))
+    # At a convex corner the slab runs on past the vertex to the outer mitre point, closing the corner.
+    overhang_n = np.where(angles_rad < np.pi, thickness_m / np.tan(angles_rad / 2.0), 0.0)
+    n = len(plan.polygon_n2)
+    height_m = plan.height_m
+    for edge in range(n):
+        p0_3, along_3, outward_3, length_m = _edge_frame(plan, edge)
+        holes = sorted((o.start_m, o.start_m + o.width_m, o.z_bottom_m, o.z_top_m)
+                       for o in plan.openings if o.edge_index == edge)
+        pieces = []                                   # (s0, s1, z0, z1) along the edge and up
+        s_m = -overhang_n[edge]
+        for s0, s1, z0, z1 in holes:
+            pieces += [(s_m, s0, 0.0, height_m), (s0, s1, 0.0, z0), (s0, s1, z1, height_m)]
+            s_m = s1
+        pieces.append((s_m, length_m + overhang_n[(edge + 1) % n], 0.0, height_m))
+        for s0, s1, z0, z1 in pieces:
+            if s1 - s0 < 1e-6 or z1 - z0 < 1e-6:
+                continue
+            # right-handed (along, outward, down) from the top corner; its -outward face faces the room
+            corner_3 = p0_3 + s0 * along_3 + z1 * _Z_3
+            builder.add_box(corner_3, (s1 - s0) * along_3, thickness_m * outward_3, -(z1 - z0) * _Z_3,
+                            LABEL_WALL, palette.wall, inner_edge=edge)
+
+
+def _add_partitions(builder: MeshBuilder, plan: FloorPlan, palette: Palette) -> None:
+    """Interior walls as full-height slabs on their centre lines, with a lintel over each doorway gap."""
+    segments_k22 = plan.interior_walls_k22
+    lintels_k22 = np.stack([segments_k22[:-1, 1], segments_k22[1:, 0]], axis=1) if len(segments_k22) > 1 else []
+    for (q0_2, q1_2), z0_m in [*((s, 0.0) for s in segments_k22), *((s, PARTITION_DOOR_HEIGHT_M) for s in lintels_k22)]:
+        along_2 = (q1_2 - q0_2) / np.linalg.norm(q1_2 - q0_2)
+        left_3 = np.array([-along_2[1], along_2[0], 0.0])
+        corner_3 = np.array([*q0_2, z0_m]) - 0.5 * PARTITION_THICKNESS_M * left_3
+        builder.add_box(corner_3, np.array([*(q1_2 - q0_2), 0.0]), PARTITION_THICKNESS_M * left_3,
+                        (plan.height_m - z0_m) * _Z_3, LABEL_WALL, palette.wall)
+
+
+def _add_floor_and_ceiling(builder: MeshBuilder, plan: FloorPlan, palette: Palette) -> None:
+    """The room polygon triangulated (constrained Delaunay) at z = 0 facing up and at z = height facing down."""
+    triangles = shapely.get_parts(shapely.constrained_delaunay_triangles(Polygon(plan.polygon_n2)))
+    corners_k32 = np.stack([np.asarray(t.exterior.coords)[:3] for t in triangles])
+    d1_k2, d2_k2 = corners_k32[:, 1] - corners_k32[:, 0], corners_k32[:, 2] - corners_k32[:, 0]
+    clockwise = d1_k2[:, 0] * d2_k2[:, 1] - d1_k2[:, 1] * d2_k2[:, 0] < 0
+    corners_k32[clockwise] = corners_k32[clockwise][:, ::-1]
+    floor_k33 = np.concatenate([corners_k32, np.zeros((len(corners_k32), 3, 1))], axis=2)
+    ceiling_k33 = np.concatenate([corners_k32[:, ::-1], np.full((len(corners_k32), 3, 1), plan.height_m)], axis=2)
+    x_3, y_3 = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    builder.add_triangles(floor_k33, LABEL_FLOOR, palette.floor, x_3, y_3)
+    builder.add_triangles(ceiling_k33, LABEL_CEILING, palette.ceiling, x_3, y_3)
+
+
+def _add_outside(builder: MeshBuilder, plan: FloorPlan, palette: Palette, emission: float) -> None:
+    """Self-lit ground 2 cm below the floor and an inward-facing backdrop box around the room."""
+    cx, cy = plan.polygon_n2.mean(axis=0)
+    r, h = OUTSIDE_RADIUS_M, OUTSIDE_HEIGHT_M
+    corner_3 = np.array([cx - r, cy - r, -0.02])
+    x_3, y_3 = np.array([2 * r, 0.0, 0.0]), np.array([0.0, 2 * r, 0.0])
+    builder.add_quad(corner_3, x_3, y_3, LABEL_OTHER, palette.ground, emission=emission)
+    up_3 = np.array([0.0, 0.0, h])
+    corners = (corner_3, corner_3 + x_3, corner_3 + x_3 + y_3, corner_3 + y_3)
+    for i in range(4):   # the walls face the centre: (next - this) x up points inward for ccw corners
+        builder.add_quad(corners[i], up_3, corners[(i + 1) % 4] - corners[i], LABEL_OTHER, palette.outdoor,
+                         emission=emission)
+    builder.add_quad(corner_3 + up_3, y_3, x_3, LABEL_OTHER, palette.outdoor, emission=emission)
+
+
+def _add_wall_art(builder: MeshBuilder, plan: FloorPlan, palette: Palette, rng: np.random.Generator) -> None:
+    """Each poster of the palette on a random exterior wall, clear of openings and other art.
+
+    Half are flat posters 3 mm proud of the wall, half framed pictures (a 2.5 cm frame box).
+    Labelled wall, since they lie on the wall plane.
+    """
+    taken: dict[int, list[tuple[float, float]]] = {}
+    for o in plan.openings:
+        taken.setdefault(o.edge_index, []).append((o.start_m, o.start_m + o.width_m))
+    for material in palette.posters:
+        size_m = palette.materials[material].tile_m
+        edge = int(rng.integers(len(plan.polygon_n2)))
+        p0_3, along_3, outward_3, length_m = _edge_frame(plan, edge)
+        if length_m < size_m + 0.4:
+            continue
+        start_m = rng.uniform(0.2, length_m - size_m - 0.2)
+        if any(start_m - 0.1 < hi and lo < start_m + size_m + 0.1 for lo, hi in taken.get(edge, [])):
+            continue
+        taken.setdefault(edge, []).append((start_m, start_m + size_m))
+        top_m = min(rng.uniform(1.6, 2.2), plan.height_m - 0.15)
+        framed = rng.random() < 0.5
+        proud_m = 0.025 if framed else 0.003
+        if framed:
+            frame_corner_3 = p0_3 + start_m * along_3 + top_m * _Z_3 - proud_m * outward_3
+            builder.add_box(frame_corner_3, size_m * along_3, proud_m * outward_3, -size_m * _Z_3, LABEL_WALL,
+                            palette.furniture[0], inner_edge=edge)
+        # The picture faces the room, texture u to the viewer's right (-along) and v down from its top-left.
+        inset_m = 0.05 if framed else 0.0
+        top_left_3 = p0_3 + (start_m + size_m - inset_m) * along_3 + (top_m - inset_m) * _Z_3 \
+            - (proud_m + 0.001) * outward_3
+        width_m = size_m - 2 * inset_m
+        right_3, down_3 = -width_m * along_3, -width_m * _Z_3
+        corners_233 = np.array([[top_left_3, top_left_3 + down_3, top_left_3 + right_3 + down_3],
+                                [top_left_3, top_left_3 + right_3 + down_3, top_left_3 + right_3]])
+        builder.add_triangles(corners_233, LABEL_WALL, material, -along_3, -_Z_3, origin_3=top_left_3,
+                              exterior_edge=edge)
+
+
+def _sample_lighting(plan: FloorPlan, rng: np.random.Generator) -> Lighting:
+    """1-3 ceiling lights of warm to cool white inside the room, plus an ambient term."""
+    room = Polygon(plan.polygon_n2).buffer(-0.8)
+    lo_x, lo_y, hi_x, hi_y = room.bounds
+    n_lights = int(rng.integers(1, 4))
+    positions = []
+    while len(positions) < n_lights:
+        xy = rng.uniform([lo_x, lo_y], [hi_x, hi_y])
+        if room.contains(shapely.Point(xy)):
+            positions.append([xy[0], xy[1], plan.height_m - rng.uniform(0.2, 0.5)])
+    warm_3, cool_3 = np.array([1.0, 0.85, 0.68]), np.array([0.92, 0.96, 1.0])
+    mix_l1 = rng.uniform(0, 1, size=(len(positions), 1))
+    colours_l3 = (mix_l1 * warm_3 + (1 - mix_l1) * cool_3) * rng.uniform(0.5, 1.1, size=(len(positions), 1))
+    ambient_3 = rng.uniform(0.2, 0.45) * (0.5 * warm_3 + 0.5 * cool_3)
+    return Lighting(ambient_3.astype(np.float32), np.array(positions, dtype=np.float32),
+                    colours_l3.astype(np.float32), float(rng.uniform(2.0, 3.5)))
+

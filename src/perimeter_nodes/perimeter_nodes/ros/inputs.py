@@ -1,0 +1,128 @@
+"""Camera-stream subscriptions shared by the nodes: image (raw or compressed), camera_info,
+pose and depth, each decoded through core.io.messages, with bad messages counted and skipped."""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+
+from ..core.errors import InputError
+from ..core.io import messages
+from ..core.types import Intrinsics
+from .base import GraphNode
+from .qos import sensor_qos, stream_qos
+
+
+class CameraInputs:
+    """Decodes the contract's camera topics for `node` and hands numpy payloads to callbacks.
+
+    on_pose(stamp_ns, world_T_cam), on_image(stamp_ns, rgb_hw3), on_depth(stamp_ns, depth_hw):
+    any may be None (not subscribed). camera_info is kept as `intrinsics` (latest valid)."""
+
+    def __init__(self, node: GraphNode, *, on_pose: Callable | None = None, on_image: Callable | None = None,
+                 on_depth: Callable | None = None, depth_topic_param: str = 'depth_topic',
+                 depth_topic_default: str = '/camera/depth/image_raw', depth_is_sensor: bool = True):
+        self.node = node
+        self.intrinsics: Intrinsics | None = None
+        self.camera_frame = 'camera'  # frame_id of the latest colour image
+        self.world_frame = node.param('world_frame', 'map', 'frame id that poses must be expressed in')
+        reliability = node.param('sensor_qos_reliability', 'best_effort',
+                                 'reliability of camera subscriptions', choices=('best_effort', 'reliable'))
+        qos = sensor_qos(reliability, node.param('sensor_qos_depth', 5, 'queue depth of camera subscriptions',
+                                                 (1, 1000)))
+        topic = node.param('camera_info_topic', '/camera/camera_info', 'sensor_msgs/CameraInfo topic')
+        node.create_subscription(CameraInfo, topic, self._on_info, qos, raw=True)
+        self._on_pose, self._on_image, self._on_depth = on_pose, on_image, on_depth
+        if on_pose is not None:
+            topic = node.param('pose_topic', '/camera/pose', 'geometry_msgs/PoseStamped: optical frame in map')
+            node.create_subscription(PoseStamped, topic, self._pose_cb, qos, raw=True)
+        if on_image is not None:
+            topic = node.param('image_topic', '/camera/image_raw', 'sensor_msgs/Image colour topic')
+            node.create_subscription(Image, topic, self._image_cb, qos, raw=True)
+            topic = node.param('compressed_image_topic', '/camera/image_raw/compressed',
+                               'sensor_msgs/CompressedImage colour topic')
+            node.create_subscription(CompressedImage, topic, self._compressed_cb, qos, raw=True)
+        if on_depth is not None:
+            topic = node.param(depth_topic_param, depth_topic_default, 'depth image topic (32FC1 m or 16UC1 mm)')
+            node.create_subscription(Image, topic, self._depth_cb, qos if depth_is_sensor else stream_qos(), raw=True)
+
+    def _decode(self, raw: bytes, msgtype: str, what: str):
+        try:
+            return messages.deserialize(raw, msgtype)
+        except InputError as err:
+            self.node.warn(f'bad_{what}', f'skipping an undecodable {what} message: {err}')
+            return None
+
+    def _on_info(self, raw: bytes) -> None:
+        msg = self._decode(raw, messages.CAMERA_INFO, 'camera_info')
+        if msg is None:
+            return
+        try:
+            intr = messages.camera_info_to_intrinsics(msg)
+        except InputError as err:
+            self.node.warn('bad_camera_info', f'ignoring camera_info: {err}')
+            return
+        if self.intrinsics is not None and intr != self.intrinsics:
+            self.node.warn('camera_info_changed', f'camera_info changed mid-stream to {intr}: using the new one')
+        self.intrinsics = intr
+
+    def _pose_cb(self, raw: bytes) -> None:
+        msg = self._decode(raw, messages.POSE_STAMPED, 'pose')
+        if msg is None:
+            return
+        if msg.header.frame_id not in (self.world_frame, ''):
+            self.node.warn('pose_wrong_frame', f"pose in frame '{msg.header.frame_id}', expected "
+                                               f"'{self.world_frame}': skipped (no tf here to transform it)")
+            return
+        try:
+            world_T_cam = messages.pose_to_matrix(msg)
+        except InputError as err:
+            self.node.warn('bad_pose', f'skipping pose: {err}')
+            return
+        self._on_pose(messages.stamp_to_ns(msg.header.stamp), world_T_cam)
+
+    def _image_cb(self, raw: bytes) -> None:
+        msg = self._decode(raw, messages.IMAGE, 'image')
+        if msg is None:
+            return
+        try:
+            rgb = messages.image_to_rgb(msg)
+        except InputError as err:
+            self.node.warn('bad_image', f'skipping image: {err}')
+            return
+        self.camera_frame = msg.header.frame_id or self.camera_frame
+        self._emit_image(messages.stamp_to_ns(msg.header.stamp), rgb)
+
+    def _compressed_cb(self, raw: bytes) -> None:
+        msg = self._decode(raw, messages.COMPRESSED_IMAGE, 'compressed image')
+        if msg is None:
+            return
+        try:
+            rgb = messages.compressed_to_rgb(msg)
+        except InputError as err:
+            self.node.warn('bad_compressed_image', f'skipping compressed image: {err}')
+            return
+        self.camera_frame = msg.header.frame_id or self.camera_frame
+        self._emit_image(messages.stamp_to_ns(msg.header.stamp), rgb)
+
+    def _emit_image(self, stamp_ns: int, rgb_hw3: np.ndarray) -> None:
+        intr = self.intrinsics
+        if intr is not None and rgb_hw3.shape[:2] != (intr.height, intr.width):
+            self.node.warn('image_size_mismatch', f'image is {rgb_hw3.shape[1]}x{rgb_hw3.shape[0]} but '
+                                                  f'camera_info says {intr.width}x{intr.height}: skipped')
+            return
+        self._on_image(stamp_ns, rgb_hw3)
+
+    def _depth_cb(self, raw: bytes) -> None:
+        msg = self._decode(raw, messages.IMAGE, 'depth')
+        if msg is None:
+            return
+        try:
+            depth = messages.image_to_depth(msg)
+        except InputError as err:
+            self.node.warn('bad_depth', f'skipping depth image: {err}')
+            return
+        self.camera_frame = msg.header.frame_id or self.camera_frame
+        self._on_depth(messages.stamp_to_ns(msg.header.stamp), depth)

@@ -1,0 +1,29 @@
+"""Named QoS profiles of the graph.
+
+SENSOR: camera streams, best effort with a small queue (a late frame is worth less than the next
+one); `reliable` on request, as replay uses for lossless playback. STREAM: between the nodes,
+reliable. LATCHED: outputs (polygon, wall points, markers, grid), reliable and transient_local so
+late subscribers get the latest.
+"""
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+
+def sensor_qos(reliability: str = 'best_effort', depth: int = 5) -> QoSProfile:
+    if reliability not in ('best_effort', 'reliable'):
+        raise ValueError(f"sensor QoS reliability must be best_effort or reliable, got '{reliability}'")
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliability == 'reliable'
+                      else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def stream_qos(depth: int = 10) -> QoSProfile:
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def latched_qos(depth: int = 1) -> QoSProfile:
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)

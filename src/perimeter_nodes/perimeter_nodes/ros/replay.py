@@ -1,0 +1,216 @@
+"""`perimeter replay`: a bag through the live node graph, outputs recorded and summarised."""
+from __future__ import annotations
+
+import os
+import random
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..core.errors import BagError, PerimeterError
+from ..core.io import messages
+from ..core.io.bag import BagReader
+from ..core.types import PerimeterEstimate
+from ..params import load_params, write_params
+from ..supervisor import NODES, NodeProcess, Supervisor, node_argv
+
+
+@dataclass(frozen=True)
+class ReplayOptions:
+    bag: Path
+    out_dir: Path
+    rate: float = 0.0              # 0: as fast as the graph takes it (flow control); R: R x recorded rate
+    use_depth: bool = True         # False: ignore the bag's depth topic (RGB-only run)
+    single_process: bool = False
+    params_file: Path | None = None
+    window: int = 3                # frames in flight at rate 0
+    frame_timeout_s: float = 30.0
+    startup_timeout_s: float = 90.0
+    domain_id: int | None = None   # None: a random private domain
+    progress: bool = True
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    polygon_n2: np.ndarray | None
+    frames_in: int
+    frames_fused: int
+    frames_dropped: int
+    frames_lost: int
+    skipped_messages: int
+    timings_ms: dict
+    json_path: Path | None
+    png_path: Path | None
+    mcap_path: Path
+
+
+def plan_topics(reader: BagReader, use_depth: bool) -> tuple[str, list[str]]:
+    """The image topic and the input topics to play; BagError naming what is missing."""
+    from .player import IMAGE_TOPICS, INPUT_TOPICS
+    have = reader.topics
+    listing = ', '.join(f'{t} ({m}, {n} msgs)' for t, (m, n) in sorted(have.items())) or 'no topics'
+    wrong = [t for t, (m, _) in have.items() if t in INPUT_TOPICS and m != INPUT_TOPICS[t][1]]
+    if wrong:
+        raise BagError(f'bag topics with unexpected types: {wrong}; expected '
+                       f'{[(t, INPUT_TOPICS[t][1]) for t in wrong]}. The bag has: {listing}')
+    images = [t for t in IMAGE_TOPICS if have.get(t, ('', 0))[1] > 0]
+    missing = [] if images else [' or '.join(IMAGE_TOPICS)]
+    missing += [t for t in ('/camera/camera_info', '/camera/pose') if have.get(t, ('', 0))[1] == 0]
+    if missing:
+        raise BagError(f'bag {reader.path} lacks {", ".join(missing)}. It has: {listing}')
+    topics = [images[0], '/camera/camera_info', '/camera/pose']
+    if use_depth and have.get('/camera/depth/image_raw', ('', 0))[1] > 0:
+        topics.append('/camera/depth/image_raw')
+    return images[0], topics
+
+
+def _set_ros_env(domain_id: int | None) -> None:
+    os.environ['ROS_DOMAIN_ID'] = str(domain_id if domain_id is not None else random.randint(1, 100))
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+def replay(opts: ReplayOptions, log=print) -> ReplayResult:
+    reader = BagReader(opts.bag)
+    image_topic, topics = plan_topics(reader, opts.use_depth)
+    n_images = reader.topics[image_topic][1]
+    opts.out_dir.mkdir(parents=True, exist_ok=True)
+    mcap_path = opts.out_dir / 'output.mcap'
+    if mcap_path.exists():
+        mcap_path.unlink()
+    params_path = write_params(load_params(opts.params_file), opts.out_dir / 'params.yaml',
+                               common={'sensor_qos_reliability': 'reliable', 'sensor_qos_depth': 100})
+    _set_ros_env(opts.domain_id)
+
+    import rclpy
+    from rclpy.executors import MultiThreadedExecutor
+
+    from .player import ReplayNode
+    context_args = ['--ros-args', '--params-file', str(params_path)]
+    rclpy.init(args=context_args)
+    executor = MultiThreadedExecutor(num_threads=4)
+    player = ReplayNode(topics, mcap_path)
+    executor.add_node(player)
+    graph_nodes, supervisor = [], None
+    if opts.single_process:
+        from .mvs_depth import MvsDepthNode
+        from .perimeter_estimator import PerimeterEstimatorNode
+        from .tsdf_fuser import TsdfFuserNode
+        from .wall_seg import WallSegNode
+        graph_nodes = [cls() for cls in (MvsDepthNode, WallSegNode, TsdfFuserNode, PerimeterEstimatorNode)]
+        for n in graph_nodes:
+            executor.add_node(n)
+    else:
+        logs = opts.out_dir / 'logs'
+        logs.mkdir(exist_ok=True)
+        supervisor = Supervisor([NodeProcess(n, node_argv(n, params_path), logs / f'{n}.log') for n in NODES],
+                                log=log)
+        supervisor.start()
+    spin = threading.Thread(target=executor.spin, daemon=True)
+    spin.start()
+    try:
+        return _play(opts, reader, image_topic, topics, n_images, player, supervisor, mcap_path, log)
+    finally:
+        if supervisor is not None:
+            supervisor.stop()
+        player.close_recording()
+        executor.shutdown(timeout_sec=5.0)
+        for n in graph_nodes + [player]:
+            n.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list[str], n_images: int,
+          player, supervisor: Supervisor | None, mcap_path: Path, log) -> ReplayResult:
+    from .player import IMAGE_TOPICS
+    wanted_subs = {t: (1 if t in IMAGE_TOPICS or t == '/camera/depth/image_raw' else 3) for t in topics}
+    wanted_pubs = ['/perimeter/depth', '/perimeter/labels', '/perimeter/wall_points', '/perimeter/polygon']
+    if not player.wait_until(lambda: player.graph_ready(wanted_subs, wanted_pubs), opts.startup_timeout_s):
+        raise PerimeterError(f'the node graph did not come up within {opts.startup_timeout_s:.0f} s '
+                             f'(see {opts.out_dir / "logs"})')
+    time.sleep(0.5)  # let the reliable QoS handshakes settle before the first message
+    progress = None
+    if opts.progress:
+        from tqdm import tqdm
+        progress = tqdm(total=n_images, unit='frame', desc='replay', smoothing=0.1)
+    camera_xyz, frames_in, lost, skipped = [], 0, 0, 0
+    t0_wall = t0_log = None
+    last_poll = time.monotonic()
+    for msg in reader.messages(topics):
+        if opts.rate > 0:
+            if t0_wall is None:
+                t0_wall, t0_log = time.monotonic(), msg.log_time_ns
+            delay = t0_wall + (msg.log_time_ns - t0_log) / 1e9 / opts.rate - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        try:
+            decoded = messages.deserialize(msg.raw, msg.msgtype)
+        except PerimeterError as err:
+            skipped += 1
+            log(f'[replay] skipping an undecodable {msg.topic} message: {err}')
+            continue
+        if msg.topic == image_topic:
+            if opts.rate == 0 and not player.wait_in_flight_below(opts.window, opts.frame_timeout_s):
+                lost += player.forget_in_flight()
+            player.mark_in_flight(messages.stamp_to_ns(decoded.header.stamp))
+            frames_in += 1
+            if progress is not None:
+                progress.update(1)
+        elif msg.topic == '/camera/pose':
+            p = decoded.pose.position
+            camera_xyz.append((p.x, p.y, p.z))
+        player.publish(msg.topic, msg.raw)
+        if supervisor is not None and time.monotonic() - last_poll > 1.0:
+            supervisor.poll()
+            last_poll = time.monotonic()
+    if progress is not None:
+        progress.close()
+    skipped += reader.skipped
+    if reader.truncated:
+        log(f'[replay] {reader.path} is truncated: replayed the {frames_in} frames it holds')
+    if not player.wait_until(lambda: not player.in_flight, opts.frame_timeout_s):
+        lost += player.forget_in_flight()
+    _flush_and_wait(player, opts.frame_timeout_s * 2)
+    return _summarise(opts, player, frames_in, lost, skipped, np.asarray(camera_xyz).reshape(-1, 3), mcap_path)
+
+
+def _flush_and_wait(player, timeout_s: float) -> None:
+    """Ask the fuser for its final cloud and wait for the estimator's answer to it."""
+    from std_srvs.srv import Trigger
+    last_fused = max(player.fused_stamps) if player.fused_stamps else None
+    if last_fused is None:
+        return
+    future = player.flush_client.call_async(Trigger.Request())
+    player.wait_until(lambda: future.done(), timeout_s)
+    player.wait_until(lambda: player.outputs.polygon_stamp_ns >= last_fused
+                      or last_fused in player.outputs.estimator_failures, timeout_s)
+
+
+def _summarise(opts: ReplayOptions, player, frames_in: int, lost: int, skipped: int, camera_xyz_n3: np.ndarray,
+               mcap_path: Path) -> ReplayResult:
+    from ..core.io.report import plot_topdown, read_polygon_json, write_perimeter_json
+    out = player.outputs
+    statuses = list(player.done.values())
+    fused = sum(s.endswith(':fused') for s in statuses)
+    dropped = sum(s.endswith(':dropped') for s in statuses)
+    timings = {}
+    for values in out.diagnostics.values():
+        timings.update({k[:-len('_ms_median')]: float(v) for k, v in values.items() if k.endswith('_ms_median')})
+    polygon = wall_points = None
+    if out.wall_points_raw is not None:
+        wall_points = messages.cloud_to_points(messages.deserialize(out.wall_points_raw, messages.POINT_CLOUD2))
+    json_path = png_path = None
+    if out.polygon_raw is not None:
+        msg = messages.deserialize(out.polygon_raw, messages.POLYGON_STAMPED)
+        polygon = messages.msg_to_polygon(msg)
+        json_path = write_perimeter_json(opts.out_dir / 'perimeter.json', PerimeterEstimate(polygon),
+                                         stamp_ns=messages.stamp_to_ns(msg.header.stamp), frames_in=frames_in,
+                                         keyframes_used=fused, timings_ms=timings)
+    gt_path = Path(str(opts.bag).removesuffix('.mcap') + '.gt.json')
+    gt = read_polygon_json(gt_path) if gt_path.is_file() else None
+    png_path = opts.out_dir / 'perimeter.png'
+    plot_topdown(png_path, wall_points_n3=wall_points, polygon_n2=polygon, camera_xyz_n3=camera_xyz_n3,
+                 gt_polygon_n2=gt, title=f'{opts.bag.name}: {frames_in} frames, {fused} fused')
+    return ReplayResult(polygon, frames_in, fused, dropped, lost, skipped, timings, json_path, png_path, mcap_path)

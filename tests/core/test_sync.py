@@ -1,0 +1,41 @@
+from perimeter_nodes.core.sync import StampMatcher
+
+MS = 1_000_000
+
+
+def test_matches_within_tolerance_in_any_arrival_order():
+    m = StampMatcher(('image', 'pose'), tolerance_ns=10 * MS)
+    assert m.add('image', 100 * MS, 'img100') == ([], [])
+    matched, dropped = m.add('pose', 104 * MS, 'pose104')
+    assert [(x.stamp_ns, x.items) for x in matched] == [(100 * MS, {'image': 'img100', 'pose': 'pose104'})]
+    matched, _ = m.add('image', 103 * MS, 'img103')  # pose first, image later
+    assert matched[0].items['pose'] == 'pose104'
+
+
+def test_frame_without_pose_dropped_once_the_pose_stream_passed_it():
+    m = StampMatcher(('image', 'pose'), tolerance_ns=10 * MS)
+    m.add('image', 100 * MS, 'a')
+    matched, dropped = m.add('pose', 200 * MS, 'p')
+    assert matched == [] and [d.stamp_ns for d in dropped] == [100 * MS] and 'no pose' in dropped[0].reason
+    assert m.pending() == 0
+
+
+def test_nearest_partner_and_out_of_order_stamps():
+    m = StampMatcher(('image', 'pose'), tolerance_ns=20 * MS)
+    m.add('pose', 110 * MS, 'p110')
+    m.add('pose', 95 * MS, 'p95')  # out of order
+    matched, _ = m.add('image', 100 * MS, 'img')
+    assert matched[0].items['pose'] == 'p95'
+
+
+def test_bounded_pending_and_duplicate_stamps():
+    m = StampMatcher(('image', 'pose'), tolerance_ns=MS, max_pending=3, max_buffer=4)
+    for i in range(3):
+        m.add('image', i * MS * 100, i)
+    m.add('image', 0, 'replaced')  # duplicated stamp replaces, does not grow
+    assert m.pending() == 3
+    _, dropped = m.add('image', 900 * MS, 9)
+    assert len(dropped) == 1 and m.pending() == 3
+    for i in range(10):
+        m.add('pose', 10_000 * MS + i, i)
+    assert len(m._stamps['pose']) == 4
