@@ -119,12 +119,15 @@ def accuracy(rooms_per_kind: int) -> None:
     clouds = held_out_rooms(rooms_per_kind)
     default = PerimeterConfig()
     print(f'held-out set: {len(clouds)} rooms x {N_POINTS} points, seeds {HELD_OUT_SEED}+')
-    print_table('default (auto orientation, alpha culling)', run_config(clouds, default), per_kind=True)
-    print_table('ablation: without alpha culling', run_config(clouds, replace(default, use_culling=False)),
-                per_kind=True)
-    print_table('ablation: paper single-scale alpha (alpha_fine off)',
-                run_config(clouds, replace(default, alpha_fine_per_m=None)), per_kind=True)
-    print(f'\n### orientation modes\n\n{HEADER}')
+    print_table('default (alpha culling, auto orientation)', run_config(clouds, default), per_kind=True)
+    ablations = (  # (title, config, one row per kind)
+        ('ablation: without alpha culling', replace(default, use_culling=False), True),
+        ('ablation: single-scale alpha (paper culling, alpha_fine off)', replace(default, alpha_fine_per_m=None), False),
+        ('ablation: tour through medians (paper)', replace(default, tour_through='medians'), False),
+    )
+    for title, config, per_kind in ablations:
+        print_table(title, run_config(clouds, config), per_kind=per_kind)
+    print(f'\n### orientation modes (all rooms)\n\n{HEADER}')
     for mode in ('auto', 'manhattan', 'common_angles', 'free'):
         print(_row(mode, run_config(clouds, replace(default, orientation=mode))))
 

@@ -7,11 +7,13 @@ import dataclasses
 
 import numpy as np
 from geometry_msgs.msg import PolygonStamped
+from nav_msgs.msg import OccupancyGrid
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
 from ..core.errors import ConfigError, InputError
 from ..core.io import messages
+from ..core.navigation.grid import polygon_to_grid
 from ..core.perimeter.estimator import PerimeterConfig, estimate_perimeter
 from .base import GraphNode, run
 from .qos import latched_qos
@@ -65,6 +67,12 @@ class PerimeterEstimatorNode(GraphNode):
             PolygonStamped, self.param('polygon_topic', '/perimeter/polygon', 'polygon output'), latched_qos())
         self.marker_pub = self.create_publisher(
             MarkerArray, self.param('markers_topic', '/perimeter/markers', 'markers output'), latched_qos())
+        self.grid_resolution_m = self.param('grid_resolution_m', 0.05, 'cell size of /perimeter/grid (m)',
+                                            (0.01, 1.0))
+        self.grid_wall_thickness_m = self.param('grid_wall_thickness_m', 0.15,
+                                                'thickness of the occupied wall cells (m)', (0.01, 1.0))
+        self.grid_pub = self.create_publisher(
+            OccupancyGrid, self.param('grid_topic', '/perimeter/grid', 'occupancy grid output'), latched_qos())
         self.create_subscription(PointCloud2, self.param('input_topic', '/perimeter/wall_points', 'wall points'),
                                  self._on_cloud, latched_qos(), raw=True)
         self.polygon_n2: np.ndarray | None = None
@@ -96,6 +104,9 @@ class PerimeterEstimatorNode(GraphNode):
         measured = np.array([w.measured for w in estimate.walls]) if estimate.walls else None
         self.marker_pub.publish(messages.serialize(
             messages.perimeter_markers(estimate.polygon_n2, measured, points, stamp_ns, self.world_frame)))
+        grid = polygon_to_grid(estimate.polygon_n2, self.grid_resolution_m, wall_thickness_m=self.grid_wall_thickness_m)
+        self.grid_pub.publish(messages.serialize(messages.grid_to_msg(
+            grid.cells_hw, grid.resolution_m, grid.origin_xy_m, stamp_ns, self.world_frame)))
         self.counters['polygons_out'] += 1
         self.frame_done(stamp_ns, 'published')
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped, PoseStamped
+from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from std_msgs.msg import Header
@@ -37,6 +38,7 @@ OUTPUT_TOPICS = {
     '/perimeter/wall_points': (PointCloud2, messages.POINT_CLOUD2, True),
     '/perimeter/polygon': (PolygonStamped, messages.POLYGON_STAMPED, True),
     '/perimeter/markers': (MarkerArray, messages.MARKER_ARRAY, True),
+    '/perimeter/grid': (OccupancyGrid, messages.OCCUPANCY_GRID, True),
     FRAME_DONE_TOPIC: (Header, messages.HEADER, False),
     '/diagnostics': (DiagnosticArray, messages.DIAGNOSTIC_ARRAY, False),
 }

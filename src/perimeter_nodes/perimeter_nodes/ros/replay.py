@@ -205,9 +205,9 @@ def _summarise(opts: ReplayOptions, player, frames_in: int, lost: int, skipped: 
     if out.polygon_raw is not None:
         msg = messages.deserialize(out.polygon_raw, messages.POLYGON_STAMPED)
         polygon = messages.msg_to_polygon(msg)
-        json_path = write_perimeter_json(opts.out_dir / 'perimeter.json', PerimeterEstimate(polygon),
-                                         stamp_ns=messages.stamp_to_ns(msg.header.stamp), frames_in=frames_in,
-                                         keyframes_used=fused, timings_ms=timings)
+        json_path = opts.out_dir / 'perimeter.json'
+        write_perimeter_json(json_path, PerimeterEstimate(polygon), stamp_ns=messages.stamp_to_ns(msg.header.stamp),
+                             frames_in=frames_in, keyframes_used=fused, timings_ms=timings)
     gt_path = Path(str(opts.bag).removesuffix('.mcap') + '.gt.json')
     gt = read_polygon_json(gt_path) if gt_path.is_file() else None
     png_path = opts.out_dir / 'perimeter.png'

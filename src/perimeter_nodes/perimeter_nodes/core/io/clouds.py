@@ -3,6 +3,7 @@ x y z or x y z r g b). Output: (n, 3) points in metres, z up; non-finite rows dr
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import re
 import sys
@@ -16,6 +17,7 @@ from ..errors import InputError
 
 DEFAULT_MAX_BYTES = 2 * 1024 ** 3
 SUPPORTED_SUFFIXES = ('.ply', '.pcd', '.npy', '.bin')
+_LIBC = ctypes.CDLL(None)     # fflush(NULL) pushes C stdio buffers out before a redirect ends
 
 
 @contextlib.contextmanager
@@ -29,6 +31,7 @@ def _captured_output(sink: BinaryIO) -> Iterator[None]:
     try:
         yield
     finally:
+        _LIBC.fflush(None)
         os.dup2(saved[0], 1)
         os.dup2(saved[1], 2)
         for fd in saved:
@@ -54,7 +57,7 @@ def _read_open3d(path: Path) -> np.ndarray:
 def _read_npy(path: Path) -> np.ndarray:
     try:
         arr = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as err:
+    except (ValueError, OSError, EOFError, SyntaxError, UnicodeDecodeError) as err:
         raise InputError(f'{path}: not a readable .npy array ({err})') from err
     if not isinstance(arr, np.ndarray) or arr.dtype.kind not in 'fiu':
         raise InputError(f'{path}: .npy must hold a numeric array, got dtype {getattr(arr, "dtype", None)}')
@@ -74,6 +77,9 @@ def _read_bin(path: Path) -> np.ndarray:
     """Raw little-endian float32 rows: x y z r g b when the value count allows six columns and the
     last three look like colours, else x y z."""
     raw = np.fromfile(path, dtype='<f4')
+    if path.stat().st_size % 4 or len(raw) == 0:
+        raise InputError(f'{path}: .bin must hold whole little-endian float32 values (x y z [r g b] rows), '
+                         f'got {path.stat().st_size} bytes')
     if len(raw) % 6 == 0 and _colours_like(raw.reshape(-1, 6)[:, 3:]):
         return raw.reshape(-1, 6)[:, :3].astype(np.float64)
     if len(raw) % 3 == 0:

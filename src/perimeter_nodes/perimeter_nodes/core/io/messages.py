@@ -28,6 +28,7 @@ POINT_CLOUD2 = 'sensor_msgs/msg/PointCloud2'
 POLYGON_STAMPED = 'geometry_msgs/msg/PolygonStamped'
 MARKER_ARRAY = 'visualization_msgs/msg/MarkerArray'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
+OCCUPANCY_GRID = 'nav_msgs/msg/OccupancyGrid'
 HEADER = 'std_msgs/msg/Header'
 
 
@@ -329,6 +330,20 @@ def perimeter_markers(polygon_n2: np.ndarray, measured_n: np.ndarray | None, wal
         markers.append(_marker('wall_points', 3, MARKER_POINTS, stamp_ns, frame_id, 0.03,
                                _color(0.3, 0.5, 1.0, 0.8), [_point(*p) for p in sub]))
     return T[MARKER_ARRAY](markers=markers)
+
+
+def grid_to_msg(cells_hw: np.ndarray, resolution_m: float, origin_xy_m: tuple[float, float], stamp_ns: int,
+                frame_id: str = 'map') -> Any:
+    """int8 cells (rows = y from origin, 100 occupied, 0 free, -1 unknown) -> nav_msgs/OccupancyGrid."""
+    G = 'geometry_msgs/msg/'
+    h, w = cells_hw.shape
+    origin = T[G + 'Pose'](position=_point(origin_xy_m[0], origin_xy_m[1], 0.0),
+                           orientation=T[G + 'Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0))
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    info = T['nav_msgs/msg/MapMetaData'](map_load_time=T['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec),
+                                         resolution=float(resolution_m), width=w, height=h, origin=origin)
+    return T[OCCUPANCY_GRID](header=make_header(stamp_ns, frame_id), info=info,
+                             data=np.ascontiguousarray(cells_hw, dtype=np.int8).reshape(-1))
 
 
 def diagnostic_array(stamp_ns: int, node: str, level: int, message: str, values: dict) -> Any:

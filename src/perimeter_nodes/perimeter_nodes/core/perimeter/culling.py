@@ -20,6 +20,8 @@ from scipy.spatial import Delaunay, QhullError, cKDTree
 
 from ..errors import ConfigError, InputError
 
+_DENSE_GRID_MAX_CELLS = 1 << 24
+
 
 @dataclass(frozen=True)
 class CullResult:
@@ -42,8 +44,14 @@ def voxel_downsample_2d(points_n2: np.ndarray, voxel_m: float) -> tuple[np.ndarr
         raise ConfigError(f'voxel size must be positive, got {voxel_m} m')
     cells_n2 = np.floor(points_n2 / voxel_m).astype(np.int64)
     cells_n2 -= cells_n2.min(axis=0)
-    key_n = cells_n2[:, 0] * (int(cells_n2[:, 1].max()) + 1) + cells_n2[:, 1]
-    _, cell_of_point_n, count_k = np.unique(key_n, return_inverse=True, return_counts=True)
+    n_rows = int(cells_n2[:, 1].max()) + 1
+    key_n = cells_n2[:, 0] * n_rows + cells_n2[:, 1]
+    if int(key_n.max()) < _DENSE_GRID_MAX_CELLS:     # O(n) counting on a dense grid
+        occupied_g = np.bincount(key_n) > 0
+        cell_of_point_n = (np.cumsum(occupied_g) - 1)[key_n]
+    else:                                            # a huge extent: sort instead
+        _, cell_of_point_n = np.unique(key_n, return_inverse=True)
+    count_k = np.bincount(cell_of_point_n)
     centroids_k2 = np.stack([np.bincount(cell_of_point_n, weights=points_n2[:, i]) for i in range(2)], axis=1)
     return centroids_k2 / count_k[:, None], cell_of_point_n
 

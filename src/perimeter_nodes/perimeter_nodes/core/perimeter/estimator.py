@@ -15,8 +15,8 @@ from ..types import PerimeterEstimate
 from .clustering import make_clusterer
 from .culling import alpha_cull, subsample_exactly
 from .lines import angle_between_rad
-from .polygon import merge_consecutive, polygon_from_walls, shortest_tour
-from .walls import ORIENTATION_MODES, merge_overlapping, snap_walls, walls_from_labels
+from .polygon import TOUR_MODES, merge_consecutive, polygon_from_walls, wall_tour
+from .walls import ORIENTATION_MODES, drop_stubs, merge_overlapping, snap_walls, walls_from_labels
 
 
 @dataclass(frozen=True)
@@ -32,7 +32,11 @@ class PerimeterConfig:
     clusterer / clusterer_params: name in the clusterer registry and its keyword parameters.
     theta_merge_deg / e_merge_m: the paper's merge test. shadow_m: a parallel overlapping wall
     closer than this to a larger one is a face in front of it and is dropped.
+    stub_touch_m / stub_margin_m: a wall with an end within stub_touch_m of another wall's line,
+    more than stub_margin_m inside that wall's extent, is a partition stub or furniture side and
+    is dropped.
     trim_m: points farther than this from a wall line are left out of its refit.
+    tour_through: 'endpoints' or 'medians' (the paper), see polygon.wall_tour.
     orientation: 'auto', 'manhattan', 'common_angles' or 'free'; auto_snap_deg: the auto mode
     snaps a wall whose fitted angle is this close (or within 3 sigma) to a snapping angle.
     parallel_deg: consecutive walls closer to parallel are joined by an orthogonal segment.
@@ -51,8 +55,11 @@ class PerimeterConfig:
     clusterer_params: tuple[tuple[str, object], ...] = ()
     theta_merge_deg: float = 30.0
     e_merge_m: float = 0.3
-    shadow_m: float = 0.5
+    shadow_m: float = 0.8
+    stub_touch_m: float = 0.2
+    stub_margin_m: float = 0.3
     trim_m: float = 0.1
+    tour_through: str = 'endpoints'
     orientation: str = 'auto'
     auto_snap_deg: float = 5.0
     parallel_deg: float = 10.0
@@ -70,6 +77,8 @@ class PerimeterConfig:
         if not 0 < self.theta_merge_deg < 90 or not 0 <= self.parallel_deg < 45 or self.auto_snap_deg < 0:
             raise ConfigError(f'angles out of range: theta_merge_deg={self.theta_merge_deg} (0..90), '
                               f'parallel_deg={self.parallel_deg} (0..45), auto_snap_deg={self.auto_snap_deg} (>= 0)')
+        if self.tour_through not in TOUR_MODES:
+            raise ConfigError(f'unknown tour mode {self.tour_through!r}; use one of {", ".join(TOUR_MODES)}')
         if self.orientation not in ORIENTATION_MODES:
             raise ConfigError(f'unknown orientation mode {self.orientation!r}; use one of {", ".join(ORIENTATION_MODES)}')
 
@@ -132,12 +141,14 @@ def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = Perimete
     walls = walls_from_labels(points_k2, labels_k, config.trim_m)
     walls = merge_overlapping(walls, theta_merge_rad=theta_merge_rad, e_merge_m=config.e_merge_m,
                               shadow_m=config.shadow_m, trim_m=config.trim_m)
+    walls = drop_stubs(walls, theta_merge_rad=theta_merge_rad, touch_m=config.stub_touch_m,
+                       margin_m=config.stub_margin_m)
     n_directions = _distinct_directions([w.line.angle_rad for w in walls], theta_merge_rad)
     if len(walls) < 3 or n_directions < 2:
         raise InputError(f'found {len(walls)} wall(s) in {n_directions} direction(s): a closed perimeter needs '
                          'at least three walls in two directions (the points are on one line or one wall '
                          'only; record more of the room)')
-    walls = [walls[i] for i in shortest_tour(np.array([w.median_2 for w in walls]))]
+    walls = [walls[i] for i in wall_tour(walls, config.tour_through)]
     walls = merge_consecutive(walls, theta_merge_rad=theta_merge_rad, e_merge_m=config.e_merge_m,
                               trim_m=config.trim_m)
     walls = snap_walls(walls, mode=config.orientation, auto_snap_rad=np.deg2rad(config.auto_snap_deg),

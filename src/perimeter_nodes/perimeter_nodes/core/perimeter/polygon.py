@@ -1,7 +1,7 @@
 """Closed room polygon from wall instances (paper, "Perimeter estimation").
 
-Walls are ordered by a closed shortest tour through their medians (nearest neighbour, then
-2-opt, Croes 1958), consecutive near-collinear walls of the tour are merged, consecutive lines
+Walls are ordered by a closed shortest tour (nearest neighbour, then 2-opt, Croes 1958) through
+their medians (the paper) or their endpoints, consecutive near-collinear walls of the tour are merged, consecutive lines
 are intersected into corners, and two consecutive parallel walls are joined by an inferred
 orthogonal segment. XY of `map`, metres.
 """
@@ -11,35 +11,64 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from ..errors import InputError
+from ..errors import ConfigError, InputError
 from ..types import WallSupport
 from .lines import Line2, angle_between_rad, intersect
 from .walls import Wall, can_merge, merge
 
 
-def tour_length_m(order: list[int], dist_kk: np.ndarray) -> float:
-    return float(sum(dist_kk[order[i - 1], order[i]] for i in range(len(order))))
+TOUR_MODES = ('endpoints', 'medians')
+_FORCED = -1e6      # cost of the edge between a wall's own endpoints: the tour always takes it
 
 
-def shortest_tour(points_k2: np.ndarray) -> list[int]:
-    """Closed tour through all points: nearest-neighbour start, improved by 2-opt moves until
-    no reversal of a sub-path shortens it."""
-    k = len(points_k2)
-    dist_kk = np.linalg.norm(points_k2[:, None, :] - points_k2[None, :, :], axis=2)
+def shortest_tour(dist_kk: np.ndarray) -> list[int]:
+    """Closed tour through all k nodes of a symmetric cost matrix: nearest-neighbour start,
+    improved by 2-opt moves (Croes 1958) until no reversal of a sub-path lowers the cost."""
+    k = len(dist_kk)
     order, left = [0], set(range(1, k))
     while left:
         nxt = min(left, key=lambda j: dist_kk[order[-1], j])
         order.append(nxt)
         left.remove(nxt)
+    tour = np.array(order)
     improved = True
     while improved and k > 3:
         improved = False
-        for i in range(k - 1):
-            for j in range(i + 2, k if i > 0 else k - 1):
-                a, b, c, d = order[i], order[i + 1], order[j], order[(j + 1) % k]
-                if dist_kk[a, c] + dist_kk[b, d] < dist_kk[a, b] + dist_kk[c, d] - 1e-12:
-                    order[i + 1:j + 1] = order[i + 1:j + 1][::-1]
-                    improved = True
+        for i in range(k - 2):
+            js = np.arange(i + 2, k if i > 0 else k - 1)
+            if len(js) == 0:
+                continue
+            a, b, c, d = tour[i], tour[i + 1], tour[js], tour[(js + 1) % k]
+            gain_j = dist_kk[a, c] + dist_kk[b, d] - dist_kk[a, b] - dist_kk[c, d]
+            best = int(np.argmin(gain_j))
+            if gain_j[best] < -1e-9:
+                j = int(js[best])
+                tour[i + 1:j + 1] = tour[i + 1:j + 1][::-1]
+                improved = True
+    return [int(t) for t in tour]
+
+
+def wall_tour(walls: list[Wall], through: str = 'endpoints') -> list[int]:
+    """Order of the walls around the room.
+
+    'medians' (the paper): shortest closed tour through the wall medians. 'endpoints': the tour
+    visits both endpoints of every wall in a row and pays the gaps between the walls, so a wall
+    connects to the walls at its two ends; this keeps deep, narrow notches, where the median of
+    a notch side is closer to the opposite side than to the walls it meets.
+    """
+    if through == 'medians':
+        medians_k2 = np.array([w.median_2 for w in walls])
+        return shortest_tour(np.linalg.norm(medians_k2[:, None] - medians_k2[None], axis=2))
+    if through != 'endpoints':
+        raise ConfigError(f'unknown tour mode {through!r}; use one of {", ".join(TOUR_MODES)}')
+    ends_m2 = np.vstack([w.endpoints_22 for w in walls])
+    dist_mm = np.linalg.norm(ends_m2[:, None] - ends_m2[None], axis=2)
+    own = np.arange(0, len(ends_m2), 2)
+    dist_mm[own, own + 1] = dist_mm[own + 1, own] = _FORCED
+    order = []
+    for node in shortest_tour(dist_mm):
+        if node // 2 not in order:
+            order.append(node // 2)
     return order
 
 
@@ -61,12 +90,12 @@ def merge_consecutive(walls: list[Wall], *, theta_merge_rad: float, e_merge_m: f
     return walls
 
 
-def _facing_endpoints(a: Wall, b: Wall) -> tuple[np.ndarray, np.ndarray]:
-    """The endpoint of `a` and the endpoint of `b` closest to each other."""
-    ends_a, ends_b = a.endpoints_22, b.endpoints_22
-    d_22 = np.linalg.norm(ends_a[:, None, :] - ends_b[None, :, :], axis=2)
-    i, j = np.unravel_index(int(np.argmin(d_22)), d_22.shape)
-    return ends_a[i], ends_b[j]
+def _end_away_from(wall: Wall, other: Wall) -> np.ndarray:
+    """The endpoint of `wall` farther from `other`'s endpoints: where `wall` leaves a tour
+    that came from `other` (or enters one that goes on to `other`)."""
+    ends_22 = wall.endpoints_22
+    d_22 = np.linalg.norm(ends_22[:, None, :] - other.endpoints_22[None, :, :], axis=2)
+    return ends_22[int(np.argmax(d_22.min(axis=1)))]
 
 
 def corners_from_walls(walls: list[Wall], parallel_rad: float) -> tuple[np.ndarray, np.ndarray]:
@@ -74,7 +103,7 @@ def corners_from_walls(walls: list[Wall], parallel_rad: float) -> tuple[np.ndarr
     edge i lies on a wall (False: inferred).
 
     Consecutive walls within `parallel_rad` of parallel are joined by an inferred segment
-    orthogonal to the first, halfway between their facing endpoints.
+    orthogonal to the first, halfway between the end of the first and the start of the second.
     """
     vertices, measured = [], []
     k = len(walls)
@@ -87,7 +116,7 @@ def corners_from_walls(walls: list[Wall], parallel_rad: float) -> tuple[np.ndarr
         if corner is not None:
             vertices.append(corner)
             continue
-        end_a, start_b = _facing_endpoints(a, b)
+        end_a, start_b = _end_away_from(a, walls[i - 1]), _end_away_from(b, walls[(i + 2) % k])
         middle_2 = 0.5 * (end_a + start_b)
         join = Line2(normal_2=a.line.direction_2, offset_m=float(a.line.direction_2 @ middle_2))
         vertices.extend([intersect(a.line, join), intersect(join, b.line)])

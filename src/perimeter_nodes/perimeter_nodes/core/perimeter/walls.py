@@ -68,10 +68,12 @@ def walls_from_labels(points_n2: np.ndarray, labels_n: np.ndarray, trim_m: float
     return walls
 
 
-def line_error_m(a: Wall, b: Wall) -> float:
-    """Inter-cluster point-to-line error: the larger of the mean distances of each wall's
-    points to the other wall's line."""
-    return float(max(b.line.distances_m(a.points_k2).mean(), a.line.distances_m(b.points_k2).mean()))
+def line_error_m(a: Wall, b: Wall, quantile: float = 0.9) -> float:
+    """Inter-cluster point-to-line error: the larger over the two walls of the `quantile` of the
+    distances of one wall's points to the other wall's line. A high quantile rather than the mean
+    keeps apart two walls that meet at a shallow angle (their far ends deviate)."""
+    return float(max(np.quantile(b.line.distances_m(a.points_k2), quantile),
+                     np.quantile(a.line.distances_m(b.points_k2), quantile)))
 
 
 def overlap_m(a: Wall, b: Wall) -> float:
@@ -93,9 +95,10 @@ def merge(a: Wall, b: Wall, trim_m: float) -> Wall:
 
 def _resolve_overlap(a: Wall, b: Wall, theta_merge_rad: float, e_merge_m: float, shadow_m: float,
                      trim_m: float) -> Wall | None:
-    """For a wall `a` and a smaller wall `b`: the wall replacing both, or None to keep both."""
+    """For a wall `a` and a smaller wall `b`: the wall replacing both, or None to keep both.
+    They overlap when at least half of the shorter one lies alongside the other."""
     parallel = angle_between_rad(a.line.angle_rad, b.line.angle_rad) < theta_merge_rad
-    if not parallel or overlap_m(a, b) <= 0:
+    if not parallel or overlap_m(a, b) < 0.5 * min(a.length_m, b.length_m):
         return None
     if line_error_m(a, b) < e_merge_m:
         return merge(a, b, trim_m)
@@ -121,6 +124,26 @@ def merge_overlapping(walls: list[Wall], *, theta_merge_rad: float, e_merge_m: f
         else:
             i += 1
     return walls
+
+
+def _is_stub(wall: Wall, other: Wall, theta_merge_rad: float, touch_m: float, margin_m: float) -> bool:
+    """`wall` crosses `other` at an angle and ends on it, away from its ends (a T junction)."""
+    if angle_between_rad(wall.line.angle_rad, other.line.angle_rad) < theta_merge_rad:
+        return False
+    lo, hi = other.t_range_m
+    for end_2 in wall.endpoints_22:
+        t = float(other.line.project_m(end_2[None])[0])
+        if other.line.distances_m(end_2[None])[0] < touch_m and lo + margin_m < t < hi - margin_m:
+            return True
+    return False
+
+
+def drop_stubs(walls: list[Wall], *, theta_merge_rad: float, touch_m: float, margin_m: float) -> list[Wall]:
+    """Walls that do not end in the middle of another wall. The walls of a simple room polygon
+    meet at their ends; a short wall standing on the middle of one is a partition that the
+    culling cut at d_cull, or the side of a piece of furniture."""
+    return [w for w in walls
+            if not any(_is_stub(w, o, theta_merge_rad, touch_m, margin_m) for o in walls if o is not w)]
 
 
 def dominant_orientation_rad(walls: list[Wall], spread_rad: float = np.deg2rad(5.0)) -> float:

@@ -64,6 +64,16 @@ def world_normals(depth_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.ndarra
     return normals_w.astype(np.float32), points_w.astype(np.float32), valid
 
 
+def _track_level(current_m: float | None, seen_m: float, lower_wins: bool, same_m: float = 0.1) -> float:
+    """Floor (lower_wins) or ceiling height: a level beyond the current one replaces it (a door
+    lintel or table seen first is not the ceiling or floor); one within `same_m` refines it."""
+    if current_m is None or (seen_m < current_m - same_m if lower_wins else seen_m > current_m + same_m):
+        return seen_m
+    if abs(seen_m - current_m) <= same_m:
+        return 0.8 * current_m + 0.2 * seen_m
+    return current_m
+
+
 class GeometricSegmenter:
     """Labels frames 0 other, 1 floor, 2 wall, 3 ceiling; keeps floor/ceiling heights between frames."""
 
@@ -88,12 +98,9 @@ class GeometricSegmenter:
         below = [centres[i] for i in strong if centres[i] < cam_z_m - 0.3]
         above = [centres[i] for i in strong if centres[i] > cam_z_m + 0.2]
         if below:
-            lo = min(below)
-            self.floor_z_m = lo if self.floor_z_m is None else min(self.floor_z_m, lo) if lo < self.floor_z_m - 0.3 \
-                else 0.8 * self.floor_z_m + 0.2 * lo
+            self.floor_z_m = _track_level(self.floor_z_m, min(below), lower_wins=True)
         if above:
-            hi = max(above)
-            self.ceiling_z_m = hi if self.ceiling_z_m is None else 0.8 * self.ceiling_z_m + 0.2 * hi
+            self.ceiling_z_m = _track_level(self.ceiling_z_m, max(above), lower_wins=False)
 
     def segment(self, depth_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.ndarray) -> np.ndarray:
         """depth_hw (H, W) metres, K_33, world_T_cam 4x4 -> labels_hw uint8."""
@@ -111,7 +118,5 @@ class GeometricSegmenter:
         if self.ceiling_z_m is not None:
             labels[horizontal & (np.abs(z - self.ceiling_z_m) < c.level_tolerance_m)] = LABEL_CEILING
         wall = vertical if floor_z is None else vertical & (z > floor_z + c.wall_min_height_m)
-        if self.ceiling_z_m is not None:
-            wall &= z < self.ceiling_z_m - 0.05
         labels[wall] = LABEL_WALL
         return labels

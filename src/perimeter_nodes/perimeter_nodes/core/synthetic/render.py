@@ -112,74 +112,75 @@ def render(scene: SynthScene, intrinsics: Intrinsics, world_T_cam: np.ndarray, r
     """
     hits = cast_view(scene, intrinsics, world_T_cam)
     h, w = intrinsics.height, intrinsics.width
-    hit_hw = hits.triangle_hw >= 0
-    triangle_k = hits.triangle_hw[hit_hw]
-    rays_k6 = hits.rays_hw6[hit_hw]
-    depth_k = hits.depth_hw[hit_hw]
-    points_k3 = rays_k6[:, :3] + depth_k[:, None] * rays_k6[:, 3:]
+    hit_n = (hits.triangle_hw >= 0).reshape(-1)
+    triangle_n = np.where(hit_n, hits.triangle_hw.reshape(-1), 0)      # shade misses as triangle 0, then blank them
+    depth_n = np.where(hit_n, hits.depth_hw.reshape(-1), 0.0).astype(np.float32)
+    rays_n6 = hits.rays_hw6.reshape(-1, 6)
+    points_n3 = rays_n6[:, :3] + depth_n[:, None] * rays_n6[:, 3:]
 
-    normals_k3 = scene.normals_t3[triangle_k]
-    facing_away_k = np.einsum('kc,kc->k', normals_k3, rays_k6[:, 3:]) > 0
-    normals_k3[facing_away_k] *= -1.0
+    normals_n3 = scene.normals_t3[triangle_n]
+    ray_dot_n = np.einsum('nc,nc->n', normals_n3, rays_n6[:, 3:])
+    normals_n3 *= np.where(ray_dot_n > 0, -1.0, 1.0).astype(np.float32)[:, None]
+    # Texture footprint of a pixel in texels picks the mip level (geometric mean of its two extents).
+    ray_length_n = _ray_lengths_n(intrinsics)
+    cosine_n = np.maximum(np.abs(ray_dot_n) / ray_length_n, 0.05)
+    footprint_texels_n = depth_n * ray_length_n / intrinsics.fx / np.sqrt(cosine_n) * scene.texels_per_m_t[triangle_n]
+    level_n = np.clip(np.floor(np.log2(np.maximum(footprint_texels_n, 1e-6)) + 0.5), 0,
+                      scene.textures.n_levels - 1).astype(np.int64)
 
-    radiance_k3 = _albedo_k3(scene, triangle_k, points_k3) * _irradiance_k3(scene, triangle_k, points_k3, normals_k3)
-    radiance_hw3 = np.zeros((h, w, 3), dtype=np.float32)
-    radiance_hw3[hit_hw] = radiance_k3
-    mean_luma = float(np.mean(radiance_hw3 @ _LUMA_3)) + 1e-6
+    radiance_n3 = (_albedo_n3(scene, triangle_n, points_n3, level_n)
+                   * _irradiance_n3(scene, triangle_n, points_n3, normals_n3)) * hit_n[:, None]
+    mean_luma = float(np.mean(radiance_n3 @ _LUMA_3)) + 1e-6
     gain = np.clip((sensor.target_brightness / mean_luma) ** sensor.auto_exposure, 0.25, 8.0) * exposure
-    radiance_hw3 *= (gain * _vignetting_hw(intrinsics, sensor.vignetting))[:, :, None]
-    levels_hw3 = (np.clip(radiance_hw3, 0.0, 1.0) * (_GAMMA_LUT_LEVELS - 1)).astype(np.int32)
-    srgb_hw3 = _LINEAR_TO_SRGB_LUT[levels_hw3]
+    radiance_n3 *= (gain * _vignetting_hw(intrinsics, sensor.vignetting)).reshape(-1, 1)
+    levels_n3 = (np.clip(radiance_n3, 0.0, 1.0) * (_GAMMA_LUT_LEVELS - 1)).astype(np.int32)
+    srgb_n3 = _LINEAR_TO_SRGB_LUT[levels_n3]
     if noise:
         rng = np.random.default_rng(0) if rng is None else rng
-        sigma_hw3 = np.sqrt(sensor.read_noise ** 2 + sensor.shot_noise ** 2 * srgb_hw3)
-        srgb_hw3 += sigma_hw3 * rng.standard_normal((h, w, 3), dtype=np.float32)
-    rgb_hw3 = np.clip(srgb_hw3 * 255.0 + 0.5, 0.0, 255.0).astype(np.uint8)
+        sigma_n3 = np.sqrt(sensor.read_noise ** 2 + sensor.shot_noise ** 2 * srgb_n3)
+        srgb_n3 += sigma_n3 * rng.standard_normal(srgb_n3.shape, dtype=np.float32)
+    rgb_hw3 = np.clip(srgb_n3 * 255.0 + 0.5, 0.0, 255.0).astype(np.uint8).reshape(h, w, 3)
 
-    depth_hw = np.zeros((h, w), dtype=np.float32)
-    depth_hw[hit_hw] = depth_k
-    labels_hw = np.full((h, w), LABEL_OTHER, dtype=np.uint8)
-    labels_hw[hit_hw] = scene.surfaces.labels_t[triangle_k]
-    normals_hw3 = np.zeros((h, w, 3), dtype=np.float32)
-    normals_hw3[hit_hw] = normals_k3
-    return RenderedView(rgb_hw3, depth_hw, labels_hw, normals_hw3)
+    labels_hw = np.where(hit_n, scene.surfaces.labels_t[triangle_n], LABEL_OTHER).astype(np.uint8).reshape(h, w)
+    normals_hw3 = (normals_n3 * hit_n[:, None]).reshape(h, w, 3)
+    return RenderedView(rgb_hw3, depth_n.reshape(h, w), labels_hw, normals_hw3)
 
 
-def _albedo_k3(scene: SynthScene, triangle_k: np.ndarray, points_k3: np.ndarray) -> np.ndarray:
-    """Bilinear texture lookup of linear albedo at world points on the given triangles."""
-    surfaces = scene.surfaces
-    size = scene.textures_mtt3.shape[1]
-    relative_k3 = points_k3 - surfaces.texture_origin_t3[triangle_k]
-    u_k = np.einsum('kc,kc->k', relative_k3, surfaces.texture_u_t3[triangle_k]) - 0.5
-    v_k = np.einsum('kc,kc->k', relative_k3, surfaces.texture_v_t3[triangle_k]) - 0.5
-    material_k = surfaces.material_t[triangle_k]
-    tiling_k = scene.tiling_m[material_k]
-    u0_k, v0_k = np.floor(u_k), np.floor(v_k)
-    wu_k, wv_k = (u_k - u0_k)[:, None], (v_k - v0_k)[:, None]
-    u0_k, v0_k = u0_k.astype(np.int64), v0_k.astype(np.int64)
-
-    def texel_index(uu_k: np.ndarray, vv_k: np.ndarray) -> np.ndarray:
-        uu_k = np.where(tiling_k, uu_k % size, np.clip(uu_k, 0, size - 1))
-        vv_k = np.where(tiling_k, vv_k % size, np.clip(vv_k, 0, size - 1))
-        return (material_k * size + vv_k) * size + uu_k
-
-    texels_n3 = scene.textures_mtt3.reshape(-1, 3)
-    top_k3 = (1 - wu_k) * texels_n3[texel_index(u0_k, v0_k)] + wu_k * texels_n3[texel_index(u0_k + 1, v0_k)]
-    bottom_k3 = (1 - wu_k) * texels_n3[texel_index(u0_k, v0_k + 1)] + wu_k * texels_n3[texel_index(u0_k + 1, v0_k + 1)]
-    return (1 - wv_k) * top_k3 + wv_k * bottom_k3
+@lru_cache(maxsize=8)
+def _ray_lengths_n(intrinsics: Intrinsics) -> np.ndarray:
+    """float32 (H * W,) length of the pixel rays K^-1 [u, v, 1]."""
+    return np.linalg.norm(_camera_rays_hw3(intrinsics), axis=2).reshape(-1)
 
 
-def _irradiance_k3(scene: SynthScene, triangle_k: np.ndarray, points_k3: np.ndarray,
-                   normals_k3: np.ndarray) -> np.ndarray:
+def _albedo_n3(scene: SynthScene, triangle_n: np.ndarray, points_n3: np.ndarray, level_n: np.ndarray) -> np.ndarray:
+    """Bilinear lookup in mip level `level_n` of the linear albedo at world points on the given triangles."""
+    map_n8 = scene.texture_map_t8[triangle_n]
+    scale_n = np.ldexp(np.float32(1.0), -level_n).astype(np.float32)   # texels of level l per texel of level 0
+    u_n = (np.einsum('nc,nc->n', points_n3, map_n8[:, 0:3]) + map_n8[:, 3]) * scale_n - 0.5
+    v_n = (np.einsum('nc,nc->n', points_n3, map_n8[:, 4:7]) + map_n8[:, 7]) * scale_n - 0.5
+    u0_n, v0_n = np.floor(u_n), np.floor(v_n)
+    wu_n1, wv_n1 = (u_n - u0_n)[:, None], (v_n - v0_n)[:, None]
+    u0_n, v0_n = u0_n.astype(np.int64), v0_n.astype(np.int64)
+    side_n = scene.textures.size >> level_n
+    wrap_n = side_n - 1                                                  # sides are powers of two
+    base_n = scene.textures.offsets_ml[scene.surfaces.material_t[triangle_n], level_n]
+    row0_n, row1_n = base_n + (v0_n & wrap_n) * side_n, base_n + ((v0_n + 1) & wrap_n) * side_n
+    col0_n, col1_n = u0_n & wrap_n, (u0_n + 1) & wrap_n
+    texels_m3 = scene.textures.texels_n3
+    top_n3 = (1 - wu_n1) * texels_m3.take(row0_n + col0_n, axis=0) + wu_n1 * texels_m3.take(row0_n + col1_n, axis=0)
+    bottom_n3 = (1 - wu_n1) * texels_m3.take(row1_n + col0_n, axis=0) + wu_n1 * texels_m3.take(row1_n + col1_n, axis=0)
+    return (1 - wv_n1) * top_n3 + wv_n1 * bottom_n3
+
+
+def _irradiance_n3(scene: SynthScene, triangle_n: np.ndarray, points_n3: np.ndarray,
+                   normals_n3: np.ndarray) -> np.ndarray:
     """Ambient plus Lambert point-light irradiance (no shadows); self-lit surfaces get their emission."""
     lighting = scene.lighting
-    irradiance_k3 = np.broadcast_to(lighting.ambient_3, points_k3.shape).copy()
+    irradiance_n3 = np.broadcast_to(lighting.ambient_3, points_n3.shape).copy()
     for position_3, colour_3 in zip(lighting.positions_l3, lighting.colours_l3):
-        to_light_k3 = position_3 - points_k3
-        distance_k = np.linalg.norm(to_light_k3, axis=1) + 1e-6
-        cosine_k = np.maximum(np.einsum('kc,kc->k', to_light_k3, normals_k3) / distance_k, 0.0)
-        irradiance_k3 += (cosine_k / (1.0 + (distance_k / lighting.falloff_m) ** 2))[:, None] * colour_3
-    emission_k = scene.surfaces.emission_t[triangle_k]
-    self_lit_k = emission_k > 0
-    irradiance_k3[self_lit_k] = emission_k[self_lit_k, None]
-    return irradiance_k3
+        to_light_n3 = position_3 - points_n3
+        distance_n = np.sqrt(np.einsum('nc,nc->n', to_light_n3, to_light_n3)) + 1e-6
+        cosine_n = np.maximum(np.einsum('nc,nc->n', to_light_n3, normals_n3) / distance_n, 0.0)
+        irradiance_n3 += (cosine_n / (1.0 + (distance_n / lighting.falloff_m) ** 2))[:, None] * colour_3
+    emission_n = scene.surfaces.emission_t[triangle_n]
+    return np.where(emission_n[:, None] > 0, emission_n[:, None], irradiance_n3)

@@ -1,0 +1,27 @@
+"""`perimeter export perimeter.json --format geojson|svg|dxf [--out FILE]`."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from ..core.io.export import FORMATS
+    p = sub.add_parser('export', help='export a perimeter.json polygon as GeoJSON, SVG or DXF')
+    p.add_argument('perimeter_json', type=Path)
+    p.add_argument('--format', choices=FORMATS, required=True)
+    p.add_argument('--out', type=Path, default=None, help='output file (default: beside the input)')
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..core.io.export import export
+    from ..core.io.report import read_polygon_json
+    polygon = read_polygon_json(args.perimeter_json)
+    doc = json.loads(args.perimeter_json.read_text())
+    props = {k: doc[k] for k in ('frame_id', 'stamp_ns', 'area_m2', 'perimeter_m') if k in doc}
+    out = args.out or args.perimeter_json.with_suffix('.' + args.format)
+    out.write_text(export(polygon, args.format, props))
+    print(out)
+    return 0

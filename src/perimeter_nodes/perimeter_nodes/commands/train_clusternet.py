@@ -1,0 +1,75 @@
+"""`perimeter train-clusternet`: train ClusterNet on synthetic rooms (resumable), then export the
+best weights and their manifest to models/.
+
+Run it again with the same options to resume an interrupted run; --export-only writes the best
+checkpoint so far to the models folder without training further.
+"""
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+_REPO = Path(__file__).resolve().parents[4]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    from ..core.clustering.training import TrainConfig
+    defaults = TrainConfig()
+    parser = subparsers.add_parser('train-clusternet', help='train the learned wall clusterer (ClusterNet)',
+                                   description=__doc__)
+    parser.add_argument('--run-dir', type=Path, default=_REPO / 'runs' / 'clusternet',
+                        help='checkpoints, data cache and log (default: runs/clusternet, git-ignored)')
+    parser.add_argument('--models-dir', type=Path, default=_REPO / 'models',
+                        help='where the exported weights and manifest go (default: models/)')
+    parser.add_argument('--n-train', type=int, default=defaults.n_train, help='training clouds (seeds 0..n-1)')
+    parser.add_argument('--n-val', type=int, default=defaults.n_val, help='validation clouds (seeds 20000+)')
+    parser.add_argument('--steps', type=int, default=defaults.steps, help='optimiser steps')
+    parser.add_argument('--batch-size', type=int, default=defaults.batch_size, help='clouds per step')
+    parser.add_argument('--lr', type=float, default=defaults.lr, help='Adam learning rate (cosine decay)')
+    parser.add_argument('--n-clusters', type=int, default=defaults.n_clusters, help='k plane clusters (+1 no-plane)')
+    parser.add_argument('--val-every', type=int, default=defaults.val_every, help='steps between validations')
+    parser.add_argument('--val-subset', type=int, default=defaults.val_subset,
+                        help='validation clouds used during training (all of them at export)')
+    parser.add_argument('--seed', type=int, default=defaults.seed, help='seed of initialisation, order, augmentation')
+    parser.add_argument('--threads', type=int, default=None, help='torch CPU threads (default: torch default)')
+    parser.add_argument('--device', default=None, help='torch device (default: cuda when present, else cpu)')
+    parser.add_argument('--export-only', action='store_true', help='export the best checkpoint, do not train')
+    parser.add_argument('--no-export', action='store_true', help='train only, do not write models/')
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+    from tqdm import tqdm
+
+    from ..core.clustering.training import TrainConfig, export_best, train
+
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
+    device = args.device or ('cuda' if torch.cuda.is_available() else 'cpu')
+
+    def progress(iterable=None, total=None, initial=0):
+        return tqdm(iterable, total=total, initial=initial, mininterval=5.0, desc='train' if iterable is None else 'data')
+
+    def log(line: str) -> None:
+        tqdm.write(line)
+        with open(args.run_dir / 'log.jsonl' if line.startswith('{') else args.run_dir / 'log.txt', 'a') as stream:
+            stream.write(line + '\n')
+
+    if not args.export_only:
+        config = TrainConfig(n_train=args.n_train, n_val=args.n_val, steps=args.steps, batch_size=args.batch_size,
+                             lr=args.lr, n_clusters=args.n_clusters, val_every=args.val_every,
+                             val_subset=args.val_subset, seed=args.seed)
+        command = shlex.join(['perimeter', *sys.argv[1:]])
+        args.run_dir.mkdir(parents=True, exist_ok=True)
+        log(f'device {device}, torch threads {torch.get_num_threads()}, command: {command}')
+        train(config, args.run_dir, command, device, progress, log)
+    if not args.no_export:
+        manifest = export_best(args.run_dir, args.models_dir, device, log)
+        raw, split = manifest['validation']['raw'], manifest['validation']['split']
+        print(f'validation on {manifest["validation"]["n_clouds"]} clouds: loss {manifest["validation"]["loss"]:.4f}; '
+              f'purity {split["purity"]:.3f} (raw {raw["purity"]:.3f}), merged walls {split["merged_fraction"]:.3f} '
+              f'(raw {raw["merged_fraction"]:.3f})')
+    return 0

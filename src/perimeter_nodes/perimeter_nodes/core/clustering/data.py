@@ -1,0 +1,156 @@
+"""Synthetic training data of ClusterNet: the culled, subsampled wall clouds the perimeter stage clusters.
+
+Each sample is one random room (`sample_floorplan`, every kind, random rotation) sampled as a wall
+cloud (`sample_room_cloud`: Gaussian noise, cylindrical deletions, clutter, partitions), cut to the
+wall band, alpha-culled and subsampled to exactly `n_points` with the estimator's own public
+functions and parameters, so that the network sees what `estimate_perimeter` hands a clusterer.
+Sample `i` of a set is drawn from `np.random.default_rng(seed_i)` and is therefore reproducible.
+Normals are kept as labels of the loss only; they are never network inputs.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from ..errors import InputError
+from ..perimeter.culling import alpha_cull, subsample_exactly
+from ..perimeter.estimator import PerimeterConfig, wall_band
+from ..synthetic.clouds import sample_room_cloud
+from ..synthetic.rooms import sample_floorplan
+
+# Bump when anything that changes the generated samples changes (sampling ranges, culling, layout).
+DATA_VERSION = 'clusternet-synth-v1'
+
+TRAIN_SEEDS_END = 20_000        # training seeds are 0 .. TRAIN_SEEDS_END - 1
+VAL_SEED_START = 20_000         # validation seeds are VAL_SEED_START + j (held-out benchmark: 100000+)
+
+
+@dataclass(frozen=True)
+class SyntheticCloudConfig:
+    """Randomisation of one training cloud.
+
+    n_raw_points: points of the raw wall cloud before band / culling (the density only changes
+    the culling slightly; 20k keeps generation fast). noise_range_m: Gaussian noise sigma drawn
+    uniformly in this range (metres). max_cylinder_deletions: 0..max unseen cylinders.
+    clutter_probability: chance of 1-4 furniture boxes. perimeter: culling parameters
+    (band, voxel, alpha, d_cull, n_points), the estimator's defaults.
+    """
+
+    n_raw_points: int = 20_000
+    noise_range_m: tuple[float, float] = (0.005, 0.04)
+    max_cylinder_deletions: int = 6
+    clutter_probability: float = 0.7
+    interior_walls: bool = True
+    perimeter: PerimeterConfig = field(default_factory=PerimeterConfig)
+
+    def describe(self) -> str:
+        """The parameters that define the data, for the manifest and the cache name."""
+        p = self.perimeter
+        return (f'{DATA_VERSION}: raw={self.n_raw_points} noise={self.noise_range_m} cyl<={self.max_cylinder_deletions} '
+                f'clutter_p={self.clutter_probability} partitions={self.interior_walls} band=({p.z_min_m},{p.z_max_m}) '
+                f'voxel={p.voxel_m} alpha={p.alpha_per_m}/{p.alpha_fine_per_m} d_cull={p.d_cull_m} n={p.n_points}')
+
+
+@dataclass(frozen=True)
+class ClusterDataset:
+    """A set of culled clouds, all with n = n_points points.
+
+    points_bn3: float32 (b, n, 3) positions in `map` (metres). normals_bn2: float32 (b, n, 2)
+    horizontal unit normals (walls are vertical). wall_ids_bn: int16 (b, n) exterior edge index,
+    -1 for partitions and clutter. seeds_b: int64 (b,) the seed of each cloud. data_version: DATA_VERSION.
+    """
+
+    points_bn3: np.ndarray
+    normals_bn2: np.ndarray
+    wall_ids_bn: np.ndarray
+    seeds_b: np.ndarray
+    data_version: str
+
+    def __len__(self) -> int:
+        return len(self.seeds_b)
+
+
+def band_indices(points_n3: np.ndarray, config: PerimeterConfig) -> np.ndarray:
+    """Indices (m,) of the points `wall_band` keeps, in order.
+
+    `wall_band` selects by height only, so running it on rows (index, index, z) returns the kept
+    rows' indices in its first column; the band rule stays the estimator's own.
+    """
+    index_n = np.arange(len(points_n3), dtype=np.float64)
+    tagged_n3 = np.column_stack([index_n, index_n, points_n3[:, 2]])
+    return wall_band(tagged_n3, config.z_min_m, config.z_max_m)[:, 0].astype(np.int64)
+
+
+def sample_cluster_cloud(seed: int, config: SyntheticCloudConfig = SyntheticCloudConfig()
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One culled training cloud of seed `seed`.
+
+    Returns (points_n3 metres, normals_n2 unit, wall_ids_n) with n = config.perimeter.n_points.
+    Raises InputError when the room leaves no point after culling (callers skip the seed).
+    """
+    rng = np.random.default_rng(seed)
+    plan = sample_floorplan(rng, kind=None, rotate=True)
+    cloud = sample_room_cloud(plan, rng, n_points=config.n_raw_points,
+                              noise_m=float(rng.uniform(*config.noise_range_m)),
+                              n_cylinder_deletions=int(rng.integers(0, config.max_cylinder_deletions + 1)),
+                              clutter=bool(rng.random() < config.clutter_probability),
+                              interior_walls=config.interior_walls)
+    p = config.perimeter
+    band_m = band_indices(cloud.points_n3, p)
+    culled = alpha_cull(cloud.points_n3[band_m, :2], alpha_per_m=p.alpha_per_m, d_cull_m=p.d_cull_m,
+                        voxel_m=p.voxel_m, alpha_fine_per_m=p.alpha_fine_per_m)
+    keep_k = subsample_exactly(band_m[culled.keep_mask_n], p.n_points, rng)
+    return cloud.points_n3[keep_k], cloud.normals_n3[keep_k, :2], cloud.wall_ids_n[keep_k]
+
+
+def generate_dataset(seeds: Iterable[int], config: SyntheticCloudConfig = SyntheticCloudConfig(),
+                     progress: Callable[[Iterable[int]], Iterable[int]] = iter) -> ClusterDataset:
+    """The clouds of `seeds` (seeds whose room cannot be culled are skipped).
+
+    progress: wraps the seed iterable (e.g. tqdm) to show progress.
+    """
+    points, normals, wall_ids, kept = [], [], [], []
+    for seed in progress(list(seeds)):
+        try:
+            points_n3, normals_n2, wall_ids_n = sample_cluster_cloud(int(seed), config)
+        except InputError:
+            continue
+        points.append(points_n3.astype(np.float32))
+        normals.append(normals_n2.astype(np.float32))
+        wall_ids.append(wall_ids_n.astype(np.int16))
+        kept.append(int(seed))
+    if not kept:
+        raise InputError('no usable cloud among the requested seeds: check the culling parameters')
+    return ClusterDataset(np.stack(points), np.stack(normals), np.stack(wall_ids), np.array(kept, dtype=np.int64),
+                          DATA_VERSION)
+
+
+def save_dataset(path: Path, dataset: ClusterDataset) -> None:
+    """Write `dataset` to an .npz at `path` (parent folders created)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, data_version=np.array(dataset.data_version), **{k: v for k, v in asdict(dataset).items()
+                                                                    if k != 'data_version'})
+
+
+def load_dataset(path: Path) -> ClusterDataset:
+    """Read a dataset written by `save_dataset`; raises InputError when it is of another DATA_VERSION."""
+    with np.load(path) as data:
+        version = str(data['data_version'])
+        if version != DATA_VERSION:
+            raise InputError(f'{path} holds data version {version!r}, this code makes {DATA_VERSION!r}: '
+                             'delete the file to regenerate it')
+        return ClusterDataset(data['points_bn3'], data['normals_bn2'], data['wall_ids_bn'], data['seeds_b'], version)
+
+
+def cached_dataset(cache_dir: Path, name: str, seeds: range, config: SyntheticCloudConfig,
+                   progress: Callable[[Iterable[int]], Iterable[int]] = iter) -> ClusterDataset:
+    """The dataset of `seeds`, generated once and cached as cache_dir/<name>-<version>-<first>-<stop>.npz."""
+    path = cache_dir / f'{name}-{DATA_VERSION}-{seeds.start}-{seeds.stop}.npz'
+    if path.exists():
+        return load_dataset(path)
+    dataset = generate_dataset(seeds, config, progress)
+    save_dataset(path, dataset)
+    return dataset

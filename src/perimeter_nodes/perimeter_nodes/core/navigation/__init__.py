@@ -1,0 +1,1 @@
+"""Outputs for navigation: the perimeter as an occupancy grid."""

@@ -1,0 +1,44 @@
+import json
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from perimeter_nodes.cli import main as cli
+from perimeter_nodes.core.errors import InputError
+from perimeter_nodes.core.io.export import export
+from perimeter_nodes.core.navigation.grid import FREE, OCCUPIED, UNKNOWN, polygon_to_grid
+
+L_ROOM = np.array([[0, 0], [6, 0], [6, 3], [3, 3], [3, 5], [0, 5]], float)
+
+
+def test_grid_walls_interior_outside():
+    grid = polygon_to_grid(L_ROOM, resolution_m=0.05, margin_m=1.0, wall_thickness_m=0.1)
+    cell = lambda x, y: grid.cells_hw[tuple(grid.world_to_cell(np.array([[x, y]]))[0])]
+    assert cell(1.0, 1.0) == FREE and cell(4.5, 1.5) == FREE
+    assert cell(4.5, 4.0) == UNKNOWN and cell(-0.5, 2.0) == UNKNOWN  # the L's notch and outside
+    assert cell(3.0, 4.0) == OCCUPIED and cell(6.0, 1.5) == OCCUPIED and cell(1.0, 0.0) == OCCUPIED
+    free_area = (grid.cells_hw == FREE).sum() * 0.05 ** 2
+    assert abs(free_area - (24.0 - 22.0 * 0.05)) < 0.6  # 24 m2 less half the 0.1 m wall along 22 m
+    with pytest.raises(InputError):
+        polygon_to_grid(L_ROOM[:2])
+
+
+def test_exports_parse(tmp_path):
+    gj = json.loads(export(L_ROOM, 'geojson', {'area_m2': 24.0}))
+    ring = gj['features'][0]['geometry']['coordinates'][0]
+    assert ring[0] == ring[-1] and len(ring) == 7
+    svg = ET.fromstring(export(L_ROOM, 'svg'))
+    assert svg.tag.endswith('svg') and len(svg[0].attrib['points'].split()) == 6
+    dxf = export(L_ROOM, 'dxf').splitlines()
+    assert dxf.count('VERTEX') == 6 and dxf[-1] == 'EOF'
+    with pytest.raises(InputError, match='unknown export format'):
+        export(L_ROOM, 'kml')
+
+
+def test_export_command(tmp_path):
+    src = tmp_path / 'perimeter.json'
+    src.write_text(json.dumps({'frame_id': 'map', 'polygon': L_ROOM.tolist(), 'area_m2': 24.0}))
+    for fmt in ('geojson', 'svg', 'dxf'):
+        assert cli(['export', str(src), '--format', fmt]) == 0
+        assert (tmp_path / f'perimeter.{fmt}').stat().st_size > 100

@@ -1,0 +1,174 @@
+"""Perimeter stage end to end on hand-made and sampled wall clouds, and its building blocks."""
+import numpy as np
+import pytest
+from shapely.geometry import Polygon
+
+from perimeter_nodes.core.errors import ConfigError, InputError
+from perimeter_nodes.core.evaluation.metrics import evaluate_polygon
+from perimeter_nodes.core.perimeter.clustering import (RansacLineClusterer, available_clusterers, make_clusterer,
+                                                        register_clusterer)
+from perimeter_nodes.core.perimeter.estimator import PerimeterConfig, estimate_perimeter
+from perimeter_nodes.core.perimeter.lines import fit_line, intersect
+from perimeter_nodes.core.perimeter.polygon import shortest_tour
+from perimeter_nodes.core.perimeter.walls import dominant_orientation_rad, fit_wall
+from perimeter_nodes.core.synthetic.clouds import sample_room_cloud
+from perimeter_nodes.core.synthetic.rooms import FloorPlan, Opening, sample_floorplan
+
+
+def _rotate(polygon_n2, angle_rad):
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return polygon_n2 @ np.array([[c, -s], [s, c]]).T
+
+
+def _wall_cloud(polygon_n2, rng, n_points=30_000, noise_m=0.01, height_m=2.6, interior_k22=()):
+    """Points on the vertical walls of a polygon (and on partitions), z in [0, height]."""
+    segments = [(polygon_n2[i], polygon_n2[(i + 1) % len(polygon_n2)]) for i in range(len(polygon_n2))]
+    segments += [tuple(s) for s in interior_k22]
+    lengths = np.array([np.linalg.norm(b - a) for a, b in segments])
+    seg_n = rng.choice(len(segments), n_points, p=lengths / lengths.sum())
+    a_n2 = np.array([segments[i][0] for i in seg_n])
+    b_n2 = np.array([segments[i][1] for i in seg_n])
+    xy_n2 = a_n2 + rng.random((n_points, 1)) * (b_n2 - a_n2)
+    points_n3 = np.column_stack([xy_n2, rng.uniform(0.0, height_m, n_points)])
+    return points_n3 + rng.normal(0.0, noise_m, points_n3.shape)
+
+
+def _assert_good_polygon(polygon_n2):
+    shape = Polygon(polygon_n2)
+    assert shape.is_valid and shape.exterior.is_ccw
+    for i in range(len(polygon_n2)):     # no collinear vertex
+        a, b, c = polygon_n2[i - 1], polygon_n2[i], polygon_n2[(i + 1) % len(polygon_n2)]
+        cross = (b - a)[0] * (c - b)[1] - (b - a)[1] * (c - b)[0]
+        assert abs(cross) / (np.linalg.norm(b - a) * np.linalg.norm(c - b)) > 0.05
+
+
+def test_rotated_rectangle_with_partition_is_recovered():
+    rng = np.random.default_rng(0)
+    gt_n2 = _rotate(np.array([[0, 0], [6.0, 0], [6.0, 4.0], [0, 4.0]]), np.deg2rad(27.0)) + [2.0, -1.0]
+    partition_k22 = _rotate(np.array([[[3.0, 0.0], [3.0, 2.5]]]), np.deg2rad(27.0)) + [2.0, -1.0]
+    estimate = estimate_perimeter(_wall_cloud(gt_n2, rng, interior_k22=partition_k22), rng=rng)
+    _assert_good_polygon(estimate.polygon_n2)
+    metrics = evaluate_polygon(estimate.polygon_n2, gt_n2)
+    assert len(estimate.polygon_n2) == 4
+    assert metrics.iou > 0.98 and metrics.corner_error_m < 0.05 and metrics.angle_error_deg < 0.5
+    assert set(estimate.timings_ms) == {'culling', 'clustering', 'polygon'}
+    assert len(estimate.walls) == 4 and all(w.measured and w.n_points > 50 for w in estimate.walls)
+
+
+def test_one_45_degree_wall_is_kept_in_auto_and_lost_in_manhattan():
+    rng = np.random.default_rng(1)
+    gt_n2 = _rotate(np.array([[0, 0], [6.0, 0], [6.0, 3.0], [4.5, 4.5], [0, 4.5]]), np.deg2rad(-12.0))
+    points_n3 = _wall_cloud(gt_n2, rng)
+    auto = estimate_perimeter(points_n3, PerimeterConfig(orientation='auto'), np.random.default_rng(2))
+    manhattan = estimate_perimeter(points_n3, PerimeterConfig(orientation='manhattan'), np.random.default_rng(2))
+    assert len(auto.polygon_n2) == 5
+    assert evaluate_polygon(auto.polygon_n2, gt_n2).iou > 0.98
+    assert evaluate_polygon(manhattan.polygon_n2, gt_n2).iou < evaluate_polygon(auto.polygon_n2, gt_n2).iou
+
+
+def test_wall_interrupted_by_a_gap_is_one_edge_and_parallel_neighbours_get_an_inferred_segment():
+    rng = np.random.default_rng(3)
+    gt_n2 = np.array([[0, 0], [7.0, 0], [7.0, 5.0], [0, 5.0]])
+    points_n3 = _wall_cloud(gt_n2, rng)
+    gap = (points_n3[:, 1] < 0.2) & (points_n3[:, 0] > 3.0) & (points_n3[:, 0] < 4.0)
+    estimate = estimate_perimeter(points_n3[~gap], rng=rng)
+    assert len(estimate.polygon_n2) == 4
+    bottom = int(np.argmin([estimate.polygon_n2[i, 1] + estimate.polygon_n2[(i + 1) % 4, 1] for i in range(4)]))
+    assert estimate.walls[bottom].observed_length_m == pytest.approx(6.0, abs=0.3)
+
+    # A room whose right wall was never seen: the two parallel walls are joined by an inferred edge.
+    unseen = points_n3[:, 0] > 6.8
+    estimate = estimate_perimeter(points_n3[~unseen], rng=rng)
+    assert len(estimate.polygon_n2) == 4
+    assert sum(not w.measured for w in estimate.walls) == 1
+    assert evaluate_polygon(estimate.polygon_n2, gt_n2).iou > 0.9
+
+
+def test_sampled_u_room_with_clutter_and_deletions():
+    rng = np.random.default_rng(4)
+    plan = sample_floorplan(rng, kind='U')
+    cloud = sample_room_cloud(plan, rng, n_points=40_000, noise_m=0.015, n_cylinder_deletions=3, clutter=True)
+    estimate = estimate_perimeter(cloud.points_n3, rng=rng)
+    _assert_good_polygon(estimate.polygon_n2)
+    metrics = evaluate_polygon(estimate.polygon_n2, plan.polygon_n2)
+    assert metrics.iou > 0.95 and metrics.f1_05 == 1.0
+
+
+@pytest.mark.parametrize('points_n3, message', [
+    (np.zeros((2, 3)), 'wall points'),
+    (np.column_stack([np.linspace(0, 5, 3000), np.zeros(3000), np.linspace(0.2, 2.0, 3000)]), 'one line'),
+])
+def test_not_enough_evidence_raises_input_error(points_n3, message):
+    with pytest.raises(InputError, match=message):
+        estimate_perimeter(points_n3)
+
+
+def test_two_perpendicular_walls_only_raise_input_error():
+    rng = np.random.default_rng(5)
+    corner_n3 = _wall_cloud(np.array([[0, 0], [5.0, 0], [0, 4.0]]), rng)
+    keep = (corner_n3[:, 0] < 0.2) | (corner_n3[:, 1] < 0.2)      # the hypotenuse removed
+    with pytest.raises(InputError, match='at least three walls'):
+        estimate_perimeter(corner_n3[keep])
+
+
+def test_config_validates_its_values():
+    for kw in ({'z_min_m': 2.0, 'z_max_m': 1.0}, {'alpha_per_m': 0.0}, {'orientation': 'diagonal'},
+               {'theta_merge_deg': 95.0}, {'tour_through': 'random'}):
+        with pytest.raises(ConfigError):
+            PerimeterConfig(**kw)
+
+
+def test_clusterer_registry_allows_a_learned_clusterer_by_name():
+    class Everything:
+        def cluster(self, points_n2, rng):
+            return np.zeros(len(points_n2), dtype=int)
+
+    register_clusterer('test-everything', Everything)
+    assert 'ransac' in available_clusterers() and 'test-everything' in available_clusterers()
+    assert isinstance(make_clusterer('ransac', inlier_m=0.05), RansacLineClusterer)
+    with pytest.raises(ConfigError, match='unknown clusterer'):
+        make_clusterer('clusternet-not-imported')
+    with pytest.raises(ConfigError, match='bad parameters'):
+        make_clusterer('ransac', no_such_parameter=1)
+    with pytest.raises(InputError, match='at least three walls'):
+        estimate_perimeter(_wall_cloud(np.array([[0, 0], [5.0, 0], [5, 4.0], [0, 4]]), np.random.default_rng(6)),
+                           PerimeterConfig(clusterer='test-everything'))
+
+
+def test_ransac_separates_collinear_walls_across_a_wide_gap():
+    rng = np.random.default_rng(7)
+    left_n2 = np.column_stack([rng.uniform(0, 2, 300), rng.normal(0, 0.01, 300)])
+    right_n2 = np.column_stack([rng.uniform(4, 6, 300), rng.normal(0, 0.01, 300)])
+    labels_n = RansacLineClusterer().cluster(np.vstack([left_n2, right_n2]), rng)
+    assert len(set(labels_n[:300])) == 1 and len(set(labels_n[300:])) == 1 and labels_n[0] != labels_n[-1]
+
+
+def test_line_fit_intersection_tour_and_orientation():
+    rng = np.random.default_rng(8)
+    t = rng.uniform(-1, 1, 200)
+    line = fit_line(np.column_stack([t, 2 * t + 1]))
+    assert abs(line.distances_m(np.array([[0.0, 1.0]]))[0]) < 1e-9
+    other = fit_line(np.column_stack([t, -t]))
+    np.testing.assert_allclose(intersect(line, other), [-1 / 3, 1 / 3], atol=1e-9)
+    square_k2 = np.array([[0, 0], [1, 1], [1, 0], [0, 1]], float)
+    tour = shortest_tour(np.linalg.norm(square_k2[:, None] - square_k2[None], axis=2))
+    assert sorted(tour) == [0, 1, 2, 3]
+    assert {frozenset((tour[i], tour[i - 1])) for i in range(4)} == {frozenset(p) for p in ((0, 2), (2, 1), (1, 3), (3, 0))}
+    angle = np.deg2rad(20.0)
+    walls = [fit_wall(np.column_stack([s * np.cos(a), s * np.sin(a)]), 0.1)
+             for a in (angle, angle + np.pi / 2, angle + np.pi / 4) for s in [np.linspace(0, 3 if a != angle + np.pi / 4 else 1, 50)]]
+    assert dominant_orientation_rad(walls) == pytest.approx(angle, abs=1e-6)
+
+
+def test_sampler_labels_exterior_points_and_honours_openings():
+    plan = FloorPlan(np.array([[0, 0], [5.0, 0], [5.0, 4.0], [0, 4.0]]), 2.5, 'rectangle',
+                     openings=(Opening(0, 1.0, 1.0, 0.0, 2.0, 'door'),),
+                     interior_walls_k22=np.array([[[2.5, 0.0], [2.5, 2.0]]]))
+    cloud = sample_room_cloud(plan, np.random.default_rng(9), n_points=20_000, noise_m=0.0, clutter=False)
+    assert cloud.points_n3.shape == (20_000, 3) and cloud.normals_n3.shape == (20_000, 3)
+    on_edge0 = cloud.wall_ids_n == 0
+    assert np.allclose(cloud.points_n3[on_edge0, 1], 0.0) and np.allclose(cloud.normals_n3[on_edge0], [0, 1, 0])
+    in_door = on_edge0 & (cloud.points_n3[:, 0] > 1.0) & (cloud.points_n3[:, 0] < 2.0) & (cloud.points_n3[:, 2] < 2.0)
+    assert not in_door.any()
+    partition = cloud.wall_ids_n == -1
+    assert partition.any() and np.allclose(np.abs(cloud.points_n3[partition, 0] - 2.5), 0.05)
