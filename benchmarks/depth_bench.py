@@ -38,8 +38,12 @@ def default_data_dir() -> Path:
     return Path(os.environ.get('PERIMETER_SHARED_DATA', Path(__file__).resolve().parents[1].parent / 'shared' / 'data'))
 
 
-def cost_volume_speed_ms(n_neighbours: int, runs: int = 7) -> float:
-    """Median ms per neighbour pair of one `build_cost_volume` call at 320x256, 64 planes."""
+def cost_volume_speed_ms(n_neighbours: int, runs: int = 7) -> tuple[float, float]:
+    """Median wall-clock and process-CPU ms per neighbour pair of `build_cost_volume` at 320x256, 64 planes.
+
+    The CPU time (summed over threads) is printed as well because on a shared machine the wall time
+    also counts the time the process waits for a core.
+    """
     height, width = 256, 320
     rng = np.random.default_rng(0)
     K_33 = np.array([[260.0, 0.0, 159.5], [0.0, 260.0, 127.5], [0.0, 0.0, 1.0]])
@@ -48,12 +52,13 @@ def cost_volume_speed_ms(n_neighbours: int, runs: int = 7) -> float:
     nbr_world_T_cam_n44 = np.tile(np.eye(4), (n_neighbours, 1, 1))
     nbr_world_T_cam_n44[:, 0, 3] = np.linspace(0.05, 0.2, n_neighbours)
     depths_d = inverse_depth_planes(0.4, 8.0, 64)
-    times_s = []
+    wall_s, cpu_s = [], []
     for _ in range(runs + 1):  # the first run warms up allocators and is not counted
-        start = time.perf_counter()
+        wall_start, cpu_start = time.perf_counter(), time.process_time()
         build_cost_volume(ref_gray_hw, np.eye(4), nbr_gray_nhw, nbr_world_T_cam_n44, K_33, depths_d)
-        times_s.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times_s[1:]) / n_neighbours
+        wall_s.append(time.perf_counter() - wall_start)
+        cpu_s.append(time.process_time() - cpu_start)
+    return (1e3 * statistics.median(wall_s[1:]) / n_neighbours, 1e3 * statistics.median(cpu_s[1:]) / n_neighbours)
 
 
 def reference_indices(n_total: int, n_frames: int, split: str, first_usable: int) -> list[int]:
@@ -103,9 +108,11 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_speed:
         torch.set_num_threads(2)
         print('## Cost volume speed (320x256, 64 planes, 2 threads, median of 7)\n')
-        print('| neighbours per call | ms per neighbour pair |\n|---|---|')
+        print(f'load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n')
+        print('| neighbours per call | wall ms per neighbour pair | CPU ms per neighbour pair |\n|---|---|---|')
         for n_neighbours in (1, 2, 4):
-            print(f'| {n_neighbours} | {cost_volume_speed_ms(n_neighbours):.1f} |')
+            wall_ms, cpu_ms = cost_volume_speed_ms(n_neighbours)
+            print(f'| {n_neighbours} | {wall_ms:.1f} | {cpu_ms:.1f} |')
         print()
     torch.set_num_threads(1)
 

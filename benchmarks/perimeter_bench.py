@@ -11,6 +11,7 @@ Speed (--speed): median wall-clock time of the whole stage on 100k wall points.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from dataclasses import dataclass, replace
@@ -122,7 +123,8 @@ def accuracy(rooms_per_kind: int) -> None:
     print_table('default (alpha culling, auto orientation)', run_config(clouds, default), per_kind=True)
     ablations = (  # (title, config, one row per kind)
         ('ablation: without alpha culling', replace(default, use_culling=False), True),
-        ('ablation: single-scale alpha (paper culling, alpha_fine off)', replace(default, alpha_fine_per_m=None), False),
+        ('ablation: single-scale alpha (paper culling, alpha_fine off)',
+         replace(default, alpha_fine_per_m=None), False),
         ('ablation: tour through medians (paper)', replace(default, tour_through='medians'), False),
     )
     for title, config, per_kind in ablations:
@@ -138,16 +140,19 @@ def speed(n_runs: int) -> None:
                               n_cylinder_deletions=3, clutter=True)
     points_n3 = cloud.points_n3
     estimate_perimeter(points_n3)                      # warm-up (imports, caches)
-    totals_ms, stages = [], {}
+    wall_ms, cpu_ms, stages = [], [], {}
     for i in range(n_runs):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         estimate = estimate_perimeter(points_n3, rng=np.random.default_rng(i))
-        totals_ms.append((time.perf_counter() - start) * 1e3)
+        wall_ms.append((time.perf_counter() - start) * 1e3)
+        cpu_ms.append((time.process_time() - start_cpu) * 1e3)
         for stage, ms in estimate.timings_ms.items():
             stages.setdefault(stage, []).append(ms)
     per_stage = ', '.join(f'{k} {statistics.median(v):.1f}' for k, v in stages.items())
-    print(f'speed: {len(points_n3)} wall points, {n_runs} runs: median total {statistics.median(totals_ms):.1f} ms '
-          f'(min {min(totals_ms):.1f}, max {max(totals_ms):.1f}); median per stage ms: {per_stage}')
+    # CPU time is printed too: on a shared machine the wall-clock time includes waiting for a core.
+    print(f'speed: {len(points_n3)} wall points, {n_runs} runs: median wall-clock {statistics.median(wall_ms):.1f} ms '
+          f'(min {min(wall_ms):.1f}, max {max(wall_ms):.1f}), median CPU {statistics.median(cpu_ms):.1f} ms; '
+          f'median wall-clock per stage (ms): {per_stage}; load average {os.getloadavg()[0]:.1f}')
 
 
 def main() -> None:

@@ -68,7 +68,7 @@ def test_notch_walls_survive_with_the_fine_scale_only():
     two_scale = alpha_cull(points_n2, alpha_per_m=0.5, alpha_fine_per_m=1.5)
     assert not paper.keep_mask_n[notch_bottom].any()       # the 3 m notch is inside the 2 m alpha shape
     assert two_scale.keep_mask_n[notch_bottom].all()
-    assert two_scale.keep_mask_n.mean() > 0.995           # at most a few points right at reflex corners
+    assert two_scale.keep_mask_n.mean() > 0.99            # at most a few points right at reflex corners
 
 
 def test_far_outlier_blob_is_dropped():

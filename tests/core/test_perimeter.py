@@ -8,9 +8,10 @@ from perimeter_nodes.core.evaluation.metrics import evaluate_polygon
 from perimeter_nodes.core.perimeter.clustering import (RansacLineClusterer, available_clusterers, make_clusterer,
                                                         register_clusterer)
 from perimeter_nodes.core.perimeter.estimator import PerimeterConfig, estimate_perimeter
-from perimeter_nodes.core.perimeter.lines import fit_line, intersect
-from perimeter_nodes.core.perimeter.polygon import shortest_tour
-from perimeter_nodes.core.perimeter.walls import dominant_orientation_rad, fit_wall
+from perimeter_nodes.core.perimeter.lines import angle_between_rad, fit_line, intersect
+from perimeter_nodes.core.perimeter.polygon import merge_consecutive, shortest_tour
+from perimeter_nodes.core.perimeter.walls import (dominant_orientation_rad, drop_stubs, fit_wall, merge_overlapping,
+                                                 snap_walls)
 from perimeter_nodes.core.synthetic.clouds import sample_room_cloud
 from perimeter_nodes.core.synthetic.rooms import FloorPlan, Opening, sample_floorplan
 
@@ -113,7 +114,7 @@ def test_two_perpendicular_walls_only_raise_input_error():
 
 def test_config_validates_its_values():
     for kw in ({'z_min_m': 2.0, 'z_max_m': 1.0}, {'alpha_per_m': 0.0}, {'orientation': 'diagonal'},
-               {'theta_merge_deg': 95.0}, {'tour_through': 'random'}):
+               {'theta_merge_deg': 95.0}, {'tour_through': 'random'}, {'alpha_fine_per_m': 0.1}):
         with pytest.raises(ConfigError):
             PerimeterConfig(**kw)
 
@@ -153,10 +154,15 @@ def test_line_fit_intersection_tour_and_orientation():
     square_k2 = np.array([[0, 0], [1, 1], [1, 0], [0, 1]], float)
     tour = shortest_tour(np.linalg.norm(square_k2[:, None] - square_k2[None], axis=2))
     assert sorted(tour) == [0, 1, 2, 3]
-    assert {frozenset((tour[i], tour[i - 1])) for i in range(4)} == {frozenset(p) for p in ((0, 2), (2, 1), (1, 3), (3, 0))}
+    tour_edges = {frozenset((tour[i], tour[i - 1])) for i in range(4)}
+    assert tour_edges == {frozenset(p) for p in ((0, 2), (2, 1), (1, 3), (3, 0))}      # the square's sides
+
+    # Two long orthogonal walls at 20 degrees and a short 45-degree one: the room is at 20 degrees.
     angle = np.deg2rad(20.0)
-    walls = [fit_wall(np.column_stack([s * np.cos(a), s * np.sin(a)]), 0.1)
-             for a in (angle, angle + np.pi / 2, angle + np.pi / 4) for s in [np.linspace(0, 3 if a != angle + np.pi / 4 else 1, 50)]]
+    walls = []
+    for direction_rad, length_m in ((angle, 3.0), (angle + np.pi / 2, 3.0), (angle + np.pi / 4, 1.0)):
+        s = np.linspace(0, length_m, 50)
+        walls.append(fit_wall(np.column_stack([s * np.cos(direction_rad), s * np.sin(direction_rad)]), 0.1))
     assert dominant_orientation_rad(walls) == pytest.approx(angle, abs=1e-6)
 
 
@@ -172,3 +178,56 @@ def test_sampler_labels_exterior_points_and_honours_openings():
     assert not in_door.any()
     partition = cloud.wall_ids_n == -1
     assert partition.any() and np.allclose(np.abs(cloud.points_n3[partition, 0] - 2.5), 0.05)
+
+
+def _wall_between(a, b, rng, n=200, noise_m=0.005):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return fit_wall(a + rng.random((n, 1)) * (b - a) + rng.normal(0, noise_m, (n, 2)), 0.1)
+
+
+def test_faces_in_front_of_a_wall_are_dropped_but_distant_parallel_walls_kept():
+    rng = np.random.default_rng(10)
+    wall = _wall_between([0, 0], [6, 0], rng, n=600)
+    cabinet = _wall_between([2, 0.6], [3.5, 0.6], rng)
+    opposite = _wall_between([0, 2.0], [6, 2.0], rng, n=500)
+    kept = merge_overlapping([cabinet, wall, opposite], theta_merge_rad=np.deg2rad(30), e_merge_m=0.3,
+                             shadow_m=0.8, trim_m=0.1)
+    assert kept == [wall, opposite]
+    twice = merge_overlapping([wall, _wall_between([1, 0.05], [5, 0.05], rng)], theta_merge_rad=np.deg2rad(30),
+                              e_merge_m=0.3, shadow_m=0.8, trim_m=0.1)
+    assert len(twice) == 1 and len(twice[0].points_k2) == 800
+
+
+def test_stub_on_the_middle_of_a_wall_is_dropped_and_corner_walls_kept():
+    rng = np.random.default_rng(11)
+    bottom = _wall_between([0, 0], [6, 0], rng)
+    left = _wall_between([0, 0], [0, 4], rng)
+    stub = _wall_between([3, 0], [3, 0.5], rng, n=40)
+    kept = drop_stubs([bottom, left, stub], theta_merge_rad=np.deg2rad(30), touch_m=0.2, margin_m=0.3)
+    assert kept == [bottom, left]
+
+
+def test_merge_consecutive_joins_a_split_wall_but_not_the_collinear_arms_of_a_u():
+    rng = np.random.default_rng(12)
+    u = [(0, 0), (8, 0), (8, 6), (5.5, 6), (5.5, 3), (2.5, 3), (2.5, 6), (0, 6)]
+    walls = [_wall_between(u[i], u[(i + 1) % 8], rng) for i in range(8)]
+    split = [_wall_between((0, 0), (3, 0), rng), _wall_between((4, 0), (8, 0), rng)] + walls[1:]
+    merged = merge_consecutive(split, theta_merge_rad=np.deg2rad(30), e_merge_m=0.3, trim_m=0.1)
+    assert len(merged) == 8
+    assert merge_consecutive(walls, theta_merge_rad=np.deg2rad(30), e_merge_m=0.3, trim_m=0.1) == walls
+
+
+@pytest.mark.parametrize('angle_deg, mode, expected_deg', [
+    (0.6, 'auto', 0.0), (45.8, 'auto', 45.0), (3.0, 'auto', 3.0), (20.0, 'auto', 20.0), (20.0, 'common_angles', 0.0),
+    (30.0, 'common_angles', 45.0), (40.0, 'manhattan', 0.0), (20.0, 'free', 20.0),
+])
+def test_snapping_modes(angle_deg, mode, expected_deg):
+    rng = np.random.default_rng(13)
+    base = _wall_between([0, 0], [6, 0], rng, n=800)
+    a = np.deg2rad(angle_deg)
+    probe = _wall_between([0, 1], [3 * np.cos(a), 1 + 3 * np.sin(a)], rng, n=400)
+    snapped = snap_walls([base, probe], mode=mode, auto_snap_rad=(np.deg2rad(1.0), np.deg2rad(5.0)), trim_m=0.1)
+    base_rad = snapped[0].line.angle_rad          # the room orientation, within a degree of the base wall
+    assert np.degrees(angle_between_rad(base_rad, 0.0)) < 1.0
+    relative_deg = np.degrees(angle_between_rad(snapped[1].line.angle_rad, base_rad + np.deg2rad(expected_deg)))
+    assert relative_deg < 1.0

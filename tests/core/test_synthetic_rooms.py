@@ -64,7 +64,7 @@ def test_two_rooms_has_a_partition_with_a_door_gap_inside_the_outline():
         for segment_22 in plan.interior_walls_k22:
             assert polygon.contains(LineString(segment_22))
         gap_m = np.linalg.norm(plan.interior_walls_k22[1, 0] - plan.interior_walls_k22[0, 1])
-        assert 1.2 - 1e-9 <= gap_m <= 1.5 + 1e-9
+        assert 1.35 - 1e-9 <= gap_m <= 1.6 + 1e-9
         # the partition splits the room: the outline minus the closed partition line is two pieces
         partition = LineString([plan.interior_walls_k22[0, 0], plan.interior_walls_k22[1, 1]])
         pieces = shapely.get_parts(Polygon(plan.polygon_n2).difference(partition.buffer(0.01)))

@@ -2,7 +2,8 @@
 best weights and their manifest to models/.
 
 Run it again with the same options to resume an interrupted run; --export-only writes the best
-checkpoint so far to the models folder without training further.
+checkpoint so far to the models folder without training further. Also runnable as
+`python -m perimeter_nodes.commands.train_clusternet [options]`.
 """
 from __future__ import annotations
 
@@ -12,12 +13,13 @@ import sys
 from pathlib import Path
 
 _REPO = Path(__file__).resolve().parents[4]
+COMMAND = 'train-clusternet'
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     from ..core.clustering.training import TrainConfig
     defaults = TrainConfig()
-    parser = subparsers.add_parser('train-clusternet', help='train the learned wall clusterer (ClusterNet)',
+    parser = subparsers.add_parser(COMMAND, help='train the learned wall clusterer (ClusterNet)',
                                    description=__doc__)
     parser.add_argument('--run-dir', type=Path, default=_REPO / 'runs' / 'clusternet',
                         help='checkpoints, data cache and log (default: runs/clusternet, git-ignored)')
@@ -27,11 +29,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--n-val', type=int, default=defaults.n_val, help='validation clouds (seeds 20000+)')
     parser.add_argument('--steps', type=int, default=defaults.steps, help='optimiser steps')
     parser.add_argument('--batch-size', type=int, default=defaults.batch_size, help='clouds per step')
+    parser.add_argument('--train-points', type=int, default=defaults.train_points,
+                        help='random points of each cloud per training step (validation uses all)')
     parser.add_argument('--lr', type=float, default=defaults.lr, help='Adam learning rate (cosine decay)')
     parser.add_argument('--n-clusters', type=int, default=defaults.n_clusters, help='k plane clusters (+1 no-plane)')
     parser.add_argument('--val-every', type=int, default=defaults.val_every, help='steps between validations')
     parser.add_argument('--val-subset', type=int, default=defaults.val_subset,
                         help='validation clouds used during training (all of them at export)')
+    parser.add_argument('--fp32', action='store_true', help='float32 forward passes (default: bfloat16 autocast)')
     parser.add_argument('--seed', type=int, default=defaults.seed, help='seed of initialisation, order, augmentation')
     parser.add_argument('--threads', type=int, default=None, help='torch CPU threads (default: torch default)')
     parser.add_argument('--device', default=None, help='torch device (default: cuda when present, else cpu)')
@@ -60,9 +65,11 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.export_only:
         config = TrainConfig(n_train=args.n_train, n_val=args.n_val, steps=args.steps, batch_size=args.batch_size,
+                             train_points=args.train_points,
                              lr=args.lr, n_clusters=args.n_clusters, val_every=args.val_every,
-                             val_subset=args.val_subset, seed=args.seed)
-        command = shlex.join(['perimeter', *sys.argv[1:]])
+                             val_subset=args.val_subset, seed=args.seed, bf16=not args.fp32)
+        options = sys.argv[sys.argv.index(COMMAND) + 1:] if COMMAND in sys.argv else sys.argv[1:]
+        command = shlex.join(['perimeter', COMMAND, *options])
         args.run_dir.mkdir(parents=True, exist_ok=True)
         log(f'device {device}, torch threads {torch.get_num_threads()}, command: {command}')
         train(config, args.run_dir, command, device, progress, log)
@@ -73,3 +80,20 @@ def run(args: argparse.Namespace) -> int:
               f'purity {split["purity"]:.3f} (raw {raw["purity"]:.3f}), merged walls {split["merged_fraction"]:.3f} '
               f'(raw {raw["merged_fraction"]:.3f})')
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of `python -m perimeter_nodes.commands.train_clusternet` (same options)."""
+    parser = argparse.ArgumentParser(prog='perimeter')
+    register(parser.add_subparsers(dest='command', required=True))
+    args = parser.parse_args([COMMAND, *(sys.argv[1:] if argv is None else argv)])
+    from ..core.errors import PerimeterError
+    try:
+        return int(args.func(args) or 0)
+    except PerimeterError as err:
+        print(f'perimeter {COMMAND}: error: {err}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

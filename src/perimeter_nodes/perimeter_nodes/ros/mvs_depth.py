@@ -2,8 +2,8 @@
 
 Sensor depth, when the camera has it, passes through (16UC1 millimetres become metres, invalid
 values 0, resized to the colour resolution). For RGB-only input, depth comes from multi-view
-stereo over nearby posed frames; until that estimator is available the node says so and
-publishes nothing (it never invents depth).
+stereo over nearby posed frames (a 64-plane cost volume over neighbours within 0.3 m / 15 deg),
+on keyframes; pixels without a confident depth are 0, never guessed.
 """
 from __future__ import annotations
 
@@ -11,8 +11,12 @@ import cv2
 import numpy as np
 from sensor_msgs.msg import Image
 
+from ..core.depth.classical import ClassicalConfig, estimate_depth_classical
+from ..core.depth.keyframes import FrameBuffer, NeighbourConfig, relative_motion
+from ..core.errors import InputError
 from ..core.io import messages
 from ..core.sync import StampMatcher
+from ..core.types import PosedFrame
 from .base import GraphNode, run
 from .inputs import CameraInputs
 from .qos import stream_qos
@@ -33,6 +37,30 @@ class MvsDepthNode(GraphNode):
             (0.0, 30.0)))
         self.sensor_depth_seen = False
         self._first_image_ns: int | None = None
+        n = NeighbourConfig()
+        self.buffer = FrameBuffer(NeighbourConfig(
+            max_translation_m=self.param('max_translation_m', n.max_translation_m,
+                                         'largest neighbour distance to the reference (m)', (0.01, 5.0)),
+            max_rotation_deg=self.param('max_rotation_deg', n.max_rotation_deg,
+                                        'largest neighbour rotation to the reference (deg)', (0.1, 180.0)),
+            min_baseline_m=self.param('min_baseline_m', n.min_baseline_m,
+                                      'smallest neighbour baseline (m), for parallax', (0.0, 1.0)),
+            max_neighbours=self.param('max_neighbours', n.max_neighbours, 'neighbours per cost volume', (1, 16)),
+            stride=self.param('frame_stride', n.stride, 'every n-th frame is buffered as a candidate', (1, 32)),
+            buffer_size=self.param('buffer_size', n.buffer_size, 'frames kept for neighbour search', (2, 500))))
+        c = ClassicalConfig()
+        self.mvs_config = ClassicalConfig(
+            working_width=self.param('mvs_working_width', c.working_width, 'MVS image width (px)', (32, 2048)),
+            z_min_m=self.param('z_min_m', c.z_min_m, 'nearest depth hypothesis (m)', (0.05, 10.0)),
+            z_max_m=self.param('z_max_m', c.z_max_m, 'farthest depth hypothesis (m)', (0.5, 100.0)),
+            n_planes=self.param('n_planes', c.n_planes, 'depth hypotheses of the cost volume', (8, 256)),
+            min_confidence=self.param('min_confidence', c.min_confidence,
+                                      'pixels below this confidence are left empty', (0.0, 0.99)))
+        self.keyframe_translation_m = self.param('keyframe_min_translation_m', 0.1,
+                                                 'a new MVS keyframe after this much motion (m)', (0.0, 5.0))
+        self.keyframe_rotation_deg = self.param('keyframe_min_rotation_deg', 5.0,
+                                                'or after this much rotation (deg)', (0.0, 180.0))
+        self._last_keyframe_T: np.ndarray | None = None
         self.inputs = CameraInputs(self, on_image=self._on_image, on_pose=self._on_pose,
                                    on_depth=None if self.mode == 'mvs' else self._on_depth)
 
@@ -67,9 +95,44 @@ class MvsDepthNode(GraphNode):
             if passthrough:
                 self._publish_sensor_depth(m.stamp_ns, m.items['image'], m.items['depth'])
             else:
-                self.warn('rgb_only_unsupported', 'RGB-only input: multi-view-stereo depth is not available '
-                          'in this build; publish a depth topic or wait for the MVS release')
-                self.frame_done(m.stamp_ns, 'dropped')
+                self._mvs_frame(m.stamp_ns, m.items['image'], m.items['pose'])
+
+    def _is_keyframe(self, world_T_cam: np.ndarray) -> bool:
+        if self._last_keyframe_T is None:
+            return True
+        moved_m, turned_deg = relative_motion(self._last_keyframe_T, world_T_cam)
+        return moved_m >= self.keyframe_translation_m or turned_deg >= self.keyframe_rotation_deg
+
+    def _mvs_frame(self, stamp_ns: int, rgb_hw3: np.ndarray, world_T_cam: np.ndarray) -> None:
+        intr = self.inputs.intrinsics
+        if intr is None:
+            self.warn('no_camera_info', 'no valid camera_info received yet: frame dropped')
+            self.frame_done(stamp_ns, 'dropped')
+            return
+        frame = PosedFrame(stamp_ns, rgb_hw3, intr, world_T_cam)
+        keyframe = self._is_keyframe(world_T_cam)
+        neighbours = self.buffer.neighbours(frame) if keyframe else []
+        self.buffer.add(frame)
+        if not keyframe:
+            self.frame_done(stamp_ns, 'skipped')
+            return
+        if not neighbours:
+            self.warn('no_neighbours', 'no buffered frame within the neighbour limits has enough baseline yet: '
+                                       'frame skipped')
+            self.frame_done(stamp_ns, 'dropped')
+            return
+        try:
+            with self.timed('depth'):
+                estimate = estimate_depth_classical(frame, neighbours, intr, self.mvs_config)
+                depth_hw = cv2.resize(estimate.depth_hw, (intr.width, intr.height), interpolation=cv2.INTER_NEAREST)
+        except InputError as err:
+            self.warn('mvs_failed', f'multi-view stereo failed: {err}')
+            self.frame_done(stamp_ns, 'dropped')
+            return
+        self._last_keyframe_T = world_T_cam
+        self.counters['keyframes'] += 1
+        self.pub.publish(messages.serialize(messages.depth_to_image(depth_hw, stamp_ns, self.inputs.camera_frame)))
+        self.counters['frames_out'] += 1
 
     def _publish_sensor_depth(self, stamp_ns: int, rgb_hw3: np.ndarray, depth_hw: np.ndarray) -> None:
         with self.timed('depth'):

@@ -39,6 +39,13 @@ def split_contiguous(points_n2: np.ndarray, labels_n: np.ndarray, gap_m: float, 
     return out_n
 
 
+def native_bf16(device: str) -> bool:
+    """Whether bfloat16 matrix products are fast on `device` (cuda, or a CPU with AMX / AVX512-BF16)."""
+    if torch.device(device).type == 'cuda':
+        return True
+    return bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
 class ClusterNetClusterer:
     """WallClusterer backed by the shipped ClusterNet.
 
@@ -46,15 +53,18 @@ class ClusterNetClusterer:
         model_dir: folder with clusternet.pt and its manifest (default: see weights.model_files).
         gap_m: along-line gap (metres) that splits a cluster. min_points: smallest run kept.
         device: torch device of the forward pass.
+        bf16: forward pass under bfloat16 autocast (as trained); None: when the CPU has native bf16
+            matrix units (AMX / AVX512-BF16) or on cuda, about 2x faster, same labels in practice.
     """
 
     def __init__(self, model_dir: str | None = None, gap_m: float = 0.4, min_points: int = 10,
-                 device: str = 'cpu') -> None:
+                 device: str = 'cpu', bf16: bool | None = None) -> None:
         if gap_m <= 0 or min_points < 2:
             raise ConfigError(f'ClusterNet clusterer needs gap_m > 0 and min_points >= 2, got gap_m={gap_m}, '
                               f'min_points={min_points}')
         self.model = load_clusternet(model_files(model_dir), device)
         self.device = device
+        self.bf16 = native_bf16(device) if bf16 is None else bool(bf16)
         self.gap_m = gap_m
         self.min_points = min_points
 
@@ -63,7 +73,8 @@ class ClusterNetClusterer:
         points_n2 = np.asarray(points_n2, dtype=np.float64)
         if points_n2.ndim != 2 or points_n2.shape[1] != 2 or len(points_n2) < 2 or not np.isfinite(points_n2).all():
             raise InputError(f'ClusterNet needs finite (n >= 2, 2) wall points in metres, got shape {points_n2.shape}')
-        with torch.inference_mode():
+        with torch.inference_mode(), torch.autocast(torch.device(self.device).type, dtype=torch.bfloat16,
+                                                    enabled=self.bf16):
             inputs_1n3 = normalise_points(torch.from_numpy(points_n2[None]).float().to(self.device))
-            logits_nc = self.model(inputs_1n3)[0]
+            logits_nc = self.model(inputs_1n3)[0].float()
         return split_contiguous(points_n2, labels_from_logits(logits_nc), self.gap_m, self.min_points)

@@ -26,6 +26,7 @@ DATA_VERSION = 'clusternet-synth-v1'
 
 TRAIN_SEEDS_END = 20_000        # training seeds are 0 .. TRAIN_SEEDS_END - 1
 VAL_SEED_START = 20_000         # validation seeds are VAL_SEED_START + j (held-out benchmark: 100000+)
+CACHE_CHUNK = 1_000             # seeds per cache file
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,22 @@ def band_indices(points_n3: np.ndarray, config: PerimeterConfig) -> np.ndarray:
     return wall_band(tagged_n3, config.z_min_m, config.z_max_m)[:, 0].astype(np.int64)
 
 
+def culled_subsample(points_n3: np.ndarray, config: PerimeterConfig, rng: np.random.Generator) -> np.ndarray:
+    """Indices (config.n_points,) of the points `estimate_perimeter` would hand its clusterer:
+    wall band, alpha culling and exact subsampling with the estimator's functions and parameters.
+
+    Args:
+        points_n3: (n, 3) finite wall points in `map`, metres.
+    """
+    band_m = band_indices(points_n3, config)
+    candidates_m = band_m
+    if config.use_culling:
+        culled = alpha_cull(points_n3[band_m, :2], alpha_per_m=config.alpha_per_m, d_cull_m=config.d_cull_m,
+                            voxel_m=config.voxel_m, alpha_fine_per_m=config.alpha_fine_per_m)
+        candidates_m = band_m[culled.keep_mask_n]
+    return subsample_exactly(candidates_m, config.n_points, rng)
+
+
 def sample_cluster_cloud(seed: int, config: SyntheticCloudConfig = SyntheticCloudConfig()
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One culled training cloud of seed `seed`.
@@ -98,11 +115,7 @@ def sample_cluster_cloud(seed: int, config: SyntheticCloudConfig = SyntheticClou
                               n_cylinder_deletions=int(rng.integers(0, config.max_cylinder_deletions + 1)),
                               clutter=bool(rng.random() < config.clutter_probability),
                               interior_walls=config.interior_walls)
-    p = config.perimeter
-    band_m = band_indices(cloud.points_n3, p)
-    culled = alpha_cull(cloud.points_n3[band_m, :2], alpha_per_m=p.alpha_per_m, d_cull_m=p.d_cull_m,
-                        voxel_m=p.voxel_m, alpha_fine_per_m=p.alpha_fine_per_m)
-    keep_k = subsample_exactly(band_m[culled.keep_mask_n], p.n_points, rng)
+    keep_k = culled_subsample(cloud.points_n3, config.perimeter, rng)
     return cloud.points_n3[keep_k], cloud.normals_n3[keep_k, :2], cloud.wall_ids_n[keep_k]
 
 
@@ -147,10 +160,14 @@ def load_dataset(path: Path) -> ClusterDataset:
 
 def cached_dataset(cache_dir: Path, name: str, seeds: range, config: SyntheticCloudConfig,
                    progress: Callable[[Iterable[int]], Iterable[int]] = iter) -> ClusterDataset:
-    """The dataset of `seeds`, generated once and cached as cache_dir/<name>-<version>-<first>-<stop>.npz."""
-    path = cache_dir / f'{name}-{DATA_VERSION}-{seeds.start}-{seeds.stop}.npz'
-    if path.exists():
-        return load_dataset(path)
-    dataset = generate_dataset(seeds, config, progress)
-    save_dataset(path, dataset)
-    return dataset
+    """The dataset of `seeds`, cached in chunks of CACHE_CHUNK seeds, each generated once as
+    cache_dir/<name>-<version>-<first>-<stop>.npz (an interrupted generation keeps its chunks)."""
+    chunks = []
+    for start in range(seeds.start, seeds.stop, CACHE_CHUNK):
+        chunk_seeds = range(start, min(start + CACHE_CHUNK, seeds.stop))
+        path = cache_dir / f'{name}-{DATA_VERSION}-{chunk_seeds.start}-{chunk_seeds.stop}.npz'
+        if not path.exists():
+            save_dataset(path, generate_dataset(chunk_seeds, config, progress))
+        chunks.append(load_dataset(path))
+    return ClusterDataset(*(np.concatenate([getattr(c, f) for c in chunks]) for f in
+                            ('points_bn3', 'normals_bn2', 'wall_ids_bn', 'seeds_b')), DATA_VERSION)

@@ -5,9 +5,9 @@ probability that both points are in the same plane cluster, and D a plane-distan
 for two points of one plane. L_reg = sum over points of -log(sum_c<k p_i[c]), which stops the
 network from sending every point to the no-plane channel k.
 
-D: the paper prints D = (x_i - x_j).n_i + (x_j - x_i).n_j, which is negative for some pairs on
-different walls (e.g. two walls facing away from each other's points), i.e. it would reward
-merging them. We use the absolute point-to-plane distances instead, each saturated at `cap_m`:
+D: the paper prints D = (x_i - x_j).n_i + (x_j - x_i).n_j, which is negative for pairs on
+different walls: for two opposite walls d metres apart whose normals face each other (into the
+room, as in every closed room) it is -2d, i.e. it would reward merging them. We use the absolute point-to-plane distances instead, each saturated at `cap_m`:
 
     D_ij = min(|(x_i - x_j).n_i|, cap_m) + min(|(x_j - x_i).n_j|, cap_m)
 

@@ -35,9 +35,12 @@ from .weights import MANIFEST_FILE, MODEL_FILE, sha256_of
 class TrainConfig:
     """Hyper-parameters. n_train clouds use seeds 0..n_train-1, n_val clouds VAL_SEED_START+j.
 
-    steps: optimiser steps of batch_size clouds; lr: Adam learning rate, cosine-decayed to 0 after
+    steps: optimiser steps of batch_size clouds, each a random subset of train_points of the cloud's
+    n points (PointNet has no neighbourhood features, so a sparser subset of the same walls is
+    the same task at a lower cost; validation and inference use all n); lr: Adam learning rate, cosine-decayed to 0 after
     a linear warm-up of warmup_steps. n_clusters: k. beta: weight of L_reg. cap_m: D saturation
-    (metres). val_every: steps between validations / checkpoints, on the first val_subset clouds.
+    (metres). bf16: forward passes under bfloat16 autocast (weights, optimiser and loss stay
+    float32; about 2x faster on CPUs with AMX / AVX512-BF16, as the shipped clusterer runs). val_every: steps between validations / checkpoints, on the first val_subset clouds.
     """
 
     n_train: int = 10_000
@@ -50,15 +53,17 @@ class TrainConfig:
     beta: float = 1.0
     cap_m: float = 1.0
     seed: int = 0
-    val_every: int = 100
-    val_subset: int = 200
+    train_points: int = 640
+    bf16: bool = True
+    val_every: int = 150
+    val_subset: int = 100
 
     def __post_init__(self) -> None:
         if not 0 < self.n_train <= TRAIN_SEEDS_END or self.n_val <= 0:
             raise ConfigError(f'n_train must be in 1..{TRAIN_SEEDS_END} (training seeds stay disjoint from validation '
                               f'and benchmark seeds) and n_val > 0; got {self.n_train}, {self.n_val}')
-        if self.steps <= 0 or self.batch_size <= 0 or self.lr <= 0 or self.val_every <= 0 or self.val_subset <= 0:
-            raise ConfigError('steps, batch_size, lr, val_every and val_subset must be positive')
+        if min(self.steps, self.batch_size, self.lr, self.val_every, self.val_subset, self.train_points - 1) <= 0:
+            raise ConfigError('steps, batch_size, lr, val_every and val_subset must be positive, train_points >= 2')
 
 
 @dataclass(frozen=True)
@@ -74,12 +79,14 @@ class Validation:
     split: ClusteringQuality
 
 
-def _augment(dataset: ClusterDataset, index_b: np.ndarray, rng: np.random.Generator
+def _augment(dataset: ClusterDataset, index_b: np.ndarray, n_points: int, rng: np.random.Generator
              ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Batch (points_bn3 metres with z = 0, normals_bn3) rotated about z by a uniform angle and
-    mirrored in x with probability 1/2, per cloud."""
-    points_bn2 = dataset.points_bn3[index_b, :, :2].astype(np.float64)
-    normals_bn2 = dataset.normals_bn2[index_b].astype(np.float64)
+    """Batch (points_bn3 metres with z = 0, normals_bn3) of random n_points-subsets of the clouds,
+    rotated about z by a uniform angle and mirrored in x with probability 1/2, per cloud."""
+    n_total = dataset.points_bn3.shape[1]
+    subset_bn = np.stack([rng.choice(n_total, size=min(n_points, n_total), replace=False) for _ in index_b])
+    points_bn2 = dataset.points_bn3[index_b[:, None], subset_bn, :2].astype(np.float64)
+    normals_bn2 = dataset.normals_bn2[index_b[:, None], subset_bn].astype(np.float64)
     angle_b = rng.uniform(0.0, 2.0 * np.pi, len(index_b))
     c_b, s_b = np.cos(angle_b), np.sin(angle_b)
     mirror_b = np.where(rng.random(len(index_b)) < 0.5, -1.0, 1.0)
@@ -117,7 +124,8 @@ def validate(model: ClusterNet, dataset: ClusterDataset, n_clouds: int, config: 
             index_b = np.arange(start, min(start + config.batch_size, n_clouds))
             points_bn3 = torch.from_numpy(np.pad(dataset.points_bn3[index_b, :, :2], ((0, 0), (0, 0), (0, 1)))).to(device)
             normals_bn3 = torch.from_numpy(np.pad(dataset.normals_bn2[index_b], ((0, 0), (0, 0), (0, 1)))).to(device)
-            logits_bnc = model(normalise_points(points_bn3[:, :, :2]))
+            with torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=config.bf16):
+                logits_bnc = model(normalise_points(points_bn3[:, :, :2])).float()
             loss = clusternet_loss(logits_bnc, points_bn3, normals_bn3, config.beta, config.cap_m)
             totals += len(index_b) * np.array([loss.total.item(), loss.cluster.item(), loss.reg.item()])
             for b, index in enumerate(index_b):
@@ -172,9 +180,11 @@ def train(config: TrainConfig, run_dir: Path, command: str, device: str,
             group['lr'] = _learning_rate(step, config)
         index_b = _batch_indices(step, config.batch_size, len(train_set), config.seed)
         points_bn3, normals_bn3 = (t.to(device) for t in
-                                   _augment(train_set, index_b, np.random.default_rng([config.seed, 1, step])))
-        loss = clusternet_loss(model(normalise_points(points_bn3[:, :, :2])), points_bn3, normals_bn3,
-                               config.beta, config.cap_m)
+                                   _augment(train_set, index_b, config.train_points,
+                                            np.random.default_rng([config.seed, 1, step])))
+        with torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=config.bf16):
+            logits_bnc = model(normalise_points(points_bn3[:, :, :2])).float()
+        loss = clusternet_loss(logits_bnc, points_bn3, normals_bn3, config.beta, config.cap_m)
         optimiser.zero_grad(set_to_none=True)
         loss.total.backward()
         optimiser.step()

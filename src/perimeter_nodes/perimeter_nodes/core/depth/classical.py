@@ -45,12 +45,12 @@ class ClassicalConfig:
     z_max_m: float = 8.0
     n_planes: int = 64
     match_brightness: bool = True
-    aggregation_radius_px: int = 4
-    aggregation_eps: float = 1e-3
+    aggregation_radius_px: int = 12
+    aggregation_eps: float = 0.1
     distinctiveness_exclusion_planes: int = 2
     texture_radius_px: int = 3
-    texture_std_full: float = 0.03
-    min_confidence: float = 0.1
+    texture_std_full: float = 0.02
+    min_confidence: float = 0.07
     median_radius_px: int = 3
     median_sigma_gray: float = 0.1
     max_median_deviation: float = 0.05

@@ -17,9 +17,6 @@ import torch.nn.functional as F
 from ..errors import InputError
 
 
-
-
-
 @dataclass(frozen=True)
 class CostVolume:
     """Matching cost of the reference pixels on each depth plane.
@@ -78,14 +75,18 @@ def _check_inputs(ref_gray_hw: np.ndarray, ref_world_T_cam: np.ndarray, nbr_gray
             raise InputError(f'{name} contain non-finite values: drop frames without a valid pose')
 
 
+def _float_tensor(array: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32))
+
+
 @dataclass(frozen=True)
 class PlaneSweepWarp:
     """Closed form of the plane-sweep warp of every reference pixel into every neighbour.
 
     A reference pixel p on the plane z of the reference camera lands, in `grid_sample` coordinates of
     neighbour n (align_corners=True: -1 and +1 are the centres of the border pixels), at
-    ``g = g_inf + e / (a_z * z + b_z)``; the denominator is proportional to the point's depth in the
-    neighbour, so it is <= 0 behind that camera.
+    ``g = g_inf + e / (a_z * z + b_z)``; the denominator is the point's depth in the neighbour camera
+    (metres), so it is <= 0 behind that camera.
 
     g_inf_n21p: torch float32 (N, 2, 1, P), where the pixel's ray at infinity lands (P = H * W, row-major).
     e_n21p: torch float32 (N, 2, 1, P), parallax direction and scale.
@@ -119,9 +120,8 @@ class PlaneSweepWarp:
         safe_a_z_np = np.where(ahead_np, a_z_np, 1.0)
         g_inf_n2p = np.where(ahead_np[:, None], a_n3p[:, :2] / safe_a_z_np[:, None], 2.0)
         e_n2p = np.where(ahead_np[:, None], b_n3[:, :2, None] - g_inf_n2p * b_n3[:, 2:, None], 0.0)
-        as_tensor = lambda array: torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32))
-        return cls(as_tensor(g_inf_n2p[:, :, None]), as_tensor(e_n2p[:, :, None]), as_tensor(a_z_np),
-                   as_tensor(b_n3[:, 2]))
+        return cls(_float_tensor(g_inf_n2p[:, :, None]), _float_tensor(e_n2p[:, :, None]), _float_tensor(a_z_np),
+                   _float_tensor(b_n3[:, 2]))
 
     def grid(self, depths_c: torch.Tensor) -> torch.Tensor:
         """Sampling grid for C planes.

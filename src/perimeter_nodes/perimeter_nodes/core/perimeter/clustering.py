@@ -7,6 +7,7 @@ and becomes selectable by the same `clusterer` parameter as the default 'ransac'
 """
 from __future__ import annotations
 
+import importlib
 from typing import Callable, Protocol
 
 import numpy as np
@@ -24,6 +25,9 @@ class WallClusterer(Protocol):
 
 _REGISTRY: dict[str, Callable[..., WallClusterer]] = {}
 
+# Clusterers living in modules too heavy to import up front (torch): imported on first use.
+_PLUGIN_MODULES = {'clusternet': 'perimeter_nodes.core.clustering'}
+
 
 def register_clusterer(name: str, factory: Callable[..., WallClusterer]) -> None:
     """Make `factory(**kw)` available as `make_clusterer(name, **kw)`."""
@@ -33,16 +37,19 @@ def register_clusterer(name: str, factory: Callable[..., WallClusterer]) -> None
 
 
 def available_clusterers() -> tuple[str, ...]:
-    return tuple(sorted(_REGISTRY))
+    """Names make_clusterer accepts (registered, or registered by a plugin module on first use)."""
+    return tuple(sorted(set(_REGISTRY) | set(_PLUGIN_MODULES)))
 
 
 def make_clusterer(name: str, **kw) -> WallClusterer:
     """The clusterer registered as `name`, built with keyword parameters `kw`."""
+    if name not in _REGISTRY and name in _PLUGIN_MODULES:
+        importlib.import_module(_PLUGIN_MODULES[name])
     try:
         factory = _REGISTRY[name]
     except KeyError:
         raise ConfigError(f'unknown clusterer {name!r}; available: {", ".join(available_clusterers())} '
-                          '(a learned one must be imported, which registers it, before use)') from None
+                          '(a clusterer of another module registers itself when that module is imported)') from None
     try:
         return factory(**kw)
     except TypeError as err:
@@ -55,26 +62,33 @@ class RansacLineClusterer:
     inlier_m: point-to-line tolerance; min_points / min_length_m: smallest wall kept;
     gap_m: an along-line gap wider than this splits a line into two walls (collinear walls
     of a U room, or one wall interrupted by a door, which the polygon stage merges again);
-    n_hypotheses: line hypotheses per round; max_walls: rounds at most.
+    n_hypotheses: line hypotheses per round, scored on score_sample random points; max_walls:
+    rounds at most.
     """
 
     def __init__(self, inlier_m: float = 0.06, min_points: int = 15, min_length_m: float = 0.4,
-                 gap_m: float = 0.4, n_hypotheses: int = 256, max_walls: int = 40) -> None:
+                 gap_m: float = 0.4, n_hypotheses: int = 256, score_sample: int = 320,
+                 max_walls: int = 40) -> None:
         if inlier_m <= 0 or min_length_m < 0 or gap_m <= 0:
             raise ConfigError(f'RANSAC clusterer needs inlier_m > 0, gap_m > 0, min_length_m >= 0; got '
                               f'inlier_m={inlier_m}, gap_m={gap_m}, min_length_m={min_length_m}')
-        if min_points < 2 or n_hypotheses < 1 or max_walls < 1:
-            raise ConfigError(f'RANSAC clusterer needs min_points >= 2, n_hypotheses >= 1, max_walls >= 1; '
-                              f'got {min_points}, {n_hypotheses}, {max_walls}')
+        if min_points < 2 or n_hypotheses < 1 or score_sample < 2 or max_walls < 1:
+            raise ConfigError(f'RANSAC clusterer needs min_points >= 2, n_hypotheses >= 1, score_sample >= 2, '
+                              f'max_walls >= 1; got {min_points}, {n_hypotheses}, {score_sample}, {max_walls}')
         self.inlier_m = inlier_m
         self.min_points = min_points
         self.min_length_m = min_length_m
         self.gap_m = gap_m
         self.n_hypotheses = n_hypotheses
+        self.score_sample = score_sample
         self.max_walls = max_walls
 
     def _best_line_inliers(self, points_m2: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Boolean inliers of the line hypothesis (through two random points) with most support."""
+        """Boolean inliers of the line hypothesis (through two random points) with most support.
+
+        Hypotheses are scored on a random sample of at most `score_sample` points, and the
+        winner's inliers, refined by a least-squares fit, are taken among all points.
+        """
         m = len(points_m2)
         i_h = rng.integers(0, m, self.n_hypotheses)
         j_h = rng.integers(0, m, self.n_hypotheses)
@@ -85,12 +99,13 @@ class RansacLineClusterer:
             return np.zeros(m, dtype=bool)
         normal_h2 = np.stack([-d_h2[valid, 1], d_h2[valid, 0]], axis=1) / length_h[valid, None]
         offset_h = np.einsum('hd,hd->h', normal_h2, points_m2[i_h[valid]])
-        inlier_hm = np.abs(normal_h2 @ points_m2.T - offset_h[:, None]) <= self.inlier_m
-        best = inlier_hm[int(np.argmax(inlier_hm.sum(axis=1)))]
-        if best.sum() < 2:
-            return best
-        refined = fit_line(points_m2[best])
-        return refined.distances_m(points_m2) <= self.inlier_m
+        scored_s2 = points_m2 if m <= self.score_sample else points_m2[rng.choice(m, self.score_sample, replace=False)]
+        support_h = (np.abs(normal_h2 @ scored_s2.T - offset_h[:, None]) <= self.inlier_m).sum(axis=1)
+        best = int(np.argmax(support_h))
+        inliers = np.abs(points_m2 @ normal_h2[best] - offset_h[best]) <= self.inlier_m
+        if inliers.sum() < 2:
+            return inliers
+        return fit_line(points_m2[inliers]).distances_m(points_m2) <= self.inlier_m
 
     def _split_contiguous(self, points_k2: np.ndarray) -> list[np.ndarray]:
         """Index arrays of the runs of points whose along-line gaps are <= gap_m."""

@@ -56,6 +56,19 @@ def voxel_downsample_2d(points_n2: np.ndarray, voxel_m: float) -> tuple[np.ndarr
     return centroids_k2 / count_k[:, None], cell_of_point_n
 
 
+def dilated_cell_centres(centroids_k2: np.ndarray, voxel_m: float) -> np.ndarray:
+    """Centres (metres) of the occupied `voxel_m` cells and their 8 neighbours.
+
+    A wall a single cell thick (TSDF surfaces are) triangulates into slivers whose circumradius
+    is huge, so the alpha test would drop the wall itself and let the outside flood in through
+    it; three cells on a regular grid give triangles of circumradius voxel_m / sqrt(2), a solid
+    band that holds the outside back."""
+    cells_k2 = np.floor(centroids_k2 / voxel_m).astype(np.int64)
+    offsets_92 = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1]), axis=-1).reshape(-1, 2)
+    grown_m2 = np.unique((cells_k2[:, None, :] + offsets_92[None]).reshape(-1, 2), axis=0)
+    return (grown_m2 + 0.5) * voxel_m
+
+
 def circumradii_m(vertices_k2: np.ndarray, simplices_t3: np.ndarray) -> np.ndarray:
     """Circumradius in metres of each triangle (inf for degenerate ones)."""
     a_t2, b_t2, c_t2 = (vertices_k2[simplices_t3[:, i]] for i in range(3))
@@ -176,7 +189,13 @@ def alpha_cull(points_n2: np.ndarray, *, alpha_per_m: float = 0.5, d_cull_m: flo
     if d_cull_m <= 0:
         raise ConfigError(f'd_cull must be positive, got {d_cull_m} m')
     centroids_k2, cell_of_point_n = voxel_downsample_2d(points_n2, voxel_m)
-    contour_m2 = outer_alpha_contour(centroids_k2, alpha_per_m, step_m=voxel_m, alpha_fine_per_m=alpha_fine_per_m)
+    spread_2 = np.linalg.svd(centroids_k2 - centroids_k2.mean(axis=0), compute_uv=False) if len(centroids_k2) > 2 \
+        else np.zeros(2)
+    if spread_2[-1] < 1e-6 * max(spread_2[0], 1e-9) or len(centroids_k2) < 3:
+        raise InputError('the wall points are all on one line: a perimeter needs at least two non-parallel walls '
+                         '(record more of the room)')
+    contour_m2 = outer_alpha_contour(dilated_cell_centres(centroids_k2, voxel_m), alpha_per_m, step_m=voxel_m,
+                                     alpha_fine_per_m=alpha_fine_per_m)
     dist_k, _ = cKDTree(contour_m2).query(centroids_k2, distance_upper_bound=d_cull_m)
     keep_cell_k = np.isfinite(dist_k)
     return CullResult(keep_mask_n=keep_cell_k[cell_of_point_n], contour_m2=contour_m2)

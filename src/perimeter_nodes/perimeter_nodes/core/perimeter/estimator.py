@@ -16,7 +16,7 @@ from .clustering import make_clusterer
 from .culling import alpha_cull, subsample_exactly
 from .lines import angle_between_rad
 from .polygon import TOUR_MODES, merge_consecutive, polygon_from_walls, wall_tour
-from .walls import ORIENTATION_MODES, drop_stubs, merge_overlapping, snap_walls, walls_from_labels
+from .walls import ORIENTATION_MODES, Wall, drop_stubs, merge_overlapping, snap_walls, walls_from_labels
 
 
 @dataclass(frozen=True)
@@ -27,7 +27,8 @@ class PerimeterConfig:
     voxel_m: 2D grid of the culling's downsampling. alpha_per_m: triangles with a circumradius
     above 1/alpha are dropped; alpha_fine_per_m: the outside then grows into the room's bays
     through triangles with a circumradius above 1/alpha_fine (None: the paper's single scale,
-    which also culls the walls of notches narrower than 2/alpha). d_cull_m: points farther from the outer contour are dropped.
+    which also culls the walls of notches narrower than 2/alpha). d_cull_m: points farther from
+    the outer contour are dropped.
     n_points: culled points kept (exactly). use_culling: False skips culling (ablation).
     clusterer / clusterer_params: name in the clusterer registry and its keyword parameters.
     theta_merge_deg / e_merge_m: the paper's merge test. shadow_m: a parallel overlapping wall
@@ -37,8 +38,9 @@ class PerimeterConfig:
     is dropped.
     trim_m: points farther than this from a wall line are left out of its refit.
     tour_through: 'endpoints' or 'medians' (the paper), see polygon.wall_tour.
-    orientation: 'auto', 'manhattan', 'common_angles' or 'free'; auto_snap_deg: the auto mode
-    snaps a wall whose fitted angle is this close (or within 3 sigma) to a snapping angle.
+    orientation: 'auto', 'manhattan', 'common_angles' or 'free'; auto_snap_min_deg /
+    auto_snap_deg: the auto mode snaps a wall whose fitted angle is within 3 sigma (its standard
+    error) of a snapping angle, that tolerance clipped to [auto_snap_min_deg, auto_snap_deg].
     parallel_deg: consecutive walls closer to parallel are joined by an orthogonal segment.
     support_band_m: distance of the points counted as support of a polygon edge.
     """
@@ -61,6 +63,7 @@ class PerimeterConfig:
     trim_m: float = 0.1
     tour_through: str = 'endpoints'
     orientation: str = 'auto'
+    auto_snap_min_deg: float = 1.0
     auto_snap_deg: float = 5.0
     parallel_deg: float = 10.0
     support_band_m: float = 0.15
@@ -74,13 +77,20 @@ class PerimeterConfig:
         bad = {k: v for k, v in positive.items() if not v > 0}
         if bad:
             raise ConfigError(f'perimeter parameters must be positive: {bad}')
-        if not 0 < self.theta_merge_deg < 90 or not 0 <= self.parallel_deg < 45 or self.auto_snap_deg < 0:
+        if self.alpha_fine_per_m is not None and not self.alpha_fine_per_m >= self.alpha_per_m:
+            raise ConfigError(f'alpha_fine_per_m={self.alpha_fine_per_m} must be >= alpha_per_m='
+                              f'{self.alpha_per_m} (a finer scale), or None for the single-scale alpha shape')
+        angles_ok = (0 < self.theta_merge_deg < 90 and 0 <= self.parallel_deg < 45
+                     and 0 <= self.auto_snap_min_deg <= self.auto_snap_deg)
+        if not angles_ok:
             raise ConfigError(f'angles out of range: theta_merge_deg={self.theta_merge_deg} (0..90), '
-                              f'parallel_deg={self.parallel_deg} (0..45), auto_snap_deg={self.auto_snap_deg} (>= 0)')
+                              f'parallel_deg={self.parallel_deg} (0..45), 0 <= auto_snap_min_deg='
+                              f'{self.auto_snap_min_deg} <= auto_snap_deg={self.auto_snap_deg}')
         if self.tour_through not in TOUR_MODES:
             raise ConfigError(f'unknown tour mode {self.tour_through!r}; use one of {", ".join(TOUR_MODES)}')
         if self.orientation not in ORIENTATION_MODES:
-            raise ConfigError(f'unknown orientation mode {self.orientation!r}; use one of {", ".join(ORIENTATION_MODES)}')
+            raise ConfigError(f'unknown orientation mode {self.orientation!r}; '
+                              f'use one of {", ".join(ORIENTATION_MODES)}')
 
 
 def wall_band(points_n3: np.ndarray, z_min_m: float, z_max_m: float) -> np.ndarray:
@@ -105,19 +115,9 @@ def _distinct_directions(angles_rad: list[float], tolerance_rad: float) -> int:
     return len(distinct)
 
 
-def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = PerimeterConfig(),
-                       rng: np.random.Generator | None = None) -> PerimeterEstimate:
-    """Closed counter-clockwise room polygon (metres, `map`) with per-wall support.
-
-    points_n3: wall points in `map` (z up, metres); non-finite rows are ignored.
-    rng: randomness of subsampling and RANSAC (default: seeded, so results are repeatable).
-    timings_ms holds the wall-clock time of 'culling' (band included), 'clustering', 'polygon'.
-    Raises InputError when the points are not enough evidence for a polygon.
-    """
-    rng = np.random.default_rng(0) if rng is None else rng
-    timings_ms = {}
-
-    start = time.perf_counter()
+def culled_points(points_n3: np.ndarray, config: PerimeterConfig, rng: np.random.Generator) -> np.ndarray:
+    """The (config.n_points, 2) XY points (metres) left by the wall band, alpha culling and
+    subsampling."""
     band_n3 = wall_band(points_n3, config.z_min_m, config.z_max_m)
     if len(band_n3) < 3:
         raise InputError(f'only {len(band_n3)} wall points between {config.z_min_m} and {config.z_max_m} m above '
@@ -128,15 +128,13 @@ def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = Perimete
         culled = alpha_cull(band_n2, alpha_per_m=config.alpha_per_m, d_cull_m=config.d_cull_m,
                             voxel_m=config.voxel_m, alpha_fine_per_m=config.alpha_fine_per_m)
         candidates_m = np.flatnonzero(culled.keep_mask_n)
-    points_k2 = band_n2[subsample_exactly(candidates_m, config.n_points, rng)]
-    timings_ms['culling'] = (time.perf_counter() - start) * 1e3
+    return band_n2[subsample_exactly(candidates_m, config.n_points, rng)]
 
-    start = time.perf_counter()
-    clusterer = make_clusterer(config.clusterer, **dict(config.clusterer_params))
-    labels_k = clusterer.cluster(points_k2, rng)
-    timings_ms['clustering'] = (time.perf_counter() - start) * 1e3
 
-    start = time.perf_counter()
+def room_walls(points_k2: np.ndarray, labels_k: np.ndarray, config: PerimeterConfig) -> list[Wall]:
+    """The exterior walls in order around the room, snapped: clusters fitted, overlapping ones
+    merged or dropped, stubs dropped, toured, tour neighbours merged, orientation snapped.
+    Raises InputError when fewer than three walls in two directions remain."""
     theta_merge_rad = np.deg2rad(config.theta_merge_deg)
     walls = walls_from_labels(points_k2, labels_k, config.trim_m)
     walls = merge_overlapping(walls, theta_merge_rad=theta_merge_rad, e_merge_m=config.e_merge_m,
@@ -151,8 +149,37 @@ def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = Perimete
     walls = [walls[i] for i in wall_tour(walls, config.tour_through)]
     walls = merge_consecutive(walls, theta_merge_rad=theta_merge_rad, e_merge_m=config.e_merge_m,
                               trim_m=config.trim_m)
-    walls = snap_walls(walls, mode=config.orientation, auto_snap_rad=np.deg2rad(config.auto_snap_deg),
-                       trim_m=config.trim_m)
+    return snap_walls(walls, mode=config.orientation,
+                      auto_snap_rad=(np.deg2rad(config.auto_snap_min_deg), np.deg2rad(config.auto_snap_deg)),
+                      trim_m=config.trim_m)
+
+
+def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = PerimeterConfig(),
+                       rng: np.random.Generator | None = None) -> PerimeterEstimate:
+    """Closed counter-clockwise room polygon (metres, `map`) with per-wall support.
+
+    points_n3: wall points in `map` (z up, metres); non-finite rows are ignored.
+    rng: randomness of subsampling and RANSAC (default: seeded, so results are repeatable).
+    timings_ms holds the wall-clock time of 'culling' (band included), 'clustering', 'polygon'.
+    walls[i].n_points counts the culled, subsampled points (config.n_points in all) within
+    support_band_m of edge i; measured is False for edges the polygon inferred (joints of
+    parallel walls).
+    Raises InputError when the points are not enough evidence for a polygon.
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    timings_ms = {}
+
+    start = time.perf_counter()
+    points_k2 = culled_points(points_n3, config, rng)
+    timings_ms['culling'] = (time.perf_counter() - start) * 1e3
+
+    start = time.perf_counter()
+    clusterer = make_clusterer(config.clusterer, **dict(config.clusterer_params))
+    labels_k = clusterer.cluster(points_k2, rng)
+    timings_ms['clustering'] = (time.perf_counter() - start) * 1e3
+
+    start = time.perf_counter()
+    walls = room_walls(points_k2, labels_k, config)
     polygon_n2, supports = polygon_from_walls(walls, points_k2, parallel_rad=np.deg2rad(config.parallel_deg),
                                               support_band_m=config.support_band_m)
     timings_ms['polygon'] = (time.perf_counter() - start) * 1e3

@@ -5,6 +5,7 @@ All coordinates are XY of `map` in metres; angles are radians of undirected line
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -16,12 +17,13 @@ ORIENTATION_MODES = ('auto', 'manhattan', 'common_angles', 'free')
 
 @dataclass(frozen=True)
 class Wall:
-    """One wall instance: its points (k, 2) and their least-squares line."""
+    """One wall instance: its points (k, 2) and their least-squares line (derived geometry is
+    computed once: a Wall is immutable)."""
 
     points_k2: np.ndarray
     line: Line2
 
-    @property
+    @cached_property
     def t_range_m(self) -> tuple[float, float]:
         """Extent of the points along the line direction (metres)."""
         t_k = self.line.project_m(self.points_k2)
@@ -38,7 +40,7 @@ class Wall:
         t_mid = float(np.median(self.line.project_m(self.points_k2)))
         return self.line.point_at(t_mid)
 
-    @property
+    @cached_property
     def endpoints_22(self) -> np.ndarray:
         lo, hi = self.t_range_m
         return np.stack([self.line.point_at(lo), self.line.point_at(hi)])
@@ -174,13 +176,15 @@ def _nearest_on_grid(angle_rad: float, base_rad: float, step_rad: float) -> floa
     return float(base_rad + k * step_rad)
 
 
-def snapped_angle_rad(wall: Wall, mode: str, base_rad: float, auto_snap_rad: float) -> float:
+def snapped_angle_rad(wall: Wall, mode: str, base_rad: float, auto_snap_rad: tuple[float, float]) -> float:
     """Direction angle of a wall after snapping in `mode` (see ORIENTATION_MODES).
 
     manhattan: nearest of base + k*90 deg; common_angles: nearest of base + k*45 deg; free: the
-    fitted angle. auto: manhattan when the fitted angle is within max(auto_snap, 3 sigma) of it,
-    else the 45-degree angle under the same test, else the fitted angle; sigma is the standard
-    error of the wall's fitted angle, so short or noisy walls snap more readily.
+    fitted angle. auto: the manhattan angle when the fitted angle is within 3 sigma of it, else
+    the 45-degree angle under the same test, else the fitted angle; sigma is the standard error
+    of the wall's fitted angle, and the tolerance is clipped to auto_snap_rad = (min, max): a
+    long, straight wall snaps only when it truly is at a snapping angle, a short or noisy one
+    more readily.
     """
     fitted = wall.line.angle_rad
     if mode == 'free':
@@ -193,15 +197,16 @@ def snapped_angle_rad(wall: Wall, mode: str, base_rad: float, auto_snap_rad: flo
         return diagonal
     if mode != 'auto':
         raise ConfigError(f'unknown orientation mode {mode!r}; use one of {", ".join(ORIENTATION_MODES)}')
-    tolerance = max(auto_snap_rad, 3.0 * wall.angle_sigma_rad())
+    tolerance = float(np.clip(3.0 * wall.angle_sigma_rad(), *auto_snap_rad))
     for candidate in (manhattan, diagonal):
         if angle_between_rad(fitted, candidate) <= tolerance:
             return candidate
     return fitted
 
 
-def snap_walls(walls: list[Wall], *, mode: str, auto_snap_rad: float, trim_m: float) -> list[Wall]:
-    """Walls with their direction snapped to the room's dominant orientation (offsets refitted)."""
+def snap_walls(walls: list[Wall], *, mode: str, auto_snap_rad: tuple[float, float], trim_m: float) -> list[Wall]:
+    """Walls with their direction snapped to the room's dominant orientation (offsets refitted);
+    auto_snap_rad: (min, max) tolerance of the auto mode, see snapped_angle_rad."""
     if mode not in ORIENTATION_MODES:
         raise ConfigError(f'unknown orientation mode {mode!r}; use one of {", ".join(ORIENTATION_MODES)}')
     if mode == 'free':

@@ -27,8 +27,7 @@ from ..synthetic.render import SensorModel, render
 from ..synthetic.rooms import sample_floorplan
 from ..synthetic.scene import build_scene
 from ..types import Intrinsics
-from .evaluation import geometric_reference
-from .geometric import GeometricSegmenter
+from .evaluation import GeometricReferenceConfig, geometric_reference
 
 IGNORE_LABEL = 255
 REAL_SPLITS = ('train', 'val', 'test')
@@ -156,30 +155,54 @@ def real_split_of(index: int, n_frames: int) -> str:
     return 'train' if index % 2 == 0 else 'val'
 
 
-def pseudo_labelled_capture(fmt: str, folder: Path, split: str, width: int, height: int) -> list[LabelledFrame]:
-    """Frames of one split of a real capture with geometric pseudo-labels, resized to width x height.
+def pseudo_labelled_capture(fmt: str, folder: Path, width: int, height: int,
+                            reference: GeometricReferenceConfig = GeometricReferenceConfig()
+                            ) -> dict[str, list[LabelledFrame]]:
+    """The frames of a real capture with geometric pseudo-labels, by split ('train', 'val', 'test').
 
-    The geometric labeller runs over every frame in order (it tracks the floor and ceiling heights),
-    on the full-resolution sensor depth; pixels it cannot judge are IGNORE_LABEL. RGB is resized
-    with area averaging, labels and depth with nearest neighbours, K scaled to match.
+    The geometric labeller runs over every frame in order (it tracks the floor and ceiling heights)
+    on the sensor depth (see `geometric_reference`); pixels where it is not decisive are IGNORE_LABEL.
+    Frames are resized to width x height: RGB with area averaging, labels and depth with nearest
+    neighbours, K scaled to match.
     """
-    if split not in REAL_SPLITS:
-        raise InputError(f'split {split!r} is unknown: use one of {REAL_SPLITS}')
     frames = list(iter_capture(fmt, folder))
-    segmenter = GeometricSegmenter()
-    out = []
+    segmenter = reference.segmenter()
+    splits: dict[str, list[LabelledFrame]] = {s: [] for s in REAL_SPLITS}
     for i, frame in enumerate(frames):
         if frame.depth_hw is None:
             raise InputError(f'capture {folder} has a frame without depth: pseudo-labels need RGB-D')
-        labels_hw, valid_hw = geometric_reference(segmenter, frame.depth_hw, frame.intrinsics.K_33, frame.world_T_cam)
-        if real_split_of(i, len(frames)) != split:
-            continue
+        labels_hw, valid_hw = geometric_reference(segmenter, frame.depth_hw, frame.intrinsics.K_33,
+                                                  frame.world_T_cam, reference)
         labels_hw = np.where(valid_hw, labels_hw, IGNORE_LABEL).astype(np.uint8)
-        out.append(LabelledFrame(cv2.resize(frame.rgb_hw3, (width, height), interpolation=cv2.INTER_AREA),
-                                 cv2.resize(labels_hw, (width, height), interpolation=cv2.INTER_NEAREST),
-                                 cv2.resize(frame.depth_hw, (width, height), interpolation=cv2.INTER_NEAREST),
-                                 frame.intrinsics.scaled(width, height).K_33, frame.world_T_cam))
-    return out
+        splits[real_split_of(i, len(frames))].append(LabelledFrame(
+            cv2.resize(frame.rgb_hw3, (width, height), interpolation=cv2.INTER_AREA),
+            cv2.resize(labels_hw, (width, height), interpolation=cv2.INTER_NEAREST),
+            cv2.resize(frame.depth_hw, (width, height), interpolation=cv2.INTER_NEAREST),
+            frame.intrinsics.scaled(width, height).K_33, frame.world_T_cam))
+    return splits
+
+
+def cached_pseudo_labels(cache_path: Path, fmt: str, folder: Path, width: int, height: int) -> dict[str, np.ndarray]:
+    """Arrays of `pseudo_labelled_capture` kept in an .npz (labelling a capture takes minutes).
+
+    Returns, for every split s: 's_rgb_nhw3' uint8, 's_labels_nhw' uint8 (IGNORE_LABEL = unscored),
+    's_depth_mm_nhw' uint16 millimetres (0 = none), 's_K_n33' float64, 's_world_T_cam_n44' float64.
+    """
+    cache_path = Path(cache_path)
+    if cache_path.is_file():
+        with np.load(cache_path) as cached:
+            return dict(cached)
+    arrays = {}
+    for split, frames in pseudo_labelled_capture(fmt, folder, width, height).items():
+        arrays[f'{split}_rgb_nhw3'] = np.stack([f.rgb_hw3 for f in frames]).reshape(-1, height, width, 3)
+        arrays[f'{split}_labels_nhw'] = np.stack([f.labels_hw for f in frames]).reshape(-1, height, width)
+        arrays[f'{split}_depth_mm_nhw'] = np.stack([np.clip(np.round(f.depth_hw * 1000.0), 0, 65535).astype(np.uint16)
+                                                    for f in frames]).reshape(-1, height, width)
+        arrays[f'{split}_K_n33'] = np.stack([f.K_33 for f in frames]).reshape(-1, 3, 3)
+        arrays[f'{split}_world_T_cam_n44'] = np.stack([f.world_T_cam for f in frames]).reshape(-1, 4, 4)
+    cache_path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(cache_path, **arrays)
+    return arrays
 
 
 @dataclass(frozen=True)

@@ -7,11 +7,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from ..errors import InputError
-from ..types import LABEL_WALL
-from .geometric import GeometricSegmenter, world_normals
+from ..types import LABEL_WALL, Intrinsics
+from .geometric import GeometricSegConfig, GeometricSegmenter, world_normals
 
 
 @dataclass(frozen=True)
@@ -62,18 +63,60 @@ class WallScorer:
                           pixel_accuracy=self.correct / self.n_pixels, n_frames=self.n_frames, n_pixels=self.n_pixels)
 
 
+@dataclass(frozen=True)
+class GeometricReferenceConfig:
+    """How reference (and pseudo-) labels are made from sensor depth. The raw depth of real sensors
+    (Kinect, HoloLens) is quantised and noisy, so the labeller runs on a cleaner copy: resized to
+    `width_px` columns (nearest neighbour), smoothed by a Gaussian of `smoothing_sigma_px` over the
+    valid pixels, with normals from finite differences over `normal_step_px`. Only pixels where the
+    geometry is decisive are scored: a valid normal that is vertical (|n_z| < vertical_max_abs_nz) or
+    horizontal (|n_z| > horizontal_min_abs_nz)."""
+
+    width_px: int = 320
+    smoothing_sigma_px: float = 1.5
+    normal_step_px: int = 4
+    vertical_max_abs_nz: float = 0.26
+    horizontal_min_abs_nz: float = 0.9
+
+    def segmenter(self) -> GeometricSegmenter:
+        """A fresh labeller with this configuration (feed it one capture's frames in order)."""
+        return GeometricSegmenter(GeometricSegConfig(vertical_max_abs_nz=self.vertical_max_abs_nz,
+                                                     horizontal_min_abs_nz=self.horizontal_min_abs_nz,
+                                                     normal_step_px=self.normal_step_px))
+
+
+def smooth_depth(depth_hw: np.ndarray, sigma_px: float) -> np.ndarray:
+    """(H, W) float32 metres (0 = none) -> Gaussian-smoothed over valid pixels; holes stay 0."""
+    valid_hw = (depth_hw > 0).astype(np.float32)
+    weighted_hw = cv2.GaussianBlur(depth_hw.astype(np.float32) * valid_hw, (0, 0), sigma_px)
+    weight_hw = cv2.GaussianBlur(valid_hw, (0, 0), sigma_px)
+    return np.where((weight_hw > 0.5) & (depth_hw > 0), weighted_hw / np.maximum(weight_hw, 1e-6), 0.0).astype(np.float32)
+
+
 def geometric_reference(segmenter: GeometricSegmenter, depth_hw: np.ndarray, K_33: np.ndarray,
-                        world_T_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Geometric labels of a depth frame and the pixels they can be trusted on.
+                        world_T_cam: np.ndarray,
+                        config: GeometricReferenceConfig = GeometricReferenceConfig()) -> tuple[np.ndarray, np.ndarray]:
+    """Geometric labels of a depth frame and the pixels where they are decisive.
 
     Args:
-        segmenter: the labeller, fed the frames in order (it tracks floor and ceiling heights).
-        depth_hw: (H, W) float32 metres, 0 = no measurement. K_33: intrinsics; world_T_cam: 4x4 z-up pose.
+        segmenter: `config.segmenter()`, fed one capture's frames in order (it tracks floor/ceiling heights).
+        depth_hw: (H, W) float32 metres, 0 = no measurement. K_33: its intrinsics; world_T_cam: 4x4 z-up pose.
     Returns:
-        labels_hw (H, W) uint8 and valid_hw (H, W) bool: depth present with a well-defined normal
-        (not at a depth edge); elsewhere the label is only the labeller's 'other' fallback.
+        labels_hw (H, W) uint8 and valid_hw (H, W) bool, at the input resolution (nearest-neighbour
+        upsampled from the `config.width_px` working resolution).
     """
-    labels_hw = segmenter.segment(depth_hw, K_33, world_T_cam)
+    h, w = depth_hw.shape
+    work_w = min(w, config.width_px)
+    work_h = max(1, round(h * work_w / w))
+    work_K = Intrinsics.from_K(K_33, w, h).scaled(work_w, work_h).K_33
+    work_depth_hw = smooth_depth(cv2.resize(depth_hw.astype(np.float32), (work_w, work_h),
+                                            interpolation=cv2.INTER_NEAREST), config.smoothing_sigma_px)
+    labels_hw = segmenter.segment(work_depth_hw, work_K, world_T_cam)
     c = segmenter.config
-    _, _, valid_hw = world_normals(depth_hw, K_33, world_T_cam, c.normal_step_px, c.max_depth_jump)
+    normals_hw3, _, valid_hw = world_normals(work_depth_hw, work_K, world_T_cam, c.normal_step_px, c.max_depth_jump)
+    abs_nz_hw = np.abs(normals_hw3[..., 2])
+    valid_hw &= (abs_nz_hw < config.vertical_max_abs_nz) | (abs_nz_hw > config.horizontal_min_abs_nz)
+    if (work_h, work_w) != (h, w):
+        labels_hw = cv2.resize(labels_hw, (w, h), interpolation=cv2.INTER_NEAREST)
+        valid_hw = cv2.resize(valid_hw.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
     return labels_hw, valid_hw

@@ -22,7 +22,11 @@ class GeometricSegConfig:
     from the floor/ceiling level still labelled floor/ceiling; min_level_fraction: fraction of
     the frame's horizontal pixels a level needs to count; wall_min_height_m: walls start this far
     above the floor (skirting, clutter at the floor); normal_step_px: pixel offset of the
-    finite differences; max_depth_jump: relative depth change that marks an edge (no label)."""
+    finite differences; max_depth_jump: relative depth change that marks an edge (no label);
+    occluder_margin_m: a vertical surface nearer (horizontally) than the farthest vertical
+    surface of its image column by more than this is furniture in front of a wall, not a wall
+    (a full-height wall is never hidden from above); occluder_max_depth_m: vertical surfaces
+    farther than this (seen through windows) do not count as that farthest surface."""
 
     vertical_max_abs_nz: float = 0.26
     horizontal_min_abs_nz: float = 0.9
@@ -31,6 +35,8 @@ class GeometricSegConfig:
     wall_min_height_m: float = 0.15
     normal_step_px: int = 2
     max_depth_jump: float = 0.08
+    occluder_margin_m: float = 0.25
+    occluder_max_depth_m: float = 8.0
 
 
 def world_normals(depth_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.ndarray, step_px: int,
@@ -118,5 +124,14 @@ class GeometricSegmenter:
         if self.ceiling_z_m is not None:
             labels[horizontal & (np.abs(z - self.ceiling_z_m) < c.level_tolerance_m)] = LABEL_CEILING
         wall = vertical if floor_z is None else vertical & (z > floor_z + c.wall_min_height_m)
-        labels[wall] = LABEL_WALL
+        labels[wall & ~self._occluders(wall, points, depth_hw, world_T_cam)] = LABEL_WALL
         return labels
+
+    def _occluders(self, vertical_hw: np.ndarray, points_hw3: np.ndarray, depth_hw: np.ndarray,
+                   world_T_cam: np.ndarray) -> np.ndarray:
+        """Vertical pixels with a farther vertical surface elsewhere in their image column."""
+        c = self.config
+        range_hw = np.linalg.norm(points_hw3[..., :2] - world_T_cam[:2, 3], axis=-1)
+        counted = vertical_hw & (depth_hw <= c.occluder_max_depth_m)
+        farthest_w = np.where(counted, range_hw, 0.0).max(axis=0)
+        return vertical_hw & (range_hw < farthest_w[None, :] - c.occluder_margin_m)

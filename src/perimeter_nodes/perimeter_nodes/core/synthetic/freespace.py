@@ -9,22 +9,24 @@ from shapely.geometry import MultiLineString, Polygon
 
 from .rooms import FloorPlan
 
-WALL_CLEARANCE_M = 0.6          # the planner keeps this far from walls; smoothing may cut 0.1 m of it
-PARTITION_CLEARANCE_M = 0.55    # from interior walls (their doorways are >= 1.2 m wide)
+WALL_CLEARANCE_M = 0.65         # the planner keeps this far from walls; smoothing may cut 0.1 m of it
+PARTITION_CLEARANCE_M = 0.6     # from interior walls (their doorways are >= 1.35 m wide)
 FURNITURE_CLEARANCE_M = 0.35
 
 
-def free_space_parts(plan: FloorPlan, obstacles_m2: Sequence[np.ndarray] = ()) -> list[Polygon]:
+def free_space_parts(plan: FloorPlan, obstacles_m2: Sequence[np.ndarray] = (), margin_m: float = 0.0) -> list[Polygon]:
     """The walkable region as its connected parts, largest first.
 
-    obstacles_m2: furniture footprints, each an (m, 2) polygon in `map` metres.
+    obstacles_m2: furniture footprints, each an (m, 2) polygon in `map` metres; margin_m: extra
+    clearance added to every clearance (to find necks narrower than 2 * margin_m).
     """
-    region = Polygon(plan.polygon_n2).buffer(-WALL_CLEARANCE_M, join_style='mitre')
+    region = Polygon(plan.polygon_n2).buffer(-(WALL_CLEARANCE_M + margin_m), join_style='mitre')
     if len(plan.interior_walls_k22):
-        region = region.difference(MultiLineString(list(plan.interior_walls_k22)).buffer(PARTITION_CLEARANCE_M))
+        partitions = MultiLineString(list(plan.interior_walls_k22))
+        region = region.difference(partitions.buffer(PARTITION_CLEARANCE_M + margin_m))
     if len(obstacles_m2):
         footprints = shapely.union_all([Polygon(o) for o in obstacles_m2])
-        region = region.difference(footprints.buffer(FURNITURE_CLEARANCE_M))
+        region = region.difference(footprints.buffer(FURNITURE_CLEARANCE_M + margin_m))
     parts = [p for p in shapely.get_parts(region) if isinstance(p, Polygon) and p.area > 1e-3]
     return sorted(parts, key=lambda p: -p.area)
 

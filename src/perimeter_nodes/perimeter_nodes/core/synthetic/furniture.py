@@ -19,6 +19,8 @@ from .rooms import FloorPlan
 DOOR_KEEP_OUT_M = 1.2          # nothing stands this close in front of a door or in a doorway
 WALL_GAP_RANGE_M = (0.02, 0.08)
 MIN_FREE_FRACTION = 0.45       # furniture leaves at least this share of the empty room's walkable area
+NECK_MARGIN_M = 0.15           # ... and no walkable neck narrower than twice this
+TALL_M, TALL_MAX_WALL_SHARE = 1.2, 0.5   # a piece taller than TALL_M hides at most half of its wall
 
 
 @dataclass(frozen=True)
@@ -97,6 +99,7 @@ def place_furniture(plan: FloorPlan, rng: np.random.Generator) -> list[tuple[Des
     room = Polygon(plan.polygon_n2)
     keep_out = _keep_out_zones(plan)
     empty_free_m2 = sum(p.area for p in free_space_parts(plan))
+    empty_necks = len(free_space_parts(plan, margin_m=NECK_MARGIN_M))
     n_wanted = int(np.clip(round(room.area / 7.0), 2, 8))
     placed: list[tuple[Design, np.ndarray, np.ndarray]] = []
     footprints: list[Polygon] = []
@@ -119,8 +122,10 @@ def place_furniture(plan: FloorPlan, rng: np.random.Generator) -> list[tuple[Des
                 or (not clear_of_windows and footprint.intersects(keep_out['windows']))
                 or any(footprint.buffer(0.1).intersects(f) for f in footprints)):
             continue
-        parts = free_space_parts(plan, [np.asarray(f.exterior.coords) for f in (*footprints, footprint)])
-        if len(parts) != 1 or parts[0].area < MIN_FREE_FRACTION * empty_free_m2:
+        obstacles_m2 = [np.asarray(f.exterior.coords) for f in (*footprints, footprint)]
+        parts = free_space_parts(plan, obstacles_m2)
+        if (len(parts) != 1 or parts[0].area < MIN_FREE_FRACTION * empty_free_m2
+                or len(free_space_parts(plan, obstacles_m2, margin_m=NECK_MARGIN_M)) > empty_necks):
             continue
         placed.append((design, *pose))
         footprints.append(footprint)
@@ -156,11 +161,12 @@ def add_furniture(builder: MeshBuilder, palette: Palette, rng: np.random.Generat
 
 def _pose_against_wall(plan: FloorPlan, rng: np.random.Generator,
                        design: Design) -> tuple[np.ndarray, np.ndarray] | None:
-    """Back of the piece along a random exterior edge (long edges likelier), facing the room."""
+    """Back of the piece along a random exterior edge (long edges likelier), facing the room; None
+    when the piece does not fit or would hide too much of the wall."""
     lengths_n = plan.edge_lengths_n
     edge = int(rng.choice(len(lengths_n), p=lengths_n / lengths_n.sum()))
     slack_m = lengths_n[edge] - design.width_m - 0.1
-    if slack_m <= 0:
+    if slack_m <= 0 or (design.height_m > TALL_M and design.width_m > TALL_MAX_WALL_SHARE * lengths_n[edge]):
         return None
     p0, p1 = plan.polygon_n2[edge], plan.polygon_n2[(edge + 1) % len(plan.polygon_n2)]
     along_2 = (p1 - p0) / lengths_n[edge]

@@ -186,9 +186,9 @@ def ground(rng: np.random.Generator) -> Material:
 @dataclass(frozen=True, eq=False)
 class TexturePyramid:
     """Mip levels 0..L-1 of m textures, flattened: level l of material i is a (T >> l)-texel square
-    stored row-major at texels_n3[offsets_ml[i, l]:]; float32 linear RGB."""
+    stored row-major from column offsets_ml[i, l] of texels_3n (float32 linear RGB, channel-first)."""
 
-    texels_n3: np.ndarray
+    texels_3n: np.ndarray
     offsets_ml: np.ndarray
     size: int
 
@@ -205,10 +205,11 @@ def build_texture_pyramid(materials: tuple[Material, ...], n_levels: int = 5) ->
         for _ in range(n_levels):
             levels.append(level_tt3.reshape(-1, 3))
             side = level_tt3.shape[0] // 2
-            level_tt3 = level_tt3.reshape(side, 2, side, 2, 3).mean(axis=(1, 3))
+            level_tt3 = cv2.resize(level_tt3, (side, side), interpolation=cv2.INTER_AREA)   # 2 x 2 box mean
     sizes = np.array([len(level) for level in levels])
     offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]]).reshape(len(materials), n_levels)
-    return TexturePyramid(np.concatenate(levels).astype(np.float32), offsets.astype(np.int64), TEXTURE_SIZE)
+    return TexturePyramid(np.ascontiguousarray(np.concatenate(levels).T, dtype=np.float32), offsets.astype(np.int32),
+                          TEXTURE_SIZE)
 
 
 @dataclass(frozen=True, eq=False)

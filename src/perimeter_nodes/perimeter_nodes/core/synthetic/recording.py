@@ -4,8 +4,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
-
 from ..errors import InputError
 from ..io import messages
 from ..io.bag import BagWriter
@@ -20,15 +18,9 @@ def gt_path_for(bag_path: Path) -> Path:
     return bag_path.with_name(f'{name}.gt.json')
 
 
-def write_ground_truth(path: Path, polygon_n2: np.ndarray, height_m: float, frame_id: str = 'map') -> Path:
-    path.write_text(json.dumps({'frame_id': frame_id, 'polygon': np.round(polygon_n2, 6).tolist(),
-                                'height': round(float(height_m), 6)}, indent=1))
-    return path
-
-
 def write_sequence_bag(sequence, path: Path, *, storage: str = 'mcap', compressed: bool = False,
                        jpeg_quality: int = 90, depth_encoding: str | None = '32FC1', labels: bool = True,
-                       camera_frame: str = 'camera', world_frame: str = 'map', progress=None) -> Path:
+                       camera_frame: str = 'camera', progress=None) -> Path:
     """Write `sequence` (a SynthSequence) on the contract topics. Returns the ground-truth path.
 
     depth_encoding: '32FC1' (metres), '16UC1' (millimetres) or None (RGB-only bag).
@@ -37,8 +29,8 @@ def write_sequence_bag(sequence, path: Path, *, storage: str = 'mcap', compresse
         raise InputError(f"depth encoding '{depth_encoding}' unknown: use 32FC1, 16UC1 or none")
     intr = sequence.intrinsics
     with BagWriter(path, storage) as bag:
-        for stamp_ns, world_T_cam, view in sequence.frames():
-            bag.write_msg('/camera/pose', stamp_ns, messages.matrix_to_pose(world_T_cam, stamp_ns, world_frame))
+        for (stamp_ns, view), world_T_cam in zip(sequence.frames(), sequence.poses_n44):
+            bag.write_msg('/camera/pose', stamp_ns, messages.matrix_to_pose(world_T_cam, stamp_ns, 'map'))
             bag.write_msg('/camera/camera_info', stamp_ns, messages.intrinsics_to_camera_info(intr, stamp_ns,
                                                                                             camera_frame))
             if compressed:
@@ -57,4 +49,6 @@ def write_sequence_bag(sequence, path: Path, *, storage: str = 'mcap', compresse
                               messages.labels_to_image(view.labels_hw, stamp_ns, camera_frame))
             if progress is not None:
                 progress.update(1)
-    return write_ground_truth(gt_path_for(path), sequence.plan.polygon_n2, sequence.plan.height_m, world_frame)
+    gt_path = gt_path_for(path)
+    gt_path.write_text(json.dumps(sequence.ground_truth(), indent=1) + '\n')
+    return gt_path

@@ -24,7 +24,7 @@ MIN_ANGLE_DEG = 60.0            # no interior angle is sharper
 COLLINEAR_TOL_DEG = 8.0         # consecutive edges turn by at least this much
 OPENING_MARGIN_M = 0.3          # free wall between an opening and a corner or another opening
 DOOR_HEIGHT_RANGE_M = (2.0, 2.15)
-INTERIOR_WALL_DOOR_WIDTH_RANGE_M = (1.2, 1.5)   # wide enough to walk through 0.5 m from the jambs
+INTERIOR_WALL_DOOR_WIDTH_RANGE_M = (1.35, 1.6)   # wide enough to walk through 0.5 m from the jambs
 
 
 @dataclass(frozen=True)
@@ -173,9 +173,9 @@ def _t_shape(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
 
 def _u_shape(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Outer w x d rectangle with a notch of depth n between arms of width l and r."""
-    w = rng.uniform(5.0, 9.0)
+    w = rng.uniform(5.6, 9.0)
     d = rng.uniform(4.0, 8.0)
-    l, r = rng.uniform(1.6, (w - 1.6) / 2.0, size=2)
+    l, r = rng.uniform(1.8, (w - 1.6) / 2.0, size=2)
     n = rng.uniform(1.2, d - 1.8)
     return np.array([[0, 0], [w, 0], [w, d], [w - r, d], [w - r, d - n], [l, d - n], [l, d], [0, d]],
                     dtype=np.float64), _no_walls()

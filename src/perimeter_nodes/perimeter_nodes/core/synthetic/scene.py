@@ -48,23 +48,25 @@ class SynthScene:
     """A ray-castable room.
 
     raycaster: Open3D scene holding exactly the triangles of `surfaces`, in the same order.
-    normals_t3: float32 unit front-face normals of the triangles in `map`.
-    texture_map_t8: float32 [u_axis_3, u_offset, v_axis_3, v_offset] per triangle: a point p of the
-        triangle has texel coordinates u = u_axis . p + u_offset and v = v_axis . p + v_offset.
+    normals_3t: float32 unit front-face normals of the triangles in `map` (channel-first for rendering).
+    texture_map_8t: float32 [u_axis_3, u_offset, v_axis_3, v_offset] of each triangle (channel-first):
+        a point p of the triangle has texel coordinates u = u_axis . p + u_offset, v = v_axis . p + v_offset.
     texels_per_m_t: float32 texture scale of each triangle.
     textures: the materials' albedo with mip levels, indexed by surfaces.material_t.
-    furniture_footprints_m2: (4, 2) ccw footprint of every piece of furniture in `map` metres.
+    furniture_footprints_m2: (4, 2) ccw footprint of every piece of furniture in `map` metres;
+    furniture_heights_m: the height of each piece.
     """
 
     plan: FloorPlan
     raycaster: o3d.t.geometry.RaycastingScene
     surfaces: TriangleSoup
-    normals_t3: np.ndarray
-    texture_map_t8: np.ndarray
+    normals_3t: np.ndarray
+    texture_map_8t: np.ndarray
     texels_per_m_t: np.ndarray
     textures: TexturePyramid
     lighting: Lighting
     furniture_footprints_m2: tuple[np.ndarray, ...]
+    furniture_heights_m: tuple[float, ...]
 
 
 def build_scene(plan: FloorPlan, rng: np.random.Generator, clutter: bool = True) -> SynthScene:
@@ -93,9 +95,11 @@ def build_scene(plan: FloorPlan, rng: np.random.Generator, clutter: bool = True)
     raycaster = o3d.t.geometry.RaycastingScene()
     raycaster.add_triangles(o3d.core.Tensor(vertices_t33.reshape(-1, 3)),
                             o3d.core.Tensor(np.arange(3 * len(vertices_t33), dtype=np.uint32).reshape(-1, 3)))
-    return SynthScene(plan, raycaster, surfaces, normals_t3.astype(np.float32), texture_map_t8.astype(np.float32),
+    return SynthScene(plan, raycaster, surfaces, np.ascontiguousarray(normals_t3.T, dtype=np.float32),
+                      np.ascontiguousarray(texture_map_t8.T, dtype=np.float32),
                       np.linalg.norm(u_t3, axis=1).astype(np.float32), build_texture_pyramid(palette.materials),
-                      _sample_lighting(plan, rng), tuple(footprint_m2(design, *pose) for design, *pose in placed))
+                      _sample_lighting(plan, rng), tuple(footprint_m2(design, *pose) for design, *pose in placed),
+                      tuple(design.height_m for design, *_ in placed))
 
 
 def _edge_frame(plan: FloorPlan, edge: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:

@@ -1,0 +1,147 @@
+"""Wall segmentation benchmark: PSPNet speed for both backbones and wall IoU / F1 on held-out frames.
+
+    .venv/bin/python benchmarks/seg_bench.py [--data DIR] [--rooms 10] [--frames-per-room 10] [--skip-accuracy]
+
+(a) speed: median ms of >= 10 forwards (after 2 warm-up runs) of a 1x3x256x320 input with
+    torch.set_num_threads(2), for both presets (random weights: speed does not depend on them), and
+    of the whole `NetworkSegmenter.segment` call (resize, softmax, labels) with the shipped light model.
+(b) accuracy of the shipped light model (models/pspnet_r18.pt), dataset-level wall IoU / F1:
+    - synthetic: `--rooms` x `--frames-per-room` random views at 320x256 of rooms drawn with seed
+      SYNTHETIC_TEST_SEED (training used SYNTHETIC_TRAIN_SEED rooms, model selection
+      SYNTHETIC_VAL_SEED ones), against the exact rendered labels on every pixel;
+    - real: the second half (in frame order) of each capture, never trained or validated on (training
+      used even frames of the first half, validation odd ones), resized to 320x256, against the
+      geometric labels from the sensor depth (`geometric_reference`, scored where the geometry is
+      decisive).
+    Rows: the network alone (RGB only), gated by geometry (RGB-D, as wall_seg with depth), and the
+    geometric labeller alone (synthetic only: on real frames it is the reference itself).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from perimeter_nodes.core.segmentation.data import IGNORE_LABEL, cached_pseudo_labels, synthetic_frames
+from perimeter_nodes.core.segmentation.evaluation import WallScorer
+from perimeter_nodes.core.segmentation.geometric import GeometricSegmenter
+from perimeter_nodes.core.segmentation.network import NetworkSegmenter
+from perimeter_nodes.core.segmentation.pspnet import PRESETS, PSPNet
+from perimeter_nodes.core.segmentation.training import SYNTHETIC_TEST_SEED
+from perimeter_nodes.core.segmentation.weights import load_segmentation_model
+
+REPO = Path(__file__).resolve().parents[1]
+CAPTURES = (('hololens_office', 'hololens'), ('7scenes_redkitchen', '7scenes'))
+WIDTH, HEIGHT = 320, 256
+
+
+def default_data_dir() -> Path:
+    return Path(os.environ.get('PERIMETER_SHARED_DATA', REPO.parent / 'shared' / 'data'))
+
+
+def forward_ms(model: PSPNet, runs: int) -> float:
+    """Median ms of `runs` forwards of a 1x3xHEIGHTxWIDTH input."""
+    rgb_b3hw = torch.randn(1, 3, HEIGHT, WIDTH)
+    times_ms = []
+    with torch.inference_mode():
+        for i in range(runs + 2):
+            start = time.perf_counter()
+            model(rgb_b3hw)
+            if i >= 2:
+                times_ms.append(1000.0 * (time.perf_counter() - start))
+    return statistics.median(times_ms)
+
+
+def segmenter_ms(segmenter: NetworkSegmenter, runs: int) -> float:
+    """Median ms of `runs` NetworkSegmenter.segment calls on a HEIGHTxWIDTH RGB image."""
+    rgb_hw3 = np.random.default_rng(0).integers(0, 256, (HEIGHT, WIDTH, 3), dtype=np.uint8)
+    times_ms = []
+    for i in range(runs + 2):
+        start = time.perf_counter()
+        segmenter.segment(rgb_hw3)
+        if i >= 2:
+            times_ms.append(1000.0 * (time.perf_counter() - start))
+    return statistics.median(times_ms)
+
+
+def synthetic_scores(segmenter: NetworkSegmenter, rooms: int, frames_per_room: int) -> dict[str, WallScorer]:
+    scorers = {mode: WallScorer() for mode in ('network', 'gated', 'geometric')}
+    room_frames = None
+    for i, frame in enumerate(synthetic_frames(SYNTHETIC_TEST_SEED, rooms, frames_per_room, WIDTH, HEIGHT)):
+        if i % frames_per_room == 0:     # a new room: fresh floor/ceiling tracking
+            room_frames = GeometricSegmenter()
+            segmenter.geometric = GeometricSegmenter()
+        scorers['network'].add(segmenter.segment(frame.rgb_hw3), frame.labels_hw)
+        scorers['gated'].add(segmenter.segment(frame.rgb_hw3, frame.depth_hw, frame.K_33, frame.world_T_cam),
+                             frame.labels_hw)
+        scorers['geometric'].add(room_frames.segment(frame.depth_hw, frame.K_33, frame.world_T_cam), frame.labels_hw)
+    return scorers
+
+
+def real_scores(segmenter: NetworkSegmenter, arrays: dict) -> dict[str, WallScorer]:
+    scorers = {mode: WallScorer() for mode in ('network', 'gated')}
+    segmenter.geometric = GeometricSegmenter()
+    for rgb_hw3, labels_hw, depth_mm_hw, K_33, world_T_cam in zip(
+            arrays['test_rgb_nhw3'], arrays['test_labels_nhw'], arrays['test_depth_mm_nhw'], arrays['test_K_n33'],
+            arrays['test_world_T_cam_n44']):
+        valid_hw = labels_hw != IGNORE_LABEL
+        depth_hw = depth_mm_hw.astype(np.float32) * np.float32(0.001)
+        scorers['network'].add(segmenter.segment(rgb_hw3), labels_hw, valid_hw)
+        scorers['gated'].add(segmenter.segment(rgb_hw3, depth_hw, K_33, world_T_cam), labels_hw, valid_hw)
+    return scorers
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--data', type=Path, default=default_data_dir(), help='folder of the real captures')
+    parser.add_argument('--cache', type=Path, default=REPO / 'runs' / 'seg', help='pseudo-label caches')
+    parser.add_argument('--rooms', type=int, default=10)
+    parser.add_argument('--frames-per-room', type=int, default=10)
+    parser.add_argument('--runs', type=int, default=15, help='timed forwards per model (>= 10)')
+    parser.add_argument('--skip-accuracy', action='store_true')
+    args = parser.parse_args()
+    torch.set_num_threads(2)
+    torch.manual_seed(0)
+
+    print(f'## speed: 1x3x{HEIGHT}x{WIDTH}, torch {torch.__version__}, 2 threads, median of {args.runs}\n')
+    print('| model | backbone | output stride | parameters (M) | forward ms |')
+    print('|---|---|---|---|---|')
+    for name, config in PRESETS.items():
+        model = PSPNet(config).eval()
+        n_params = sum(p.numel() for p in model.parameters()) / 1e6
+        print(f'| {name} | {config.backbone} (width {config.base_width}) | {config.output_stride} | {n_params:.1f} | '
+              f'{forward_ms(model, args.runs):.1f} |', flush=True)
+    segmenter = NetworkSegmenter(load_segmentation_model('pspnet_r18'))
+    print(f'\nNetworkSegmenter.segment (pspnet_r18, 320x256 RGB -> labels): {segmenter_ms(segmenter, args.runs):.1f} ms '
+          'median\n', flush=True)
+    if args.skip_accuracy:
+        return 0
+
+    print('## accuracy of pspnet_r18: wall IoU / wall F1 (dataset-level pixel counts)\n')
+    print('| held-out set | frames | network (RGB) | gated (RGB-D) | geometric (depth) |')
+    print('|---|---|---|---|---|')
+    scorers = synthetic_scores(segmenter, args.rooms, args.frames_per_room)
+    cells = [f'{s.scores().wall_iou:.3f} / {s.scores().wall_f1:.3f}' for s in scorers.values()]
+    print(f'| synthetic, seed {SYNTHETIC_TEST_SEED}, {args.rooms} rooms, vs exact labels | '
+          f'{scorers["network"].n_frames} | ' + ' | '.join(cells) + ' |', flush=True)
+    for folder, fmt in CAPTURES:
+        if not (args.data / folder).is_dir():
+            print(f'| {folder}: skipped, {args.data / folder} not found (set PERIMETER_SHARED_DATA) | | | | |')
+            continue
+        arrays = cached_pseudo_labels(args.cache / f'pseudo_{folder}_{WIDTH}x{HEIGHT}.npz', fmt, args.data / folder,
+                                      WIDTH, HEIGHT)
+        scorers = real_scores(segmenter, arrays)
+        cells = [f'{s.scores().wall_iou:.3f} / {s.scores().wall_f1:.3f}' for s in scorers.values()]
+        print(f'| {folder}, second half, vs geometric labels of sensor depth | {scorers["network"].n_frames} | '
+              + ' | '.join(cells) + ' | (reference) |', flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,115 @@
+"""Inference of the wall segmentation network, optionally gated by the depth geometry.
+
+The network sees the image resized to `input_wh` (320x256 by default); its class probabilities are
+resized back to the image. With depth, K and pose, the geometric labeller also runs and gates the
+network: where the geometry is sure a surface is floor or ceiling it wins, and the network's wall
+probability needs less evidence on surfaces the geometry calls wall and more on the rest.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from ..errors import InputError
+from ..types import LABEL_CEILING, LABEL_FLOOR, LABEL_WALL
+from .geometric import GeometricSegmenter
+from .pspnet import PSPNet, normalize_rgb
+
+
+@dataclass(frozen=True)
+class NetworkSegConfig:
+    """input_wh: network input size (width, height); wall_threshold: wall probability that makes a
+    pixel wall without depth; geometric_wall_threshold / geometric_other_threshold: the same where
+    the geometry says wall / neither wall, floor nor ceiling (with depth)."""
+
+    input_wh: tuple[int, int] = (320, 256)
+    wall_threshold: float = 0.5
+    geometric_wall_threshold: float = 0.3
+    geometric_other_threshold: float = 0.7
+
+    def __post_init__(self) -> None:
+        thresholds = (self.wall_threshold, self.geometric_wall_threshold, self.geometric_other_threshold)
+        if min(self.input_wh) < 32 or not all(0.0 <= t <= 1.0 for t in thresholds):
+            raise InputError(f'network segmentation config {self}: input size must be >= 32 px and thresholds in [0, 1]')
+
+
+@dataclass(frozen=True, eq=False)
+class Segmentation:
+    """labels_hw: (H, W) uint8 codes (0 other, 1 floor, 2 wall, 3 ceiling); wall_probability_hw:
+    (H, W) float32 network wall probability; geometric_hw: (H, W) uint8 geometric labels, or None
+    when no depth was given."""
+
+    labels_hw: np.ndarray
+    wall_probability_hw: np.ndarray
+    geometric_hw: np.ndarray | None
+
+
+class NetworkSegmenter:
+    """Floor/wall/ceiling/other labels of RGB frames from a trained PSPNet (see weights.load_segmentation_model).
+
+    `geometric` is the depth labeller used for gating (a default one when None); it keeps floor and
+    ceiling heights between frames, so feed one stream's frames in order.
+    """
+
+    def __init__(self, model: PSPNet, config: NetworkSegConfig = NetworkSegConfig(),
+                 geometric: GeometricSegmenter | None = None):
+        self.model = model.eval()
+        self.config = config
+        self.geometric = GeometricSegmenter() if geometric is None else geometric
+        self.device = next(model.parameters()).device
+
+    def probabilities(self, rgb_hw3: np.ndarray) -> np.ndarray:
+        """(H, W, 3) uint8 RGB -> (H, W, 4) float32 class probabilities."""
+        rgb_hw3 = np.asarray(rgb_hw3)
+        if rgb_hw3.ndim != 3 or rgb_hw3.shape[2] != 3 or rgb_hw3.dtype != np.uint8:
+            raise InputError(f'segmentation needs an (H, W, 3) uint8 RGB image, got {rgb_hw3.shape} {rgb_hw3.dtype}')
+        h, w = rgb_hw3.shape[:2]
+        input_hw3 = cv2.resize(rgb_hw3, self.config.input_wh, interpolation=cv2.INTER_AREA) \
+            if (w, h) != self.config.input_wh else rgb_hw3
+        with torch.inference_mode():
+            rgb_b3hw = normalize_rgb(torch.from_numpy(np.ascontiguousarray(input_hw3))[None].to(self.device))
+            probs_hw4 = torch.softmax(self.model(rgb_b3hw), dim=1)[0].permute(1, 2, 0).float().cpu().numpy()
+        if (w, h) != self.config.input_wh:
+            probs_hw4 = cv2.resize(probs_hw4, (w, h), interpolation=cv2.INTER_LINEAR)
+        return probs_hw4
+
+    def segment_full(self, rgb_hw3: np.ndarray, depth_hw: np.ndarray | None = None, K_33: np.ndarray | None = None,
+                     world_T_cam: np.ndarray | None = None) -> Segmentation:
+        """Labels, wall probability and (with depth) the geometric labels of one frame.
+
+        Args:
+            rgb_hw3: (H, W, 3) uint8 RGB.
+            depth_hw: optional (H, W) float32 metres (0 = none), registered to the RGB; needs K_33 (3x3)
+                and world_T_cam (4x4, optical -> z-up world) too.
+        """
+        probs_hw4 = self.probabilities(rgb_hw3)
+        wall_probability_hw = probs_hw4[..., LABEL_WALL]
+        others_hw3 = probs_hw4.copy()
+        others_hw3[..., LABEL_WALL] = -1.0
+        labels_hw = np.argmax(others_hw3, axis=-1).astype(np.uint8)    # best non-wall class
+        c = self.config
+        if depth_hw is None:
+            labels_hw[wall_probability_hw > c.wall_threshold] = LABEL_WALL
+            return Segmentation(labels_hw, wall_probability_hw, None)
+        if K_33 is None or world_T_cam is None:
+            raise InputError('geometry gating needs K_33 and world_T_cam with the depth: pass all three or none')
+        if depth_hw.shape != rgb_hw3.shape[:2]:
+            raise InputError(f'depth {depth_hw.shape} and RGB {rgb_hw3.shape[:2]} differ in size: register the depth '
+                             'to the colour image first')
+        geometric_hw = self.geometric.segment(depth_hw, np.asarray(K_33), np.asarray(world_T_cam))
+        has_depth_hw = depth_hw > 0
+        threshold_hw = np.where(~has_depth_hw, c.wall_threshold,
+                                np.where(geometric_hw == LABEL_WALL, c.geometric_wall_threshold,
+                                         c.geometric_other_threshold)).astype(np.float32)
+        labels_hw[wall_probability_hw > threshold_hw] = LABEL_WALL
+        level_hw = has_depth_hw & ((geometric_hw == LABEL_FLOOR) | (geometric_hw == LABEL_CEILING))
+        labels_hw[level_hw] = geometric_hw[level_hw]
+        return Segmentation(labels_hw, wall_probability_hw, geometric_hw)
+
+    def segment(self, rgb_hw3: np.ndarray, depth_hw: np.ndarray | None = None, K_33: np.ndarray | None = None,
+                world_T_cam: np.ndarray | None = None) -> np.ndarray:
+        """(H, W, 3) uint8 RGB [+ depth, K, pose] -> (H, W) uint8 labels; see `segment_full`."""
+        return self.segment_full(rgb_hw3, depth_hw, K_33, world_T_cam).labels_hw

@@ -1,0 +1,236 @@
+"""Training the wall segmentation PSPNet from scratch: synthetic frames plus real pseudo-labels.
+
+Each batch mixes augmented crops of the cached synthetic frames with a share of real frames whose
+labels come from the geometric labeller on the sensor depth (train split of each capture).
+Cross-entropy only (IGNORE_LABEL pixels excluded), AdamW with linear warm-up and polynomial decay.
+A checkpoint (model + optimizer + iteration) is written to the run folder every few hundred
+iterations and training resumes from it; the best model on the validation frames (synthetic
+validation rooms and the real validation split) is exported without optimizer state.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ..errors import ConfigError, ModelError
+from .data import (IGNORE_LABEL, AugmentConfig, augment, cached_pseudo_labels, read_synthetic_cache,
+                   synthetic_frames, write_synthetic_cache)
+from .evaluation import WallScorer, WallScores
+from .network import NetworkSegmenter
+from .pspnet import PRESETS, PSPNet, normalize_rgb
+from .weights import save_segmentation_model
+
+# Seeds of the synthetic rooms: training, validation (model selection) and test (benchmark only).
+SYNTHETIC_TRAIN_SEED, SYNTHETIC_VAL_SEED, SYNTHETIC_TEST_SEED = 1000, 1001, 2000
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """model: a PRESETS name; run_dir: checkpoints and caches; size_wh: rendered/cached frame size;
+    synthetic_rooms x frames_per_room: the synthetic training set; val_rooms x frames_per_room / 2:
+    the synthetic validation set; real_captures: (format, folder) RGB-D captures for pseudo-labels;
+    real_fraction: share of each batch taken from them; iterations, batch_size, learning_rate,
+    weight_decay, warmup_iterations: the optimisation; eval_every / checkpoint_every: in iterations;
+    threads: torch CPU threads; seed: batch sampling and initialisation."""
+
+    model: str = 'pspnet_r18'
+    run_dir: Path = Path('runs/seg')
+    size_wh: tuple[int, int] = (320, 256)
+    synthetic_rooms: int = 150
+    frames_per_room: int = 20
+    val_rooms: int = 6
+    real_captures: tuple[tuple[str, str], ...] = ()
+    real_fraction: float = 0.25
+    iterations: int = 4000
+    batch_size: int = 8
+    learning_rate: float = 2e-3
+    weight_decay: float = 1e-4
+    warmup_iterations: int = 100
+    eval_every: int = 500
+    checkpoint_every: int = 100
+    threads: int = 1
+    seed: int = 0
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+
+    def __post_init__(self) -> None:
+        if self.model not in PRESETS:
+            raise ConfigError(f'model {self.model!r} is unknown: use one of {sorted(PRESETS)}')
+        if self.iterations < 1 or self.batch_size < 1 or not 0.0 <= self.real_fraction < 1.0:
+            raise ConfigError('need iterations >= 1, batch_size >= 1 and 0 <= real_fraction < 1')
+        if self.real_fraction > 0 and not self.real_captures:
+            raise ConfigError('real_fraction > 0 needs real_captures (or set real_fraction 0)')
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """best_iteration and its validation scores; weights_path: the exported model; seconds: wall time."""
+
+    best_iteration: int
+    val_scores: dict
+    weights_path: Path | None
+    seconds: float
+
+
+class _Pools:
+    """Training and validation arrays: synthetic cache (memory-mapped) and real pseudo-labels."""
+
+    def __init__(self, config: TrainConfig, progress_factory):
+        w, h = config.size_wh
+        run_dir = Path(config.run_dir)
+        n = config.synthetic_rooms * config.frames_per_room
+        train_dir = run_dir / f'synthetic_s{SYNTHETIC_TRAIN_SEED}_{w}x{h}'
+        with progress_factory(total=n, desc='render synthetic train frames', unit='frame') as bar:
+            write_synthetic_cache(train_dir, SYNTHETIC_TRAIN_SEED, config.synthetic_rooms, config.frames_per_room,
+                                  w, h, bar)
+        self.synthetic_rgb_nhw3, self.synthetic_labels_nhw = read_synthetic_cache(train_dir)
+        val_dir = run_dir / f'synthetic_s{SYNTHETIC_VAL_SEED}_{w}x{h}'
+        with progress_factory(total=config.val_rooms * max(1, config.frames_per_room // 2),
+                              desc='render synthetic val frames', unit='frame') as bar:
+            write_synthetic_cache(val_dir, SYNTHETIC_VAL_SEED, config.val_rooms, max(1, config.frames_per_room // 2),
+                                  w, h, bar)
+        self.val = {'synthetic': read_synthetic_cache(val_dir)}
+        real_rgb, real_labels = [], []
+        for fmt, folder in config.real_captures:
+            arrays = cached_pseudo_labels(run_dir / f'pseudo_{Path(folder).name}_{w}x{h}.npz', fmt, Path(folder), w, h)
+            real_rgb.append(arrays['train_rgb_nhw3'])
+            real_labels.append(arrays['train_labels_nhw'])
+            self.val[f'real_{Path(folder).name}'] = (arrays['val_rgb_nhw3'], arrays['val_labels_nhw'])
+        self.real_rgb_nhw3 = np.concatenate(real_rgb) if real_rgb else None
+        self.real_labels_nhw = np.concatenate(real_labels) if real_labels else None
+
+    def batch(self, config: TrainConfig, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, H, W, 3) uint8 RGB and (B, H, W) int64 labels of augmented crops."""
+        n_real = int(round(config.batch_size * config.real_fraction)) if self.real_rgb_nhw3 is not None else 0
+        rgb, labels = [], []
+        for k in range(config.batch_size):
+            if k < n_real:
+                i = int(rng.integers(len(self.real_rgb_nhw3)))
+                frame = (self.real_rgb_nhw3[i], self.real_labels_nhw[i])
+            else:
+                i = int(rng.integers(len(self.synthetic_rgb_nhw3)))
+                frame = (np.asarray(self.synthetic_rgb_nhw3[i]), np.asarray(self.synthetic_labels_nhw[i]))
+            rgb_hw3, labels_hw = augment(*frame, rng, config.augment)
+            rgb.append(rgb_hw3)
+            labels.append(labels_hw)
+        return torch.from_numpy(np.stack(rgb)), torch.from_numpy(np.stack(labels).astype(np.int64))
+
+
+def score_network(model: PSPNet, rgb_nhw3: np.ndarray, labels_nhw: np.ndarray) -> WallScores:
+    """Wall scores of the network alone (no geometry) on frames with reference labels (IGNORE_LABEL unscored)."""
+    segmenter = NetworkSegmenter(model)
+    scorer = WallScorer()
+    for rgb_hw3, labels_hw in zip(rgb_nhw3, labels_nhw):
+        scorer.add(segmenter.segment(np.asarray(rgb_hw3)), np.asarray(labels_hw), np.asarray(labels_hw) != IGNORE_LABEL)
+    return scorer.scores()
+
+
+def _validate(model: PSPNet, pools: _Pools) -> dict:
+    model.eval()
+    scores = {name: score_network(model, rgb, labels).as_dict() for name, (rgb, labels) in pools.val.items()}
+    model.train()
+    return scores
+
+
+def _selection_score(val_scores: dict) -> float:
+    """Mean wall IoU of the synthetic and the real validation sets (real captures averaged first)."""
+    real = [s['wall_iou'] for name, s in val_scores.items() if name.startswith('real_')]
+    synthetic = val_scores['synthetic']['wall_iou']
+    return synthetic if not real else 0.5 * (synthetic + float(np.mean(real)))
+
+
+def _learning_rate(config: TrainConfig, iteration: int) -> float:
+    warmup = min(1.0, (iteration + 1) / max(config.warmup_iterations, 1))
+    return config.learning_rate * warmup * (1.0 - iteration / config.iterations) ** 0.9
+
+
+def train(config: TrainConfig, progress_factory, command: str, models_dir: Path | None) -> TrainResult:
+    """Run (or resume) training; export the best model to `models_dir` (skipped when None).
+
+    progress_factory: a tqdm-like constructor (total=, desc=, unit=, initial=) used as a context manager.
+    """
+    start = time.monotonic()
+    torch.set_num_threads(config.threads)
+    device = torch.device('cuda' if torch.cuda.is_available() else 'cpu')
+    run_dir = Path(config.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    pools = _Pools(config, progress_factory)
+
+    torch.manual_seed(config.seed)
+    model = PSPNet(PRESETS[config.model]).to(device)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+    last_path, best_path = run_dir / f'{config.model}_last.pt', run_dir / f'{config.model}_best.pt'
+    iteration, best = 0, {'iteration': -1, 'score': -1.0, 'val': {}}
+    if last_path.is_file():
+        checkpoint = torch.load(last_path, map_location=device, weights_only=True)
+        if checkpoint['config'] != _config_key(config):
+            raise ConfigError(f'{last_path} was written by a different training configuration: '
+                              'use another --run-dir, or delete it to start over')
+        model.load_state_dict(checkpoint['model'])
+        optimizer.load_state_dict(checkpoint['optimizer'])
+        iteration, best = checkpoint['iteration'], checkpoint['best']
+    model.train()
+    with progress_factory(total=config.iterations, initial=iteration, desc=f'train {config.model}',
+                          unit='it') as bar:
+        while iteration < config.iterations:
+            rng = np.random.default_rng([config.seed, iteration])
+            rgb_bhw3, labels_bhw = pools.batch(config, rng)
+            for group in optimizer.param_groups:
+                group['lr'] = _learning_rate(config, iteration)
+            logits_b4hw = model(normalize_rgb(rgb_bhw3.to(device)))
+            loss = F.cross_entropy(logits_b4hw, labels_bhw.to(device), ignore_index=IGNORE_LABEL)
+            if not torch.isfinite(loss):
+                raise ModelError(f'training diverged at iteration {iteration} (loss {loss.item()}): '
+                                 'lower --lr and delete the run folder to start over')
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            iteration += 1
+            bar.update(1)
+            bar.set_postfix(loss=f'{loss.item():.3f}', lr=f'{optimizer.param_groups[0]["lr"]:.1e}',
+                            best=f'{best["score"]:.3f}')
+            if iteration % config.eval_every == 0 or iteration == config.iterations:
+                val = _validate(model, pools)
+                score = _selection_score(val)
+                bar.write(f'iteration {iteration}: ' + ', '.join(f'{k} wall IoU {v["wall_iou"]:.3f}'
+                                                                  for k, v in val.items()))
+                if score > best['score']:
+                    best = {'iteration': iteration, 'score': score, 'val': val}
+                    _atomic_save({'model': model.state_dict(), 'best': best}, best_path)
+            if iteration % config.checkpoint_every == 0 or iteration == config.iterations:
+                _atomic_save({'model': model.state_dict(), 'optimizer': optimizer.state_dict(),
+                              'iteration': iteration, 'best': best, 'config': _config_key(config)}, last_path)
+
+    weights_path = None
+    if models_dir is not None:
+        export = PSPNet(PRESETS[config.model])
+        export.load_state_dict(torch.load(best_path, map_location='cpu', weights_only=True)['model'])
+        training = {key: (str(value) if isinstance(value, Path) else value)
+                    for key, value in asdict(config).items() if key != 'augment'}
+        training.update(augment=asdict(config.augment), best_iteration=best['iteration'],
+                        device=str(device), synthetic_seeds={'train': SYNTHETIC_TRAIN_SEED, 'val': SYNTHETIC_VAL_SEED,
+                                                             'test': SYNTHETIC_TEST_SEED},
+                        real_split='per capture, frame order: even frames of the first half train, odd frames of '
+                                   'the first half validate, the second half is held out')
+        weights_path = save_segmentation_model(export.eval(), config.model, Path(models_dir), command=command,
+                                               seed=config.seed, metrics={'validation': best['val']}, training=training)
+    return TrainResult(best['iteration'], best['val'], weights_path, time.monotonic() - start)
+
+
+def _config_key(config: TrainConfig) -> str:
+    """The settings a resumed run must share with the run that wrote the checkpoint."""
+    keys = asdict(config)
+    keys.pop('eval_every')
+    keys.pop('checkpoint_every')
+    keys.pop('threads')
+    return repr(sorted((k, str(v)) for k, v in keys.items()))
+
+
+def _atomic_save(state: dict, path: Path) -> None:
+    tmp = path.with_suffix('.tmp')
+    torch.save(state, tmp)
+    tmp.replace(path)

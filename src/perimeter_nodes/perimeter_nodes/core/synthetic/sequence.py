@@ -1,0 +1,118 @@
+"""A synthetic posed camera sequence of one random room, rendered lazily frame by frame.
+
+Everything is drawn from independent random streams of one seed, so a seed gives byte-identical
+frames no matter which frames are rendered or in which order.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..types import Intrinsics
+from .render import RenderedView, SensorModel, render
+from .rooms import FLOORPLAN_KINDS, FloorPlan, sample_floorplan
+from .scene import SynthScene, build_scene
+from .trajectory import PATH_KINDS, camera_path
+
+FIRST_STAMP_NS = 1_700_000_000 * 10**9      # stamp of frame 0
+HFOV_RANGE_DEG = (60.0, 70.0)
+OCCLUDER_HEIGHT_M = 1.2                     # furniture taller than this hides the wall behind it
+_PLAN, _SCENE, _PATH, _CAMERA, _NOISE = range(5)     # random stream ids
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """What to generate. kind: floor plan kind (None: random); path_kind: 'walk' | 'robot' (None:
+    random, mostly walk); hfov_deg: horizontal field of view (None: random in 60-70 degrees);
+    rate_hz: frame rate; noise: add sensor noise to the images."""
+
+    seed: int = 0
+    kind: str | None = None
+    n_frames: int = 200
+    width: int = 320
+    height: int = 240
+    rate_hz: float = 15.0
+    clutter: bool = True
+    path_kind: str | None = None
+    hfov_deg: float | None = None
+    noise: bool = True
+
+    def __post_init__(self) -> None:
+        if self.kind is not None and self.kind not in FLOORPLAN_KINDS:
+            raise ConfigError(f'unknown floor plan kind {self.kind!r}: use one of {FLOORPLAN_KINDS} or None')
+        if self.path_kind is not None and self.path_kind not in PATH_KINDS:
+            raise ConfigError(f'unknown path kind {self.path_kind!r}: use one of {PATH_KINDS} or None')
+        if self.n_frames < 1 or self.width < 8 or self.height < 8 or not self.rate_hz > 0:
+            raise ConfigError(f'need n_frames >= 1, an image of at least 8 x 8 and rate_hz > 0, got {self}')
+        if self.hfov_deg is not None and not 10.0 <= self.hfov_deg <= 150.0:
+            raise ConfigError(f'hfov_deg={self.hfov_deg} is outside 10-150 degrees')
+
+
+def _stream(seed: int, stream: int, *index: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(stream, *index)))
+
+
+@dataclass(frozen=True, eq=False)
+class SynthSequence:
+    """n frames of a room: poses_n44 are `world_T_cam` (optical frame -> `map`), stamps_ns their
+    header stamps, exposure_n the per-frame exposure drift; frames are rendered on demand."""
+
+    config: SynthConfig
+    plan: FloorPlan
+    scene: SynthScene
+    intrinsics: Intrinsics
+    sensor: SensorModel
+    poses_n44: np.ndarray
+    stamps_ns: np.ndarray
+    exposure_n: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.poses_n44)
+
+    def render_frame(self, index: int) -> RenderedView:
+        """The frame `index` (0-based); the same bytes every time."""
+        return render(self.scene, self.intrinsics, self.poses_n44[index], _stream(self.config.seed, _NOISE, index),
+                      noise=self.config.noise, exposure=float(self.exposure_n[index]), sensor=self.sensor)
+
+    def frames(self) -> Iterator[tuple[int, RenderedView]]:
+        """(stamp_ns, view) of every frame in order, rendered one at a time."""
+        for index in range(len(self)):
+            yield int(self.stamps_ns[index]), self.render_frame(index)
+
+    def ground_truth(self) -> dict:
+        """The `.gt.json` content: the exterior wall polygon (ccw, metres) and room height in `map`."""
+        return {'frame_id': 'map', 'polygon': self.plan.polygon_n2.tolist(), 'height': self.plan.height_m}
+
+
+def generate(config: SynthConfig) -> SynthSequence:
+    """Draw the room, scene, camera and path of `config` (no frame is rendered yet)."""
+    seed = config.seed
+    plan = sample_floorplan(_stream(seed, _PLAN), config.kind)
+    scene = build_scene(plan, _stream(seed, _SCENE), clutter=config.clutter)
+    camera_rng = _stream(seed, _CAMERA)
+    hfov_deg = config.hfov_deg if config.hfov_deg is not None else camera_rng.uniform(*HFOV_RANGE_DEG)
+    focal_px = 0.5 * config.width / np.tan(np.radians(hfov_deg) / 2.0)
+    principal_offset_2 = camera_rng.uniform(-0.01, 0.01, size=2) * [config.width, config.height]
+    intrinsics = Intrinsics(focal_px, focal_px, (config.width - 1) / 2.0 + principal_offset_2[0],
+                            (config.height - 1) / 2.0 + principal_offset_2[1], config.width, config.height)
+    sensor = SensorModel(read_noise=camera_rng.uniform(0.004, 0.015), shot_noise=camera_rng.uniform(0.01, 0.03),
+                         vignetting=camera_rng.uniform(0.1, 0.4), target_brightness=camera_rng.uniform(0.16, 0.28),
+                         auto_exposure=camera_rng.uniform(0.6, 0.9))
+    path_kind = config.path_kind or ('walk' if camera_rng.random() < 0.7 else 'robot')
+    occluders_m2 = [f for f, h in zip(scene.furniture_footprints_m2, scene.furniture_heights_m) if h > OCCLUDER_HEIGHT_M]
+    poses_n44 = camera_path(plan, _stream(seed, _PATH), config.n_frames, config.rate_hz, path_kind,
+                            scene.furniture_footprints_m2, hfov_deg, occluders_m2)
+    t_s = np.arange(config.n_frames) / config.rate_hz
+    stamps_ns = FIRST_STAMP_NS + np.round(t_s * 1e9).astype(np.int64)
+    exposure_n = 1.0 + 0.08 * np.sin(2 * np.pi * camera_rng.uniform(0.03, 0.1) * t_s + camera_rng.uniform(0, 6.3))
+    return SynthSequence(config, plan, scene, intrinsics, sensor, poses_n44, stamps_ns, exposure_n)
+
+
+def generate_sequence(seed: int, kind: str | None, n_frames: int, width: int, height: int, rate_hz: float,
+                      clutter: bool = True) -> SynthSequence:
+    """`generate` with the other SynthConfig options at their defaults."""
+    return generate(SynthConfig(seed=seed, kind=kind, n_frames=n_frames, width=width, height=height,
+                                rate_hz=rate_hz, clutter=clutter))

@@ -1,0 +1,193 @@
+"""Synthetic tests of the multi-view-stereo depth core: a textured fronto-parallel plane seen by
+neighbours whose images are the reference warped by the plane's exact homography."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from perimeter_nodes.core.depth import make_depth_estimator
+from perimeter_nodes.core.depth.classical import ClassicalConfig, estimate_depth_classical
+from perimeter_nodes.core.depth.cost_volume import build_cost_volume, inverse_depth_planes
+from perimeter_nodes.core.depth.evaluation import depth_error_sums, evaluate_depths, reference_at
+from perimeter_nodes.core.depth.keyframes import FrameBuffer, NeighbourConfig, relative_motion
+from perimeter_nodes.core.errors import ConfigError, InputError
+from perimeter_nodes.core.types import Intrinsics, PosedFrame
+
+torch.set_num_threads(1)
+WIDTH, HEIGHT = 320, 240
+INTRINSICS = Intrinsics(250.0, 250.0, 159.5, 119.5, WIDTH, HEIGHT)
+TEXTURELESS_COLUMNS = 60  # the left strip of the reference texture is flat grey
+
+
+def _texture_hw(seed: int = 1) -> np.ndarray:
+    noise_hw = cv2.GaussianBlur(np.random.default_rng(seed).random((HEIGHT, WIDTH)).astype(np.float32), (0, 0), 1.5)
+    texture_hw = (noise_hw - noise_hw.min()) / (noise_hw.max() - noise_hw.min())
+    texture_hw[:, :TEXTURELESS_COLUMNS] = 0.5
+    return texture_hw
+
+
+def _pose(translation_3: tuple[float, float, float], yaw_deg: float = 0.0) -> np.ndarray:
+    world_T_cam = np.eye(4)
+    world_T_cam[:3, :3] = cv2.Rodrigues(np.array([0.0, np.radians(yaw_deg), 0.0]))[0]
+    world_T_cam[:3, 3] = translation_3
+    return world_T_cam
+
+
+def _plane_view(texture_hw: np.ndarray, plane_depth_m: float, world_T_cam: np.ndarray) -> np.ndarray:
+    """What a camera at world_T_cam sees of the plane z = plane_depth_m of the reference (at the origin)
+    painted with texture_hw: the reference image warped by the plane-induced homography."""
+    cam_T_ref = np.linalg.inv(world_T_cam)
+    K_33 = INTRINSICS.K_33
+    normal_13 = np.array([[0.0, 0.0, 1.0]])
+    cam_H_ref_33 = K_33 @ (cam_T_ref[:3, :3] + cam_T_ref[:3, 3:] @ normal_13 / plane_depth_m) @ np.linalg.inv(K_33)
+    return cv2.warpPerspective(texture_hw, cam_H_ref_33, (WIDTH, HEIGHT), flags=cv2.INTER_LINEAR,
+                               borderMode=cv2.BORDER_REFLECT)
+
+
+def _frame(gray_hw: np.ndarray, world_T_cam: np.ndarray, stamp_ns: int) -> PosedFrame:
+    rgb_hw3 = np.repeat(np.round(gray_hw * 255).astype(np.uint8)[..., None], 3, axis=2)
+    return PosedFrame(stamp_ns=stamp_ns, rgb_hw3=rgb_hw3, intrinsics=INTRINSICS, world_T_cam=world_T_cam)
+
+
+NEIGHBOUR_POSES = (_pose((0.10, 0.0, 0.0), 2.0), _pose((-0.08, 0.03, 0.02), -3.0))
+
+
+def _scene(plane_depth_m: float) -> tuple[PosedFrame, list[PosedFrame]]:
+    texture_hw = _texture_hw()
+    ref = _frame(texture_hw, np.eye(4), 0)
+    neighbours = [_frame(_plane_view(texture_hw, plane_depth_m, pose), pose, i + 1)
+                  for i, pose in enumerate(NEIGHBOUR_POSES)]
+    return ref, neighbours
+
+
+def test_inverse_depth_planes_are_uniform_in_inverse_depth():
+    depths_d = inverse_depth_planes(0.5, 5.0, 64)
+    assert depths_d.shape == (64,) and depths_d.dtype == np.float32
+    assert depths_d[0] == pytest.approx(0.5) and depths_d[-1] == pytest.approx(5.0)
+    assert np.allclose(np.diff(1.0 / depths_d.astype(np.float64)), (0.2 - 2.0) / 63, rtol=1e-4)
+    with pytest.raises(InputError, match='z_min_m < z_max_m'):
+        inverse_depth_planes(2.0, 1.0)
+
+
+def test_cost_volume_minimum_lands_on_the_plane_depth():
+    depths_d = inverse_depth_planes(0.4, 8.0, 64)
+    plane_index = 40
+    texture_hw = _texture_hw()
+    nbr_world_T_cam_n44 = np.stack(NEIGHBOUR_POSES)
+    nbr_gray_nhw = np.stack([_plane_view(texture_hw, float(depths_d[plane_index]), p) for p in NEIGHBOUR_POSES])
+    volume = build_cost_volume(texture_hw, np.eye(4), nbr_gray_nhw, nbr_world_T_cam_n44, INTRINSICS.K_33, depths_d)
+    assert volume.cost_dhw.shape == volume.valid_count_dhw.shape == (64, HEIGHT, WIDTH)
+    textured_centre_dhw = volume.cost_dhw[:, 40:200, 100:280]
+    assert int(textured_centre_dhw.mean(dim=(1, 2)).argmin()) == plane_index
+    window_cost_dhw = torch.nn.functional.avg_pool2d(textured_centre_dhw[None], 7, stride=1)[0]
+    assert (window_cost_dhw.argmin(dim=0) - plane_index).abs().le(1).float().mean() > 0.9
+    assert float(volume.valid_count_dhw[:, 100:140, 140:180].min()) == 2.0
+
+
+def test_cost_volume_marks_unseen_cells_and_does_not_depend_on_chunking():
+    depths_d = inverse_depth_planes(0.4, 8.0, 16)
+    texture_hw = _texture_hw()
+    pose = _pose((0.3, 0.0, 0.0))
+    nbr_gray_1hw = _plane_view(texture_hw, 2.0, pose)[None]
+    volume = build_cost_volume(texture_hw, np.eye(4), nbr_gray_1hw, pose[None], INTRINSICS.K_33, depths_d,
+                               empty_cost=7.0, planes_per_chunk=5)
+    # On the nearest plane (disparity 250 px * 0.3 m / 0.4 m = 187 px) the left part of the reference is
+    # seen by no neighbour shifted 0.3 m to the right; the outer rows fall on (or round onto) the
+    # neighbour's border ring.
+    unseen_hw = volume.valid_count_dhw[0] == 0
+    assert bool(unseen_hw[:, :180].all()) and not bool(unseen_hw[2:-2, 195:].any())
+    assert bool(unseen_hw[0].all())
+    assert bool((volume.cost_dhw[0][unseen_hw] == 7.0).all())
+    one_by_one = build_cost_volume(texture_hw, np.eye(4), nbr_gray_1hw, pose[None], INTRINSICS.K_33, depths_d,
+                                   empty_cost=7.0, planes_per_chunk=1)
+    assert torch.allclose(volume.cost_dhw, one_by_one.cost_dhw)
+
+
+def test_cost_volume_rejects_inconsistent_inputs():
+    depths_d = inverse_depth_planes(0.4, 8.0, 8)
+    texture_hw = _texture_hw()
+    with pytest.raises(InputError, match='reference resolution'):
+        build_cost_volume(texture_hw, np.eye(4), texture_hw[None, :100], np.eye(4)[None], INTRINSICS.K_33, depths_d)
+    bad_pose = np.full((1, 4, 4), np.nan)
+    with pytest.raises(InputError, match='non-finite'):
+        build_cost_volume(texture_hw, np.eye(4), texture_hw[None], bad_pose, INTRINSICS.K_33, depths_d)
+
+
+def test_classical_recovers_plane_depth_and_leaves_textureless_empty():
+    plane_depth_m = 2.3
+    ref, neighbours = _scene(plane_depth_m)
+    estimate = estimate_depth_classical(ref, neighbours, config=ClassicalConfig())
+    depth_hw, confidence_hw = estimate.depth_hw, estimate.confidence_hw
+    assert depth_hw.shape == (HEIGHT, WIDTH) and depth_hw.dtype == np.float32
+    assert estimate.intrinsics.width == WIDTH
+    textured_hw = depth_hw[10:-10, TEXTURELESS_COLUMNS + 15:-10]
+    kept_k = textured_hw[textured_hw > 0]
+    assert kept_k.size > 0.8 * textured_hw.size
+    relative_error_k = np.abs(kept_k / plane_depth_m - 1.0)
+    assert np.median(relative_error_k) < 0.01 and np.percentile(relative_error_k, 95) < 0.03
+    assert (depth_hw[:, :TEXTURELESS_COLUMNS - 5] > 0).mean() < 0.01
+    assert np.all((confidence_hw >= 0) & (confidence_hw <= 1)) and np.all(confidence_hw[depth_hw == 0] == 0)
+
+
+def test_classical_leaves_out_of_range_depth_empty():
+    ref, neighbours = _scene(20.0)
+    estimate = estimate_depth_classical(ref, neighbours, config=ClassicalConfig(z_max_m=6.0))
+    assert (estimate.depth_hw > 0).mean() < 0.05
+
+
+def test_classical_needs_neighbours_and_matching_sizes():
+    ref, neighbours = _scene(2.0)
+    with pytest.raises(InputError, match='at least one neighbour'):
+        estimate_depth_classical(ref, [])
+    small = PosedFrame(1, neighbours[0].rgb_hw3[:100], INTRINSICS, neighbours[0].world_T_cam)
+    with pytest.raises(InputError, match='one camera'):
+        estimate_depth_classical(ref, [small])
+    with pytest.raises(ConfigError):
+        ClassicalConfig(z_min_m=3.0, z_max_m=1.0)
+
+
+def test_factory_builds_classical_and_rejects_unknown_methods():
+    ref, neighbours = _scene(2.0)
+    estimator = make_depth_estimator('classical', ClassicalConfig(working_width=160))
+    assert estimator(ref, neighbours).depth_hw.shape == (120, 160)
+    with pytest.raises(ConfigError, match='unknown depth method'):
+        make_depth_estimator('magic')
+
+
+def test_frame_buffer_is_bounded_strided_and_picks_valid_neighbours():
+    config = NeighbourConfig(min_baseline_m=0.05, max_neighbours=2, stride=2, buffer_size=3)
+    buffer = FrameBuffer(config)
+    gray_hw = _texture_hw()
+    kept = [buffer.add(_frame(gray_hw, _pose((0.02 * i, 0.0, 0.0)), i)) for i in range(10)]
+    assert kept == [True, False] * 5 and len(buffer) == 3  # frames 4, 6, 8 remain
+
+    ref = _frame(gray_hw, _pose((0.2, 0.0, 0.0)), 100)
+    assert [f.stamp_ns for f in buffer.neighbours(ref)] == [4, 6]  # 8 is closer than min_baseline_m
+    assert buffer.add(_frame(gray_hw, _pose((0.1, 0.0, 0.0), yaw_deg=30.0), 10))  # too much rotation
+    assert [f.stamp_ns for f in buffer.neighbours(ref)] == [6]  # frame 4 fell out of the buffer
+    far = FrameBuffer(NeighbourConfig())
+    far.add(_frame(gray_hw, _pose((0.2, 0.4, 0.0)), 1))  # 0.45 m away: too far
+    far.add(_frame(gray_hw, _pose((0.2, 0.0, 0.0)), 100))  # the reference itself
+    assert far.neighbours(ref) == []
+    translation_m, rotation_deg = relative_motion(np.eye(4), _pose((0.3, 0.4, 0.0), yaw_deg=10.0))
+    assert translation_m == pytest.approx(0.5) and rotation_deg == pytest.approx(10.0)
+    with pytest.raises(InputError, match='world_T_cam'):
+        buffer.add(_frame(gray_hw, np.full((4, 4), np.nan), 99))
+    with pytest.raises(ConfigError):
+        NeighbourConfig(min_baseline_m=0.5)
+
+
+def test_evaluation_pools_pixels_in_range():
+    reference_hw = np.array([[1.0, 2.0], [0.0, 9.0]], dtype=np.float32)  # 0 invalid, 9 out of range
+    depth_hw = np.array([[1.1, 0.0], [3.0, 9.0]], dtype=np.float32)
+    sums = depth_error_sums(depth_hw, reference_hw)
+    assert (sums.n_reference, sums.n_kept) == (2, 1)
+    metrics = evaluate_depths([(depth_hw, reference_hw), (reference_hw, reference_hw)])
+    assert metrics.kept_fraction == pytest.approx(3 / 4)
+    assert metrics.abs_rel == pytest.approx(0.1 / 3)
+    assert metrics.rmse_m == pytest.approx(np.sqrt(0.01 / 3))
+    assert reference_at(np.ones((4, 6), np.float32), 2, 3).shape == (2, 3)
+    with pytest.raises(InputError, match='reference_at'):
+        depth_error_sums(depth_hw, np.ones((3, 3), np.float32))

@@ -1,0 +1,156 @@
+"""Synthetic scene and renderer: geometry, depth convention, labels, openings, textures."""
+import numpy as np
+import pytest
+from shapely.geometry import Point, Polygon
+
+from perimeter_nodes.core.errors import InputError
+from perimeter_nodes.core.synthetic.materials import TEXTURE_SIZE, build_texture_pyramid, paint, periodic_noise
+from perimeter_nodes.core.synthetic.mesh import LABEL_CEILING, LABEL_FLOOR, LABEL_OTHER, LABEL_WALL, NO_EDGE
+from perimeter_nodes.core.synthetic.render import cast_view, render
+from perimeter_nodes.core.synthetic.rooms import FLOORPLAN_KINDS, FloorPlan, Opening, sample_floorplan
+from perimeter_nodes.core.synthetic.scene import build_scene
+from perimeter_nodes.core.types import Intrinsics
+
+BOX_N2 = np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 4.0], [0.0, 4.0]])
+HEIGHT_M = 2.5
+WINDOW = Opening(edge_index=1, start_m=1.0, width_m=1.0, z_bottom_m=1.0, z_top_m=2.0, kind='window')
+
+
+def _intrinsics(width=64, height=48, hfov_deg=65.0):
+    f = 0.5 * width / np.tan(np.radians(hfov_deg) / 2)
+    return Intrinsics(f, f, (width - 1) / 2, (height - 1) / 2, width, height)
+
+
+def _look(position_3, forward_3, up_3=(0.0, 0.0, 1.0)):
+    """world_T_cam of an optical frame at position_3 looking along forward_3."""
+    forward_3 = np.asarray(forward_3, float) / np.linalg.norm(forward_3)
+    right_3 = np.cross(forward_3, up_3)
+    right_3 /= np.linalg.norm(right_3)
+    world_T_cam = np.eye(4)
+    world_T_cam[:3, :3] = np.column_stack([right_3, np.cross(forward_3, right_3), forward_3])
+    world_T_cam[:3, 3] = position_3
+    return world_T_cam
+
+
+@pytest.fixture(scope='module')
+def box_scene():
+    plan = FloorPlan(BOX_N2, HEIGHT_M, 'rectangle', (WINDOW,))
+    return build_scene(plan, np.random.default_rng(0), clutter=False)
+
+
+def test_depth_is_z_depth_of_a_wall_facing_the_camera(box_scene):
+    view = render(box_scene, _intrinsics(), _look([3.0, 2.5, 1.5], [0, 1, 0]))   # wall y = 4 is 1.5 m ahead
+    wall_hw = view.labels_hw == LABEL_WALL
+    assert wall_hw[20:28].all()                      # the middle rows are all wall
+    assert np.allclose(view.depth_hw[wall_hw], 1.5, atol=1e-4)   # a plane parallel to the image: constant z
+    assert np.allclose(view.normals_hw3[wall_hw], [0.0, -1.0, 0.0], atol=1e-6)
+    assert view.depth_hw.dtype == np.float32 and view.rgb_hw3.dtype == np.uint8
+    assert view.labels_hw.dtype == np.uint8 and view.normals_hw3.shape == (48, 64, 3)
+
+
+def test_floor_below_and_ceiling_above(box_scene):
+    intrinsics = _intrinsics()
+    down = render(box_scene, intrinsics, _look([2.0, 2.0, 1.5], [0, 0, -1], up_3=(0, 1, 0)))
+    assert (down.labels_hw == LABEL_FLOOR).all()
+    assert np.allclose(down.depth_hw, 1.5, atol=1e-4)
+    assert np.allclose(down.normals_hw3, [0.0, 0.0, 1.0], atol=1e-6)
+    up = render(box_scene, intrinsics, _look([2.0, 2.0, 1.5], [0, 0, 1], up_3=(0, 1, 0)))
+    assert (up.labels_hw == LABEL_CEILING).all()
+    assert np.allclose(up.depth_hw, HEIGHT_M - 1.5, atol=1e-4)
+    pitched = render(box_scene, intrinsics, _look([3.0, 0.5, 1.5], [0, 1, -1.0]))
+    assert (pitched.labels_hw[-1] == LABEL_FLOOR).all() and (pitched.labels_hw[0] == LABEL_WALL).all()
+
+
+def test_rays_pass_through_a_window_and_hit_the_wall_beside_it(box_scene):
+    intrinsics = _intrinsics()
+    world_T_cam = _look([3.0, 1.5, 1.5], [1, 0, 0])        # wall x = 6; the window spans y 1-2, z 1-2
+    view = render(box_scene, intrinsics, world_T_cam)
+    cam_T_world = np.linalg.inv(world_T_cam)
+
+    def pixel(point_3):
+        p_3 = cam_T_world[:3, :3] @ point_3 + cam_T_world[:3, 3]
+        u, v = intrinsics.fx * p_3[0] / p_3[2] + intrinsics.cx, intrinsics.fy * p_3[1] / p_3[2] + intrinsics.cy
+        return int(round(v)), int(round(u))
+
+    inside_window = pixel(np.array([6.0, 1.5, 1.5]))
+    beside_window = pixel(np.array([6.0, 2.6, 1.5]))
+    assert view.labels_hw[inside_window] == LABEL_OTHER
+    assert view.depth_hw[inside_window] > 10.0             # the outdoor backdrop
+    assert view.labels_hw[beside_window] == LABEL_WALL
+    assert view.depth_hw[beside_window] == pytest.approx(3.0, abs=1e-4)
+
+
+def test_exterior_edges_of_triangles(box_scene):
+    surfaces = box_scene.surfaces
+    walls = surfaces.exterior_edge_t != NO_EDGE
+    assert set(np.unique(surfaces.exterior_edge_t[walls])) == {0, 1, 2, 3}
+    assert (surfaces.labels_t[walls] == LABEL_WALL).all()
+    hits = cast_view(box_scene, _intrinsics(), _look([3.0, 2.0, 1.5], [-1, 0, 0]))   # faces edge 3 (x = 0)
+    edges_hw = surfaces.exterior_edge_t[hits.triangle_hw]
+    assert (edges_hw[20:28] == 3).all()
+
+
+@pytest.mark.parametrize('kind', FLOORPLAN_KINDS)
+def test_cluttered_scenes_keep_furniture_inside_and_clear_of_each_other(kind):
+    plan = sample_floorplan(np.random.default_rng(11), kind)
+    scene = build_scene(plan, np.random.default_rng(12))
+    room = Polygon(plan.polygon_n2)
+    footprints = [Polygon(f) for f in scene.furniture_footprints_m2]
+    assert len(footprints) >= 1
+    for i, footprint in enumerate(footprints):
+        assert room.contains(footprint)
+        assert all(not footprint.intersects(other) for other in footprints[i + 1:])
+    labels = set(np.unique(scene.surfaces.labels_t))
+    assert labels == {LABEL_OTHER, LABEL_FLOOR, LABEL_WALL, LABEL_CEILING}
+    # every floor triangle lies inside the room
+    centroids_t2 = scene.surfaces.vertices_t33[scene.surfaces.labels_t == LABEL_FLOOR].mean(axis=1)[:, :2]
+    assert all(room.buffer(1e-6).contains(Point(c)) for c in centroids_t2)
+
+
+def test_scene_is_deterministic():
+    plan = sample_floorplan(np.random.default_rng(5), 'two_rooms')
+    a = build_scene(plan, np.random.default_rng(6))
+    b = build_scene(plan, np.random.default_rng(6))
+    assert np.array_equal(a.surfaces.vertices_t33, b.surfaces.vertices_t33)
+    assert np.array_equal(a.textures.texels_3n, b.textures.texels_3n)
+    world_T_cam = _look([*Polygon(plan.polygon_n2).representative_point().coords[0], 1.5], [1, 1, 0])
+    assert np.array_equal(render(a, _intrinsics(), world_T_cam).rgb_hw3, render(b, _intrinsics(), world_T_cam).rgb_hw3)
+
+
+def test_rendered_rooms_have_texture_and_plausible_brightness(box_scene):
+    view = render(box_scene, _intrinsics(160, 120), _look([1.0, 1.0, 1.5], [1, 1, -0.3]), noise=False)
+    luma_hw = view.rgb_hw3.astype(float).mean(axis=2)
+    assert 40 < luma_hw.mean() < 220
+    assert luma_hw.std() > 3
+
+
+def test_noise_is_seeded():
+    plan = FloorPlan(BOX_N2, HEIGHT_M, 'rectangle')
+    scene = build_scene(plan, np.random.default_rng(0), clutter=False)
+    world_T_cam = _look([3.0, 2.0, 1.5], [0, 1, 0])
+    a = render(scene, _intrinsics(), world_T_cam, np.random.default_rng(1)).rgb_hw3
+    b = render(scene, _intrinsics(), world_T_cam, np.random.default_rng(1)).rgb_hw3
+    c = render(scene, _intrinsics(), world_T_cam, np.random.default_rng(2)).rgb_hw3
+    clean = render(scene, _intrinsics(), world_T_cam, noise=False).rgb_hw3
+    assert np.array_equal(a, b) and not np.array_equal(a, c) and not np.array_equal(a, clean)
+
+
+def test_bad_pose_is_rejected(box_scene):
+    with pytest.raises(InputError, match='4x4'):
+        render(box_scene, _intrinsics(), np.eye(3))
+
+
+def test_textures_tile_seamlessly_and_paint_is_nearly_plain():
+    noise_tt = periodic_noise(np.random.default_rng(0), beta=1.5)
+    inner_step = np.abs(np.diff(noise_tt, axis=1)).mean()
+    wrap_step = np.abs(noise_tt[:, 0] - noise_tt[:, -1]).mean()
+    assert wrap_step < 2 * inner_step
+    material = paint(np.random.default_rng(0), np.array([0.8, 0.8, 0.75]))
+    albedo_tt3 = material.albedo_tt3
+    assert albedo_tt3.shape == (TEXTURE_SIZE, TEXTURE_SIZE, 3)
+    assert (albedo_tt3.std(axis=(0, 1)) / albedo_tt3.mean(axis=(0, 1))).max() < 0.1
+    pyramid = build_texture_pyramid((material, material), n_levels=3)
+    assert pyramid.offsets_ml.shape == (2, 3)
+    level1 = pyramid.texels_3n[:, pyramid.offsets_ml[0, 1]:pyramid.offsets_ml[0, 2]]
+    assert level1.shape[1] == (TEXTURE_SIZE // 2) ** 2
+    assert np.allclose(level1[:, 0], albedo_tt3[:2, :2].reshape(-1, 3).mean(axis=0), atol=1e-6)

@@ -1,0 +1,87 @@
+"""Nodes survive bad messages: each is skipped, counted, and the next good frame still goes through."""
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+
+from perimeter_nodes.core.io import messages as m
+from perimeter_nodes.core.types import Intrinsics
+from perimeter_nodes.ros.qos import sensor_qos, stream_qos
+
+pytestmark = pytest.mark.ros
+INTR = Intrinsics(80.0, 80.0, 39.5, 29.5, 80, 60)
+R_LOOK_X = np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]], float)  # optical z along map +x
+
+
+class Feeder:
+    def __init__(self, tester):
+        qos = sensor_qos('reliable', 50)
+        self.pubs = {'image': tester.create_publisher(Image, '/camera/image_raw', qos),
+                     'compressed': tester.create_publisher(CompressedImage, '/camera/image_raw/compressed', qos),
+                     'info': tester.create_publisher(CameraInfo, '/camera/camera_info', qos),
+                     'pose': tester.create_publisher(PoseStamped, '/camera/pose', qos),
+                     'depth': tester.create_publisher(Image, '/camera/depth/image_raw', qos)}
+        self.depth_out = []
+        tester.create_subscription(Image, '/perimeter/depth', lambda raw: self.depth_out.append(raw), stream_qos(),
+                                   raw=True)
+
+    def send(self, key, msg):
+        self.pubs[key].publish(msg if isinstance(msg, bytes) else m.serialize(msg))
+
+    def good_frame(self, stamp_ns, depth_m=3.0):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R_LOOK_X, [0, 0, 1.5]
+        self.send('info', m.intrinsics_to_camera_info(INTR, stamp_ns, 'cam'))
+        self.send('pose', m.matrix_to_pose(T, stamp_ns))
+        self.send('image', m.rgb_to_image(np.full((60, 80, 3), 128, np.uint8), stamp_ns, 'cam'))
+        self.send('depth', m.depth_to_image(np.full((60, 80), depth_m, np.float32), stamp_ns, 'cam'))
+
+
+def test_bad_messages_are_counted_and_skipped(ros_graph, wait_for):
+    nodes, tester = ros_graph
+    feed = Feeder(tester)
+    mvs, seg = nodes['MvsDepthNode'], nodes['WallSegNode']
+    assert wait_for(lambda: all(p.get_subscription_count() >= 1 for p in feed.pubs.values()))
+    feed.good_frame(1_000_000_000)
+    assert wait_for(lambda: len(feed.depth_out) == 1)
+
+    t = 2_000_000_000
+    bad_image = m.rgb_to_image(np.zeros((60, 80, 3), np.uint8), t, 'cam')
+    bad_image.encoding = 'yuv422'
+    feed.send('image', bad_image)
+    short = m.rgb_to_image(np.zeros((60, 80, 3), np.uint8), t, 'cam')
+    short.step = 10
+    feed.send('image', short)
+    feed.send('image', m.rgb_to_image(np.zeros((30, 40, 3), np.uint8), t, 'cam'))  # not camera_info's size
+    corrupt = m.rgb_to_compressed(np.zeros((60, 80, 3), np.uint8), t, 'cam')
+    corrupt.data = corrupt.data[:20]
+    feed.send('compressed', corrupt)
+    feed.send('image', b'\x00\x01\x00\x00garbage')  # undecodable CDR
+    pose = m.matrix_to_pose(np.eye(4), t)
+    pose.pose.orientation.w = float('nan')
+    feed.send('pose', pose)
+    feed.send('pose', m.matrix_to_pose(np.eye(4), t, 'odom'))
+    info = m.intrinsics_to_camera_info(INTR, t, 'cam')
+    info.k[:] = 0
+    feed.send('info', info)
+    depth = m.depth_to_image(np.zeros((60, 80), np.float32), t, 'cam')
+    depth.encoding = '8UC3'
+    feed.send('depth', depth)
+
+    expected = {'bad_image': 2, 'image_size_mismatch': 1, 'bad_compressed_image': 1, 'bad_pose': 1,
+                'pose_wrong_frame': 1, 'bad_camera_info': 1, 'bad_depth': 1}
+    assert wait_for(lambda: all(mvs.counters[k] >= n for k, n in expected.items())), dict(mvs.counters)
+    assert seg.counters['bad_pose'] >= 1 and seg.counters['pose_wrong_frame'] >= 1
+
+    # NaN / negative / inf depth and a depth image of another resolution still give a frame
+    t = 3_000_000_000
+    feed.good_frame(t, depth_m=np.nan)
+    d = np.full((120, 160), 2.0, np.float32)
+    d[0, 0] = -1
+    d[1, 1] = np.inf
+    feed.send('depth', m.depth_to_image(d, t + 100_000_000, 'cam'))
+    feed.send('image', m.rgb_to_image(np.full((60, 80, 3), 128, np.uint8), t + 100_000_000, 'cam'))
+    assert wait_for(lambda: len(feed.depth_out) >= 3), dict(mvs.counters)
+    last = m.image_to_depth(m.deserialize(feed.depth_out[-1], m.IMAGE))
+    assert last.shape == (60, 80) and np.all(np.isfinite(last)) and last.max() == pytest.approx(2.0)
+    assert mvs.counters['depth_resized'] >= 1

@@ -1,0 +1,62 @@
+"""End to end through the real DDS graph: synthetic bag -> replay -> perimeter.json vs ground truth."""
+import json
+
+import numpy as np
+import pytest
+
+from perimeter_nodes.cli import main as cli
+from perimeter_nodes.core.evaluation.metrics import evaluate_polygon
+from perimeter_nodes.core.io.bag import BagReader
+from perimeter_nodes.core.io.report import read_polygon_json
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture(scope='module')
+def rect_bag(tmp_path_factory):
+    path = tmp_path_factory.mktemp('bags') / 'rect.mcap'
+    assert cli(['synth', str(path), '--kind', 'rectangle', '--seed', '11', '--frames', '150',
+                '--width', '160', '--height', '120']) == 0
+    return path
+
+
+def test_replay_multi_process_recovers_the_room(rect_bag, tmp_path, capsys):
+    out = tmp_path / 'out'
+    assert cli(['replay', str(rect_bag), '--out', str(out), '--no-progress']) == 0
+    result = json.loads((out / 'perimeter.json').read_text())
+    assert set(result) >= {'frame_id', 'stamp_ns', 'polygon', 'area_m2', 'perimeter_m', 'frames_in',
+                           'keyframes_used', 'timings_ms'}
+    assert result['frame_id'] == 'map' and result['frames_in'] == 150 and result['keyframes_used'] > 100
+    metrics = evaluate_polygon(np.asarray(result['polygon']), read_polygon_json(rect_bag.with_name('rect.gt.json')))
+    assert metrics.iou > 0.85, metrics
+    assert {'depth', 'segmentation', 'fusion', 'culling', 'clustering', 'polygon'} <= set(result['timings_ms'])
+    assert (out / 'perimeter.png').stat().st_size > 10_000
+    recorded = BagReader(out / 'output.mcap').topics
+    assert {'/perimeter/depth', '/perimeter/labels', '/perimeter/wall_points', '/perimeter/polygon',
+            '/perimeter/markers'} <= set(recorded)
+    assert recorded['/perimeter/depth'][1] == 150
+    assert 'polygon (' in capsys.readouterr().out
+
+
+def test_replay_single_process_sqlite_compressed_16bit(tmp_path):
+    bag = tmp_path / 'lroom'
+    assert cli(['synth', str(bag), '--kind', 'L', '--seed', '12', '--frames', '150', '--width', '160',
+                '--height', '120', '--storage', 'sqlite3', '--compressed', '--depth', '16UC1']) == 0
+    out = tmp_path / 'out'
+    assert cli(['replay', str(bag), '--out', str(out), '--single-process', '--no-progress']) == 0
+    result = json.loads((out / 'perimeter.json').read_text())
+    metrics = evaluate_polygon(np.asarray(result['polygon']), read_polygon_json(tmp_path / 'lroom.gt.json'))
+    assert metrics.iou > 0.8, metrics
+
+
+def test_replay_reports_missing_topics(tmp_path, rect_bag, capsys):
+    from perimeter_nodes.core.io.bag import BagWriter
+    only_images = tmp_path / 'images_only.mcap'
+    with BagWriter(only_images) as w:
+        for msg in BagReader(rect_bag).messages(['/camera/image_raw']):
+            w.write(msg.topic, msg.msgtype, msg.log_time_ns, msg.raw)
+    assert cli(['replay', str(only_images), '--out', str(tmp_path / 'o')]) == 2
+    err = capsys.readouterr().err
+    assert 'lacks /camera/camera_info, /camera/pose' in err and '/camera/image_raw (sensor_msgs/msg/Image' in err
+    assert cli(['replay', str(tmp_path / 'absent.mcap'), '--out', str(tmp_path / 'o')]) == 2
+    assert 'does not exist' in capsys.readouterr().err
