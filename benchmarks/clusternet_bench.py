@@ -1,7 +1,8 @@
 """Benchmark of the learned wall clusterer (ClusterNet) against the non-learned one (RANSAC).
 
 Speed: median forward-pass time of ClusterNet on N = 1280 points with 2 torch threads (>= 20
-timed runs after warm-up), and of the whole clusterer call (forward + contiguous split).
+timed runs after warm-up), in float32 and (where the CPU has native bf16) bfloat16 autocast, and
+of each whole clusterer call; the load average is printed because the CPU may be shared.
 Clustering quality: on the perimeter benchmark's held-out rooms (seeds 100000+, disjoint from the
 training seeds 0..19999 and the validation seeds 20000+), each cloud culled and subsampled exactly
 as `estimate_perimeter` does, both clusterers label the same points; per-wall dominant-cluster
@@ -16,6 +17,7 @@ also off-wall points, is in neither split).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from dataclasses import replace
@@ -25,6 +27,7 @@ import torch
 
 import perimeter_nodes.core.clustering  # noqa: F401  (registers 'clusternet')
 from perimeter_bench import HEADER, held_out_rooms, print_table, run_config, _row
+from perimeter_nodes.core.clustering.clusterer import native_bf16
 from perimeter_nodes.core.clustering.clusternet import normalise_points
 from perimeter_nodes.core.clustering.data import culled_subsample
 from perimeter_nodes.core.clustering.quality import clustering_quality
@@ -37,35 +40,42 @@ CLUSTERERS = ('ransac', 'clusternet')
 N_POINTS = 1280
 
 
+def _median_forward_ms(model, inputs_1n3: torch.Tensor, n_runs: int, bf16: bool) -> list[float]:
+    times_ms = []
+    with torch.inference_mode(), torch.autocast('cpu', dtype=torch.bfloat16, enabled=bf16):
+        for _ in range(5):
+            model(inputs_1n3)
+        for _ in range(n_runs):
+            start = time.perf_counter()
+            model(inputs_1n3)
+            times_ms.append((time.perf_counter() - start) * 1e3)
+    return times_ms
+
+
 def speed(clouds: list[RoomCloud], n_runs: int) -> None:
     torch.set_num_threads(2)
     config = PerimeterConfig()
     points_n2 = clouds[0].points_n3[culled_subsample(clouds[0].points_n3, config, np.random.default_rng(0)), :2]
     model = load_clusternet()
     inputs_1n3 = normalise_points(torch.from_numpy(points_n2[None]).float())
-    clusterer = make_clusterer('clusternet')
-    forward_ms, call_ms = [], []
-    with torch.inference_mode():
-        for _ in range(5):
-            model(inputs_1n3)
-        for _ in range(n_runs):
+    rows = {'ClusterNet forward, float32': _median_forward_ms(model, inputs_1n3, n_runs, bf16=False)}
+    if native_bf16('cpu'):
+        rows['ClusterNet forward, bfloat16 autocast (the default here)'] = _median_forward_ms(model, inputs_1n3, n_runs,
+                                                                                            bf16=True)
+    for name in CLUSTERERS:
+        clusterer = make_clusterer(name)
+        clusterer.cluster(points_n2, np.random.default_rng(0))
+        times_ms = []
+        for i in range(n_runs):
             start = time.perf_counter()
-            model(inputs_1n3)
-            forward_ms.append((time.perf_counter() - start) * 1e3)
-    for i in range(n_runs):
-        start = time.perf_counter()
-        clusterer.cluster(points_n2, np.random.default_rng(i))
-        call_ms.append((time.perf_counter() - start) * 1e3)
-    ransac = make_clusterer('ransac')
-    ransac_ms = []
-    for i in range(n_runs):
-        start = time.perf_counter()
-        ransac.cluster(points_n2, np.random.default_rng(i))
-        ransac_ms.append((time.perf_counter() - start) * 1e3)
-    print(f'\n### speed (N = {len(points_n2)} points, torch threads {torch.get_num_threads()}, {n_runs} runs)\n')
+            clusterer.cluster(points_n2, np.random.default_rng(i))
+            times_ms.append((time.perf_counter() - start) * 1e3)
+        rows[f'{name} clusterer call' + (' (forward + contiguous split)' if name == 'clusternet' else '')] = times_ms
+    load_1m = os.getloadavg()[0]
+    print(f'\n### speed (N = {len(points_n2)} points, torch threads {torch.get_num_threads()}, {n_runs} runs, '
+          f'{os.cpu_count()} CPUs, load average {load_1m:.1f})\n')
     print('| step | median ms | min ms | max ms |\n|---|---|---|---|')
-    for name, times in (('ClusterNet forward', forward_ms), ('clusternet clusterer (forward + split)', call_ms),
-                        ('ransac clusterer', ransac_ms)):
+    for name, times in rows.items():
         print(f'| {name} | {statistics.median(times):.1f} | {min(times):.1f} | {max(times):.1f} |')
 
 

@@ -118,8 +118,8 @@ def main() -> int:
         print(f'| {name} | {config.backbone} (width {config.base_width}) | {config.output_stride} | {n_params:.1f} | '
               f'{forward_ms(model, args.runs):.1f} |', flush=True)
     segmenter = NetworkSegmenter(load_segmentation_model('pspnet_r18'))
-    print(f'\nNetworkSegmenter.segment (pspnet_r18, 320x256 RGB -> labels): {segmenter_ms(segmenter, args.runs):.1f} ms '
-          'median\n', flush=True)
+    print(f'\nNetworkSegmenter.segment (pspnet_r18, 320x256 RGB -> labels): '
+          f'{segmenter_ms(segmenter, args.runs):.1f} ms median\n', flush=True)
     if args.skip_accuracy:
         return 0
 

@@ -68,7 +68,11 @@ def test_notch_walls_survive_with_the_fine_scale_only():
     two_scale = alpha_cull(points_n2, alpha_per_m=0.5, alpha_fine_per_m=1.5)
     assert not paper.keep_mask_n[notch_bottom].any()       # the 3 m notch is inside the 2 m alpha shape
     assert two_scale.keep_mask_n[notch_bottom].all()
-    assert two_scale.keep_mask_n.mean() > 0.99            # at most a few points right at reflex corners
+    # The fine fill of the notch's wedges reaches about 0.5 m (d_cull) from its two corners, so
+    # only points right at those corners may go; the lines through them are kept.
+    culled_n2 = points_n2[~two_scale.keep_mask_n]
+    corners_c2 = np.array([[5.5, 3.0], [2.5, 3.0]])
+    assert np.linalg.norm(culled_n2[:, None] - corners_c2[None], axis=2).min(axis=1).max() < 0.15
 
 
 def test_far_outlier_blob_is_dropped():

@@ -154,3 +154,21 @@ def test_textures_tile_seamlessly_and_paint_is_nearly_plain():
     level1 = pyramid.texels_3n[:, pyramid.offsets_ml[0, 1]:pyramid.offsets_ml[0, 2]]
     assert level1.shape[1] == (TEXTURE_SIZE // 2) ** 2
     assert np.allclose(level1[:, 0], albedo_tt3[:2, :2].reshape(-1, 3).mean(axis=0), atol=1e-6)
+
+
+def test_partition_doorway_is_open_below_its_lintel():
+    plan = sample_floorplan(np.random.default_rng(4), 'two_rooms')
+    scene = build_scene(plan, np.random.default_rng(4), clutter=False)
+    (_, gap_start_2), (gap_end_2, _) = plan.interior_walls_k22
+    centre_2 = 0.5 * (gap_start_2 + gap_end_2)
+    along_2 = (gap_end_2 - gap_start_2) / np.linalg.norm(gap_end_2 - gap_start_2)
+    normal_2 = np.array([-along_2[1], along_2[0]])
+    intrinsics = _intrinsics(9, 9)
+    for side in (1.0, -1.0):
+        eye_2 = centre_2 - side * 1.0 * normal_2
+        forward_3 = [*(side * normal_2), 0.0]
+        through = cast_view(scene, intrinsics, _look([*eye_2, 1.0], forward_3))
+        assert through.depth_hw[4, 4] > 1.2                 # the doorway lets the ray into the other room
+        lintel = cast_view(scene, intrinsics, _look([*eye_2, 2.2], forward_3))
+        assert lintel.depth_hw[4, 4] == pytest.approx(1.0 - 0.05, abs=1e-4)   # 10 cm slab centred on the line
+        assert scene.surfaces.labels_t[lintel.triangle_hw[4, 4]] == LABEL_WALL

@@ -130,3 +130,4 @@ def test_camera_path_alone_is_deterministic():
     b = camera_path(seq.plan, np.random.default_rng(5), 120, 30.0, 'walk', seq.scene.furniture_footprints_m2)
     assert a.shape == (120, 4, 4) and np.array_equal(a, b)
     assert LineString(a[:, :2, 3]).length > 0.5        # it walks, not only turns
+

@@ -8,7 +8,7 @@ import os
 import sys
 
 # Subcommand modules, in the order `perimeter --help` lists them.
-COMMANDS = ('synth', 'replay', 'launch', 'from_cloud', 'eval', 'export')
+COMMANDS = ('synth', 'replay', 'launch', 'from_cloud', 'eval', 'export', 'import_capture')
 
 
 def _ensure_ament_prefix() -> None:

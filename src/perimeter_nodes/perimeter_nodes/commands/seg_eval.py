@@ -70,8 +70,9 @@ def run(args: argparse.Namespace) -> int:
                 GROUNDTRUTH_LABELS_TOPIC: ('labels', messages.image_to_labels)}
     scorer = WallScorer()
     intrinsics = None
-    for record in reader.messages([image_topic, POSE_TOPIC, CAMERA_INFO_TOPIC]
-                                  + ([DEPTH_TOPIC] if has_depth else []) + ([GROUNDTRUTH_LABELS_TOPIC] if has_labels else [])):
+    topics = [image_topic, POSE_TOPIC, CAMERA_INFO_TOPIC] + ([DEPTH_TOPIC] if has_depth else []) \
+        + ([GROUNDTRUTH_LABELS_TOPIC] if has_labels else [])
+    for record in reader.messages(topics):
         msg = messages.deserialize(record.raw, record.msgtype)
         if record.topic == CAMERA_INFO_TOPIC:
             intrinsics = messages.camera_info_to_intrinsics(msg)

@@ -209,11 +209,15 @@ def train(config: TrainConfig, run_dir: Path, command: str, device: str,
     return validation
 
 
+def _rounded(value, digits: int = 5):
+    """`value` with every float in it (nested dicts included) rounded, for logs and the manifest."""
+    if isinstance(value, dict):
+        return {k: _rounded(v, digits) for k, v in value.items()}
+    return round(value, digits) if isinstance(value, float) else value
+
+
 def _validation_dict(validation: Validation) -> dict:
-    out = asdict(validation)
-    return {k: (round(v, 5) if isinstance(v, float) else
-                {kk: round(vv, 4) if isinstance(vv, float) else vv for kk, vv in v.items()} if isinstance(v, dict) else v)
-            for k, v in out.items()}
+    return _rounded(asdict(validation))
 
 
 def export_best(run_dir: Path, models_dir: Path, device: str, log: Callable[[str], None] = print) -> dict:

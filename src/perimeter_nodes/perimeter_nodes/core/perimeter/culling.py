@@ -57,16 +57,32 @@ def voxel_downsample_2d(points_n2: np.ndarray, voxel_m: float) -> tuple[np.ndarr
 
 
 def dilated_cell_centres(centroids_k2: np.ndarray, voxel_m: float) -> np.ndarray:
-    """Centres (metres) of the occupied `voxel_m` cells and their 8 neighbours.
+    """Centres (metres) of the occupied `voxel_m` cells and their 8 neighbours, each moved by a
+    fixed pseudo-random jitter of at most 0.1 cell.
 
     A wall a single cell thick (TSDF surfaces are) triangulates into slivers whose circumradius
     is huge, so the alpha test would drop the wall itself and let the outside flood in through
-    it; three cells on a regular grid give triangles of circumradius voxel_m / sqrt(2), a solid
-    band that holds the outside back."""
+    it; three cells on a regular grid give triangles of circumradius about voxel_m / sqrt(2), a
+    solid band that holds the outside back. The jitter (a function of the cell alone) breaks the
+    grid's four-point circles, which otherwise slow Qhull down several times.
+    """
     cells_k2 = np.floor(centroids_k2 / voxel_m).astype(np.int64)
+    origin_2 = cells_k2.min(axis=0) - 1
+    cells_k2 -= origin_2
+    n_rows = int(cells_k2[:, 1].max()) + 2
     offsets_92 = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1]), axis=-1).reshape(-1, 2)
-    grown_m2 = np.unique((cells_k2[:, None, :] + offsets_92[None]).reshape(-1, 2), axis=0)
-    return (grown_m2 + 0.5) * voxel_m
+    grown_m2 = cells_k2[:, None, :] + offsets_92[None]
+    key_m = (grown_m2[..., 0] * n_rows + grown_m2[..., 1]).ravel()
+    if int(key_m.max()) < _DENSE_GRID_MAX_CELLS:
+        occupied_g = np.zeros(int(key_m.max()) + 1, dtype=bool)
+        occupied_g[key_m] = True
+        key_g = np.flatnonzero(occupied_g)
+    else:
+        key_g = np.unique(key_m)
+    # Weyl sequences of the cell key: deterministic, well spread, independent of the other cells.
+    jitter_g2 = 0.2 * (np.column_stack([(key_g * 0.6180339887) % 1.0, (key_g * 0.7548776662) % 1.0]) - 0.5)
+    centres_g2 = np.column_stack([key_g // n_rows, key_g % n_rows]) + origin_2 + 0.5 + jitter_g2
+    return centres_g2 * voxel_m
 
 
 def circumradii_m(vertices_k2: np.ndarray, simplices_t3: np.ndarray) -> np.ndarray:

@@ -3,7 +3,8 @@
 - Synthetic frames: random rooms of `core.synthetic` seen from random camera poses, with their exact
   labels, rendered once into an on-disk cache (`rgb_nhw3.npy`, `labels_nhw.npy`, `meta.json`).
 - Real pseudo-labels: RGB-D captures labelled by the `GeometricSegmenter` on the sensor depth and
-  the pose's gravity; pixels the geometry cannot judge (no depth, depth edges) are IGNORE_LABEL.
+  the pose's gravity; pixels where the geometry is not decisive (no depth, depth edges, normals
+  neither vertical nor horizontal) are IGNORE_LABEL.
   Each capture is split in frame order: even-indexed frames of the first half train, odd-indexed
   frames of the first half validate, the second half is held out for measurement.
 - Augmentations of the paper: random scaling and cropping, horizontal flips, then a random
@@ -93,7 +94,8 @@ def synthetic_frames(seed: int, n_rooms: int, frames_per_room: int, width: int, 
             intrinsics = Intrinsics(focal_px, focal_px, (width - 1) / 2, (height - 1) / 2, width, height)
             eye_3 = np.array([*_point_in(parts, rng), rng.uniform(*sampling.height_range_m)])
             eye_3[2] = min(eye_3[2], plan.height_m - 0.3)
-            world_T_cam = look_pose(eye_3, rng.uniform(0, 2 * np.pi), np.radians(rng.uniform(*sampling.pitch_range_deg)),
+            pitch_rad = np.radians(rng.uniform(*sampling.pitch_range_deg))
+            world_T_cam = look_pose(eye_3, rng.uniform(0, 2 * np.pi), pitch_rad,
                                     np.radians(rng.uniform(*sampling.roll_range_deg)))
             view = render(scene, intrinsics, world_T_cam, rng, exposure=float(rng.uniform(0.7, 1.3)), sensor=sensor)
             yield LabelledFrame(view.rgb_hw3, view.labels_hw, view.depth_hw, intrinsics.K_33, world_T_cam)

@@ -90,7 +90,8 @@ def smooth_depth(depth_hw: np.ndarray, sigma_px: float) -> np.ndarray:
     valid_hw = (depth_hw > 0).astype(np.float32)
     weighted_hw = cv2.GaussianBlur(depth_hw.astype(np.float32) * valid_hw, (0, 0), sigma_px)
     weight_hw = cv2.GaussianBlur(valid_hw, (0, 0), sigma_px)
-    return np.where((weight_hw > 0.5) & (depth_hw > 0), weighted_hw / np.maximum(weight_hw, 1e-6), 0.0).astype(np.float32)
+    smoothed_hw = weighted_hw / np.maximum(weight_hw, 1e-6)
+    return np.where((weight_hw > 0.5) & (depth_hw > 0), smoothed_hw, 0.0).astype(np.float32)
 
 
 def geometric_reference(segmenter: GeometricSegmenter, depth_hw: np.ndarray, K_33: np.ndarray,

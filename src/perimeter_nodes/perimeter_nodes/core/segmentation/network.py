@@ -33,7 +33,8 @@ class NetworkSegConfig:
     def __post_init__(self) -> None:
         thresholds = (self.wall_threshold, self.geometric_wall_threshold, self.geometric_other_threshold)
         if min(self.input_wh) < 32 or not all(0.0 <= t <= 1.0 for t in thresholds):
-            raise InputError(f'network segmentation config {self}: input size must be >= 32 px and thresholds in [0, 1]')
+            raise InputError(f'network segmentation config {self}: give an input size >= 32 px '
+                             'and thresholds in [0, 1]')
 
 
 @dataclass(frozen=True, eq=False)

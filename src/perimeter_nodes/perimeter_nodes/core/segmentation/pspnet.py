@@ -154,8 +154,9 @@ class PyramidPooling(nn.Module):
     def __init__(self, channels: int, bins: tuple[int, ...]):
         super().__init__()
         reduced = channels // len(bins)
-        self.branches = nn.ModuleList(nn.Sequential(nn.AdaptiveAvgPool2d(b), nn.Conv2d(channels, reduced, 1, bias=False),
-                                                    nn.BatchNorm2d(reduced), nn.ReLU(inplace=True)) for b in bins)
+        self.branches = nn.ModuleList(
+            nn.Sequential(nn.AdaptiveAvgPool2d(b), nn.Conv2d(channels, reduced, 1, bias=False), nn.BatchNorm2d(reduced),
+                          nn.ReLU(inplace=True)) for b in bins)
         self.out_channels = channels + reduced * len(bins)
 
     def forward(self, features_bchw: torch.Tensor) -> torch.Tensor:

@@ -4,8 +4,9 @@ Each batch mixes augmented crops of the cached synthetic frames with a share of 
 labels come from the geometric labeller on the sensor depth (train split of each capture).
 Cross-entropy only (IGNORE_LABEL pixels excluded), AdamW with linear warm-up and polynomial decay.
 A checkpoint (model + optimizer + iteration) is written to the run folder every few hundred
-iterations and training resumes from it; the best model on the validation frames (synthetic
-validation rooms and the real validation split) is exported without optimizer state.
+iterations and training resumes from it (also with a changed iteration count); the best model on
+the validation frames (synthetic validation rooms and the real validation split) is exported
+without optimizer state.
 """
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ import torch.nn.functional as F
 
 from ..errors import ConfigError, ModelError
 from .data import (IGNORE_LABEL, AugmentConfig, augment, cached_pseudo_labels, read_synthetic_cache,
-                   synthetic_frames, write_synthetic_cache)
+                   write_synthetic_cache)
 from .evaluation import WallScorer, WallScores
 from .network import NetworkSegmenter
 from .pspnet import PRESETS, PSPNet, normalize_rgb
@@ -222,8 +223,10 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
 
 
 def _config_key(config: TrainConfig) -> str:
-    """The settings a resumed run must share with the run that wrote the checkpoint."""
+    """The settings a resumed run must share with the run that wrote the checkpoint. `iterations` may
+    change: the learning-rate schedule is recomputed for the new total (to shorten or extend a run)."""
     keys = asdict(config)
+    keys.pop('iterations')
     keys.pop('eval_every')
     keys.pop('checkpoint_every')
     keys.pop('threads')

@@ -71,7 +71,8 @@ def _sofa(rng: np.random.Generator) -> Design:
     w, d = rng.uniform(1.5, 2.4), rng.uniform(0.8, 1.0)
     seat, back, arm = 0.42, rng.uniform(0.75, 0.9), 0.18
     parts = (Part(0, 0, 0, w, d, seat, 'upholstery'), Part(0, 0, seat, w, 0.22, back, 'upholstery'),
-             Part(0, 0.22, seat, arm, d, seat + 0.2, 'upholstery'), Part(w - arm, 0.22, seat, w, d, seat + 0.2, 'upholstery'))
+             Part(0, 0.22, seat, arm, d, seat + 0.2, 'upholstery'),
+             Part(w - arm, 0.22, seat, w, d, seat + 0.2, 'upholstery'))
     return Design('sofa', w, d, back, parts)
 
 

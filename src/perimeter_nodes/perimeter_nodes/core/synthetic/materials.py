@@ -163,7 +163,8 @@ def books(rng: np.random.Generator) -> Material:
         while x < TEXTURE_SIZE:
             spine = int(rng.integers(4, 14))
             top = shelf * shelf_px + int(rng.integers(6, 20))
-            image_tt3[top:(shelf + 1) * shelf_px - 4, x:x + spine] = random_colour(rng, (0, 360), (0.2, 0.9), (0.2, 0.9))
+            spine_colour = random_colour(rng, (0, 360), (0.2, 0.9), (0.2, 0.9))
+            image_tt3[top:(shelf + 1) * shelf_px - 4, x:x + spine] = spine_colour
             x += spine + 1
         image_tt3[(shelf + 1) * shelf_px - 4:(shelf + 1) * shelf_px] = 0.45
     return Material('books', srgb_to_linear(image_tt3), 1.0)

@@ -100,7 +100,7 @@ def _cast(scene: SynthScene, intrinsics: Intrinsics, world_T_cam: np.ndarray) ->
     rays_n6 = np.empty((directions_3n.shape[1], 6), dtype=np.float32)
     rays_n6[:, :3] = world_T_cam[:3, 3]
     rays_n6[:, 3:] = directions_3n.T
-    hits = scene.raycaster.cast_rays(o3d.core.Tensor(rays_n6))
+    hits = scene.raycaster.cast_rays(o3d.core.Tensor.from_numpy(rays_n6))
     depth_n = hits['t_hit'].numpy()
     triangle_n = hits['primitive_ids'].numpy().astype(np.int64)
     triangle_n[~np.isfinite(depth_n)] = -1
@@ -134,7 +134,8 @@ def render(scene: SynthScene, intrinsics: Intrinsics, world_T_cam: np.ndarray, r
     # The footprint of a pixel in texels (geometric mean of its two extents) picks the mip level.
     ray_length_n = _ray_lengths_n(intrinsics)
     cosine_n = np.maximum(np.abs(ray_dot_n) / ray_length_n, np.float32(0.05))
-    footprint_n = depth_n * ray_length_n / np.float32(intrinsics.fx) / np.sqrt(cosine_n) * scene.texels_per_m_t[triangle_n]
+    footprint_n = (depth_n * ray_length_n / np.float32(intrinsics.fx) / np.sqrt(cosine_n)
+                   * scene.texels_per_m_t[triangle_n])
     level_n = np.clip(np.rint(np.log2(np.maximum(footprint_n, np.float32(1e-6)))), 0,
                       scene.textures.n_levels - 1).astype(np.int32)
 

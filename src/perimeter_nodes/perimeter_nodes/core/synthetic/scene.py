@@ -22,6 +22,7 @@ from .rooms import FloorPlan, interior_angles_deg
 WALL_THICKNESS_RANGE_M = (0.1, 0.25)
 PARTITION_THICKNESS_M = 0.1
 PARTITION_DOOR_HEIGHT_M = 2.1
+MAX_DOORWAY_M = 2.0
 OUTSIDE_RADIUS_M = 25.0          # half side of the outdoor backdrop box around the room
 OUTSIDE_HEIGHT_M = 15.0
 OUTDOOR_EMISSION_RANGE = (1.0, 2.0)
@@ -138,10 +139,17 @@ def _add_exterior_walls(builder: MeshBuilder, plan: FloorPlan, palette: Palette,
 
 
 def _add_partitions(builder: MeshBuilder, plan: FloorPlan, palette: Palette) -> None:
-    """Interior walls as full-height slabs on their centre lines, with a lintel over each doorway gap."""
+    """Interior walls as full-height slabs on their centre lines. Where a segment continues the
+    previous one in line after a gap of at most MAX_DOORWAY_M (a doorway), a lintel spans the gap
+    from PARTITION_DOOR_HEIGHT_M up to the ceiling."""
     segments_k22 = plan.interior_walls_k22
-    lintels_k22 = np.stack([segments_k22[:-1, 1], segments_k22[1:, 0]], axis=1) if len(segments_k22) > 1 else []
-    for (q0_2, q1_2), z0_m in [*((s, 0.0) for s in segments_k22), *((s, PARTITION_DOOR_HEIGHT_M) for s in lintels_k22)]:
+    slabs = [(q0_2, q1_2, 0.0) for q0_2, q1_2 in segments_k22]
+    for (p0_2, p1_2), (q0_2, _) in zip(segments_k22[:-1], segments_k22[1:]):
+        along_2, gap_2 = p1_2 - p0_2, q0_2 - p1_2
+        in_line = abs(along_2[0] * gap_2[1] - along_2[1] * gap_2[0]) < 1e-6 * np.linalg.norm(along_2)
+        if in_line and 0 < np.dot(along_2, gap_2) and np.linalg.norm(gap_2) <= MAX_DOORWAY_M:
+            slabs.append((p1_2, q0_2, PARTITION_DOOR_HEIGHT_M))
+    for q0_2, q1_2, z0_m in slabs:
         along_2 = (q1_2 - q0_2) / np.linalg.norm(q1_2 - q0_2)
         left_3 = np.array([-along_2[1], along_2[0], 0.0])
         corner_3 = np.array([*q0_2, z0_m]) - 0.5 * PARTITION_THICKNESS_M * left_3
@@ -218,14 +226,19 @@ def _add_wall_art(builder: MeshBuilder, plan: FloorPlan, palette: Palette, rng: 
 
 def _sample_lighting(plan: FloorPlan, rng: np.random.Generator) -> Lighting:
     """1-3 ceiling lights of warm to cool white inside the room, plus an ambient term."""
-    room = Polygon(plan.polygon_n2).buffer(-0.8)
+    room = Polygon(plan.polygon_n2)
+    room = room.buffer(-0.8) if not room.buffer(-0.8).is_empty else room
     lo_x, lo_y, hi_x, hi_y = room.bounds
     n_lights = int(rng.integers(1, 4))
     positions = []
-    while len(positions) < n_lights:
+    for _ in range(100 * n_lights):                      # rejection sampling inside the room
         xy = rng.uniform([lo_x, lo_y], [hi_x, hi_y])
         if room.contains(shapely.Point(xy)):
             positions.append([xy[0], xy[1], plan.height_m - rng.uniform(0.2, 0.5)])
+        if len(positions) == n_lights:
+            break
+    if not positions:
+        positions.append([*room.representative_point().coords[0], plan.height_m - 0.3])
     warm_3, cool_3 = np.array([1.0, 0.85, 0.68]), np.array([0.92, 0.96, 1.0])
     mix_l1 = rng.uniform(0, 1, size=(len(positions), 1))
     colours_l3 = (mix_l1 * warm_3 + (1 - mix_l1) * cool_3) * rng.uniform(0.5, 1.1, size=(len(positions), 1))

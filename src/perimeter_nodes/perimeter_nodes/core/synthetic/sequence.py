@@ -102,7 +102,9 @@ def generate(config: SynthConfig) -> SynthSequence:
                          vignetting=camera_rng.uniform(0.1, 0.4), target_brightness=camera_rng.uniform(0.16, 0.28),
                          auto_exposure=camera_rng.uniform(0.6, 0.9))
     path_kind = config.path_kind or ('walk' if camera_rng.random() < 0.7 else 'robot')
-    occluders_m2 = [f for f, h in zip(scene.furniture_footprints_m2, scene.furniture_heights_m) if h > OCCLUDER_HEIGHT_M]
+    occluders_m2 = [footprint_m2 for footprint_m2, height_m in zip(scene.furniture_footprints_m2,
+                                                                  scene.furniture_heights_m)
+                    if height_m > OCCLUDER_HEIGHT_M]
     poses_n44 = camera_path(plan, _stream(seed, _PATH), config.n_frames, config.rate_hz, path_kind,
                             scene.furniture_footprints_m2, hfov_deg, occluders_m2)
     t_s = np.arange(config.n_frames) / config.rate_hz

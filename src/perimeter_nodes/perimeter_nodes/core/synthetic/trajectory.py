@@ -29,6 +29,7 @@ PATH_KINDS = ('walk', 'robot')
 GRID_STEP_M = 0.1                # path planning grid
 CANDIDATE_STEP_M = 0.3           # viewpoint candidates
 SAMPLES_PER_EDGE = 8            # points per exterior edge that the viewpoints must see between them
+MIN_NEW_SAMPLES = 2              # a viewpoint is added only if it sees this many samples not yet seen
 MIN_VIEW_COSINE = 0.2            # a point is seen when in sight at no more than ~78 degrees from the wall normal
 MAX_VIEW_DISTANCE_M = 9.0
 SMOOTHING_S = 0.35               # Gaussian sigma of the position and yaw smoothing
@@ -86,11 +87,12 @@ def camera_path(plan: FloorPlan, rng: np.random.Generator, n_frames: int, rate_h
     tour = _plan_tour(rng, candidates_c2, visible_ces, grid)
     speed_mps = rng.uniform(*style.speed_range)
     scan_rate_rad_s = np.radians(rng.uniform(*style.scan_rate_range))
-    keys_k4, tour_s = _keyframes(plan, rng, region, grid, candidates_c2, visible_ces.any(axis=2), tour, style, speed_mps,
-                                 scan_rate_rad_s, np.radians(hfov_deg), duration_s)
+    keys_k4, tour_s = _keyframes(plan, rng, region, grid, candidates_c2, visible_ces.any(axis=2), tour, style,
+                                 speed_mps, scan_rate_rad_s, np.radians(hfov_deg), duration_s)
 
-    # A tour longer than the sequence is played faster, so that it still sees every wall.
-    t_n = np.arange(n_frames) / rate_hz * max(tour_s / duration_s, 1.0)
+    # A tour longer than the sequence is played faster, so that it still sees every wall (and
+    # finishes 2 sigma before the end, where smoothing would hold back the last sweep).
+    t_n = np.arange(n_frames) / rate_hz * max((tour_s + 2 * SMOOTHING_S) / duration_s, 1.0)
     sigma_frames = SMOOTHING_S * rate_hz
     xy_n2 = np.stack([np.interp(t_n, keys_k4[:, 0], keys_k4[:, i]) for i in (1, 2)], axis=1)
     yaw_n = np.interp(t_n, keys_k4[:, 0], keys_k4[:, 3])
@@ -215,7 +217,8 @@ class _Grid:
 def _plan_tour(rng: np.random.Generator, candidates_c2: np.ndarray, visible_ces: np.ndarray,
                grid: _Grid) -> list[tuple[int, np.ndarray]]:
     """Viewpoints [(candidate index, exterior edges it is to scan)] that between them see every edge
-    sample any candidate sees (greedy set cover, ties broken at random), in the cheapest visiting
+    sample any candidate sees (greedy set cover, near-ties broken at random; stray samples that
+    would need a viewpoint for fewer than MIN_NEW_SAMPLES are left out), in the cheapest visiting
     order from a random first one."""
     n_candidates, n_edges, _ = visible_ces.shape
     visible_cm = visible_ces.reshape(n_candidates, -1)
@@ -223,6 +226,8 @@ def _plan_tour(rng: np.random.Generator, candidates_c2: np.ndarray, visible_ces:
     chosen: list[tuple[int, np.ndarray]] = []
     while uncovered_m.any():
         gain_c = (visible_cm & uncovered_m).sum(axis=1)
+        if chosen and gain_c.max() < MIN_NEW_SAMPLES:
+            break
         c = int(rng.choice(np.flatnonzero(gain_c >= 0.9 * gain_c.max())))
         newly_es = (visible_cm[c] & uncovered_m).reshape(n_edges, -1)
         chosen.append((c, np.flatnonzero(newly_es.any(axis=1))))
