@@ -3,6 +3,7 @@ per-stage timing, the frame-done topic used for flow control, and /diagnostics."
 from __future__ import annotations
 
 import time
+import traceback
 from collections import Counter, deque
 from contextlib import contextmanager
 from typing import Any, Callable
@@ -78,6 +79,17 @@ class GraphNode(Node):
         if now - self._last_warn.get(key, -1e9) >= WARN_PERIOD_S:
             self._last_warn[key] = now
             self.get_logger().warning(f'{message} [{key}: {self.counters[key]} so far]')
+
+    def subscribe(self, msg_type: Any, topic: str, callback: Callable[[bytes], None], qos: Any):
+        """A raw (serialized CDR) subscription whose callback can never take the node down: an
+        unexpected exception is counted as `callback_error` and logged (rate-limited) with its trace."""
+        def guarded(raw: bytes) -> None:
+            try:
+                callback(raw)
+            except Exception as err:  # noqa: BLE001 -- one bad message must not kill the node
+                self.warn('callback_error', f'error while handling a message on {topic}: {err!r}\n'
+                                            f'{traceback.format_exc(limit=6)}')
+        return self.create_subscription(msg_type, topic, guarded, qos, raw=True)
 
     @contextmanager
     def timed(self, stage: str):

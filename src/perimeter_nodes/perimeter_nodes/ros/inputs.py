@@ -33,20 +33,20 @@ class CameraInputs:
         qos = sensor_qos(reliability, node.param('sensor_qos_depth', 5, 'queue depth of camera subscriptions',
                                                  (1, 1000)))
         topic = node.param('camera_info_topic', '/camera/camera_info', 'sensor_msgs/CameraInfo topic')
-        node.create_subscription(CameraInfo, topic, self._on_info, qos, raw=True)
+        node.subscribe(CameraInfo, topic, self._on_info, qos)
         self._on_pose, self._on_image, self._on_depth = on_pose, on_image, on_depth
         if on_pose is not None:
             topic = node.param('pose_topic', '/camera/pose', 'geometry_msgs/PoseStamped: optical frame in map')
-            node.create_subscription(PoseStamped, topic, self._pose_cb, qos, raw=True)
+            node.subscribe(PoseStamped, topic, self._pose_cb, qos)
         if on_image is not None:
             topic = node.param('image_topic', '/camera/image_raw', 'sensor_msgs/Image colour topic')
-            node.create_subscription(Image, topic, self._image_cb, qos, raw=True)
+            node.subscribe(Image, topic, self._image_cb, qos)
             topic = node.param('compressed_image_topic', '/camera/image_raw/compressed',
                                'sensor_msgs/CompressedImage colour topic')
-            node.create_subscription(CompressedImage, topic, self._compressed_cb, qos, raw=True)
+            node.subscribe(CompressedImage, topic, self._compressed_cb, qos)
         if on_depth is not None:
             topic = node.param(depth_topic_param, depth_topic_default, 'depth image topic (32FC1 m or 16UC1 mm)')
-            node.create_subscription(Image, topic, self._depth_cb, qos if depth_is_sensor else stream_qos(), raw=True)
+            node.subscribe(Image, topic, self._depth_cb, qos if depth_is_sensor else stream_qos())
 
     def _decode(self, raw: bytes, msgtype: str, what: str):
         try:

@@ -25,6 +25,12 @@ CONFIG_PARAMS = {
     'voxel_m': ('2D grid of the culling downsampling (m)', (0.005, 0.5)),
     'alpha_per_m': ('alpha of the alpha shape: triangles with circumradius > 1/alpha dropped (1/m)', (0.01, 10.0)),
     'd_cull_m': ('points farther than this from the outer contour are culled (m)', (0.01, 5.0)),
+    'alpha_fine_per_m': ('second, finer alpha letting the outside into bays and notches (1/m; 0: off, the paper)',
+                         (0.0, 20.0)),
+    'tour_through': ('wall tour through wall endpoints or through cluster medians (the paper)', None),
+    'stub_touch_m': ('a wall ending within this of the middle of another is a stub (m)', (0.0, 2.0)),
+    'stub_margin_m': ('how far from the other wall\'s ends such a stub must end (m)', (0.0, 2.0)),
+    'auto_snap_min_deg': ('auto mode always snaps walls this close to a snapping angle (deg)', (0.0, 45.0)),
     'n_points': ('points kept after culling (exactly)', (16, 100000)),
     'use_culling': ('alpha-shape culling of internal walls on/off', None),
     'clusterer': ('wall clusterer: ransac or clusternet', None),
@@ -55,7 +61,10 @@ class PerimeterEstimatorNode(GraphNode):
         for f in dataclasses.fields(PerimeterConfig):
             if f.name in CONFIG_PARAMS:
                 desc, rng = CONFIG_PARAMS[f.name]
-                values[f.name] = self.param(f.name, getattr(defaults, f.name), desc, rng)
+                default = getattr(defaults, f.name)
+                values[f.name] = self.param(f.name, 0.0 if default is None else default, desc, rng)
+        if values.get('alpha_fine_per_m') == 0.0:
+            values['alpha_fine_per_m'] = None
         try:
             self.config = PerimeterConfig(**values)
         except ConfigError as err:
@@ -73,8 +82,8 @@ class PerimeterEstimatorNode(GraphNode):
                                                 'thickness of the occupied wall cells (m)', (0.01, 1.0))
         self.grid_pub = self.create_publisher(
             OccupancyGrid, self.param('grid_topic', '/perimeter/grid', 'occupancy grid output'), latched_qos())
-        self.create_subscription(PointCloud2, self.param('input_topic', '/perimeter/wall_points', 'wall points'),
-                                 self._on_cloud, latched_qos(), raw=True)
+        self.subscribe(PointCloud2, self.param('input_topic', '/perimeter/wall_points', 'wall points'),
+                       self._on_cloud, latched_qos())
         self.polygon_n2: np.ndarray | None = None
 
     def _on_cloud(self, raw: bytes) -> None:

@@ -31,8 +31,8 @@ class TsdfFuserNode(GraphNode):
         self.world_frame = self.param('world_frame', 'map', 'frame of the published wall points')
         self.pub = self.create_publisher(PointCloud2, self.param('output_topic', '/perimeter/wall_points',
                                                                  'wall point cloud output'), latched_qos())
-        self.create_subscription(Image, self.param('labels_topic', '/perimeter/labels', 'labels input'),
-                                 self._on_labels_raw, stream_qos(), raw=True)
+        self.subscribe(Image, self.param('labels_topic', '/perimeter/labels', 'labels input'),
+                       self._on_labels_raw, stream_qos())
         self.inputs = CameraInputs(self, on_pose=self._on_pose, on_depth=self._on_depth,
                                    depth_topic_param='input_depth_topic', depth_topic_default='/perimeter/depth',
                                    depth_is_sensor=False)

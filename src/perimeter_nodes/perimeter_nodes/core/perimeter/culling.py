@@ -1,13 +1,14 @@
 """Alpha-shape culling of wall points (DeepPerimeter supplementary, "alpha culling").
 
-The wall points are projected on the XY plane of `map` and voxel-downsampled on a 2D grid.
-The Delaunay triangles of the voxel centroids with a circumradius above 1/alpha are dropped;
-the boundary edges between the kept triangles and the *outside* of the room (the dropped
-triangles connected to the convex hull) form the outer contour; optionally (alpha_fine) the
-outside also grows into the bays that the coarse shape fills, so that reflex corners and the
-notch of a U room are not culled. Interior walls, free-standing
-partitions and furniture faces lie inside that contour (on the boundary of a hole, or inside
-the kept area) and every point farther than `d_cull_m` from the contour is dropped.
+The wall points are projected on the XY plane of `map` and voxel-downsampled on a 2D grid;
+the occupied cells, grown by one cell so that one-cell-thin walls stay solid, are triangulated
+(Delaunay). Triangles with a circumradius above 1/alpha are dropped; the boundary edges between
+the kept triangles and the *outside* of the room (the dropped triangles connected to the convex
+hull) form the outer contour; optionally (alpha_fine) the outside also grows into the bays that
+the coarse shape fills, so that reflex corners and the notch of a U room are not culled.
+Interior walls, free-standing partitions and furniture faces lie inside that contour (on the
+boundary of a hole, or inside the kept area) and every point farther than `d_cull_m` from the
+contour is dropped.
 """
 from __future__ import annotations
 

@@ -178,10 +178,13 @@ def polygon_from_walls(walls: list[Wall], points_n2: np.ndarray, *, parallel_rad
     """
     vertices_n2, measured_n = corners_from_walls(walls, parallel_rad)
     vertices_n2, measured_n = _drop_redundant_vertices(vertices_n2, measured_n, collinear_tol_m)
+    if len(vertices_n2) < 3:
+        raise InputError(f'the {len(walls)} walls found close into only {len(vertices_n2)} corner(s); the room is '
+                         'seen too partially: record the missing walls')
     ring = Polygon(vertices_n2)
-    if len(vertices_n2) < 3 or not ring.is_valid or ring.area <= 0:
+    if not ring.is_valid or ring.area <= 0:
         raise InputError(f'the {len(walls)} walls found do not close into a simple polygon '
-                         f'(reason: {shapely.is_valid_reason(ring) if len(vertices_n2) >= 3 else "too few corners"}); '
+                         f'(reason: {shapely.is_valid_reason(ring)}); '
                          'the room is seen too partially: record the missing walls')
     if ring.exterior.is_ccw is False:
         vertices_n2 = vertices_n2[::-1]
