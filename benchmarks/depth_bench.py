@@ -2,8 +2,9 @@
 
     .venv/bin/python benchmarks/depth_bench.py [--data DIR] [--frames 30] [--split report|tune]
 
-(a) speed: ms per neighbour pair of `build_cost_volume` at 320x256 with 64 planes, median of >= 7
-    runs, torch.set_num_threads(2) (the only place with two threads).
+(a) speed: ms per neighbour pair of `build_cost_volume` at 320x256 with 64 planes, median of 7 runs,
+    with torch.set_num_threads(2) (the only place with two threads) and, for comparison on a loaded
+    machine, one thread.
 (b) accuracy: for each capture, `--frames` reference frames taken evenly over the sequence from one
     half of an even/odd split (`tune` = even, used for choosing parameters; `report` = odd, never
     used for tuning), neighbours chosen from the frames before the reference by `FrameBuffer`, depth at
@@ -31,7 +32,7 @@ from perimeter_nodes.core.io.captures import iter_capture
 
 CAPTURES = (('hololens_office', 'hololens'), ('7scenes_redkitchen', '7scenes'))
 NEIGHBOUR_COUNTS = ('1', '2', 'all')
-ALL_NEIGHBOURS = 8
+ALL_NEIGHBOURS = 8  # 'all' = every neighbour the buffer offers, at most this many
 
 
 def default_data_dir() -> Path:
@@ -101,28 +102,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--data', type=Path, default=default_data_dir(), help='folder holding the captures')
     parser.add_argument('--frames', type=int, default=30, help='reference frames per capture')
     parser.add_argument('--split', choices=('report', 'tune'), default='report')
-    parser.add_argument('--skip-speed', action='store_true')
+    parser.add_argument('--skip-speed', action='store_true', help='leave out the cost-volume speed part')
+    parser.add_argument('--skip-accuracy', action='store_true', help='leave out the real-capture accuracy part')
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
 
     if not args.skip_speed:
-        torch.set_num_threads(2)
-        print('## Cost volume speed (320x256, 64 planes, 2 threads, median of 7)\n')
+        print('## Cost volume speed (320x256, 64 planes, median of 7)\n')
         print(f'load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n')
-        print('| neighbours per call | wall ms per neighbour pair | CPU ms per neighbour pair |\n|---|---|---|')
-        for n_neighbours in (1, 2, 4):
-            wall_ms, cpu_ms = cost_volume_speed_ms(n_neighbours)
-            print(f'| {n_neighbours} | {wall_ms:.1f} | {cpu_ms:.1f} |')
+        print('| torch threads | neighbours per call | wall ms per neighbour pair | CPU ms per neighbour pair |')
+        print('|---|---|---|---|')
+        for threads, neighbour_counts in ((2, (1, 2, 4)), (1, (1, 4))):
+            torch.set_num_threads(threads)
+            for n_neighbours in neighbour_counts:
+                wall_ms, cpu_ms = cost_volume_speed_ms(n_neighbours)
+                print(f'| {threads} | {n_neighbours} | {wall_ms:.1f} | {cpu_ms:.1f} |', flush=True)
         print()
     torch.set_num_threads(1)
-
+    if args.skip_accuracy:
+        return 0
     if not args.data.is_dir():
         print(f'no captures at {args.data}: set PERIMETER_SHARED_DATA or --data to run the accuracy part')
         return 0
     config, neighbour_config = ClassicalConfig(), NeighbourConfig()
     print(f'## Classical depth accuracy ({args.split} half, {args.frames} frames per capture, 0.5-5 m, '
           f'width {config.working_width}, 1 thread)\n')
-    print('| capture | neighbours | Rel | RMSE (m) | kept fraction | ms per frame | frames |\n|---|---|---|---|---|---|---|')
+    print('| capture | neighbours | Rel | RMSE (m) | kept fraction | ms per frame | frames |')
+    print('|---|---|---|---|---|---|---|')
     for name, fmt in CAPTURES:
         folder = args.data / name
         if not folder.is_dir():
@@ -130,8 +136,9 @@ def main(argv: list[str] | None = None) -> int:
             continue
         for label, (sums, ms, scored) in evaluate_capture(folder, fmt, args.frames, args.split, config,
                                                           neighbour_config).items():
-            m = sums.metrics()
-            print(f'| {name} | {label} | {m.abs_rel:.3f} | {m.rmse_m:.3f} | {m.kept_fraction:.2f} | {ms:.0f} | {scored} |')
+            metrics = sums.metrics()
+            print(f'| {name} | {label} | {metrics.abs_rel:.3f} | {metrics.rmse_m:.3f} | '
+                  f'{metrics.kept_fraction:.2f} | {ms:.0f} | {scored} |')
         sys.stdout.flush()
     return 0
 

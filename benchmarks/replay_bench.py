@@ -51,7 +51,9 @@ def main() -> int:
             r = perimeter('replay', str(bag), '--out', str(out), '--no-progress', *extra)
             wall_s = time.perf_counter() - start
             gt = read_polygon_json(work / f'{kind}_{seed}.gt.json')
-            if r.returncode or not (out / 'perimeter.json').exists():
+            if r.returncode:
+                print(f'{kind} {seed}: replay exited with {r.returncode}\n{r.stderr[-1500:]}', file=sys.stderr)
+            if not (out / 'perimeter.json').exists():
                 rows.append((kind, seed, 0.0, float('nan'), float('nan'), wall_s, 0))
                 print(f'{kind} {seed}: no polygon\n{r.stdout[-2000:]}{r.stderr[-2000:]}', file=sys.stderr)
                 continue

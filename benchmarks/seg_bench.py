@@ -19,6 +19,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import sys
@@ -34,7 +35,7 @@ from perimeter_nodes.core.segmentation.geometric import GeometricSegmenter
 from perimeter_nodes.core.segmentation.network import NetworkSegmenter
 from perimeter_nodes.core.segmentation.pspnet import PRESETS, PSPNet
 from perimeter_nodes.core.segmentation.training import SYNTHETIC_TEST_SEED
-from perimeter_nodes.core.segmentation.weights import load_segmentation_model
+from perimeter_nodes.core.segmentation.weights import default_models_dir, load_segmentation_model
 
 REPO = Path(__file__).resolve().parents[1]
 CAPTURES = (('hololens_office', 'hololens'), ('7scenes_redkitchen', '7scenes'))
@@ -72,15 +73,15 @@ def segmenter_ms(segmenter: NetworkSegmenter, runs: int) -> float:
 
 def synthetic_scores(segmenter: NetworkSegmenter, rooms: int, frames_per_room: int) -> dict[str, WallScorer]:
     scorers = {mode: WallScorer() for mode in ('network', 'gated', 'geometric')}
-    room_frames = None
+    room_geometric = None
     for i, frame in enumerate(synthetic_frames(SYNTHETIC_TEST_SEED, rooms, frames_per_room, WIDTH, HEIGHT)):
         if i % frames_per_room == 0:     # a new room: fresh floor/ceiling tracking
-            room_frames = GeometricSegmenter()
+            room_geometric = GeometricSegmenter()
             segmenter.geometric = GeometricSegmenter()
         scorers['network'].add(segmenter.segment(frame.rgb_hw3), frame.labels_hw)
         scorers['gated'].add(segmenter.segment(frame.rgb_hw3, frame.depth_hw, frame.K_33, frame.world_T_cam),
                              frame.labels_hw)
-        scorers['geometric'].add(room_frames.segment(frame.depth_hw, frame.K_33, frame.world_T_cam), frame.labels_hw)
+        scorers['geometric'].add(room_geometric.segment(frame.depth_hw, frame.K_33, frame.world_T_cam), frame.labels_hw)
     return scorers
 
 
@@ -105,6 +106,8 @@ def main() -> int:
     parser.add_argument('--frames-per-room', type=int, default=10)
     parser.add_argument('--runs', type=int, default=15, help='timed forwards per model (>= 10)')
     parser.add_argument('--skip-accuracy', action='store_true')
+    parser.add_argument('--update-manifest', action='store_true',
+                        help="store the accuracy table under metrics.heldout of models/pspnet_r18.json")
     args = parser.parse_args()
     torch.set_num_threads(2)
     torch.manual_seed(0)
@@ -126,7 +129,9 @@ def main() -> int:
     print('## accuracy of pspnet_r18: wall IoU / wall F1 (dataset-level pixel counts)\n')
     print('| held-out set | frames | network (RGB) | gated (RGB-D) | geometric (depth) |')
     print('|---|---|---|---|---|')
+    heldout = {}
     scorers = synthetic_scores(segmenter, args.rooms, args.frames_per_room)
+    heldout[f'synthetic_seed{SYNTHETIC_TEST_SEED}'] = {mode: s.scores().as_dict() for mode, s in scorers.items()}
     cells = [f'{s.scores().wall_iou:.3f} / {s.scores().wall_f1:.3f}' for s in scorers.values()]
     print(f'| synthetic, seed {SYNTHETIC_TEST_SEED}, {args.rooms} rooms, vs exact labels | '
           f'{scorers["network"].n_frames} | ' + ' | '.join(cells) + ' |', flush=True)
@@ -137,9 +142,16 @@ def main() -> int:
         arrays = cached_pseudo_labels(args.cache / f'pseudo_{folder}_{WIDTH}x{HEIGHT}.npz', fmt, args.data / folder,
                                       WIDTH, HEIGHT)
         scorers = real_scores(segmenter, arrays)
+        heldout[f'real_{folder}_second_half'] = {mode: s.scores().as_dict() for mode, s in scorers.items()}
         cells = [f'{s.scores().wall_iou:.3f} / {s.scores().wall_f1:.3f}' for s in scorers.values()]
         print(f'| {folder}, second half, vs geometric labels of sensor depth | {scorers["network"].n_frames} | '
               + ' | '.join(cells) + ' | (reference) |', flush=True)
+    if args.update_manifest:
+        manifest_path = default_models_dir() / 'pspnet_r18.json'
+        manifest = json.loads(manifest_path.read_text())
+        manifest['metrics']['heldout'] = heldout
+        manifest_path.write_text(json.dumps(manifest, indent=1) + '\n')
+        print(f'\nheld-out scores written to {manifest_path}')
     return 0
 
 

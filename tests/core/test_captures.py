@@ -13,7 +13,8 @@ import pytest
 from perimeter_nodes.core.errors import InputError
 from perimeter_nodes.core.io.captures import iter_capture, zup_R_world_from_gravity
 
-SHARED_DATA = Path(os.environ.get('PERIMETER_SHARED_DATA', Path(__file__).resolve().parents[2].parent / 'shared' / 'data'))
+SHARED_DATA = Path(os.environ.get('PERIMETER_SHARED_DATA',
+                                  Path(__file__).resolve().parents[2].parent / 'shared' / 'data'))
 
 
 def _write_rgb(path: Path, width: int, height: int, value: int) -> None:

@@ -105,6 +105,17 @@ def test_cost_volume_marks_unseen_cells_and_does_not_depend_on_chunking():
     assert torch.allclose(volume.cost_dhw, one_by_one.cost_dhw)
 
 
+def test_cost_volume_marks_points_behind_the_neighbour_unseen():
+    depths_d = inverse_depth_planes(0.4, 8.0, 32)
+    texture_hw = _texture_hw()
+    forward_pose = _pose((0.0, 0.0, 1.0))  # 1 m ahead of the reference: nearer planes are behind it
+    volume = build_cost_volume(texture_hw, np.eye(4), texture_hw[None], forward_pose[None], INTRINSICS.K_33,
+                               depths_d)
+    behind_d = torch.from_numpy(depths_d < 0.99)
+    assert bool((volume.valid_count_dhw[behind_d] == 0).all())
+    assert bool((volume.valid_count_dhw[~behind_d][:, HEIGHT // 2, WIDTH // 2] == 1).all())
+
+
 def test_cost_volume_rejects_inconsistent_inputs():
     depths_d = inverse_depth_planes(0.4, 8.0, 8)
     texture_hw = _texture_hw()

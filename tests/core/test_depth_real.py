@@ -16,7 +16,8 @@ from perimeter_nodes.core.depth.keyframes import FrameBuffer, NeighbourConfig
 from perimeter_nodes.core.io.captures import iter_capture
 
 torch.set_num_threads(1)
-SHARED_DATA = Path(os.environ.get('PERIMETER_SHARED_DATA', Path(__file__).resolve().parents[2].parent / 'shared' / 'data'))
+SHARED_DATA = Path(os.environ.get('PERIMETER_SHARED_DATA',
+                                  Path(__file__).resolve().parents[2].parent / 'shared' / 'data'))
 
 
 @pytest.mark.parametrize('name, fmt, start', [('hololens_office', 'hololens', 100),

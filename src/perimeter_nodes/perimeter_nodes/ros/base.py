@@ -21,6 +21,14 @@ FRAME_DONE_TOPIC = '/perimeter/frame_done'
 WARN_PERIOD_S = 10.0
 
 
+class FrameRejected(Exception):
+    """A frame that a node cannot process: `key` counts the cause in diagnostics."""
+
+    def __init__(self, key: str, message: str):
+        super().__init__(message)
+        self.key = key
+
+
 class GraphNode(Node):
     """Base of the four nodes. Subclasses declare parameters through `param()`."""
 
@@ -104,6 +112,21 @@ class GraphNode(Node):
 
     def timing_medians_ms(self) -> dict[str, float]:
         return {k: float(np.median(v)) for k, v in self._timings.items() if v}
+
+    def handle_frames(self, matched: list, dropped: list, process: Callable[[Any], None]) -> None:
+        """Report the frames a StampMatcher dropped, then `process` each matched one; a
+        FrameRejected from `process` drops that frame with its counted cause."""
+        for d in dropped:
+            self.drop(d.stamp_ns, 'frame_unmatched', f'frame at {d.stamp_ns} ns dropped: {d.reason}')
+        for m in matched:
+            try:
+                process(m)
+            except FrameRejected as rejected:
+                self.drop(m.stamp_ns, rejected.key, f'frame at {m.stamp_ns} ns dropped: {rejected}')
+
+    def drop(self, stamp_ns: int, key: str, message: str) -> None:
+        self.warn(key, message)
+        self.frame_done(stamp_ns, 'dropped')
 
     def frame_done(self, stamp_ns: int, status: str) -> None:
         """Tell the flow controller (replay) that this node finished with or dropped a frame."""

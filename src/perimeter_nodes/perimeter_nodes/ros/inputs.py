@@ -11,7 +11,7 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from ..core.errors import InputError
 from ..core.io import messages
 from ..core.types import Intrinsics
-from .base import GraphNode
+from .base import FrameRejected, GraphNode
 from .qos import sensor_qos, stream_qos
 
 
@@ -48,81 +48,70 @@ class CameraInputs:
             topic = node.param(depth_topic_param, depth_topic_default, 'depth image topic (32FC1 m or 16UC1 mm)')
             node.subscribe(Image, topic, self._depth_cb, qos if depth_is_sensor else stream_qos())
 
-    def _decode(self, raw: bytes, msgtype: str, what: str):
+    def intrinsics_for(self, shape_hw: tuple, what: str) -> Intrinsics:
+        """The camera_info intrinsics, checked against an image of `shape_hw`; FrameRejected if none."""
+        intr = self.intrinsics
+        if intr is None:
+            raise FrameRejected('no_camera_info', 'no valid camera_info received yet')
+        if tuple(shape_hw[:2]) != (intr.height, intr.width):
+            raise FrameRejected(f'{what}_size_mismatch', f'{what} is {shape_hw[1]}x{shape_hw[0]} but camera_info '
+                                                         f'says {intr.width}x{intr.height}')
+        return intr
+
+    def _decode(self, raw: bytes, msgtype: str, convert: Callable, key: str, what: str):
+        """(message, converted payload), or None after a counted warning when either step fails."""
         try:
-            return messages.deserialize(raw, msgtype)
+            with self.node.timed('conversion'):
+                msg = messages.deserialize(raw, msgtype)
+                return msg, convert(msg)
         except InputError as err:
-            self.node.warn(f'bad_{what}', f'skipping an undecodable {what} message: {err}')
+            self.node.warn(key, f'skipping {what}: {err}')
             return None
 
     def _on_info(self, raw: bytes) -> None:
-        msg = self._decode(raw, messages.CAMERA_INFO, 'camera_info')
-        if msg is None:
+        decoded = self._decode(raw, messages.CAMERA_INFO, messages.camera_info_to_intrinsics, 'bad_camera_info',
+                               'camera_info')
+        if decoded is None:
             return
-        try:
-            intr = messages.camera_info_to_intrinsics(msg)
-        except InputError as err:
-            self.node.warn('bad_camera_info', f'ignoring camera_info: {err}')
-            return
+        intr = decoded[1]
         if self.intrinsics is not None and intr != self.intrinsics:
             self.node.warn('camera_info_changed', f'camera_info changed mid-stream to {intr}: using the new one')
         self.intrinsics = intr
 
     def _pose_cb(self, raw: bytes) -> None:
-        msg = self._decode(raw, messages.POSE_STAMPED, 'pose')
-        if msg is None:
+        decoded = self._decode(raw, messages.POSE_STAMPED, messages.pose_to_matrix, 'bad_pose', 'pose')
+        if decoded is None:
             return
+        msg, world_T_cam = decoded
         if msg.header.frame_id not in (self.world_frame, ''):
             self.node.warn('pose_wrong_frame', f"pose in frame '{msg.header.frame_id}', expected "
                                                f"'{self.world_frame}': skipped (no tf here to transform it)")
             return
-        try:
-            world_T_cam = messages.pose_to_matrix(msg)
-        except InputError as err:
-            self.node.warn('bad_pose', f'skipping pose: {err}')
-            return
         self._on_pose(messages.stamp_to_ns(msg.header.stamp), world_T_cam)
 
     def _image_cb(self, raw: bytes) -> None:
-        msg = self._decode(raw, messages.IMAGE, 'image')
-        if msg is None:
-            return
-        try:
-            rgb = messages.image_to_rgb(msg)
-        except InputError as err:
-            self.node.warn('bad_image', f'skipping image: {err}')
-            return
-        self.camera_frame = msg.header.frame_id or self.camera_frame
-        self._emit_image(messages.stamp_to_ns(msg.header.stamp), rgb)
+        self._emit_image(self._decode(raw, messages.IMAGE, messages.image_to_rgb, 'bad_image', 'image'))
 
     def _compressed_cb(self, raw: bytes) -> None:
-        msg = self._decode(raw, messages.COMPRESSED_IMAGE, 'compressed image')
-        if msg is None:
-            return
-        try:
-            rgb = messages.compressed_to_rgb(msg)
-        except InputError as err:
-            self.node.warn('bad_compressed_image', f'skipping compressed image: {err}')
-            return
-        self.camera_frame = msg.header.frame_id or self.camera_frame
-        self._emit_image(messages.stamp_to_ns(msg.header.stamp), rgb)
+        self._emit_image(self._decode(raw, messages.COMPRESSED_IMAGE, messages.compressed_to_rgb,
+                                      'bad_compressed_image', 'compressed image'))
 
-    def _emit_image(self, stamp_ns: int, rgb_hw3: np.ndarray) -> None:
+    def _emit_image(self, decoded: tuple | None) -> None:
+        if decoded is None:
+            return
+        msg, rgb_hw3 = decoded
         intr = self.intrinsics
         if intr is not None and rgb_hw3.shape[:2] != (intr.height, intr.width):
             self.node.warn('image_size_mismatch', f'image is {rgb_hw3.shape[1]}x{rgb_hw3.shape[0]} but '
                                                   f'camera_info says {intr.width}x{intr.height}: skipped')
             return
-        self._on_image(stamp_ns, rgb_hw3)
+        self.camera_frame = msg.header.frame_id or self.camera_frame
+        self._on_image(messages.stamp_to_ns(msg.header.stamp), rgb_hw3)
 
     def _depth_cb(self, raw: bytes) -> None:
-        msg = self._decode(raw, messages.IMAGE, 'depth')
-        if msg is None:
+        decoded = self._decode(raw, messages.IMAGE, messages.image_to_depth, 'bad_depth', 'depth image')
+        if decoded is None:
             return
-        try:
-            depth = messages.image_to_depth(msg)
-        except InputError as err:
-            self.node.warn('bad_depth', f'skipping depth image: {err}')
-            return
+        msg, depth_hw = decoded
         self.camera_frame = msg.header.frame_id or self.camera_frame
-        self._on_depth(messages.stamp_to_ns(msg.header.stamp), depth)
+        self._on_depth(messages.stamp_to_ns(msg.header.stamp), depth_hw)

@@ -17,7 +17,7 @@ from ..core.errors import InputError
 from ..core.io import messages
 from ..core.sync import StampMatcher
 from ..core.types import PosedFrame
-from .base import GraphNode, run
+from .base import FrameRejected, GraphNode, run
 from .inputs import CameraInputs
 from .qos import stream_qos
 
@@ -88,14 +88,7 @@ class MvsDepthNode(GraphNode):
         return self.mode == 'mvs' or (self.mode == 'auto' and not self.sensor_depth_seen)
 
     def _handle(self, matched: list, dropped: list, passthrough: bool) -> None:
-        for d in dropped:
-            self.warn('frame_unmatched', f'frame at {d.stamp_ns} ns dropped: {d.reason}')
-            self.frame_done(d.stamp_ns, 'dropped')
-        for m in matched:
-            if passthrough:
-                self._publish_sensor_depth(m.stamp_ns, m.items['image'], m.items['depth'])
-            else:
-                self._mvs_frame(m.stamp_ns, m.items['image'], m.items['pose'])
+        self.handle_frames(matched, dropped, self._publish_sensor_depth if passthrough else self._mvs_frame)
 
     def _is_keyframe(self, world_T_cam: np.ndarray) -> bool:
         if self._last_keyframe_T is None:
@@ -103,46 +96,40 @@ class MvsDepthNode(GraphNode):
         moved_m, turned_deg = relative_motion(self._last_keyframe_T, world_T_cam)
         return moved_m >= self.keyframe_translation_m or turned_deg >= self.keyframe_rotation_deg
 
-    def _mvs_frame(self, stamp_ns: int, rgb_hw3: np.ndarray, world_T_cam: np.ndarray) -> None:
-        intr = self.inputs.intrinsics
-        if intr is None:
-            self.warn('no_camera_info', 'no valid camera_info received yet: frame dropped')
-            self.frame_done(stamp_ns, 'dropped')
-            return
-        frame = PosedFrame(stamp_ns, rgb_hw3, intr, world_T_cam)
+    def _mvs_frame(self, m) -> None:
+        rgb_hw3, world_T_cam = m.items['image'], m.items['pose']
+        intr = self.inputs.intrinsics_for(rgb_hw3.shape, 'image')
+        frame = PosedFrame(m.stamp_ns, rgb_hw3, intr, world_T_cam)
         keyframe = self._is_keyframe(world_T_cam)
         neighbours = self.buffer.neighbours(frame) if keyframe else []
         self.buffer.add(frame)
         if not keyframe:
-            self.frame_done(stamp_ns, 'skipped')
+            self.frame_done(m.stamp_ns, 'skipped')
             return
         if not neighbours:
-            self.warn('no_neighbours', 'no buffered frame within the neighbour limits has enough baseline yet: '
-                                       'frame skipped')
-            self.frame_done(stamp_ns, 'dropped')
-            return
+            raise FrameRejected('no_neighbours', 'no buffered frame within the neighbour limits has enough baseline')
         try:
             with self.timed('depth'):
                 estimate = estimate_depth_classical(frame, neighbours, intr, self.mvs_config)
                 depth_hw = cv2.resize(estimate.depth_hw, (intr.width, intr.height), interpolation=cv2.INTER_NEAREST)
         except InputError as err:
-            self.warn('mvs_failed', f'multi-view stereo failed: {err}')
-            self.frame_done(stamp_ns, 'dropped')
-            return
+            raise FrameRejected('mvs_failed', f'multi-view stereo failed: {err}') from err
         self._last_keyframe_T = world_T_cam
         self.counters['keyframes'] += 1
-        self.pub.publish(messages.serialize(messages.depth_to_image(depth_hw, stamp_ns, self.inputs.camera_frame)))
-        self.counters['frames_out'] += 1
+        self._publish(m.stamp_ns, depth_hw)
 
-    def _publish_sensor_depth(self, stamp_ns: int, rgb_hw3: np.ndarray, depth_hw: np.ndarray) -> None:
+    def _publish_sensor_depth(self, m) -> None:
+        rgb_hw3, depth_hw = m.items['image'], m.items['depth']
         with self.timed('depth'):
             h, w = rgb_hw3.shape[:2]
             if depth_hw.shape != (h, w):
                 self.warn('depth_resized', f'depth {depth_hw.shape[1]}x{depth_hw.shape[0]} resized to the '
                                            f'colour image {w}x{h}')
                 depth_hw = cv2.resize(depth_hw, (w, h), interpolation=cv2.INTER_NEAREST)
-            raw = messages.serialize(messages.depth_to_image(depth_hw, stamp_ns, self.inputs.camera_frame))
-        self.pub.publish(raw)
+        self._publish(m.stamp_ns, depth_hw)
+
+    def _publish(self, stamp_ns: int, depth_hw: np.ndarray) -> None:
+        self.pub.publish(messages.serialize(messages.depth_to_image(depth_hw, stamp_ns, self.inputs.camera_frame)))
         self.counters['frames_out'] += 1
 
 

@@ -117,6 +117,7 @@ def replay(opts: ReplayOptions, log=print) -> ReplayResult:
             supervisor.stop()
         player.close_recording()
         executor.shutdown(timeout_sec=5.0)
+        spin.join(timeout=5.0)
         for n in graph_nodes + [player]:
             n.destroy_node()
         rclpy.try_shutdown()

@@ -11,7 +11,7 @@ from ..core.errors import InputError
 from ..core.fusion.tsdf import TsdfConfig, TsdfFuser
 from ..core.io import messages
 from ..core.sync import StampMatcher
-from .base import GraphNode, run
+from .base import FrameRejected, GraphNode, run
 from .inputs import CameraInputs
 from .qos import latched_qos, stream_qos
 
@@ -58,30 +58,21 @@ class TsdfFuserNode(GraphNode):
         self._handle(*self.matcher.add('depth', stamp_ns, depth_hw))
 
     def _handle(self, matched: list, dropped: list) -> None:
-        for d in dropped:
-            self.warn('frame_unmatched', f'depth at {d.stamp_ns} ns dropped: {d.reason}')
-            self.frame_done(d.stamp_ns, 'dropped')
-        for m in matched:
-            intr = self.inputs.intrinsics
-            if intr is None:
-                self.warn('no_camera_info', 'no valid camera_info received yet: frame dropped')
-                self.frame_done(m.stamp_ns, 'dropped')
-                continue
-            depth_hw, labels_hw = m.items['depth'], m.items['labels']
-            if labels_hw.shape != depth_hw.shape:
-                self.warn('labels_size_mismatch', 'labels and depth differ in size: frame dropped')
-                self.frame_done(m.stamp_ns, 'dropped')
-                continue
-            try:
-                with self.timed('fusion'):
-                    self.fuser.integrate(depth_hw, intr, m.items['pose'], labels_hw == self.wall_label)
-            except InputError as err:
-                self.warn('fusion_rejected', f'frame not fused: {err}')
-                self.frame_done(m.stamp_ns, 'dropped')
-                continue
-            self._latest_stamp_ns = max(self._latest_stamp_ns, m.stamp_ns)
-            self.counters['frames_fused'] += 1
-            self.frame_done(m.stamp_ns, 'fused')
+        self.handle_frames(matched, dropped, self._fuse)
+
+    def _fuse(self, m) -> None:
+        depth_hw, labels_hw = m.items['depth'], m.items['labels']
+        intr = self.inputs.intrinsics_for(depth_hw.shape, 'depth')
+        if labels_hw.shape != depth_hw.shape:
+            raise FrameRejected('labels_size_mismatch', 'labels and depth differ in size')
+        try:
+            with self.timed('fusion'):
+                self.fuser.integrate(depth_hw, intr, m.items['pose'], labels_hw == self.wall_label)
+        except InputError as err:
+            raise FrameRejected('fusion_rejected', str(err)) from err
+        self._latest_stamp_ns = max(self._latest_stamp_ns, m.stamp_ns)
+        self.counters['frames_fused'] += 1
+        self.frame_done(m.stamp_ns, 'fused')
 
     def _publish_if_new(self) -> None:
         if self.fuser.frames_integrated > self._published_frames:

@@ -40,26 +40,16 @@ class WallSegNode(GraphNode):
         self._handle(*self.matcher.add('depth', stamp_ns, depth_hw))
 
     def _handle(self, matched: list, dropped: list) -> None:
-        for d in dropped:
-            self.warn('frame_unmatched', f'depth at {d.stamp_ns} ns dropped: {d.reason}')
-            self.frame_done(d.stamp_ns, 'dropped')
-        for m in matched:
-            intr = self.inputs.intrinsics
-            depth_hw = m.items['depth']
-            if intr is None:
-                self.warn('no_camera_info', 'no valid camera_info received yet: frame dropped')
-                self.frame_done(m.stamp_ns, 'dropped')
-                continue
-            if depth_hw.shape != (intr.height, intr.width):
-                self.warn('depth_size_mismatch', f'depth {depth_hw.shape[1]}x{depth_hw.shape[0]} does not match '
-                                                 f'camera_info {intr.width}x{intr.height}: frame dropped')
-                self.frame_done(m.stamp_ns, 'dropped')
-                continue
-            with self.timed('segmentation'):
-                labels = self.segmenter.segment(depth_hw, intr.K_33, m.items['pose'])
-                raw = messages.serialize(messages.labels_to_image(labels, m.stamp_ns, self.inputs.camera_frame))
-            self.pub.publish(raw)
-            self.counters['frames_out'] += 1
+        self.handle_frames(matched, dropped, self._label)
+
+    def _label(self, m) -> None:
+        depth_hw = m.items['depth']
+        intr = self.inputs.intrinsics_for(depth_hw.shape, 'depth')
+        with self.timed('segmentation'):
+            labels = self.segmenter.segment(depth_hw, intr.K_33, m.items['pose'])
+            raw = messages.serialize(messages.labels_to_image(labels, m.stamp_ns, self.inputs.camera_frame))
+        self.pub.publish(raw)
+        self.counters['frames_out'] += 1
 
 
 def main(args=None) -> int:

@@ -94,15 +94,15 @@ def working_intrinsics(intrinsics: Intrinsics, working_width: int) -> Intrinsics
     return intrinsics.scaled(int(working_width), height)
 
 
-def gray_at(frame: PosedFrame, size: Intrinsics) -> np.ndarray:
-    """float32 (H, W) grey in [0, 1] of `frame.rgb_hw3`, area-resampled to `size.width` x `size.height`."""
+def gray_at(frame: PosedFrame, working: Intrinsics) -> np.ndarray:
+    """float32 (H, W) grey in [0, 1] of `frame.rgb_hw3`, area-resampled to `working.width` x `working.height`."""
     rgb_hw3 = np.asarray(frame.rgb_hw3)
     if rgb_hw3.ndim != 3 or rgb_hw3.shape[2] != 3 or rgb_hw3.dtype != np.uint8:
         raise InputError(f'frame at stamp {frame.stamp_ns}: rgb_hw3 must be uint8 (H, W, 3), got '
                          f'{rgb_hw3.dtype} {rgb_hw3.shape}')
     gray_hw = cv2.cvtColor(rgb_hw3, cv2.COLOR_RGB2GRAY)
-    if gray_hw.shape != (size.height, size.width):
-        gray_hw = cv2.resize(gray_hw, (size.width, size.height), interpolation=cv2.INTER_AREA)
+    if gray_hw.shape != (working.height, working.width):
+        gray_hw = cv2.resize(gray_hw, (working.width, working.height), interpolation=cv2.INTER_AREA)
     return gray_hw.astype(np.float32) / 255.0
 
 
@@ -231,8 +231,8 @@ def estimate_depth_classical(ref: PosedFrame, neighbours: Sequence[PosedFrame],
     intrinsics = ref.intrinsics if intrinsics is None else intrinsics
     for frame in (ref, *neighbours):
         if np.asarray(frame.rgb_hw3).shape[:2] != (intrinsics.height, intrinsics.width):
-            raise InputError(f'frame at stamp {frame.stamp_ns} is {np.asarray(frame.rgb_hw3).shape[1::-1]} but '
-                             f'the intrinsics are for {intrinsics.width}x{intrinsics.height}: pass frames of one camera')
+            raise InputError(f'frame at stamp {frame.stamp_ns} is {np.asarray(frame.rgb_hw3).shape[1::-1]} but the '
+                             f'intrinsics are for {intrinsics.width}x{intrinsics.height}: pass frames of one camera')
     working = working_intrinsics(intrinsics, config.working_width)
     ref_gray_hw = gray_at(ref, working)
     nbr_gray_nhw = np.stack([gray_at(frame, working) for frame in neighbours])
