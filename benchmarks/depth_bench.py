@@ -20,15 +20,19 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import cv2
-import numpy as np
-import torch
+# Threads that spin while waiting for a busy core make two-thread runs on a loaded 2-core machine
+# several times slower; sleeping waiters avoid that. Read when torch starts OpenMP, so set it first.
+os.environ.setdefault('OMP_WAIT_POLICY', 'PASSIVE')
 
-from perimeter_nodes.core.depth.classical import ClassicalConfig, estimate_depth_classical
-from perimeter_nodes.core.depth.cost_volume import build_cost_volume, inverse_depth_planes
-from perimeter_nodes.core.depth.evaluation import DepthErrorSums, depth_error_sums, reference_at
-from perimeter_nodes.core.depth.keyframes import FrameBuffer, NeighbourConfig
-from perimeter_nodes.core.io.captures import iter_capture
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from perimeter_nodes.core.depth.classical import ClassicalConfig, estimate_depth_classical  # noqa: E402
+from perimeter_nodes.core.depth.cost_volume import build_cost_volume, inverse_depth_planes  # noqa: E402
+from perimeter_nodes.core.depth.evaluation import DepthErrorSums, depth_error_sums, reference_at  # noqa: E402
+from perimeter_nodes.core.depth.keyframes import FrameBuffer, NeighbourConfig  # noqa: E402
+from perimeter_nodes.core.io.captures import iter_capture  # noqa: E402
 
 CAPTURES = (('hololens_office', 'hololens'), ('7scenes_redkitchen', '7scenes'))
 NEIGHBOUR_COUNTS = ('1', '2', 'all')
