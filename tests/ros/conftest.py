@@ -36,6 +36,25 @@ def ros_graph(tmp_path):
     rclpy.try_shutdown(context=context)
 
 
+@pytest.fixture
+def ros_node():
+    """A plain node in its own context, spun in a background thread."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node('test_observer', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    yield node
+    executor.shutdown(timeout_sec=5)
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+
+
 def _wait_for(predicate, timeout_s=20.0):
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

@@ -78,6 +78,7 @@ class Supervisor:
             p.restarts += 1
             self.log(f'[supervisor] {p.name} exited with code {code}; restarting (restart #{p.restarts})')
             p.start()
+            self.log(f'[supervisor] started {p.name} (pid {p.process.pid})')
         return died
 
     def stop(self, timeout_s: float = 10.0) -> None:

@@ -1,0 +1,45 @@
+"""`perimeter launch`: the four nodes come up on live topics, a killed node is restarted, Ctrl-C stops all."""
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+pytestmark = pytest.mark.ros
+
+
+def test_launch_restarts_a_killed_node_and_stops_cleanly(ros_node, wait_for):
+    from diagnostic_msgs.msg import DiagnosticArray
+    tester = ros_node
+    seen = {}
+    tester.create_subscription(DiagnosticArray, '/diagnostics',
+                               lambda m: seen.update({s.name: time.monotonic() for s in m.status}), 10)
+    proc = subprocess.Popen([sys.executable, '-m', 'perimeter_nodes.cli', 'launch', '--nodes', 'wall_seg',
+                             'perimeter_estimator'], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    reader = threading.Thread(target=lambda: [lines.append(line) for line in proc.stdout], daemon=True)
+    reader.start()
+    try:
+        assert wait_for(lambda: sum('started' in line for line in lines) == 2, 30), lines
+        pids = {m.group(1): int(m.group(2)) for line in lines
+                for m in [re.search(r'started (\w+) \(pid (\d+)\)', line)] if m}
+        assert wait_for(lambda: set(pids) <= set(seen), 60), seen  # both nodes publish /diagnostics
+        os.kill(pids['wall_seg'], signal.SIGKILL)
+        assert wait_for(lambda: any('wall_seg exited' in line and 'restarting' in line for line in lines), 30), lines
+        assert wait_for(lambda: sum('started wall_seg' in line for line in lines) == 2, 30), lines
+        restarted = time.monotonic()
+        assert wait_for(lambda: seen['wall_seg'] > restarted, 60)  # the new wall_seg is up
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+        reader.join(timeout=5)
+        assert any('shutting down' in line for line in lines)
+        for pid in pids.values():
+            with pytest.raises(ProcessLookupError):
+                os.kill(pid, 0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
