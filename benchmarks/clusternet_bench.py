@@ -1,8 +1,9 @@
 """Benchmark of the learned wall clusterer (ClusterNet) against the non-learned one (RANSAC).
 
 Speed: median forward-pass time of ClusterNet on N = 1280 points with 2 torch threads (>= 20
-timed runs after warm-up), in float32 and (where the CPU has native bf16) bfloat16 autocast, and
-of each whole clusterer call; the load average is printed because the CPU may be shared.
+timed runs after warm-up; also 1 thread, which suffers less from a shared CPU), in float32 and,
+where the CPU has native bf16, bfloat16 autocast, and of each whole clusterer call; the load
+average is printed because the CPU may be shared.
 Clustering quality: on the perimeter benchmark's held-out rooms (seeds 100000+, disjoint from the
 training seeds 0..19999 and the validation seeds 20000+), each cloud culled and subsampled exactly
 as `estimate_perimeter` does, both clusterers label the same points; per-wall dominant-cluster
@@ -58,10 +59,15 @@ def speed(clouds: list[RoomCloud], n_runs: int) -> None:
     points_n2 = clouds[0].points_n3[culled_subsample(clouds[0].points_n3, config, np.random.default_rng(0)), :2]
     model = load_clusternet()
     inputs_1n3 = normalise_points(torch.from_numpy(points_n2[None]).float())
-    rows = {'ClusterNet forward, float32': _median_forward_ms(model, inputs_1n3, n_runs, bf16=False)}
-    if native_bf16('cpu'):
-        rows['ClusterNet forward, bfloat16 autocast (the default here)'] = _median_forward_ms(model, inputs_1n3, n_runs,
-                                                                                            bf16=True)
+    rows = {}
+    for n_threads in (2, 1):
+        torch.set_num_threads(n_threads)
+        rows[f'ClusterNet forward, float32, {n_threads} thread(s)'] = _median_forward_ms(model, inputs_1n3, n_runs,
+                                                                                       bf16=False)
+        if native_bf16('cpu'):
+            rows[f'ClusterNet forward, bfloat16 autocast (the default here), {n_threads} thread(s)'] = \
+                _median_forward_ms(model, inputs_1n3, n_runs, bf16=True)
+    torch.set_num_threads(2)
     for name in CLUSTERERS:
         clusterer = make_clusterer(name)
         clusterer.cluster(points_n2, np.random.default_rng(0))
@@ -70,9 +76,9 @@ def speed(clouds: list[RoomCloud], n_runs: int) -> None:
             start = time.perf_counter()
             clusterer.cluster(points_n2, np.random.default_rng(i))
             times_ms.append((time.perf_counter() - start) * 1e3)
-        rows[f'{name} clusterer call' + (' (forward + contiguous split)' if name == 'clusternet' else '')] = times_ms
+        rows[f'{name} clusterer call' + (' (forward + trim + split)' if name == 'clusternet' else '')] = times_ms
     load_1m = os.getloadavg()[0]
-    print(f'\n### speed (N = {len(points_n2)} points, torch threads {torch.get_num_threads()}, {n_runs} runs, '
+    print(f'\n### speed (N = {len(points_n2)} points, clusterer calls with 2 torch threads, {n_runs} runs, '
           f'{os.cpu_count()} CPUs, load average {load_1m:.1f})\n')
     print('| step | median ms | min ms | max ms |\n|---|---|---|---|')
     for name, times in rows.items():
@@ -90,7 +96,8 @@ def quality(clouds: list[RoomCloud]) -> None:
         wall_ids.append(cloud.wall_ids_n[keep_k])
         for name, clusterer in clusterers.items():
             labels[name].append(clusterer.cluster(cloud.points_n3[keep_k, :2], np.random.default_rng(index)))
-    print(f'\n### clustering quality ({len(clouds)} held-out clouds of {N_POINTS} culled points; walls with >= 20 points)\n')
+    print(f'\n### clustering quality ({len(clouds)} held-out clouds of {N_POINTS} culled points; '
+          'walls with >= 20 points)\n')
     print('| clusterer | walls | purity | coverage | merged with another | missed |\n|---|---|---|---|---|---|')
     for name in CLUSTERERS:
         q = clustering_quality(labels[name], wall_ids)

@@ -7,7 +7,7 @@
     machine, one thread.
 (b) accuracy: for each capture, `--frames` reference frames taken evenly over the sequence from one
     half of an even/odd split (`tune` = even, used for choosing parameters; `report` = odd, never
-    used for tuning), neighbours chosen from the frames before the reference by `FrameBuffer`, depth at
+    used for tuning), neighbours chosen from the frames before the reference by `KeyframeStore`, depth at
     320 px width, scored against the sensor depth in 0.5-5 m. Prints a markdown table.
 """
 from __future__ import annotations
@@ -31,7 +31,8 @@ import torch  # noqa: E402
 from perimeter_nodes.core.depth.classical import ClassicalConfig, estimate_depth_classical  # noqa: E402
 from perimeter_nodes.core.depth.cost_volume import build_cost_volume, inverse_depth_planes  # noqa: E402
 from perimeter_nodes.core.depth.evaluation import DepthErrorSums, depth_error_sums, reference_at  # noqa: E402
-from perimeter_nodes.core.depth.keyframes import FrameBuffer, NeighbourConfig  # noqa: E402
+from perimeter_nodes.core.depth.keyframes import (DEFAULT_SCENE_DEPTH_M, KeyframeStore, NeighbourConfig,  # noqa: E402
+                                                   scene_depth_m)
 from perimeter_nodes.core.io.captures import iter_capture  # noqa: E402
 
 CAPTURES = (('hololens_office', 'hololens'), ('7scenes_redkitchen', '7scenes'))
@@ -83,16 +84,17 @@ def evaluate_capture(folder: Path, fmt: str, n_frames: int, split: str, config: 
     refs = reference_indices(len(frames), n_frames, split, first_usable=1)
     for label in NEIGHBOUR_COUNTS:
         limit = ALL_NEIGHBOURS if label == 'all' else int(label)
-        total, times_ms, scored = DepthErrorSums(), [], 0
+        total, times_ms, scored, depth_m = DepthErrorSums(), [], 0, DEFAULT_SCENE_DEPTH_M
         for index in refs:
-            buffer = FrameBuffer(buffer_config)
+            store = KeyframeStore(buffer_config)
             for frame in frames[max(0, index - buffer_config.buffer_size):index]:
-                buffer.add(frame)
-            neighbours = buffer.neighbours(frames[index])[:limit]
+                store.add(frame)
+            neighbours = store.neighbours(frames[index], depth_m)[:limit]
             if not neighbours:
                 continue
             start = time.perf_counter()
             estimate = estimate_depth_classical(frames[index], neighbours, config=config)
+            depth_m = scene_depth_m(estimate.depth_hw, depth_m)
             times_ms.append(1e3 * (time.perf_counter() - start))
             reference_hw = reference_at(frames[index].depth_hw, *estimate.depth_hw.shape)
             total = total + depth_error_sums(estimate.depth_hw, reference_hw)

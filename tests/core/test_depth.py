@@ -10,8 +10,9 @@ import torch
 from perimeter_nodes.core.depth import make_depth_estimator
 from perimeter_nodes.core.depth.classical import ClassicalConfig, estimate_depth_classical
 from perimeter_nodes.core.depth.cost_volume import build_cost_volume, inverse_depth_planes
+from perimeter_nodes.core.depth.consistency import ConsistencyConfig, ConsistencyFilter
 from perimeter_nodes.core.depth.evaluation import depth_error_sums, evaluate_depths, reference_at
-from perimeter_nodes.core.depth.keyframes import FrameBuffer, NeighbourConfig, relative_motion
+from perimeter_nodes.core.depth.keyframes import KeyframeStore, NeighbourConfig, relative_motion, scene_depth_m
 from perimeter_nodes.core.errors import ConfigError, InputError
 from perimeter_nodes.core.types import Intrinsics, PosedFrame
 
@@ -167,27 +168,47 @@ def test_factory_builds_classical_and_rejects_unknown_methods():
         make_depth_estimator('magic')
 
 
-def test_frame_buffer_is_bounded_strided_and_picks_valid_neighbours():
-    config = NeighbourConfig(min_baseline_m=0.05, max_neighbours=2, stride=2, buffer_size=3)
-    buffer = FrameBuffer(config)
+def test_keyframe_store_keeps_frames_by_motion_and_is_bounded():
+    config = NeighbourConfig(store_min_translation_m=0.01, store_min_rotation_deg=2.0, buffer_size=3)
+    store = KeyframeStore(config)
     gray_hw = _texture_hw()
-    kept = [buffer.add(_frame(gray_hw, _pose((0.02 * i, 0.0, 0.0)), i)) for i in range(10)]
-    assert kept == [True, False] * 5 and len(buffer) == 3  # frames 4, 6, 8 remain
+    kept = [store.add(_frame(gray_hw, _pose((0.006 * i, 0.0, 0.0)), i)) for i in range(8)]
+    assert kept == [True, False, True, False, True, False, True, False] and len(store) == 3  # 2, 4, 6 remain
+    assert store.add(_frame(gray_hw, _pose((0.036, 0.0, 0.0), yaw_deg=3.0), 8))  # turned, not moved
+    with pytest.raises(InputError, match='world_T_cam'):
+        store.add(_frame(gray_hw, np.full((4, 4), np.nan), 99))
 
+
+def test_neighbours_need_parallax_relative_to_the_scene_depth():
+    config = NeighbourConfig(max_rotation_deg=15.0, min_baseline_m=0.02, min_parallax=0.05, max_neighbours=2,
+                             store_min_translation_m=0.0)
+    store = KeyframeStore(config)
+    gray_hw = _texture_hw()
+    for i, x_m in enumerate((0.0, 0.08, 0.12, 0.15)):
+        store.add(_frame(gray_hw, _pose((x_m, 0.0, 0.0)), i))
+    store.add(_frame(gray_hw, _pose((0.05, 0.0, 0.0), yaw_deg=20.0), 4))  # too much rotation
+    store.add(_frame(gray_hw, _pose((0.2, 0.4, 0.0)), 5))  # 0.4 m away: too far
+    store.add(_frame(gray_hw, _pose((0.2, 0.0, 0.0)), 100))  # the reference itself
     ref = _frame(gray_hw, _pose((0.2, 0.0, 0.0)), 100)
-    assert [f.stamp_ns for f in buffer.neighbours(ref)] == [4, 6]  # 8 is closer than min_baseline_m
-    assert buffer.add(_frame(gray_hw, _pose((0.1, 0.0, 0.0), yaw_deg=30.0), 10))  # too much rotation
-    assert [f.stamp_ns for f in buffer.neighbours(ref)] == [6]  # frame 4 fell out of the buffer
-    far = FrameBuffer(NeighbourConfig())
-    far.add(_frame(gray_hw, _pose((0.2, 0.4, 0.0)), 1))  # 0.45 m away: too far
-    far.add(_frame(gray_hw, _pose((0.2, 0.0, 0.0)), 100))  # the reference itself
-    assert far.neighbours(ref) == []
+    # 1 m away, 5 cm of baseline is 0.05 rad of parallax: the two largest baselines win.
+    assert [f.stamp_ns for f in store.neighbours(ref, scene_depth_m=1.0)] == [0, 1]
+    # 4 m away, only the frame 20 cm away has 0.05 rad.
+    assert [f.stamp_ns for f in store.neighbours(ref, scene_depth_m=4.0)] == [0]
+    assert store.neighbours(ref, scene_depth_m=5.0) == []
+    with pytest.raises(InputError, match='scene_depth_m'):
+        store.neighbours(ref, scene_depth_m=0.0)
     translation_m, rotation_deg = relative_motion(np.eye(4), _pose((0.3, 0.4, 0.0), yaw_deg=10.0))
     assert translation_m == pytest.approx(0.5) and rotation_deg == pytest.approx(10.0)
-    with pytest.raises(InputError, match='world_T_cam'):
-        buffer.add(_frame(gray_hw, np.full((4, 4), np.nan), 99))
     with pytest.raises(ConfigError):
         NeighbourConfig(min_baseline_m=0.5)
+    with pytest.raises(ConfigError, match='min_parallax'):
+        NeighbourConfig(min_parallax=-0.1)
+
+
+def test_scene_depth_is_the_median_of_the_kept_depths():
+    depth_hw = np.array([[0.0, 1.0], [2.0, 4.0]], dtype=np.float32)
+    assert scene_depth_m(depth_hw) == pytest.approx(2.0)
+    assert scene_depth_m(np.zeros((2, 2), np.float32), fallback_m=3.0) == pytest.approx(3.0)
 
 
 def test_evaluation_pools_pixels_in_range():
@@ -202,3 +223,20 @@ def test_evaluation_pools_pixels_in_range():
     assert reference_at(np.ones((4, 6), np.float32), 2, 3).shape == (2, 3)
     with pytest.raises(InputError, match='reference_at'):
         depth_error_sums(depth_hw, np.ones((3, 3), np.float32))
+
+
+def test_consistency_filter_keeps_depths_that_another_view_confirms():
+    consistency = ConsistencyFilter(ConsistencyConfig(history=2, max_relative_difference=0.05))
+    plane_hw = np.full((HEIGHT, WIDTH), 2.0, dtype=np.float32)  # fronto-parallel wall 2 m ahead
+    assert not consistency.filter(plane_hw, INTRINSICS.K_33, _pose((0.0, 0.0, 0.0))).any()  # nothing to check yet
+    moved_world_T_cam = _pose((0.1, 0.0, 0.0))  # same wall, 10 cm to the right: still 2 m ahead
+    wrong_hw = plane_hw.copy()
+    wrong_hw[100:110, 150:160] = 3.0  # an outlier patch
+    wrong_hw[:, :20] = 0.0  # empty pixels stay empty
+    kept_hw = consistency.filter(wrong_hw, INTRINSICS.K_33, moved_world_T_cam)
+    assert not kept_hw[100:110, 150:160].any() and not kept_hw[:, :20].any()
+    # The right border of the moved view sees wall the first view did not: no confirmation there.
+    confirmed_hw = kept_hw[:, 20:WIDTH - 20]
+    assert (confirmed_hw == 2.0).mean() > 0.95
+    with pytest.raises(ConfigError, match='min_agreeing'):
+        ConsistencyConfig(history=2, min_agreeing=3)

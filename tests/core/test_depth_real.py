@@ -12,7 +12,7 @@ import torch
 
 from perimeter_nodes.core.depth.classical import ClassicalConfig, estimate_depth_classical
 from perimeter_nodes.core.depth.evaluation import DepthErrorSums, depth_error_sums, reference_at
-from perimeter_nodes.core.depth.keyframes import FrameBuffer, NeighbourConfig
+from perimeter_nodes.core.depth.keyframes import DEFAULT_SCENE_DEPTH_M, KeyframeStore, NeighbourConfig, scene_depth_m
 from perimeter_nodes.core.io.captures import iter_capture
 
 torch.set_num_threads(1)
@@ -28,14 +28,15 @@ def test_classical_depth_on_real_capture(name: str, fmt: str, start: int):
         pytest.skip(f'real capture {folder} is absent: put the shared data at ../shared/data or set '
                     'PERIMETER_SHARED_DATA')
     frames = list(itertools.islice(iter_capture(fmt, folder), start, start + 24))
-    buffer = FrameBuffer(NeighbourConfig())
-    total = DepthErrorSums()
+    store = KeyframeStore(NeighbourConfig())
+    total, depth_m = DepthErrorSums(), DEFAULT_SCENE_DEPTH_M
     for index, ref in enumerate(frames):
-        neighbours = buffer.neighbours(ref)
-        buffer.add(ref)
+        neighbours = store.neighbours(ref, depth_m)
+        store.add(ref)
         if index % 10 != 9 or not neighbours:
             continue
         estimate = estimate_depth_classical(ref, neighbours, config=ClassicalConfig())
+        depth_m = scene_depth_m(estimate.depth_hw, depth_m)
         total = total + depth_error_sums(estimate.depth_hw, reference_at(ref.depth_hw, *estimate.depth_hw.shape))
     metrics = total.metrics()
     assert metrics.n_reference > 0, f'no reference frame of {name} found neighbours'

@@ -8,7 +8,8 @@ import os
 import sys
 
 # Subcommand modules, in the order `perimeter --help` lists them.
-COMMANDS = ('synth', 'replay', 'launch', 'from_cloud', 'eval', 'export', 'import_capture')
+COMMANDS = ('synth', 'replay', 'launch', 'from_cloud', 'eval', 'export', 'import_capture', 'depth_eval',
+            'train_clusternet')
 
 
 def _ensure_ament_prefix() -> None:

@@ -21,6 +21,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--params', type=Path, default=None, help='params file (default: config/perimeter.yaml)')
     p.add_argument('--domain-id', type=int, default=None,
                    help='ROS_DOMAIN_ID to run on (default: a random one, so other graphs do not interfere)')
+    p.add_argument('--clusterer', default=None,
+                   help='wall clusterer of perimeter_estimator: ransac (= classic) or clusternet '
+                        '(default: the params file)')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     p.set_defaults(func=run)
 
@@ -32,7 +35,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f'--rate must be >= 0, got {args.rate}')
     result = replay(ReplayOptions(bag=args.bag, out_dir=args.out, rate=args.rate, use_depth=not args.no_depth,
                                   single_process=args.single_process, params_file=args.params,
-                                  domain_id=args.domain_id, progress=not args.no_progress))
+                                  domain_id=args.domain_id, clusterer=args.clusterer,
+                                  progress=not args.no_progress))
     print(f'frames: {result.frames_in} in, {result.frames_fused} fused, {result.frames_dropped} dropped, '
           f'{result.frames_lost} lost; {result.skipped_messages} unreadable messages skipped')
     print(f'recording: {result.mcap_path}')

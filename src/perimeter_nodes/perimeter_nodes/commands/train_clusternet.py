@@ -56,7 +56,8 @@ def run(args: argparse.Namespace) -> int:
     device = args.device or ('cuda' if torch.cuda.is_available() else 'cpu')
 
     def progress(iterable=None, total=None, initial=0):
-        return tqdm(iterable, total=total, initial=initial, mininterval=5.0, desc='train' if iterable is None else 'data')
+        desc = 'train' if iterable is None else 'data'
+        return tqdm(iterable, total=total, initial=initial, mininterval=5.0, desc=desc)
 
     def log(line: str) -> None:
         tqdm.write(line)

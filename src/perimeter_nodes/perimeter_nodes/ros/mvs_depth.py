@@ -2,8 +2,12 @@
 
 Sensor depth, when the camera has it, passes through (16UC1 millimetres become metres, invalid
 values 0, resized to the colour resolution). For RGB-only input, depth comes from multi-view
-stereo over nearby posed frames (a 64-plane cost volume over neighbours within 0.3 m / 15 deg),
-on keyframes; pixels without a confident depth are 0, never guessed.
+stereo on keyframes: a 64-plane cost volume over stored past frames within 0.3 m / 25 deg whose
+baseline gives enough parallax at the scene depth (the median of the previous estimate). Pixels
+without a confident depth are 0, never guessed, and so are those that none of the last few
+keyframes' depth maps confirms (`ConsistencyFilter`; the first keyframe's depth is all 0). Every
+frame gets a frame_done: skipped (not a keyframe) or dropped (no neighbour yet, MVS failed);
+published ones are reported downstream.
 """
 from __future__ import annotations
 
@@ -12,7 +16,8 @@ import numpy as np
 from sensor_msgs.msg import Image
 
 from ..core.depth.classical import ClassicalConfig, estimate_depth_classical
-from ..core.depth.keyframes import FrameBuffer, NeighbourConfig, relative_motion
+from ..core.depth.consistency import ConsistencyConfig, ConsistencyFilter
+from ..core.depth.keyframes import DEFAULT_SCENE_DEPTH_M, KeyframeStore, NeighbourConfig, relative_motion, scene_depth_m
 from ..core.errors import InputError
 from ..core.io import messages
 from ..core.sync import StampMatcher
@@ -38,16 +43,23 @@ class MvsDepthNode(GraphNode):
         self.sensor_depth_seen = False
         self._first_image_ns: int | None = None
         n = NeighbourConfig()
-        self.buffer = FrameBuffer(NeighbourConfig(
+        self.store = KeyframeStore(NeighbourConfig(
             max_translation_m=self.param('max_translation_m', n.max_translation_m,
                                          'largest neighbour distance to the reference (m)', (0.01, 5.0)),
             max_rotation_deg=self.param('max_rotation_deg', n.max_rotation_deg,
                                         'largest neighbour rotation to the reference (deg)', (0.1, 180.0)),
             min_baseline_m=self.param('min_baseline_m', n.min_baseline_m,
-                                      'smallest neighbour baseline (m), for parallax', (0.0, 1.0)),
+                                      'smallest neighbour baseline (m), against pose noise', (0.0, 1.0)),
+            min_parallax=self.param('min_parallax', n.min_parallax,
+                                    'smallest neighbour baseline / scene depth (rad of parallax)', (0.0, 0.5)),
             max_neighbours=self.param('max_neighbours', n.max_neighbours, 'neighbours per cost volume', (1, 16)),
-            stride=self.param('frame_stride', n.stride, 'every n-th frame is buffered as a candidate', (1, 32)),
+            store_min_translation_m=self.param('store_min_translation_m', n.store_min_translation_m,
+                                               'a frame is stored as a neighbour candidate after this much '
+                                               'motion (m)', (0.0, 1.0)),
+            store_min_rotation_deg=self.param('store_min_rotation_deg', n.store_min_rotation_deg,
+                                              'or after this much rotation (deg)', (0.0, 90.0)),
             buffer_size=self.param('buffer_size', n.buffer_size, 'frames kept for neighbour search', (2, 500))))
+        self.scene_depth_m = DEFAULT_SCENE_DEPTH_M  # median of the last MVS depth, for the parallax test
         c = ClassicalConfig()
         self.mvs_config = ClassicalConfig(
             working_width=self.param('mvs_working_width', c.working_width, 'MVS image width (px)', (32, 2048)),
@@ -56,9 +68,18 @@ class MvsDepthNode(GraphNode):
             n_planes=self.param('n_planes', c.n_planes, 'depth hypotheses of the cost volume', (8, 256)),
             min_confidence=self.param('min_confidence', c.min_confidence,
                                       'pixels below this confidence are left empty', (0.0, 0.99)))
-        self.keyframe_translation_m = self.param('keyframe_min_translation_m', 0.1,
+        k = ConsistencyConfig()
+        self.consistency = ConsistencyFilter(ConsistencyConfig(
+            history=self.param('consistency_history', k.history,
+                               'previous MVS depth maps a new one is checked against', (1, 20)),
+            max_relative_difference=self.param('consistency_max_relative_difference', k.max_relative_difference,
+                                               'largest relative depth difference that confirms a pixel',
+                                               (0.001, 0.5)),
+            min_agreeing=self.param('consistency_min_agreeing', k.min_agreeing,
+                                    'previous depth maps that must confirm a pixel', (1, 20))))
+        self.keyframe_translation_m = self.param('keyframe_min_translation_m', 0.05,
                                                  'a new MVS keyframe after this much motion (m)', (0.0, 5.0))
-        self.keyframe_rotation_deg = self.param('keyframe_min_rotation_deg', 5.0,
+        self.keyframe_rotation_deg = self.param('keyframe_min_rotation_deg', 3.0,
                                                 'or after this much rotation (deg)', (0.0, 180.0))
         self._last_keyframe_T: np.ndarray | None = None
         self.inputs = CameraInputs(self, on_image=self._on_image, on_pose=self._on_pose,
@@ -101,17 +122,20 @@ class MvsDepthNode(GraphNode):
         intr = self.inputs.intrinsics_for(rgb_hw3.shape, 'image')
         frame = PosedFrame(m.stamp_ns, rgb_hw3, intr, world_T_cam)
         keyframe = self._is_keyframe(world_T_cam)
-        neighbours = self.buffer.neighbours(frame) if keyframe else []
-        self.buffer.add(frame)
+        neighbours = self.store.neighbours(frame, self.scene_depth_m) if keyframe else []
+        self.store.add(frame)
         if not keyframe:
             self.frame_done(m.stamp_ns, 'skipped')
             return
         if not neighbours:
-            raise FrameRejected('no_neighbours', 'no buffered frame within the neighbour limits has enough baseline')
+            raise FrameRejected('no_neighbours', 'no stored frame within the neighbour limits has enough parallax '
+                                                 f'for a scene {self.scene_depth_m:.1f} m away')
         try:
             with self.timed('depth'):
                 estimate = estimate_depth_classical(frame, neighbours, intr, self.mvs_config)
-                depth_hw = cv2.resize(estimate.depth_hw, (intr.width, intr.height), interpolation=cv2.INTER_NEAREST)
+                self.scene_depth_m = scene_depth_m(estimate.depth_hw, self.scene_depth_m)
+                confirmed_hw = self.consistency.filter(estimate.depth_hw, estimate.intrinsics.K_33, world_T_cam)
+                depth_hw = cv2.resize(confirmed_hw, (intr.width, intr.height), interpolation=cv2.INTER_NEAREST)
         except InputError as err:
             raise FrameRejected('mvs_failed', f'multi-view stereo failed: {err}') from err
         self._last_keyframe_T = world_T_cam

@@ -19,18 +19,19 @@ from visualization_msgs.msg import MarkerArray
 
 from ..core.io import messages
 from ..core.io.bag import BagWriter
+from ..core.io.contract import (CAMERA_INFO_TOPIC, COMPRESSED_TOPIC, DEPTH_TOPIC, IMAGE_TOPIC,
+                                POSE_TOPIC)
 from .base import FRAME_DONE_TOPIC
 from .qos import latched_qos, sensor_qos, stream_qos
 
 # topic -> (rclpy type, msgtype) of the contract's inputs
 INPUT_TOPICS = {
-    '/camera/image_raw': (Image, messages.IMAGE),
-    '/camera/image_raw/compressed': (CompressedImage, messages.COMPRESSED_IMAGE),
-    '/camera/camera_info': (CameraInfo, messages.CAMERA_INFO),
-    '/camera/pose': (PoseStamped, messages.POSE_STAMPED),
-    '/camera/depth/image_raw': (Image, messages.IMAGE),
+    IMAGE_TOPIC: (Image, messages.IMAGE),
+    COMPRESSED_TOPIC: (CompressedImage, messages.COMPRESSED_IMAGE),
+    CAMERA_INFO_TOPIC: (CameraInfo, messages.CAMERA_INFO),
+    POSE_TOPIC: (PoseStamped, messages.POSE_STAMPED),
+    DEPTH_TOPIC: (Image, messages.IMAGE),
 }
-IMAGE_TOPICS = ('/camera/image_raw', '/camera/image_raw/compressed')
 # topic -> (rclpy type, msgtype, latched) of what the graph publishes
 OUTPUT_TOPICS = {
     '/perimeter/depth': (Image, messages.IMAGE, False),

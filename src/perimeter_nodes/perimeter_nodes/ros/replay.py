@@ -13,6 +13,7 @@ import numpy as np
 from ..core.errors import BagError, PerimeterError
 from ..core.io import messages
 from ..core.io.bag import BagReader
+from ..core.io.contract import CAMERA_INFO_TOPIC, DEPTH_TOPIC, IMAGE_TOPICS, POSE_TOPIC
 from ..core.types import PerimeterEstimate
 from ..params import load_params, write_params
 from ..supervisor import NODES, NodeProcess, Supervisor, node_argv
@@ -30,6 +31,7 @@ class ReplayOptions:
     frame_timeout_s: float = 30.0
     startup_timeout_s: float = 90.0
     domain_id: int | None = None   # None: a random private domain
+    clusterer: str | None = None   # None: the params file's perimeter_estimator.clusterer
     progress: bool = True
 
 
@@ -49,7 +51,7 @@ class ReplayResult:
 
 def plan_topics(reader: BagReader, use_depth: bool) -> tuple[str, list[str]]:
     """The image topic and the input topics to play; BagError naming what is missing."""
-    from .player import IMAGE_TOPICS, INPUT_TOPICS
+    from .player import INPUT_TOPICS
     have = reader.topics
     listing = ', '.join(f'{t} ({m}, {n} msgs)' for t, (m, n) in sorted(have.items())) or 'no topics'
     wrong = [t for t, (m, _) in have.items() if t in INPUT_TOPICS and m != INPUT_TOPICS[t][1]]
@@ -58,12 +60,12 @@ def plan_topics(reader: BagReader, use_depth: bool) -> tuple[str, list[str]]:
                        f'{[(t, INPUT_TOPICS[t][1]) for t in wrong]}. The bag has: {listing}')
     images = [t for t in IMAGE_TOPICS if have.get(t, ('', 0))[1] > 0]
     missing = [] if images else [' or '.join(IMAGE_TOPICS)]
-    missing += [t for t in ('/camera/camera_info', '/camera/pose') if have.get(t, ('', 0))[1] == 0]
+    missing += [t for t in (CAMERA_INFO_TOPIC, POSE_TOPIC) if have.get(t, ('', 0))[1] == 0]
     if missing:
         raise BagError(f'bag {reader.path} lacks {", ".join(missing)}. It has: {listing}')
-    topics = [images[0], '/camera/camera_info', '/camera/pose']
-    if use_depth and have.get('/camera/depth/image_raw', ('', 0))[1] > 0:
-        topics.append('/camera/depth/image_raw')
+    topics = [images[0], CAMERA_INFO_TOPIC, POSE_TOPIC]
+    if use_depth and have.get(DEPTH_TOPIC, ('', 0))[1] > 0:
+        topics.append(DEPTH_TOPIC)
     return images[0], topics
 
 
@@ -80,7 +82,8 @@ def replay(opts: ReplayOptions, log=print) -> ReplayResult:
     mcap_path = opts.out_dir / 'output.mcap'
     if mcap_path.exists():
         mcap_path.unlink()
-    params_path = write_params(load_params(opts.params_file), opts.out_dir / 'params.yaml',
+    overrides = {'perimeter_estimator': {'clusterer': opts.clusterer}} if opts.clusterer else None
+    params_path = write_params(load_params(opts.params_file), opts.out_dir / 'params.yaml', overrides=overrides,
                                common={'sensor_qos_reliability': 'reliable', 'sensor_qos_depth': 100})
     _set_ros_env(opts.domain_id)
 
@@ -125,12 +128,20 @@ def replay(opts: ReplayOptions, log=print) -> ReplayResult:
 
 def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list[str], n_images: int,
           player, supervisor: Supervisor | None, mcap_path: Path, log) -> ReplayResult:
-    from .player import IMAGE_TOPICS
-    wanted_subs = {t: (1 if t in IMAGE_TOPICS or t == '/camera/depth/image_raw' else 3) for t in topics}
+    wanted_subs = {t: (1 if t in IMAGE_TOPICS or t == DEPTH_TOPIC else 3) for t in topics}
     wanted_pubs = ['/perimeter/depth', '/perimeter/labels', '/perimeter/wall_points', '/perimeter/polygon']
-    if not player.wait_until(lambda: player.graph_ready(wanted_subs, wanted_pubs), opts.startup_timeout_s):
-        raise PerimeterError(f'the node graph did not come up within {opts.startup_timeout_s:.0f} s '
-                             f'(see {opts.out_dir / "logs"})')
+    deadline = time.monotonic() + opts.startup_timeout_s
+    while not player.wait_until(lambda: player.graph_ready(wanted_subs, wanted_pubs), 1.0):
+        if supervisor is not None:
+            supervisor.poll()
+            broken = [p for p in supervisor.processes if p.restarts >= 3]
+            if broken:
+                tail = broken[0].log_path.read_text(errors='replace').strip().splitlines()[-3:]
+                raise PerimeterError(f'node {broken[0].name} keeps dying at start-up; its log ends with:\n  '
+                                     + '\n  '.join(tail))
+        if time.monotonic() > deadline:
+            raise PerimeterError(f'the node graph did not come up within {opts.startup_timeout_s:.0f} s '
+                                 f'(see {opts.out_dir / "logs"})')
     time.sleep(0.5)  # let the reliable QoS handshakes settle before the first message
     progress = None
     if opts.progress:
@@ -159,7 +170,7 @@ def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list
             frames_in += 1
             if progress is not None:
                 progress.update(1)
-        elif msg.topic == '/camera/pose':
+        elif msg.topic == POSE_TOPIC:
             p = decoded.pose.position
             camera_xyz.append((p.x, p.y, p.z))
         player.publish(msg.topic, msg.raw)

@@ -1,10 +1,14 @@
-"""The 'clusternet' wall clusterer: ClusterNet labels, split into contiguous runs along each wall.
+"""The 'clusternet' wall clusterer: ClusterNet labels, trimmed to their lines and split into
+contiguous runs along each wall.
 
+Each network cluster keeps only the points within `inlier_m` of its trimmed line (a cluster that
+reaches round a corner loses the few points of the other wall, which would tilt its line).
 ClusterNet's loss leaves collinear walls (the two top walls of a U, a wall interrupted by a door)
-free to share one cluster, because they lie in one plane. A cluster is therefore split where its
+free to share one cluster, because they lie in one plane, so a cluster is then split where its
 points, projected on the cluster's line, leave a gap wider than `gap_m`, as the RANSAC clusterer
-does; runs smaller than `min_points` become -1. The perimeter stage then merges what belongs
-together (over-segmentation is harmless there).
+does; runs with fewer than `min_points` points or shorter than `min_length_m` become -1. The
+perimeter stage then merges what belongs together (over-segmentation is harmless there).
+The defaults were chosen on validation rooms (seeds 20000+), not on the benchmark's rooms.
 """
 from __future__ import annotations
 
@@ -12,17 +16,37 @@ import numpy as np
 import torch
 
 from ..errors import ConfigError, InputError
-from ..perimeter.lines import fit_line
+from ..perimeter.lines import fit_line, fit_line_trimmed
 from .clusternet import labels_from_logits, normalise_points
 from .weights import load_clusternet, model_files
 
 
-def split_contiguous(points_n2: np.ndarray, labels_n: np.ndarray, gap_m: float, min_points: int) -> np.ndarray:
+def trim_to_lines(points_n2: np.ndarray, labels_n: np.ndarray, inlier_m: float, trim_m: float) -> np.ndarray:
+    """Copy of `labels_n` where each cluster keeps only the points within `inlier_m` of its
+    trimmed least-squares line (see lines.fit_line_trimmed; trim_m: its refit tolerance); the
+    others, e.g. the few points of a neighbouring wall at a corner, become -1.
+
+    Args:
+        points_n2: (n, 2) metres. labels_n: (n,) int, -1 for no cluster.
+    """
+    out_n = labels_n.copy()
+    for label in np.unique(labels_n[labels_n >= 0]):
+        members_k = np.flatnonzero(labels_n == label)
+        if len(members_k) < 2:
+            continue
+        line = fit_line_trimmed(points_n2[members_k], trim_m, n_rounds=3)
+        out_n[members_k[line.distances_m(points_n2[members_k]) > inlier_m]] = -1
+    return out_n
+
+
+def split_contiguous(points_n2: np.ndarray, labels_n: np.ndarray, gap_m: float, min_points: int,
+                     min_length_m: float = 0.0) -> np.ndarray:
     """Relabelled copy (0..m-1, -1 kept) of `labels_n` with each cluster cut at gaps > gap_m.
 
     Args:
         points_n2: (n, 2) metres. labels_n: (n,) int, -1 for no cluster.
-        gap_m: largest along-line gap inside one run. min_points: smaller runs become -1.
+        gap_m: largest along-line gap inside one run. min_points / min_length_m: runs with fewer
+            points or a shorter extent along the line (metres) become -1.
     """
     out_n = np.full(len(labels_n), -1, dtype=np.int64)
     n_runs = 0
@@ -32,8 +56,10 @@ def split_contiguous(points_n2: np.ndarray, labels_n: np.ndarray, gap_m: float, 
             continue
         t_k = fit_line(points_n2[members_k]).project_m(points_n2[members_k])
         order_k = np.argsort(t_k)
-        for run in np.split(members_k[order_k], np.flatnonzero(np.diff(t_k[order_k]) > gap_m) + 1):
-            if len(run) >= min_points:
+        t_sorted_k = t_k[order_k]
+        breaks = np.flatnonzero(np.diff(t_sorted_k) > gap_m) + 1
+        for run, t_run in zip(np.split(members_k[order_k], breaks), np.split(t_sorted_k, breaks)):
+            if len(run) >= min_points and t_run[-1] - t_run[0] >= min_length_m:
                 out_n[run] = n_runs
                 n_runs += 1
     return out_n
@@ -51,22 +77,29 @@ class ClusterNetClusterer:
 
     Args:
         model_dir: folder with clusternet.pt and its manifest (default: see weights.model_files).
-        gap_m: along-line gap (metres) that splits a cluster. min_points: smallest run kept.
+        inlier_m: points farther from their cluster's line become -1 (metres); trim_m: tolerance
+            of the trimmed line refit (metres). gap_m: along-line gap (metres) that splits a
+            cluster. min_points / min_length_m: smallest run kept (points / metres).
         device: torch device of the forward pass.
         bf16: forward pass under bfloat16 autocast (as trained); None: when the CPU has native bf16
             matrix units (AMX / AVX512-BF16) or on cuda, about 2x faster, same labels in practice.
     """
 
-    def __init__(self, model_dir: str | None = None, gap_m: float = 0.4, min_points: int = 10,
-                 device: str = 'cpu', bf16: bool | None = None) -> None:
-        if gap_m <= 0 or min_points < 2:
-            raise ConfigError(f'ClusterNet clusterer needs gap_m > 0 and min_points >= 2, got gap_m={gap_m}, '
-                              f'min_points={min_points}')
+    def __init__(self, model_dir: str | None = None, inlier_m: float = 0.06, trim_m: float = 0.1,
+                 gap_m: float = 0.4, min_points: int = 20, min_length_m: float = 0.6, device: str = 'cpu',
+                 bf16: bool | None = None) -> None:
+        if min(inlier_m, trim_m, gap_m) <= 0 or min_points < 2 or min_length_m < 0:
+            raise ConfigError(f'ClusterNet clusterer needs inlier_m, trim_m, gap_m > 0, min_points >= 2 and '
+                              f'min_length_m >= 0; got inlier_m={inlier_m}, trim_m={trim_m}, gap_m={gap_m}, '
+                              f'min_points={min_points}, min_length_m={min_length_m}')
         self.model = load_clusternet(model_files(model_dir), device)
         self.device = device
         self.bf16 = native_bf16(device) if bf16 is None else bool(bf16)
         self.gap_m = gap_m
         self.min_points = min_points
+        self.min_length_m = min_length_m
+        self.inlier_m = inlier_m
+        self.trim_m = trim_m
 
     def cluster(self, points_n2: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Labels (n,) int: 0..m-1 per wall run, -1 for points on no wall (rng is unused: deterministic)."""
@@ -77,4 +110,5 @@ class ClusterNetClusterer:
                                                     enabled=self.bf16):
             inputs_1n3 = normalise_points(torch.from_numpy(points_n2[None]).float().to(self.device))
             logits_nc = self.model(inputs_1n3)[0].float()
-        return split_contiguous(points_n2, labels_from_logits(logits_nc), self.gap_m, self.min_points)
+        labels_n = trim_to_lines(points_n2, labels_from_logits(logits_nc), self.inlier_m, self.trim_m)
+        return split_contiguous(points_n2, labels_n, self.gap_m, self.min_points, self.min_length_m)

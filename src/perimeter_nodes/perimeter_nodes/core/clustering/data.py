@@ -48,11 +48,11 @@ class SyntheticCloudConfig:
     perimeter: PerimeterConfig = field(default_factory=PerimeterConfig)
 
     def describe(self) -> str:
-        """The parameters that define the data, for the manifest and the cache name."""
+        """The parameters that define the data, for the manifest."""
         p = self.perimeter
-        return (f'{DATA_VERSION}: raw={self.n_raw_points} noise={self.noise_range_m} cyl<={self.max_cylinder_deletions} '
-                f'clutter_p={self.clutter_probability} partitions={self.interior_walls} band=({p.z_min_m},{p.z_max_m}) '
-                f'voxel={p.voxel_m} alpha={p.alpha_per_m}/{p.alpha_fine_per_m} d_cull={p.d_cull_m} n={p.n_points}')
+        return (f'{DATA_VERSION}: raw={self.n_raw_points} noise={self.noise_range_m} '
+                f'cyl<={self.max_cylinder_deletions} clutter_p={self.clutter_probability} '
+                f'partitions={self.interior_walls} band=({p.z_min_m},{p.z_max_m}) voxel={p.voxel_m} alpha={p.alpha_per_m}/{p.alpha_fine_per_m} d_cull={p.d_cull_m} n={p.n_points}')
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,8 @@ network from sending every point to the no-plane channel k.
 
 D: the paper prints D = (x_i - x_j).n_i + (x_j - x_i).n_j, which is negative for pairs on
 different walls: for two opposite walls d metres apart whose normals face each other (into the
-room, as in every closed room) it is -2d, i.e. it would reward merging them. We use the absolute point-to-plane distances instead, each saturated at `cap_m`:
+room, as in every closed room) it is -2d, i.e. it would reward merging them. We use the absolute
+point-to-plane distances instead, each saturated at `cap_m`:
 
     D_ij = min(|(x_i - x_j).n_i|, cap_m) + min(|(x_j - x_i).n_j|, cap_m)
 

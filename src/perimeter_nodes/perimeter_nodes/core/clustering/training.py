@@ -35,12 +35,14 @@ from .weights import MANIFEST_FILE, MODEL_FILE, sha256_of
 class TrainConfig:
     """Hyper-parameters. n_train clouds use seeds 0..n_train-1, n_val clouds VAL_SEED_START+j.
 
-    steps: optimiser steps of batch_size clouds, each a random subset of train_points of the cloud's
-    n points (PointNet has no neighbourhood features, so a sparser subset of the same walls is
-    the same task at a lower cost; validation and inference use all n); lr: Adam learning rate, cosine-decayed to 0 after
-    a linear warm-up of warmup_steps. n_clusters: k. beta: weight of L_reg. cap_m: D saturation
-    (metres). bf16: forward passes under bfloat16 autocast (weights, optimiser and loss stay
-    float32; about 2x faster on CPUs with AMX / AVX512-BF16, as the shipped clusterer runs). val_every: steps between validations / checkpoints, on the first val_subset clouds.
+    steps: optimiser steps of batch_size clouds, each a random subset of train_points of the
+    cloud's n points (PointNet has no neighbourhood features, so a sparser subset of the same
+    walls is the same task at a lower cost; validation and inference use all n).
+    lr: Adam learning rate, cosine-decayed to 0 after a linear warm-up of warmup_steps.
+    n_clusters: k. beta: weight of L_reg. cap_m: D saturation (metres).
+    bf16: forward passes under bfloat16 autocast (weights, optimiser and loss stay float32;
+    about 2x faster on CPUs with AMX / AVX512-BF16, as the shipped clusterer runs).
+    val_every: steps between validations / checkpoints, on the first val_subset clouds.
     """
 
     n_train: int = 10_000
@@ -122,8 +124,9 @@ def validate(model: ClusterNet, dataset: ClusterDataset, n_clouds: int, config: 
     with torch.inference_mode():
         for start in range(0, n_clouds, config.batch_size):
             index_b = np.arange(start, min(start + config.batch_size, n_clouds))
-            points_bn3 = torch.from_numpy(np.pad(dataset.points_bn3[index_b, :, :2], ((0, 0), (0, 0), (0, 1)))).to(device)
-            normals_bn3 = torch.from_numpy(np.pad(dataset.normals_bn2[index_b], ((0, 0), (0, 0), (0, 1)))).to(device)
+            pad = ((0, 0), (0, 0), (0, 1))
+            points_bn3 = torch.from_numpy(np.pad(dataset.points_bn3[index_b, :, :2], pad)).to(device)
+            normals_bn3 = torch.from_numpy(np.pad(dataset.normals_bn2[index_b], pad)).to(device)
             with torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=config.bf16):
                 logits_bnc = model(normalise_points(points_bn3[:, :, :2])).float()
             loss = clusternet_loss(logits_bnc, points_bn3, normals_bn3, config.beta, config.cap_m)
@@ -246,5 +249,6 @@ def export_best(run_dir: Path, models_dir: Path, device: str, log: Callable[[str
         'history': state['history'], 'torch': torch.__version__, 'python': platform.python_version(),
     }
     (models_dir / MANIFEST_FILE).write_text(json.dumps(manifest, indent=1) + '\n')
-    log(f'exported step {state["step"]} to {weights_path} ({manifest["size_bytes"]} bytes, sha256 {manifest["sha256"]})')
+    log(f'exported step {state["step"]} to {weights_path} ({manifest["size_bytes"]} bytes, '
+        f'sha256 {manifest["sha256"]})')
     return manifest

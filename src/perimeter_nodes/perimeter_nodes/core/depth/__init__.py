@@ -1,8 +1,10 @@
 """Multi-view-stereo depth stage of the ROS-free core.
 
-- `keyframes`: bounded frame buffer and stereo-neighbour choice (`FrameBuffer`, `NeighbourConfig`).
+- `keyframes`: motion-selected store of past frames and stereo-neighbour choice by parallax at the scene
+  depth (`KeyframeStore`, `NeighbourConfig`).
 - `cost_volume`: plane-sweep absolute-difference cost volume (`build_cost_volume`, `inverse_depth_planes`).
 - `classical`: weight-free depth + confidence from the cost volume (`estimate_depth_classical`).
+- `consistency`: keeps only the depths that a recent keyframe's depth map confirms (`ConsistencyFilter`).
 - `evaluation`: Rel / RMSE / kept fraction against reference depth.
 """
 from __future__ import annotations

@@ -1,5 +1,13 @@
-"""Bounded buffer of recent frames and the choice of multi-view-stereo neighbours for a reference frame
-(DeepPerimeter supplementary: neighbours within 0.3 m camera translation and 15 degrees rotation)."""
+"""Keyframe store of past frames and the choice of multi-view-stereo neighbours for a reference frame
+(DeepPerimeter supplementary: neighbours within 0.3 m camera translation and 15 degrees rotation).
+
+A camera that sweeps its view while drifting slowly (a person looking around) produces runs of frames
+that differ by rotation only; rotation gives no parallax, so the last N frames often hold no usable
+neighbour. The store therefore keeps a frame only when it moved away from the frame stored before it
+(`store_min_translation_m` / `store_min_rotation_deg`), so that its fixed capacity spans more
+viewpoints, and neighbours are chosen by parallax relative to the scene depth rather than by an
+absolute baseline: a 5 cm baseline is plenty at 1 m and little at 4 m.
+"""
 from __future__ import annotations
 
 from collections import deque
@@ -10,25 +18,37 @@ import numpy as np
 from ..errors import ConfigError, InputError
 from ..types import PosedFrame
 
+DEFAULT_SCENE_DEPTH_M = 2.5  # scene depth assumed for a room before the first depth estimate, metres
+
 
 @dataclass(frozen=True)
 class NeighbourConfig:
-    """Which buffered frames may serve as stereo neighbours of a reference frame.
+    """Which stored frames may serve as stereo neighbours of a reference frame, and which are stored.
 
     max_translation_m: largest camera-centre distance to the reference, metres.
-    max_rotation_deg: largest relative rotation angle to the reference, degrees.
-    min_baseline_m: smallest camera-centre distance, metres, so the cost volume carries parallax.
-    max_neighbours: how many neighbours `neighbours` returns at most (largest baselines first).
-    stride: `FrameBuffer.add` keeps every `stride`-th frame offered to it.
-    buffer_size: frames kept in the buffer (oldest dropped first); bounds memory.
+    max_rotation_deg: largest relative rotation angle to the reference, degrees. 25 rather than the
+        paper's 15: a camera that looks around while drifting a few mm per frame (the synthetic
+        scans: ~2.5 deg and ~7 mm per frame) has a past frame with 2.5 % parallax within 15 deg
+        for ~40 % of its frames but within 25 deg for ~75-90 %; at the 60-70 deg field of view 25 deg
+        still leaves ~60 % overlap.
+    min_baseline_m: smallest camera-centre distance to the reference, metres (a floor under the
+        parallax test, against pose noise).
+    min_parallax: smallest baseline / scene depth (radians of parallax at the scene depth); a neighbour
+        below it gives depth errors too large to fuse.
+    max_neighbours: how many neighbours `neighbours` returns at most (largest parallax first).
+    store_min_translation_m, store_min_rotation_deg: `KeyframeStore.add` keeps a frame when its camera
+        moved at least this far (metres) or turned at least this much (degrees) since the last kept one.
+    buffer_size: frames kept in the store (oldest dropped first); bounds memory.
     """
 
     max_translation_m: float = 0.3
-    max_rotation_deg: float = 15.0
-    min_baseline_m: float = 0.05
+    max_rotation_deg: float = 25.0
+    min_baseline_m: float = 0.02
+    min_parallax: float = 0.012
     max_neighbours: int = 4
-    stride: int = 1
-    buffer_size: int = 30
+    store_min_translation_m: float = 0.01
+    store_min_rotation_deg: float = 2.0
+    buffer_size: int = 120
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.min_baseline_m < self.max_translation_m:
@@ -36,7 +56,12 @@ class NeighbourConfig:
                               f'({self.max_translation_m})')
         if not 0.0 < self.max_rotation_deg <= 180.0:
             raise ConfigError(f'max_rotation_deg must be in (0, 180], got {self.max_rotation_deg}')
-        for name in ('max_neighbours', 'stride', 'buffer_size'):
+        if not 0.0 <= self.min_parallax < 1.0:
+            raise ConfigError(f'min_parallax (baseline / depth) must be in [0, 1), got {self.min_parallax}')
+        if self.store_min_translation_m < 0.0 or self.store_min_rotation_deg < 0.0:
+            raise ConfigError(f'store_min_translation_m ({self.store_min_translation_m}) and store_min_rotation_deg '
+                              f'({self.store_min_rotation_deg}) must be >= 0')
+        for name in ('max_neighbours', 'buffer_size'):
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f'{name} must be >= 1, got {getattr(self, name)}')
 
@@ -49,49 +74,65 @@ def relative_motion(a_world_T_cam: np.ndarray, b_world_T_cam: np.ndarray) -> tup
     return translation_m, float(np.degrees(np.arccos(cos_angle)))
 
 
-class FrameBuffer:
-    """The last `config.buffer_size` kept frames, from which stereo neighbours are chosen.
+def scene_depth_m(depth_hw: np.ndarray, fallback_m: float = DEFAULT_SCENE_DEPTH_M) -> float:
+    """Median of the positive depths of float32 (H, W) `depth_hw` (metres, 0 = empty); `fallback_m`
+    when it has none."""
+    positive_k = depth_hw[np.isfinite(depth_hw) & (depth_hw > 0)]
+    return float(np.median(positive_k)) if positive_k.size else float(fallback_m)
+
+
+class KeyframeStore:
+    """Up to `config.buffer_size` past frames, kept by motion, from which stereo neighbours are chosen.
 
     Frames are stored as given (the caller may pass frames already downsampled to the working
-    resolution to save memory); only every `config.stride`-th frame offered to `add` is kept.
+    resolution to save memory).
     """
 
     def __init__(self, config: NeighbourConfig = NeighbourConfig()) -> None:
         self.config = config
         self._frames: deque[PosedFrame] = deque(maxlen=int(config.buffer_size))
-        self._offered = 0
 
     def __len__(self) -> int:
         return len(self._frames)
 
     def add(self, frame: PosedFrame) -> bool:
-        """Offer a frame; returns True when it was kept (every `stride`-th offer is)."""
+        """Offer a frame; returns True when it was kept (the first one, then one per
+        store_min_translation_m of travel or store_min_rotation_deg of turn)."""
         world_T_cam = np.asarray(frame.world_T_cam)
         if world_T_cam.shape != (4, 4) or not np.all(np.isfinite(world_T_cam)):
             raise InputError(f'frame at stamp {frame.stamp_ns} has no finite 4x4 world_T_cam: drop frames '
-                             'whose pose is unknown before buffering them')
-        keep = self._offered % int(self.config.stride) == 0
-        self._offered += 1
-        if keep:
-            self._frames.append(frame)
-        return keep
+                             'whose pose is unknown before storing them')
+        if self._frames:
+            moved_m, turned_deg = relative_motion(np.asarray(self._frames[-1].world_T_cam), world_T_cam)
+            if moved_m < self.config.store_min_translation_m and turned_deg < self.config.store_min_rotation_deg:
+                return False
+        self._frames.append(frame)
+        return True
 
-    def neighbours(self, ref: PosedFrame) -> list[PosedFrame]:
-        """Buffered frames usable as stereo neighbours of `ref`, largest baseline first.
+    def neighbours(self, ref: PosedFrame, scene_depth_m: float) -> list[PosedFrame]:
+        """Stored frames usable as stereo neighbours of `ref`, largest parallax first.
 
         A frame qualifies when its camera centre is within [min_baseline_m, max_translation_m] of the
-        reference and its rotation to the reference is at most max_rotation_deg; frames with the
-        reference's own stamp are skipped. At most `max_neighbours` are returned (possibly none).
+        reference, its baseline / scene_depth_m is at least min_parallax, and its rotation to the
+        reference is at most max_rotation_deg; frames with the reference's own stamp are skipped. At
+        most `max_neighbours` are returned (possibly none).
+
+        Args:
+            ref: the reference frame (world_T_cam 4x4, metres).
+            scene_depth_m: typical depth of the scene the reference sees, metres (e.g. the median of the
+                previous depth estimate).
         """
+        if not scene_depth_m > 0.0:
+            raise InputError(f'scene_depth_m must be a positive depth in metres, got {scene_depth_m}')
         config = self.config
+        min_baseline_m = max(config.min_baseline_m, config.min_parallax * scene_depth_m)
         ref_world_T_cam = np.asarray(ref.world_T_cam, dtype=np.float64)
         candidates: list[tuple[float, PosedFrame]] = []
         for frame in self._frames:
             if frame.stamp_ns == ref.stamp_ns:
                 continue
             translation_m, rotation_deg = relative_motion(ref_world_T_cam, np.asarray(frame.world_T_cam))
-            if config.min_baseline_m <= translation_m <= config.max_translation_m \
-                    and rotation_deg <= config.max_rotation_deg:
+            if min_baseline_m <= translation_m <= config.max_translation_m and rotation_deg <= config.max_rotation_deg:
                 candidates.append((translation_m, frame))
         candidates.sort(key=lambda item: -item[0])
         return [frame for _, frame in candidates[:int(config.max_neighbours)]]

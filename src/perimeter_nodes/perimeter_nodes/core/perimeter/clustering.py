@@ -136,3 +136,4 @@ class RansacLineClusterer:
 
 
 register_clusterer('ransac', RansacLineClusterer)
+register_clusterer('classic', RansacLineClusterer)  # the name for the non-learned clusterer

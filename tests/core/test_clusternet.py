@@ -1,0 +1,148 @@
+"""ClusterNet: loss properties, vectorisation, shapes, weights loading, and the shipped model."""
+import hashlib
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from perimeter_nodes.core.clustering import ClusterNetClusterer
+from perimeter_nodes.core.clustering.clusterer import split_contiguous
+from perimeter_nodes.core.clustering.clusternet import ClusterNet, labels_from_logits, normalise_points
+from perimeter_nodes.core.clustering.loss import clusternet_loss, plane_distances
+from perimeter_nodes.core.clustering.weights import MANIFEST_FILE, MODEL_FILE, load_clusternet, model_files
+from perimeter_nodes.core.errors import ModelError
+from perimeter_nodes.core.perimeter.clustering import make_clusterer
+
+
+def _two_planes(gap_m: float, n_per_plane: int = 20) -> tuple[torch.Tensor, torch.Tensor]:
+    """Points (1, 2m, 3) on the planes x = 0 (normal +x) and x = gap_m (normal -x), facing each other."""
+    rng = np.random.default_rng(0)
+    yz_m2 = rng.uniform(0.0, 3.0, size=(2 * n_per_plane, 2))
+    x_m = np.repeat([0.0, gap_m], n_per_plane)
+    points = np.column_stack([x_m, yz_m2])
+    normals = np.zeros_like(points)
+    normals[:, 0] = np.repeat([1.0, -1.0], n_per_plane)
+    return torch.tensor(points[None], dtype=torch.float32), torch.tensor(normals[None], dtype=torch.float32)
+
+
+def _confident_logits(labels_n: list[int], n_channels: int) -> torch.Tensor:
+    logits = torch.full((1, len(labels_n), n_channels), -30.0)
+    logits[0, torch.arange(len(labels_n)), torch.tensor(labels_n)] = 30.0
+    return logits
+
+
+def test_loss_is_zero_on_one_plane_and_positive_across_two():
+    points, normals = _two_planes(gap_m=0.0)
+    one_cluster = _confident_logits([0] * points.shape[1], 5)
+    assert clusternet_loss(one_cluster, points, normals).total.item() == pytest.approx(0.0, abs=1e-6)
+
+    points, normals = _two_planes(gap_m=0.5)
+    merged = clusternet_loss(one_cluster, points, normals)
+    separated = clusternet_loss(_confident_logits([0] * 20 + [1] * 20, 5), points, normals)
+    assert merged.cluster.item() > 0.2
+    assert separated.total.item() == pytest.approx(0.0, abs=1e-6)
+
+
+def test_regulariser_penalises_the_no_plane_channel():
+    points, normals = _two_planes(gap_m=0.5)
+    no_plane = clusternet_loss(_confident_logits([4] * 40, 5), points, normals)
+    assert no_plane.cluster.item() == pytest.approx(0.0, abs=1e-6)
+    assert no_plane.reg.item() > 10.0
+
+
+def test_vectorised_loss_matches_a_double_loop():
+    torch.manual_seed(0)
+    n, k, cap_m = 7, 3, 1.0
+    points = torch.randn(1, n, 3, dtype=torch.float64) * 2.0
+    normals = torch.nn.functional.normalize(torch.randn(1, n, 3, dtype=torch.float64), dim=2)
+    logits = torch.randn(1, n, k + 1, dtype=torch.float64)
+    probs = torch.softmax(logits[0], dim=1)
+    x, nn_ = points[0], normals[0]
+    pair_sum = 0.0
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = min(abs(float((x[i] - x[j]) @ nn_[i])), cap_m) + min(abs(float((x[j] - x[i]) @ nn_[j])), cap_m)
+            pair_sum += float(probs[i, :k] @ probs[j, :k]) * d
+    reg = float(-torch.log(probs[:, :k].sum(dim=1)).mean())
+    loss = clusternet_loss(logits, points, normals, beta=1.0, cap_m=cap_m)
+    assert loss.cluster.item() == pytest.approx(pair_sum / (n * (n - 1) / 2), rel=1e-9)
+    assert loss.reg.item() == pytest.approx(reg, rel=1e-9)
+    distances = plane_distances(points, normals, cap_m)[0]
+    assert torch.allclose(distances, distances.T) and torch.all(distances.diagonal() == 0)
+
+
+def test_output_shapes_and_labels():
+    model = ClusterNet(n_clusters=16).eval()
+    with torch.inference_mode():
+        logits = model(normalise_points(torch.randn(2, 300, 2) * 3.0 + 5.0))
+    assert logits.shape == (2, 300, 17)
+    labels = labels_from_logits(_confident_logits([0, 3, 4, 4], 5)[0])
+    assert labels.tolist() == [0, 3, -1, -1]
+
+
+def test_normalisation_is_invariant_to_position_and_scale():
+    points = torch.rand(1, 50, 2)
+    assert torch.allclose(normalise_points(points), normalise_points(points * 7.0 + 3.0), atol=1e-5)
+    assert torch.all(normalise_points(points)[..., 2] == 0)
+
+
+def test_split_contiguous_cuts_collinear_walls():
+    t_m = np.concatenate([np.linspace(0.0, 2.0, 30), np.linspace(3.0, 5.0, 30)])
+    points_n2 = np.column_stack([t_m, np.zeros_like(t_m)])
+    labels = split_contiguous(points_n2, np.zeros(60, dtype=np.int64), gap_m=0.4, min_points=10)
+    assert set(labels[:30]) == {0} and set(labels[30:]) == {1}
+
+
+def _write_model(folder, corrupt: bool = False):
+    torch.manual_seed(0)
+    weights = folder / MODEL_FILE
+    torch.save(ClusterNet(n_clusters=4).state_dict(), weights)
+    manifest = {'sha256': hashlib.sha256(weights.read_bytes()).hexdigest(), 'n_clusters': 4}
+    (folder / MANIFEST_FILE).write_text(json.dumps(manifest))
+    if corrupt:
+        data = bytearray(weights.read_bytes())
+        data[len(data) // 2] ^= 0xFF
+        weights.write_bytes(bytes(data))
+
+
+def test_loader_accepts_a_good_file_and_rejects_corrupt_or_missing_ones(tmp_path):
+    good, bad, empty = tmp_path / 'good', tmp_path / 'bad', tmp_path / 'empty'
+    for folder in (good, bad, empty):
+        folder.mkdir()
+    _write_model(good)
+    assert not load_clusternet(model_files(good)).training
+    _write_model(bad, corrupt=True)
+    with pytest.raises(ModelError, match='corrupt'):
+        load_clusternet(model_files(bad))
+    with pytest.raises(ModelError, match='missing'):
+        load_clusternet(model_files(empty))
+
+
+def test_clusternet_is_registered():
+    assert isinstance(make_clusterer('clusternet'), ClusterNetClusterer)
+
+
+def test_shipped_model_separates_parallel_walls_half_a_metre_apart():
+    """A 6 x 4 m rectangle whose south wall has a 3 m parallel face 0.5 m in front of it (a
+    furniture front): the face and the wall behind it must fall into different clusters far more
+    often than random labels with the same cluster sizes would put them."""
+    rng = np.random.default_rng(1)
+    corners = np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 4.0], [0.0, 4.0]])
+    walls = [(corners[i], corners[(i + 1) % 4]) for i in range(4)] + [(np.array([1.5, 0.5]), np.array([4.5, 0.5]))]
+    lengths = np.array([np.linalg.norm(b - a) for a, b in walls])
+    counts = np.round(1280 * lengths / lengths.sum()).astype(int)
+    counts[0] += 1280 - counts.sum()
+    points, wall_of_point = [], []
+    for w, ((a, b), count) in enumerate(zip(walls, counts)):
+        points.append(a + rng.random((count, 1)) * (b - a) + rng.normal(0.0, 0.01, (count, 2)))
+        wall_of_point += [w] * count
+    points_n2, wall_of_point = np.vstack(points), np.array(wall_of_point)
+    labels = make_clusterer('clusternet').cluster(points_n2, rng)
+    face = wall_of_point == 4
+    behind = (wall_of_point == 0) & (points_n2[:, 0] > 1.5) & (points_n2[:, 0] < 4.5)
+    same_across = np.mean(labels[face][:, None] == labels[behind][None, :])
+    shuffled = rng.permutation(labels[face | behind])
+    n_face = int(face.sum())
+    same_chance = np.mean(shuffled[:n_face][:, None] == shuffled[n_face:][None, :])
+    assert same_across < 0.7 * same_chance
