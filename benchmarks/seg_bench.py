@@ -2,8 +2,8 @@
 
     .venv/bin/python benchmarks/seg_bench.py [--data DIR] [--rooms 10] [--frames-per-room 10] [--skip-accuracy]
 
-(a) speed: median ms of >= 10 forwards (after 2 warm-up runs) of a 1x3x256x320 input with
-    torch.set_num_threads(2), for both presets (random weights: speed does not depend on them), and
+(a) speed: median (and minimum) ms of >= 10 forwards (after 2 warm-up runs) of a 1x3x256x320
+    input with torch.set_num_threads(2) (`--threads`), for both presets (random weights: speed does not depend on them), and
     of the whole `NetworkSegmenter.segment` call (resize, softmax, labels) with the shipped light model.
 (b) accuracy of the shipped light model (models/pspnet_r18.pt), dataset-level wall IoU / F1:
     - synthetic: `--rooms` x `--frames-per-room` random views at 320x256 of rooms drawn with seed
@@ -26,16 +26,18 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-import torch
+os.environ.setdefault('OMP_WAIT_POLICY', 'PASSIVE')   # before torch: no spinning threads on a shared CPU
 
-from perimeter_nodes.core.segmentation.data import IGNORE_LABEL, cached_pseudo_labels, synthetic_frames
-from perimeter_nodes.core.segmentation.evaluation import WallScorer
-from perimeter_nodes.core.segmentation.geometric import GeometricSegmenter
-from perimeter_nodes.core.segmentation.network import NetworkSegmenter
-from perimeter_nodes.core.segmentation.pspnet import PRESETS, PSPNet
-from perimeter_nodes.core.segmentation.training import SYNTHETIC_TEST_SEED
-from perimeter_nodes.core.segmentation.weights import default_models_dir, load_segmentation_model
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from perimeter_nodes.core.segmentation.data import IGNORE_LABEL, cached_pseudo_labels, synthetic_frames  # noqa: E402
+from perimeter_nodes.core.segmentation.evaluation import WallScorer  # noqa: E402
+from perimeter_nodes.core.segmentation.geometric import GeometricSegmenter  # noqa: E402
+from perimeter_nodes.core.segmentation.network import NetworkSegmenter  # noqa: E402
+from perimeter_nodes.core.segmentation.pspnet import PRESETS, PSPNet  # noqa: E402
+from perimeter_nodes.core.segmentation.training import SYNTHETIC_TEST_SEED  # noqa: E402
+from perimeter_nodes.core.segmentation.weights import default_models_dir, load_segmentation_model  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 CAPTURES = (('hololens_office', 'hololens'), ('7scenes_redkitchen', '7scenes'))
@@ -46,8 +48,8 @@ def default_data_dir() -> Path:
     return Path(os.environ.get('PERIMETER_SHARED_DATA', REPO.parent / 'shared' / 'data'))
 
 
-def forward_ms(model: PSPNet, runs: int) -> float:
-    """Median ms of `runs` forwards of a 1x3xHEIGHTxWIDTH input."""
+def forward_ms(model: PSPNet, runs: int) -> tuple[float, float]:
+    """Median and minimum ms of `runs` forwards of a 1x3xHEIGHTxWIDTH input."""
     rgb_b3hw = torch.randn(1, 3, HEIGHT, WIDTH)
     times_ms = []
     with torch.inference_mode():
@@ -56,7 +58,7 @@ def forward_ms(model: PSPNet, runs: int) -> float:
             model(rgb_b3hw)
             if i >= 2:
                 times_ms.append(1000.0 * (time.perf_counter() - start))
-    return statistics.median(times_ms)
+    return statistics.median(times_ms), min(times_ms)
 
 
 def segmenter_ms(segmenter: NetworkSegmenter, runs: int) -> float:
@@ -105,21 +107,24 @@ def main() -> int:
     parser.add_argument('--rooms', type=int, default=10)
     parser.add_argument('--frames-per-room', type=int, default=10)
     parser.add_argument('--runs', type=int, default=15, help='timed forwards per model (>= 10)')
+    parser.add_argument('--threads', type=int, default=2, help='torch CPU threads (the benchmark setting is 2)')
     parser.add_argument('--skip-accuracy', action='store_true')
     parser.add_argument('--update-manifest', action='store_true',
-                        help="store the accuracy table under metrics.heldout of models/pspnet_r18.json")
+                        help="store the accuracy table under metrics.heldout of models/pspnet_r18.manifest.json")
     args = parser.parse_args()
-    torch.set_num_threads(2)
+    torch.set_num_threads(args.threads)
     torch.manual_seed(0)
 
-    print(f'## speed: 1x3x{HEIGHT}x{WIDTH}, torch {torch.__version__}, 2 threads, median of {args.runs}\n')
-    print('| model | backbone | output stride | parameters (M) | forward ms |')
-    print('|---|---|---|---|---|')
+    print(f'## speed: 1x3x{HEIGHT}x{WIDTH}, torch {torch.__version__}, {args.threads} threads, {args.runs} runs, '
+          f'load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs\n')
+    print('| model | backbone | output stride | parameters (M) | forward ms, median | forward ms, min |')
+    print('|---|---|---|---|---|---|')
     for name, config in PRESETS.items():
         model = PSPNet(config).eval()
         n_params = sum(p.numel() for p in model.parameters()) / 1e6
+        median_ms, min_ms = forward_ms(model, args.runs)
         print(f'| {name} | {config.backbone} (width {config.base_width}) | {config.output_stride} | {n_params:.1f} | '
-              f'{forward_ms(model, args.runs):.1f} |', flush=True)
+              f'{median_ms:.1f} | {min_ms:.1f} |', flush=True)
     segmenter = NetworkSegmenter(load_segmentation_model('pspnet_r18'))
     print(f'\nNetworkSegmenter.segment (pspnet_r18, 320x256 RGB -> labels): '
           f'{segmenter_ms(segmenter, args.runs):.1f} ms median\n', flush=True)
@@ -147,7 +152,7 @@ def main() -> int:
         print(f'| {folder}, second half, vs geometric labels of sensor depth | {scorers["network"].n_frames} | '
               + ' | '.join(cells) + ' | (reference) |', flush=True)
     if args.update_manifest:
-        manifest_path = default_models_dir() / 'pspnet_r18.json'
+        manifest_path = default_models_dir() / 'pspnet_r18.manifest.json'
         manifest = json.loads(manifest_path.read_text())
         manifest['metrics']['heldout'] = heldout
         manifest_path.write_text(json.dumps(manifest, indent=1) + '\n')

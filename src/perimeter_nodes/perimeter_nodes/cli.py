@@ -9,7 +9,7 @@ import sys
 
 # Subcommand modules, in the order `perimeter --help` lists them.
 COMMANDS = ('synth', 'replay', 'launch', 'from_cloud', 'eval', 'export', 'import_capture', 'depth_eval',
-            'train_clusternet')
+            'train_clusternet', 'train_seg', 'seg_eval')
 
 
 def _ensure_ament_prefix() -> None:

@@ -9,10 +9,6 @@ import argparse
 import json
 from pathlib import Path
 
-IMAGE_TOPICS = ('/camera/image_raw', '/camera/image_raw/compressed')
-DEPTH_TOPIC = '/camera/depth/image_raw'
-POSE_TOPIC = '/camera/pose'
-CAMERA_INFO_TOPIC = '/camera/camera_info'
 MODES = ('auto', 'network', 'gated', 'geometric')
 
 
@@ -22,7 +18,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('bag', type=Path, help='rosbag2 directory or bare .mcap')
     p.add_argument('--mode', choices=MODES, default='auto',
                    help='auto (default): gated with depth, network without; or force one')
-    p.add_argument('--model', default='pspnet_r18', help='models/<MODEL>.pt + .json')
+    p.add_argument('--model', default='pspnet_r18', help='models/<MODEL>.pt + <MODEL>.manifest.json')
     p.add_argument('--models-dir', type=Path, default=None, help='folder of the model files (default: models/)')
     p.add_argument('--threads', type=int, default=2, help='torch CPU threads')
     p.add_argument('--stamp-tolerance-ms', type=float, default=20.0)
@@ -34,14 +30,13 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from ..core.errors import BagError
-    from ..core.io import messages
     from ..core.io.bag import BagReader
+    from ..core.io.contract import (CAMERA_INFO_TOPIC, DEPTH_TOPIC, GROUNDTRUTH_LABELS_TOPIC, IMAGE_TOPICS,
+                                    POSE_TOPIC, read_frames)
     from ..core.segmentation.evaluation import GeometricReferenceConfig, WallScorer, geometric_reference
     from ..core.segmentation.geometric import GeometricSegmenter
     from ..core.segmentation.network import NetworkSegmenter
     from ..core.segmentation.weights import load_segmentation_model
-    from ..core.sync import StampMatcher
-    from ..core.synthetic.recording import GROUNDTRUTH_LABELS_TOPIC
 
     reader = BagReader(args.bag)
     image_topic = next((t for t in IMAGE_TOPICS if t in reader.topics), None)
@@ -62,44 +57,27 @@ def run(args: argparse.Namespace) -> int:
     geometric = GeometricSegmenter()
     reference_config = GeometricReferenceConfig()
     reference_segmenter = None if has_labels else reference_config.segmenter()
-    streams = ('image', 'pose') + (('depth',) if has_depth else ()) + (('labels',) if has_labels else ())
-    matcher = StampMatcher(streams, int(args.stamp_tolerance_ms * 1e6))
-    decoders = {image_topic: ('image', messages.compressed_to_rgb if image_topic.endswith('compressed')
-                              else messages.image_to_rgb),
-                POSE_TOPIC: ('pose', messages.pose_to_matrix), DEPTH_TOPIC: ('depth', messages.image_to_depth),
-                GROUNDTRUTH_LABELS_TOPIC: ('labels', messages.image_to_labels)}
     scorer = WallScorer()
-    intrinsics = None
-    topics = [image_topic, POSE_TOPIC, CAMERA_INFO_TOPIC] + ([DEPTH_TOPIC] if has_depth else []) \
-        + ([GROUNDTRUTH_LABELS_TOPIC] if has_labels else [])
-    for record in reader.messages(topics):
-        msg = messages.deserialize(record.raw, record.msgtype)
-        if record.topic == CAMERA_INFO_TOPIC:
-            intrinsics = messages.camera_info_to_intrinsics(msg)
-            continue
-        stream, decode = decoders[record.topic]
-        matched, _ = matcher.add(stream, messages.stamp_to_ns(msg.header.stamp), decode(msg))
-        for frame in matched:
-            if intrinsics is None:
-                continue
-            items = frame.items
-            rgb_hw3, depth_hw, world_T_cam = items['image'], items.get('depth'), items['pose']
-            K_33 = intrinsics.scaled(rgb_hw3.shape[1], rgb_hw3.shape[0]).K_33 \
-                if (intrinsics.width, intrinsics.height) != (rgb_hw3.shape[1], rgb_hw3.shape[0]) else intrinsics.K_33
-            if mode == 'network':
-                predicted_hw = network.segment(rgb_hw3)
-            elif mode == 'gated':
-                predicted_hw = network.segment(rgb_hw3, depth_hw, K_33, world_T_cam)
-            else:
-                predicted_hw = geometric.segment(depth_hw, K_33, world_T_cam)
-            if has_labels:
-                scorer.add(predicted_hw, items['labels'])
-            else:
-                reference_hw, valid_hw = geometric_reference(reference_segmenter, depth_hw, K_33, world_T_cam,
-                                                             reference_config)
-                scorer.add(predicted_hw, reference_hw, valid_hw)
+    for frame in read_frames(args.bag, tolerance_ns=int(args.stamp_tolerance_ms * 1e6),
+                             labels_topic=GROUNDTRUTH_LABELS_TOPIC if has_labels else None):
+        rgb_hw3, depth_hw, world_T_cam = frame.rgb_hw3, frame.depth_hw, frame.world_T_cam
+        intrinsics = frame.intrinsics
+        K_33 = intrinsics.scaled(rgb_hw3.shape[1], rgb_hw3.shape[0]).K_33 \
+            if (intrinsics.width, intrinsics.height) != (rgb_hw3.shape[1], rgb_hw3.shape[0]) else intrinsics.K_33
+        if mode == 'network':
+            predicted_hw = network.segment(rgb_hw3)
+        elif mode == 'gated':
+            predicted_hw = network.segment(rgb_hw3, depth_hw, K_33, world_T_cam)
+        else:
+            predicted_hw = geometric.segment(depth_hw, K_33, world_T_cam)
+        if has_labels:
+            scorer.add(predicted_hw, frame.labels_hw)
+        else:
+            reference_hw, valid_hw = geometric_reference(reference_segmenter, depth_hw, K_33, world_T_cam,
+                                                         reference_config)
+            scorer.add(predicted_hw, reference_hw, valid_hw)
     if scorer.n_frames == 0:
-        raise BagError(f'no frame of {args.bag} had matching {", ".join(streams)} stamps (and camera_info before '
+        raise BagError(f'no frame of {args.bag} had matching image, pose and depth/label stamps (and camera_info before '
                        'it): check the stamps or raise --stamp-tolerance-ms')
     result = scorer.scores().as_dict()
     result.update(reference='groundtruth' if has_labels else 'geometric', mode=mode, bag=str(args.bag))

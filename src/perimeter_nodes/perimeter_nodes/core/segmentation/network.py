@@ -23,12 +23,13 @@ from .pspnet import PSPNet, normalize_rgb
 class NetworkSegConfig:
     """input_wh: network input size (width, height); wall_threshold: wall probability that makes a
     pixel wall without depth; geometric_wall_threshold / geometric_other_threshold: the same where
-    the geometry says wall / neither wall, floor nor ceiling (with depth)."""
+    the geometry says wall / neither wall, floor nor ceiling (with depth). The gating thresholds
+    were chosen on the validation splits (synthetic validation rooms, real validation frames)."""
 
     input_wh: tuple[int, int] = (320, 256)
     wall_threshold: float = 0.5
-    geometric_wall_threshold: float = 0.3
-    geometric_other_threshold: float = 0.7
+    geometric_wall_threshold: float = 0.2
+    geometric_other_threshold: float = 0.5
 
     def __post_init__(self) -> None:
         thresholds = (self.wall_threshold, self.geometric_wall_threshold, self.geometric_other_threshold)
@@ -71,7 +72,7 @@ class NetworkSegmenter:
         input_hw3 = cv2.resize(rgb_hw3, self.config.input_wh, interpolation=cv2.INTER_AREA) \
             if (w, h) != self.config.input_wh else rgb_hw3
         with torch.inference_mode():
-            rgb_b3hw = normalize_rgb(torch.from_numpy(np.ascontiguousarray(input_hw3))[None].to(self.device))
+            rgb_b3hw = normalize_rgb(torch.from_numpy(np.require(input_hw3, requirements=('C', 'W')))[None].to(self.device))
             probs_hw4 = torch.softmax(self.model(rgb_b3hw), dim=1)[0].permute(1, 2, 0).float().cpu().numpy()
         if (w, h) != self.config.input_wh:
             probs_hw4 = cv2.resize(probs_hw4, (w, h), interpolation=cv2.INTER_LINEAR)

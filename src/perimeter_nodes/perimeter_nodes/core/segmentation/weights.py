@@ -1,4 +1,4 @@
-"""Shipped segmentation weights: `models/<name>.pt` (a bare state dict) plus `models/<name>.json`.
+"""Shipped segmentation weights: `models/<name>.pt` (a bare state dict) plus `models/<name>.manifest.json`.
 
 The manifest records the architecture (`PSPNetConfig` fields), the sha256 of the weights file, the
 command and seed that trained it and its metrics. Loading checks the hash before unpickling anything
@@ -36,12 +36,12 @@ def sha256_of(path: Path) -> str:
 
 
 def read_manifest(name: str, models_dir: Path | None = None) -> dict:
-    """The manifest `<models_dir>/<name>.json` as a dict. Raises ModelError when missing or unreadable."""
+    """The manifest `<models_dir>/<name>.manifest.json` as a dict. Raises ModelError when missing or unreadable."""
     models_dir = default_models_dir() if models_dir is None else Path(models_dir)
-    path = models_dir / f'{name}.json'
+    path = models_dir / f'{name}.manifest.json'
     if not path.is_file():
         raise ModelError(f'segmentation model manifest {path} not found: train one with `perimeter train-seg '
-                         f'--model {name}`, or point ${MODELS_DIR_ENV} at the folder holding {name}.pt/.json')
+                         f'--model {name}`, or point ${MODELS_DIR_ENV} at the folder holding {name}.pt and {name}.manifest.json')
     try:
         manifest = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as err:
@@ -64,7 +64,7 @@ def load_segmentation_model(name: str = 'pspnet_r18', models_dir: Path | None = 
     manifest = read_manifest(name, models_dir)
     weights_path = models_dir / manifest['file']
     if not weights_path.is_file():
-        raise ModelError(f'segmentation weights {weights_path} not found (named by {name}.json): '
+        raise ModelError(f'segmentation weights {weights_path} not found (named by {name}.manifest.json): '
                          'fetch them with `git lfs pull`/`git checkout`, or retrain with `perimeter train-seg`')
     actual = sha256_of(weights_path)
     if actual != manifest['sha256']:
@@ -76,7 +76,7 @@ def load_segmentation_model(name: str = 'pspnet_r18', models_dir: Path | None = 
         state = torch.load(weights_path, map_location='cpu', weights_only=True)
         model.load_state_dict(state)
     except Exception as err:  # torch raises RuntimeError/KeyError/pickle errors; ConfigError on a bad config
-        raise ModelError(f'cannot load segmentation weights {weights_path} into the architecture of {name}.json '
+        raise ModelError(f'cannot load segmentation weights {weights_path} into the architecture of {name}.manifest.json '
                          f'({err}); the files do not belong together: retrain with `perimeter train-seg`') from err
     return model.to(device).eval()
 
@@ -93,5 +93,5 @@ def save_segmentation_model(model: PSPNet, name: str, models_dir: Path, *, comma
                 'size_bytes': weights_path.stat().st_size, 'architecture': model.config.as_dict(),
                 'command': command, 'seed': seed, 'metrics': metrics, 'training': training,
                 'torch': torch.__version__, 'created_utc': datetime.now(timezone.utc).isoformat(timespec='seconds')}
-    (models_dir / f'{name}.json').write_text(json.dumps(manifest, indent=1) + '\n')
+    (models_dir / f'{name}.manifest.json').write_text(json.dumps(manifest, indent=1) + '\n')
     return weights_path

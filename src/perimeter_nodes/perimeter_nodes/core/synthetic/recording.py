@@ -5,7 +5,7 @@ import json
 from pathlib import Path
 from typing import Iterator
 
-from ..io.contract import GROUNDTRUTH_LABELS_TOPIC, write_frames  # noqa: F401 (re-exported)
+from ..io.contract import write_frames
 from ..types import PosedFrame
 
 

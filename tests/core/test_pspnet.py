@@ -1,0 +1,182 @@
+"""Wall segmentation network: architecture shapes, weights loader, augmentation, inference, seg-eval CLI."""
+import argparse
+import json
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from perimeter_nodes.commands import seg_eval
+from perimeter_nodes.core.errors import InputError, ModelError
+from perimeter_nodes.core.io import messages
+from perimeter_nodes.core.io.bag import BagWriter
+from perimeter_nodes.core.segmentation.data import IGNORE_LABEL, AugmentConfig, augment, synthetic_frames
+from perimeter_nodes.core.segmentation.evaluation import WallScorer
+from perimeter_nodes.core.segmentation.network import NetworkSegmenter
+from perimeter_nodes.core.segmentation.pspnet import PRESETS, PSPNet, PSPNetConfig, PyramidPooling, normalize_rgb
+from perimeter_nodes.core.segmentation.weights import load_segmentation_model, save_segmentation_model
+from perimeter_nodes.core.types import Intrinsics
+
+TINY = PSPNetConfig(backbone='resnet18', base_width=8, output_stride=16, head_channels=8)
+
+
+@pytest.fixture(scope='module')
+def tiny_models_dir(tmp_path_factory):
+    torch.manual_seed(0)
+    folder = tmp_path_factory.mktemp('models')
+    save_segmentation_model(PSPNet(TINY).eval(), 'tiny', folder, command='test', seed=0, metrics={}, training={})
+    return folder
+
+
+@pytest.fixture(scope='module')
+def frames():
+    """Three rendered 80x64 views of one synthetic room."""
+    return list(synthetic_frames(seed=7, n_rooms=1, frames_per_room=3, width=80, height=64))
+
+
+@pytest.mark.parametrize('name', ['pspnet_r18', 'pspnet_r50'])
+def test_pspnet_shapes_both_backbones(name):
+    config = PRESETS[name]
+    model = PSPNet(config).eval()
+    rgb_b3hw = torch.randn(1, 3, 48, 64)
+    with torch.inference_mode():
+        features_bchw = model.backbone(rgb_b3hw)
+        logits_b4hw = model(rgb_b3hw)
+    stride = config.output_stride
+    assert features_bchw.shape == (1, model.backbone.out_channels, 48 // stride, 64 // stride)
+    expansion = {'pspnet_r18': 1, 'pspnet_r50': 4}[name]
+    assert model.backbone.out_channels == 8 * config.base_width * expansion
+    assert logits_b4hw.shape == (1, 4, 48, 64)
+
+
+def test_pyramid_pooling_bins_and_channels():
+    pyramid = PyramidPooling(64, (1, 2, 3, 6))
+    assert [branch[0].output_size for branch in pyramid.branches] == [1, 2, 3, 6]
+    assert pyramid.out_channels == 128
+    out_bchw = pyramid.eval()(torch.randn(2, 64, 12, 10))
+    assert out_bchw.shape == (2, 128, 12, 10)
+
+
+def test_normalize_rgb_layout():
+    rgb_bhw3 = torch.zeros(2, 5, 7, 3, dtype=torch.uint8)
+    rgb_bhw3[..., 0] = 255
+    out_b3hw = normalize_rgb(rgb_bhw3)
+    assert out_b3hw.shape == (2, 3, 5, 7)
+    assert out_b3hw[:, 0].min() > 2.0 and out_b3hw[:, 1].max() < -1.5
+
+
+def test_loader_roundtrip_and_rejects_bad_files(tiny_models_dir, tmp_path):
+    model = load_segmentation_model('tiny', tiny_models_dir)
+    assert not model.training and model.config == TINY
+    with pytest.raises(ModelError, match='train-seg'):
+        load_segmentation_model('absent', tiny_models_dir)
+    bad = tmp_path / 'bad'
+    bad.mkdir()
+    for suffix in ('.pt', '.manifest.json'):
+        (bad / f'tiny{suffix}').write_bytes((tiny_models_dir / f'tiny{suffix}').read_bytes())
+    weights = bytearray((bad / 'tiny.pt').read_bytes())
+    weights[len(weights) // 2] ^= 0xFF
+    (bad / 'tiny.pt').write_bytes(bytes(weights))
+    with pytest.raises(ModelError, match='corrupt'):
+        load_segmentation_model('tiny', bad)
+    (bad / 'tiny.pt').write_bytes((tiny_models_dir / 'tiny.pt').read_bytes())
+    manifest = json.loads((bad / 'tiny.manifest.json').read_text())
+    manifest['architecture']['base_width'] = 16
+    (bad / 'tiny.manifest.json').write_text(json.dumps(manifest))
+    with pytest.raises(ModelError, match='do not belong together'):
+        load_segmentation_model('tiny', bad)
+    (bad / 'tiny.manifest.json').write_text('{not json')
+    with pytest.raises(ModelError, match='unreadable'):
+        load_segmentation_model('tiny', bad)
+
+
+def _label_coded_frame():
+    """64x80 frame of 8x8 label blocks whose RGB encodes the label (label * 60 in every channel)."""
+    rng = np.random.default_rng(3)
+    labels_hw = np.kron(rng.integers(0, 4, (8, 10)), np.ones((8, 8), np.int64)).astype(np.uint8)
+    return np.repeat((labels_hw * 60)[..., None], 3, axis=2).astype(np.uint8), labels_hw
+
+
+def test_augmentation_keeps_labels_aligned():
+    rgb_hw3, labels_hw = _label_coded_frame()
+    config = AugmentConfig(crop_hw=(48, 56), p_photometric=0.0)
+    kernel = np.ones((3, 3), np.uint8)
+    for seed in range(10):
+        out_rgb_hw3, out_labels_hw = augment(rgb_hw3, labels_hw, np.random.default_rng(seed), config)
+        assert out_rgb_hw3.shape == (48, 56, 3) and out_labels_hw.shape == (48, 56)
+        labelled = out_labels_hw != IGNORE_LABEL
+        # Away from block borders (where the linear RGB resize blends), RGB still encodes the label.
+        interior = labelled & (cv2.erode(out_labels_hw, kernel) == cv2.dilate(out_labels_hw, kernel))
+        interior[[0, -1]] = interior[:, [0, -1]] = False    # their neighbours outside the crop are unknown
+        assert interior.sum() > 300
+        assert (np.abs(out_rgb_hw3[..., 0].astype(int) - 60 * out_labels_hw.astype(int))[interior] <= 2).all()
+        assert (out_rgb_hw3[~labelled] == 0).all()    # padding is black and unlabelled
+
+
+def test_flip_is_exact_and_photometric_ops_leave_labels():
+    rgb_hw3, labels_hw = _label_coded_frame()
+    config = AugmentConfig(scale_range=(1.0, 1.0), crop_hw=(64, 80), p_flip=1.0, p_photometric=1.0)
+    out_rgb_hw3, out_labels_hw = augment(rgb_hw3, labels_hw, np.random.default_rng(0), config)
+    np.testing.assert_array_equal(out_labels_hw, labels_hw[:, ::-1])
+    assert out_rgb_hw3.dtype == np.uint8 and not np.array_equal(out_rgb_hw3, rgb_hw3[:, ::-1])
+
+
+def test_wall_scorer_counts():
+    scorer = WallScorer()
+    reference_hw = np.array([[2, 2, 0, 1]], np.uint8)
+    scorer.add(np.array([[2, 0, 2, 1]], np.uint8), reference_hw)
+    scorer.add(np.array([[2, 2, 2, 2]], np.uint8), reference_hw, np.array([[True, True, False, False]]))
+    scores = scorer.scores()      # tp 3, fp 1, fn 1
+    assert scores.wall_iou == pytest.approx(3 / 5) and scores.wall_f1 == pytest.approx(6 / 8)
+    assert scores.n_pixels == 6 and scores.n_frames == 2
+
+
+def test_network_segmenter_shapes_and_gating(tiny_models_dir, frames):
+    segmenter = NetworkSegmenter(load_segmentation_model('tiny', tiny_models_dir))
+    frame = frames[0]
+    result = segmenter.segment_full(frame.rgb_hw3)
+    assert result.labels_hw.shape == (64, 80) and result.labels_hw.dtype == np.uint8
+    assert result.wall_probability_hw.shape == (64, 80) and result.geometric_hw is None
+    gated = segmenter.segment_full(frame.rgb_hw3, frame.depth_hw, frame.K_33, frame.world_T_cam)
+    assert gated.labels_hw.shape == (64, 80) and set(np.unique(gated.labels_hw)) <= {0, 1, 2, 3}
+    floor = gated.geometric_hw == 1
+    assert (gated.labels_hw[floor] == 1).all()     # geometry wins on level surfaces
+    with pytest.raises(InputError, match='K_33 and world_T_cam'):
+        segmenter.segment(frame.rgb_hw3, frame.depth_hw)
+    with pytest.raises(InputError, match='same size|differ in size'):
+        segmenter.segment(frame.rgb_hw3, frame.depth_hw[:32], frame.K_33, frame.world_T_cam)
+
+
+def _write_bag(path, frames, labels: bool):
+    with BagWriter(path) as bag:
+        for i, frame in enumerate(frames):
+            stamp_ns = 1_000_000_000 + i * 66_000_000
+            intrinsics = Intrinsics.from_K(frame.K_33, 80, 64)
+            bag.write_msg('/camera/camera_info', stamp_ns, messages.intrinsics_to_camera_info(intrinsics, stamp_ns, 'cam'))
+            bag.write_msg('/camera/pose', stamp_ns, messages.matrix_to_pose(frame.world_T_cam, stamp_ns))
+            bag.write_msg('/camera/image_raw', stamp_ns, messages.rgb_to_image(frame.rgb_hw3, stamp_ns, 'cam'))
+            bag.write_msg('/camera/depth/image_raw', stamp_ns, messages.depth_to_image(frame.depth_hw, stamp_ns, 'cam'))
+            if labels:
+                bag.write_msg('/groundtruth/labels', stamp_ns, messages.labels_to_image(frame.labels_hw, stamp_ns, 'cam'))
+    return path
+
+
+def _seg_eval(argv):
+    parser = argparse.ArgumentParser()
+    seg_eval.register(parser.add_subparsers())
+    args = parser.parse_args(['seg-eval', *argv])
+    return args.func(args)
+
+
+@pytest.mark.parametrize('labels', [True, False])
+def test_seg_eval_cli_json(tmp_path, tiny_models_dir, frames, capsys, labels):
+    bag = _write_bag(tmp_path / 'tiny.mcap', frames, labels)
+    assert _seg_eval([str(bag), '--models-dir', str(tiny_models_dir), '--model', 'tiny', '--json']) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert 0.0 <= result['wall_iou'] <= 1.0 and 0.0 <= result['wall_f1'] <= 1.0
+    assert result['n_frames'] == 3 and result['mode'] == 'gated'
+    assert result['reference'] == ('groundtruth' if labels else 'geometric')
+    if labels:       # the geometric labeller against ground truth: a sanity floor
+        assert _seg_eval([str(bag), '--mode', 'geometric', '--json']) == 0
+        assert json.loads(capsys.readouterr().out)['wall_iou'] > 0.5
