@@ -15,6 +15,8 @@ mvs_depth:
 wall_seg:
   ros__parameters:
     stamp_tolerance_ms: 20.0
+    segmenter: geometric          # geometric | gated (PSPNet of models/ gated by geometry)
+    model_name: pspnet_r18
     vertical_max_abs_nz: 0.26
     horizontal_min_abs_nz: 0.9
     wall_min_height_m: 0.15

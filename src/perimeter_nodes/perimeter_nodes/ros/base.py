@@ -41,6 +41,7 @@ class GraphNode(Node):
         self._frame_done_pub = self.create_publisher(Header, FRAME_DONE_TOPIC, stream_qos(100))
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.status_message = 'ok'
+        self.diagnostic_values: dict[str, str] = {}  # extra key/values of /diagnostics (e.g. the model in use)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         period = float(self.param('diagnostics_period_s', 1.0, 'period of /diagnostics messages (s)', (0.1, 60.0)))
         self.create_timer(period, self.publish_diagnostics)
@@ -137,7 +138,8 @@ class GraphNode(Node):
         self._frame_done_pub.publish(h)
 
     def publish_diagnostics(self) -> None:
-        values = {f'{k}_ms_median': f'{v:.2f}' for k, v in self.timing_medians_ms().items()}
+        values = dict(self.diagnostic_values)
+        values.update({f'{k}_ms_median': f'{v:.2f}' for k, v in self.timing_medians_ms().items()})
         values.update({f'count_{k}': v for k, v in sorted(self.counters.items())})
         level = 0 if self.status_message == 'ok' else 1
         msg = messages.diagnostic_array(self.get_clock().now().nanoseconds, self.get_name(), level,

@@ -1,10 +1,14 @@
 """wall_seg: labels each depth frame 0 other, 1 floor, 2 wall, 3 ceiling on /perimeter/labels
-(mono8, the depth's header), from depth normals and the gravity the pose gives."""
+(mono8, the depth's header). `segmenter: geometric` (default) labels from depth normals and the
+gravity the pose gives; `segmenter: gated` runs the PSPNet of models/ on the colour image and
+gates its wall probability with that geometry. A model that cannot be loaded leaves the node on
+the geometric path, said in its diagnostics."""
 from __future__ import annotations
 
 import numpy as np
 from sensor_msgs.msg import Image
 
+from ..core.errors import ModelError
 from ..core.io import messages
 from ..core.segmentation.geometric import GeometricSegConfig, GeometricSegmenter
 from ..core.sync import StampMatcher
@@ -25,13 +29,39 @@ class WallSegNode(GraphNode):
             wall_min_height_m=self.param('wall_min_height_m', d.wall_min_height_m,
                                          'walls start this far above the floor (m)', (0.0, 2.0)))
         self.segmenter = GeometricSegmenter(cfg)
+        self.network = None
+        if self.param('segmenter', 'geometric', 'geometric, or gated (network gated by geometry)',
+                      choices=('geometric', 'gated')) == 'gated':
+            self.network = self._load_network(self.param('model_name', 'pspnet_r18', 'segmentation model in models/'),
+                                              self.param('torch_threads', 1, 'CPU threads of the network', (1, 64)))
         tol_ms = self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)', (0.0, 1000.0))
-        self.matcher = StampMatcher(('depth', 'pose'), int(tol_ms * 1e6))
+        streams = ('depth', 'pose', 'image') if self.network is not None else ('depth', 'pose')
+        self.matcher = StampMatcher(streams, int(tol_ms * 1e6), max_buffer=60)
         self.pub = self.create_publisher(Image, self.param('output_topic', '/perimeter/labels', 'labels output'),
                                          stream_qos())
         self.inputs = CameraInputs(self, on_pose=self._on_pose, on_depth=self._on_depth,
+                                   on_image=self._on_image if self.network is not None else None,
                                    depth_topic_param='input_depth_topic', depth_topic_default='/perimeter/depth',
                                    depth_is_sensor=False)
+
+    def _load_network(self, model_name: str, threads: int):
+        import torch
+
+        from ..core.segmentation.network import NetworkSegmenter
+        from ..core.segmentation.weights import load_segmentation_model
+        try:
+            torch.set_num_threads(int(threads))
+            network = NetworkSegmenter(load_segmentation_model(model_name), geometric=self.segmenter)
+        except ModelError as err:
+            self.status_message = f'segmentation model unavailable, using the geometric labeller: {err}'
+            self.get_logger().error(self.status_message)
+            self.diagnostic_values['model'] = 'geometric (fallback)'
+            return None
+        self.diagnostic_values['model'] = model_name
+        return network
+
+    def _on_image(self, stamp_ns: int, rgb_hw3: np.ndarray) -> None:
+        self._handle(*self.matcher.add('image', stamp_ns, rgb_hw3))
 
     def _on_pose(self, stamp_ns: int, world_T_cam: np.ndarray) -> None:
         self._handle(*self.matcher.add('pose', stamp_ns, world_T_cam))
@@ -46,7 +76,10 @@ class WallSegNode(GraphNode):
         depth_hw = m.items['depth']
         intr = self.inputs.intrinsics_for(depth_hw.shape, 'depth')
         with self.timed('segmentation'):
-            labels = self.segmenter.segment(depth_hw, intr.K_33, m.items['pose'])
+            if self.network is not None:
+                labels = self.network.segment(m.items['image'], depth_hw, intr.K_33, m.items['pose'])
+            else:
+                labels = self.segmenter.segment(depth_hw, intr.K_33, m.items['pose'])
             raw = messages.serialize(messages.labels_to_image(labels, m.stamp_ns, self.inputs.camera_frame))
         self.pub.publish(raw)
         self.counters['frames_out'] += 1
