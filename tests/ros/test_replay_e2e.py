@@ -60,3 +60,18 @@ def test_replay_reports_missing_topics(tmp_path, rect_bag, capsys):
     assert 'lacks /camera/camera_info, /camera/pose' in err and '/camera/image_raw (sensor_msgs/msg/Image' in err
     assert cli(['replay', str(tmp_path / 'absent.mcap'), '--out', str(tmp_path / 'o')]) == 2
     assert 'does not exist' in capsys.readouterr().err
+
+
+def test_replay_rejects_empty_bags_and_wrong_types(tmp_path, capsys):
+    from perimeter_nodes.core.io import messages as m
+    from perimeter_nodes.core.io.bag import BagWriter
+    empty = tmp_path / 'empty.mcap'
+    BagWriter(empty).close()
+    assert cli(['replay', str(empty), '--out', str(tmp_path / 'o')]) == 2
+    err = capsys.readouterr().err
+    assert 'lacks' in err and 'It has: no topics' in err
+    wrong = tmp_path / 'wrong.mcap'
+    with BagWriter(wrong) as w:  # a PoseStamped where the image should be
+        w.write_msg('/camera/image_raw', 0, m.matrix_to_pose(np.eye(4), 0))
+    assert cli(['replay', str(wrong), '--out', str(tmp_path / 'o')]) == 2
+    assert 'unexpected types' in capsys.readouterr().err
