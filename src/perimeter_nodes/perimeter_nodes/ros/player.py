@@ -145,7 +145,8 @@ class ReplayNode(Node):
                 self._cond.wait(min(left, 0.2))
         return True
 
-    def graph_ready(self, wanted_subscribers: dict[str, int], wanted_publishers: list[str]) -> bool:
+    def graph_ready(self, wanted_subscribers: dict[str, int], wanted_publishers: dict[str, int]) -> bool:
+        """True once each input topic has its subscribers and each output topic its publishers."""
         return (all(self._pubs[t].get_subscription_count() >= n for t, n in wanted_subscribers.items())
-                and all(self.count_publishers(t) >= 1 for t in wanted_publishers)
+                and all(self.count_publishers(t) >= n for t, n in wanted_publishers.items())
                 and self.flush_client.service_is_ready())

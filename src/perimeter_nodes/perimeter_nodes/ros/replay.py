@@ -17,6 +17,7 @@ from ..core.io.contract import CAMERA_INFO_TOPIC, DEPTH_TOPIC, IMAGE_TOPICS, POS
 from ..core.types import PerimeterEstimate
 from ..params import load_params, write_params
 from ..supervisor import NODES, NodeProcess, Supervisor, node_argv
+from .base import FRAME_DONE_TOPIC
 
 
 @dataclass(frozen=True)
@@ -129,7 +130,8 @@ def replay(opts: ReplayOptions, log=print) -> ReplayResult:
 def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list[str], n_images: int,
           player, supervisor: Supervisor | None, mcap_path: Path, log) -> ReplayResult:
     wanted_subs = {t: (1 if t in IMAGE_TOPICS or t == DEPTH_TOPIC else 3) for t in topics}
-    wanted_pubs = ['/perimeter/depth', '/perimeter/labels', '/perimeter/wall_points', '/perimeter/polygon']
+    wanted_pubs = {'/perimeter/depth': 1, '/perimeter/labels': 1, '/perimeter/wall_points': 1,
+                   '/perimeter/polygon': 1, FRAME_DONE_TOPIC: len(NODES)}  # every node's flow-control acks
     deadline = time.monotonic() + opts.startup_timeout_s
     while not player.wait_until(lambda: player.graph_ready(wanted_subs, wanted_pubs), 1.0):
         if supervisor is not None:
