@@ -15,9 +15,10 @@ from rclpy.node import Node
 from std_msgs.msg import Header
 
 from ..core.io import messages
-from .qos import stream_qos
+from .qos import latched_qos
 
 FRAME_DONE_TOPIC = '/perimeter/frame_done'
+FRAME_DONE_HISTORY = 100
 WARN_PERIOD_S = 10.0
 
 
@@ -38,7 +39,8 @@ class GraphNode(Node):
         self.counters: Counter = Counter()
         self._last_warn: dict[str, float] = {}
         self._timings: dict[str, deque] = {}
-        self._frame_done_pub = self.create_publisher(Header, FRAME_DONE_TOPIC, stream_qos(100))
+        # transient_local: a flow controller whose reader matches late still gets the first acks
+        self._frame_done_pub = self.create_publisher(Header, FRAME_DONE_TOPIC, latched_qos(FRAME_DONE_HISTORY))
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.status_message = 'ok'
         self.diagnostic_values: dict[str, str] = {}  # extra key/values of /diagnostics (e.g. the model in use)

@@ -21,7 +21,7 @@ from ..core.io import messages
 from ..core.io.bag import BagWriter
 from ..core.io.contract import (CAMERA_INFO_TOPIC, COMPRESSED_TOPIC, DEPTH_TOPIC, IMAGE_TOPIC,
                                 POSE_TOPIC)
-from .base import FRAME_DONE_TOPIC
+from .base import FRAME_DONE_HISTORY, FRAME_DONE_TOPIC
 from .qos import latched_qos, sensor_qos, stream_qos
 
 # topic -> (rclpy type, msgtype) of the contract's inputs
@@ -32,16 +32,16 @@ INPUT_TOPICS = {
     POSE_TOPIC: (PoseStamped, messages.POSE_STAMPED),
     DEPTH_TOPIC: (Image, messages.IMAGE),
 }
-# topic -> (rclpy type, msgtype, latched) of what the graph publishes
+# topic -> (rclpy type, msgtype, subscription QoS) of what the graph publishes
 OUTPUT_TOPICS = {
-    '/perimeter/depth': (Image, messages.IMAGE, False),
-    '/perimeter/labels': (Image, messages.IMAGE, False),
-    '/perimeter/wall_points': (PointCloud2, messages.POINT_CLOUD2, True),
-    '/perimeter/polygon': (PolygonStamped, messages.POLYGON_STAMPED, True),
-    '/perimeter/markers': (MarkerArray, messages.MARKER_ARRAY, True),
-    '/perimeter/grid': (OccupancyGrid, messages.OCCUPANCY_GRID, True),
-    FRAME_DONE_TOPIC: (Header, messages.HEADER, False),
-    '/diagnostics': (DiagnosticArray, messages.DIAGNOSTIC_ARRAY, False),
+    '/perimeter/depth': (Image, messages.IMAGE, stream_qos(200)),
+    '/perimeter/labels': (Image, messages.IMAGE, stream_qos(200)),
+    '/perimeter/wall_points': (PointCloud2, messages.POINT_CLOUD2, latched_qos()),
+    '/perimeter/polygon': (PolygonStamped, messages.POLYGON_STAMPED, latched_qos()),
+    '/perimeter/markers': (MarkerArray, messages.MARKER_ARRAY, latched_qos()),
+    '/perimeter/grid': (OccupancyGrid, messages.OCCUPANCY_GRID, latched_qos()),
+    FRAME_DONE_TOPIC: (Header, messages.HEADER, latched_qos(FRAME_DONE_HISTORY)),
+    '/diagnostics': (DiagnosticArray, messages.DIAGNOSTIC_ARRAY, 200),  # volatile, as diagnostics are
 }
 
 
@@ -70,8 +70,7 @@ class ReplayNode(Node):
         self.fused_stamps: deque = deque(maxlen=10)
         self.outputs = GraphOutputs()
         self._writer = BagWriter(record_path) if record_path is not None else None
-        for topic, (rtype, msgtype, latched) in OUTPUT_TOPICS.items():
-            qos = latched_qos() if latched else stream_qos(200)
+        for topic, (rtype, msgtype, qos) in OUTPUT_TOPICS.items():
             self.create_subscription(rtype, topic, lambda raw, t=topic, m=msgtype: self._on_output(t, m, raw),
                                      qos, raw=True)
         self.flush_client = self.create_client(Trigger, '/tsdf_fuser/flush')

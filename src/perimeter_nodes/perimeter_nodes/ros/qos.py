@@ -2,8 +2,10 @@
 
 SENSOR: camera streams, best effort with a small queue (a late frame is worth less than the next
 one); `reliable` on request, as replay uses for lossless playback. STREAM: between the nodes,
-reliable. LATCHED: outputs (polygon, wall points, markers, grid), reliable and transient_local so
-late subscribers get the latest.
+reliable and transient_local with a short history, so that a reader that matches late (a node
+starting or restarting) still gets the last frames instead of missing them. LATCHED: outputs
+(polygon, wall points, markers, grid), reliable and transient_local so late subscribers get the
+latest.
 """
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ def sensor_qos(reliability: str = 'best_effort', depth: int = 5) -> QoSProfile:
 
 def stream_qos(depth: int = 10) -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def latched_qos(depth: int = 1) -> QoSProfile:
