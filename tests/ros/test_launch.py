@@ -42,4 +42,21 @@ def test_launch_restarts_a_killed_node_and_stops_cleanly(ros_node, wait_for):
                 os.kill(pid, 0)
     finally:
         if proc.poll() is None:
-            proc.kill()
+            proc.kill()  # its nodes get SIGTERM from the kernel (PR_SET_PDEATHSIG)
+
+
+def test_nodes_do_not_outlive_a_killed_supervisor(wait_for):
+    proc = subprocess.Popen([sys.executable, '-m', 'perimeter_nodes.cli', 'launch', '--nodes', 'wall_seg'],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    line = proc.stdout.readline()
+    pid = int(re.search(r'pid (\d+)', line).group(1))
+    proc.kill()
+    proc.wait(timeout=10)
+
+    def gone():
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        return False
+    assert wait_for(gone, 30)

@@ -11,6 +11,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 NODES = ('mvs_depth', 'wall_seg', 'tsdf_fuser', 'perimeter_estimator')
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: ask Linux to SIGTERM this process when its parent dies, so that
+    a supervisor killed with SIGKILL leaves no orphaned nodes behind."""
+    import ctypes
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):  # not Linux: the supervisor's own clean stop still applies
+        pass
 
 
 @dataclass
@@ -21,13 +32,16 @@ class NodeProcess:
     process: subprocess.Popen | None = None
     restarts: int = 0
     started_at: float = 0.0
+    die_with_parent: bool = False  # Linux: SIGTERM when the supervisor dies (only from a process without threads)
     _log: object = field(default=None, repr=False)
 
     def start(self) -> None:
         if self.log_path is not None and self._log is None:
             self._log = self.log_path.open('ab')
         out = self._log if self._log is not None else None
-        self.process = subprocess.Popen(self.argv, stdout=out, stderr=subprocess.STDOUT if out else None)
+        self.process = subprocess.Popen(self.argv, stdout=out, stderr=subprocess.STDOUT if out else None,
+                                        preexec_fn=_die_with_parent if self.die_with_parent
+                                        and sys.platform.startswith('linux') else None)
         self.started_at = time.monotonic()
 
     def alive(self) -> bool:

@@ -28,7 +28,8 @@ def run(args: argparse.Namespace) -> int:
     params = args.params or default_params_path()
     if not Path(params).is_file():
         raise ConfigError(f'params file {params} does not exist')
-    sup = Supervisor([NodeProcess(n, node_argv(n, Path(params))) for n in nodes], restart=not args.no_restart,
+    sup = Supervisor([NodeProcess(n, node_argv(n, Path(params)), die_with_parent=True) for n in nodes],
+                     restart=not args.no_restart,
                      log=lambda m: print(m, flush=True))
     stop = {'signal': None}
 
