@@ -56,34 +56,3 @@ def pose_matrix(R_33: np.ndarray, t_3: np.ndarray) -> np.ndarray:
     T[:3, :3] = R_33
     T[:3, 3] = np.asarray(t_3, dtype=np.float64).reshape(3)
     return T
-
-
-def validate_pose(world_T_cam: np.ndarray) -> np.ndarray:
-    """Check a 4x4 pose is finite and rigid; returns it as float64."""
-    T = np.asarray(world_T_cam, dtype=np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise InputError(f'pose must be a finite 4x4 matrix, got shape {T.shape}')
-    R = T[:3, :3]
-    if np.abs(R @ R.T - np.eye(3)).max() > 1e-3 or np.linalg.det(R) < 0:
-        raise InputError('pose rotation is not orthonormal with determinant +1')
-    return T
-
-
-def rotation_angle_deg(a_T_b: np.ndarray, c_T_d: np.ndarray) -> float:
-    """Angle in degrees of the relative rotation between two 4x4 poses."""
-    R = a_T_b[:3, :3].T @ c_T_d[:3, :3]
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
-
-
-def backproject(depth_hw: np.ndarray, K_33: np.ndarray, mask_hw: np.ndarray | None = None) -> np.ndarray:
-    """Pixels with depth > 0 (and mask) -> camera-frame points (N, 3) in metres (optical frame)."""
-    v, u = np.nonzero((depth_hw > 0) if mask_hw is None else ((depth_hw > 0) & mask_hw))
-    z = depth_hw[v, u].astype(np.float64)
-    x = (u - K_33[0, 2]) * z / K_33[0, 0]
-    y = (v - K_33[1, 2]) * z / K_33[1, 1]
-    return np.stack([x, y, z], axis=1)
-
-
-def transform_points(a_T_b: np.ndarray, points_b_n3: np.ndarray) -> np.ndarray:
-    """Apply a 4x4 transform to (N, 3) points: returns points in frame a."""
-    return points_b_n3 @ a_T_b[:3, :3].T + a_T_b[:3, 3]
