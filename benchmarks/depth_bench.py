@@ -1,6 +1,8 @@
-"""Multi-view-stereo depth benchmark: cost-volume speed and classical-depth accuracy on real captures.
+"""Multi-view-stereo depth benchmark: cost-volume speed and depth accuracy (network and classical
+paths) on held-out synthetic rooms and on the real captures.
 
     .venv/bin/python benchmarks/depth_bench.py [--data DIR] [--frames 30] [--split report|tune]
+        [--methods network classical] [--synthetic-rooms 3]
 
 (a) speed: ms per neighbour pair of `build_cost_volume` at 320x256 with 64 planes, median of 7 runs,
     with torch.set_num_threads(2) (the only place with two threads) and, for comparison on a loaded
@@ -8,7 +10,10 @@
 (b) accuracy: for each capture, `--frames` reference frames taken evenly over the sequence from one
     half of an even/odd split (`tune` = even, used for choosing parameters; `report` = odd, never
     used for tuning), neighbours chosen from the frames before the reference by `KeyframeStore`, depth at
-    320 px width, scored against the sensor depth in 0.5-5 m. Prints a markdown table.
+    320 px width (classical; the network runs at its trained width), scored against the sensor depth
+    in 0.5-5 m, without the node's multi-view consistency filter. The synthetic rows are rooms of the
+    depth network's test seeds (never used in training or model selection), scored against their
+    rendered depth. Prints markdown tables.
 """
 from __future__ import annotations
 
@@ -28,12 +33,15 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from perimeter_nodes.core.depth.classical import ClassicalConfig, estimate_depth_classical  # noqa: E402
+from perimeter_nodes.core.depth import make_depth_estimator  # noqa: E402
 from perimeter_nodes.core.depth.cost_volume import build_cost_volume, inverse_depth_planes  # noqa: E402
 from perimeter_nodes.core.depth.evaluation import DepthErrorSums, depth_error_sums, reference_at  # noqa: E402
 from perimeter_nodes.core.depth.keyframes import (DEFAULT_SCENE_DEPTH_M, KeyframeStore, NeighbourConfig,  # noqa: E402
                                                    scene_depth_m)
+from perimeter_nodes.core.depth.network_training import TEST_SEED  # noqa: E402
 from perimeter_nodes.core.io.captures import iter_capture  # noqa: E402
+from perimeter_nodes.core.synthetic.recording import sequence_frames  # noqa: E402
+from perimeter_nodes.core.synthetic.sequence import SynthConfig, generate  # noqa: E402
 
 CAPTURES = (('hololens_office', 'hololens'), ('7scenes_redkitchen', '7scenes'))
 NEIGHBOUR_COUNTS = ('1', '2', 'all')
@@ -75,10 +83,9 @@ def reference_indices(n_total: int, n_frames: int, split: str, first_usable: int
     return [candidates[i] for i in picks]
 
 
-def evaluate_capture(folder: Path, fmt: str, n_frames: int, split: str, config: ClassicalConfig,
-                     neighbour_config: NeighbourConfig) -> dict[str, tuple[DepthErrorSums, float, int]]:
+def evaluate_frames(frames: list, n_frames: int, split: str, estimator,
+                    neighbour_config: NeighbourConfig) -> dict[str, tuple[DepthErrorSums, float, int]]:
     """Pooled error sums, mean ms per frame and frames scored for each neighbour count."""
-    frames = list(iter_capture(fmt, folder))
     buffer_config = replace(neighbour_config, max_neighbours=ALL_NEIGHBOURS)
     results = {}
     refs = reference_indices(len(frames), n_frames, split, first_usable=1)
@@ -93,7 +100,7 @@ def evaluate_capture(folder: Path, fmt: str, n_frames: int, split: str, config: 
             if not neighbours:
                 continue
             start = time.perf_counter()
-            estimate = estimate_depth_classical(frames[index], neighbours, config=config)
+            estimate = estimator(frames[index], neighbours)
             depth_m = scene_depth_m(estimate.depth_hw, depth_m)
             times_ms.append(1e3 * (time.perf_counter() - start))
             reference_hw = reference_at(frames[index].depth_hw, *estimate.depth_hw.shape)
@@ -109,7 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--frames', type=int, default=30, help='reference frames per capture')
     parser.add_argument('--split', choices=('report', 'tune'), default='report')
     parser.add_argument('--skip-speed', action='store_true', help='leave out the cost-volume speed part')
-    parser.add_argument('--skip-accuracy', action='store_true', help='leave out the real-capture accuracy part')
+    parser.add_argument('--skip-accuracy', action='store_true', help='leave out the accuracy part')
+    parser.add_argument('--methods', nargs='+', choices=('network', 'classical'), default=['network', 'classical'])
+    parser.add_argument('--synthetic-rooms', type=int, default=3, help='held-out synthetic rooms (0: none)')
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
 
@@ -127,25 +136,34 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     if args.skip_accuracy:
         return 0
-    if not args.data.is_dir():
-        print(f'no captures at {args.data}: set PERIMETER_SHARED_DATA or --data to run the accuracy part')
-        return 0
-    config, neighbour_config = ClassicalConfig(), NeighbourConfig()
-    print(f'## Classical depth accuracy ({args.split} half, {args.frames} frames per capture, 0.5-5 m, '
-          f'width {config.working_width}, 1 thread)\n')
-    print('| capture | neighbours | Rel | RMSE (m) | kept fraction | ms per frame | frames |')
-    print('|---|---|---|---|---|---|---|')
+    datasets = [(f'synthetic test rooms ({args.synthetic_rooms})',
+                 lambda: [list(sequence_frames(generate(SynthConfig(seed=seed, n_frames=240))))
+                          for seed in range(TEST_SEED, TEST_SEED + args.synthetic_rooms)])] \
+        if args.synthetic_rooms > 0 else []
     for name, fmt in CAPTURES:
         folder = args.data / name
-        if not folder.is_dir():
-            print(f'| {name} | missing at {folder} | | | | | |')
+        datasets.append((name, (lambda fmt=fmt, folder=folder: [list(iter_capture(fmt, folder))]) if folder.is_dir()
+                         else None))
+    neighbour_config = NeighbourConfig()
+    print(f'## Depth accuracy ({args.split} half, {args.frames} reference frames per set, 0.5-5 m, 1 thread)\n')
+    print('| data | method | neighbours | Rel | RMSE (m) | kept fraction | ms per frame | frames |')
+    print('|---|---|---|---|---|---|---|---|')
+    estimators = {method: make_depth_estimator(method) for method in args.methods}
+    for name, load in datasets:
+        if load is None:
+            print(f'| {name} | missing under {args.data} (set PERIMETER_SHARED_DATA or --data) | | | | | | |')
             continue
-        for label, (sums, ms, scored) in evaluate_capture(folder, fmt, args.frames, args.split, config,
-                                                          neighbour_config).items():
-            metrics = sums.metrics()
-            print(f'| {name} | {label} | {metrics.abs_rel:.3f} | {metrics.rmse_m:.3f} | '
-                  f'{metrics.kept_fraction:.2f} | {ms:.0f} | {scored} |')
-        sys.stdout.flush()
+        sequences = load()      # one list of frames per room / capture: neighbours never cross them
+        for method, estimator in estimators.items():
+            parts = [evaluate_frames(frames, max(1, args.frames // len(sequences)), args.split, estimator,
+                                     neighbour_config) for frames in sequences]
+            for label in NEIGHBOUR_COUNTS:
+                sums = sum((part[label][0] for part in parts), DepthErrorSums())
+                scored = sum(part[label][2] for part in parts)
+                ms = sum(part[label][1] * part[label][2] for part in parts if part[label][2]) / max(1, scored)
+                metrics = sums.metrics()
+                print(f'| {name} | {method} | {label} | {metrics.abs_rel:.3f} | {metrics.rmse_m:.3f} | '
+                      f'{metrics.kept_fraction:.2f} | {ms:.0f} | {scored} |', flush=True)
     return 0
 
 

@@ -1,4 +1,5 @@
-"""`perimeter launch`: the four nodes come up on live topics, a killed node is restarted, Ctrl-C stops all."""
+"""`perimeter launch`: the nodes come up on live topics through their lifecycle in pipeline order,
+a killed node is restarted and brought up again, Ctrl-C stops all."""
 import os
 import re
 import signal
@@ -15,9 +16,13 @@ pytestmark = pytest.mark.ros
 def test_launch_restarts_a_killed_node_and_stops_cleanly(ros_node, wait_for):
     from diagnostic_msgs.msg import DiagnosticArray
     tester = ros_node
-    seen = {}
-    tester.create_subscription(DiagnosticArray, '/diagnostics',
-                               lambda m: seen.update({s.name: time.monotonic() for s in m.status}), 10)
+    seen, states = {}, {}
+
+    def on_diagnostics(msg):
+        for s in msg.status:
+            seen[s.name] = time.monotonic()
+            states[s.name] = {kv.key: kv.value for kv in s.values}.get('lifecycle_state')
+    tester.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
     proc = subprocess.Popen([sys.executable, '-m', 'perimeter_nodes.cli', 'launch', '--nodes', 'wall_seg',
                              'perimeter_estimator'], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines = []
@@ -27,12 +32,18 @@ def test_launch_restarts_a_killed_node_and_stops_cleanly(ros_node, wait_for):
         assert wait_for(lambda: sum('started' in line for line in lines) == 2, 30), lines
         pids = {m.group(1): int(m.group(2)) for line in lines
                 for m in [re.search(r'started (\w+) \(pid (\d+)\)', line)] if m}
+        assert wait_for(lambda: any('2 of 2 nodes active' in line for line in lines), 90), lines
+        active = [m.group(1) for line in lines for m in [re.search(r'\] (\w+) active \(', line)] if m]
+        assert active == ['wall_seg', 'perimeter_estimator']  # pipeline order
         assert wait_for(lambda: set(pids) <= set(seen), 60), seen  # both nodes publish /diagnostics
+        assert wait_for(lambda: all(states.get(n) == 'active' for n in pids), 10), states
         os.kill(pids['wall_seg'], signal.SIGKILL)
         assert wait_for(lambda: any('wall_seg exited' in line and 'restarting' in line for line in lines), 30), lines
         assert wait_for(lambda: sum('started wall_seg' in line for line in lines) == 2, 30), lines
+        assert wait_for(lambda: sum('] wall_seg active' in line for line in lines) == 2, 90), lines
         restarted = time.monotonic()
         assert wait_for(lambda: seen['wall_seg'] > restarted, 60)  # the new wall_seg is up
+        assert wait_for(lambda: seen['wall_seg'] > restarted and states['wall_seg'] == 'active', 10), states
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=30) == 0
         reader.join(timeout=5)

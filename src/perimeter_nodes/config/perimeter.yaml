@@ -11,6 +11,10 @@ mvs_depth:
     output_topic: /perimeter/depth
     sensor_qos_reliability: best_effort
     sensor_qos_depth: 5
+    # QoS of any publisher or subscription, read at start (README "QoS"), e.g. this output's defaults:
+    # qos_overrides:
+    #   /perimeter/depth:
+    #     publisher: {reliability: reliable, durability: transient_local, history: keep_last, depth: 10}
 
 wall_seg:
   ros__parameters:
@@ -26,6 +30,10 @@ wall_seg:
     output_topic: /perimeter/labels
     sensor_qos_reliability: best_effort
     sensor_qos_depth: 5
+    # QoS of any publisher or subscription, read at start (README "QoS"), e.g. this output's defaults:
+    # qos_overrides:
+    #   /perimeter/labels:
+    #     publisher: {reliability: reliable, durability: transient_local, history: keep_last, depth: 10}
 
 tsdf_fuser:
   ros__parameters:
@@ -43,6 +51,20 @@ tsdf_fuser:
     world_frame: map
     sensor_qos_reliability: best_effort
     sensor_qos_depth: 5
+    max_keyframes: 400                    # keyframes kept for rebuilds and saves (oldest dropped beyond)
+    keyframe_replace_translation_m: 0.05  # a keyframe within 5 cm and 5 deg of a stored one replaces it
+    keyframe_replace_rotation_deg: 5.0
+    pose_jump_rebuild: true               # a pose jump re-expresses the keyframes and rebuilds the TSDF
+    pose_jump_translation_m: 0.5
+    pose_jump_rotation_deg: 20.0
+    pose_jump_window_s: 0.5
+    state_dir: ~/.perimeter/state         # ~/save, ~/load, autosave write and read <state_dir>/tsdf_fuser.npz
+    load_on_start: false                  # true: a restarted node continues from the saved map
+    autosave_period_s: 0.0                # > 0: save the map this often when it changed
+    # QoS of any publisher or subscription, read at start (README "QoS"), e.g. this output's defaults:
+    # qos_overrides:
+    #   /perimeter/wall_points:
+    #     publisher: {reliability: reliable, durability: transient_local, history: keep_last, depth: 1}
 
 perimeter_estimator:
   ros__parameters:
@@ -59,3 +81,16 @@ perimeter_estimator:
     orientation: auto
     theta_merge_deg: 30.0
     e_merge_m: 0.3
+    publish_period_s: 0.0                 # at most one estimate per period (0: one per wall-point cloud)
+    hold_walls: true                      # walls that barely moved and grew little keep their place
+    hold_offset_m: 0.05
+    hold_angle_deg: 1.5
+    hold_growth: 0.15
+    corner_radius_m: 0.3
+    state_dir: ~/.perimeter/state         # <state_dir>/perimeter_estimator.json
+    load_on_start: false
+    autosave_period_s: 0.0
+    # QoS of any publisher or subscription, read at start (README "QoS"), e.g. this output's defaults:
+    # qos_overrides:
+    #   /perimeter/polygon:
+    #     publisher: {reliability: reliable, durability: transient_local, history: keep_last, depth: 1}

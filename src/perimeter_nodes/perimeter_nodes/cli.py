@@ -8,8 +8,8 @@ import os
 import sys
 
 # Subcommand modules, in the order `perimeter --help` lists them.
-COMMANDS = ('synth', 'replay', 'launch', 'from_cloud', 'eval', 'export', 'import_capture', 'depth_eval',
-            'train_clusternet', 'train_seg', 'seg_eval')
+COMMANDS = ('synth', 'replay', 'launch', 'stream', 'from_cloud', 'eval', 'export', 'import_capture', 'depth_eval',
+            'train_clusternet', 'train_seg', 'train_depth', 'seg_eval')
 
 
 def _ensure_ament_prefix() -> None:

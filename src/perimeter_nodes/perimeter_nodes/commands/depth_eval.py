@@ -21,12 +21,15 @@ NEIGHBOUR_CHOICES = ('1', '2', 'all')
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from ..core.depth import METHODS
+    from ..core.depth import DEFAULT_DEPTH_MODEL, METHODS
 
     p = subparsers.add_parser('depth-eval', help="score multi-view-stereo depth against the bag's depth topic",
                               description=__doc__)
     p.add_argument('bag', type=Path, help='rosbag2 directory or bare .mcap with colour, pose and depth topics')
     p.add_argument('--method', choices=METHODS, default='classical', help='depth method (default: classical)')
+    p.add_argument('--model', default=DEFAULT_DEPTH_MODEL, help='--method network: models/<MODEL>.pt')
+    p.add_argument('--max-log-error', type=float, default=None,
+                   help='--method network: largest predicted log-depth error kept (default: the node\'s)')
     p.add_argument('--neighbours', choices=NEIGHBOUR_CHOICES, default='all',
                    help="neighbours per reference: 1, 2 or all that the policy offers (default: all, "
                         "at most the node's max_neighbours)")
@@ -35,7 +38,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--no-consistency', action='store_true',
                    help='score the raw estimate, without the multi-view consistency filter of mvs_depth')
     p.add_argument('--working-width', type=int, default=None,
-                   help="MVS image width in pixels (default: the node's, 320)")
+                   help="--method classical: MVS image width in pixels (default: the node's, 320)")
     p.add_argument('--threads', type=int, default=1, help='torch CPU threads (default: 1)')
     p.add_argument('--json', action='store_true', help='print one JSON object instead of a table')
     p.set_defaults(func=run)
@@ -44,7 +47,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from ..core.depth import make_depth_estimator
+    from ..core.depth import NetworkDepthConfig, make_depth_estimator
     from ..core.depth.classical import ClassicalConfig
     from ..core.depth.consistency import ConsistencyFilter
     from ..core.depth.evaluation import EVAL_MAX_DEPTH_M, EVAL_MIN_DEPTH_M, DepthErrorSums, depth_error_sums, \
@@ -61,8 +64,11 @@ def run(args: argparse.Namespace) -> int:
         raise BagError(f'{args.bag} has no {DEPTH_TOPIC}: depth-eval scores against the bag\'s own depth, '
                        'so use a bag recorded or synthesised with depth')
     torch.set_num_threads(args.threads)
-    config = ClassicalConfig() if args.working_width is None else ClassicalConfig(working_width=args.working_width)
-    estimator = make_depth_estimator(args.method, config)
+    if args.method == 'network':
+        config = NetworkDepthConfig() if args.max_log_error is None else NetworkDepthConfig(max_log_error=args.max_log_error)
+    else:
+        config = ClassicalConfig() if args.working_width is None else ClassicalConfig(working_width=args.working_width)
+    estimator = make_depth_estimator(args.method, config, args.model)
     neighbour_config = NeighbourConfig()
     limit = neighbour_config.max_neighbours if args.neighbours == 'all' else int(args.neighbours)
     store = KeyframeStore(neighbour_config)

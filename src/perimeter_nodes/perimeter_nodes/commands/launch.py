@@ -1,4 +1,5 @@
-"""`perimeter launch`: the node graph on live topics, each node in its own supervised process."""
+"""`perimeter launch`: the node graph on live topics, each node in its own supervised process,
+brought up in pipeline order through the nodes' lifecycle services."""
 from __future__ import annotations
 
 import argparse
@@ -10,36 +11,47 @@ from pathlib import Path
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('launch', help='run the node graph on live topics (supervised)',
                        description='Starts mvs_depth, wall_seg, tsdf_fuser and perimeter_estimator, each in its '
-                                   'own process, restarts a node that dies, and stops all on Ctrl-C / SIGTERM.')
+                                   'own process with autostart:=false, configures and activates them one by one '
+                                   'in that order, restarts (and brings up again) a node that dies, and stops '
+                                   'all on Ctrl-C / SIGTERM.')
     p.add_argument('--params', type=Path, default=None, help='params file (default: config/perimeter.yaml)')
     p.add_argument('--nodes', nargs='+', default=None, help='subset of nodes to run')
     p.add_argument('--no-restart', action='store_true', help='do not restart nodes that die')
+    p.add_argument('--startup-timeout', type=float, default=90.0,
+                   help='seconds to wait for a node\'s lifecycle services to appear (default 90)')
+    p.add_argument('--transition-timeout', type=float, default=60.0,
+                   help='seconds to wait for a configure or activate to finish (default 60)')
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from ..core.errors import ConfigError
     from ..params import default_params_path
-    from ..supervisor import NODES, NodeProcess, Supervisor, node_argv
-    nodes = args.nodes or list(NODES)
-    unknown = sorted(set(nodes) - set(NODES))
+    from ..supervisor import NODES, LifecycleManager, NodeProcess, Supervisor, node_argv
+    requested = args.nodes or list(NODES)
+    unknown = sorted(set(requested) - set(NODES))
     if unknown:
         raise ConfigError(f'unknown nodes {unknown}; the graph has {list(NODES)}')
+    if min(args.startup_timeout, args.transition_timeout) <= 0:
+        raise ConfigError('--startup-timeout and --transition-timeout must be positive seconds')
     params = args.params or default_params_path()
     if not Path(params).is_file():
         raise ConfigError(f'params file {params} does not exist')
-    sup = Supervisor([NodeProcess(n, node_argv(n, Path(params)), die_with_parent=True) for n in nodes],
-                     restart=not args.no_restart,
-                     log=lambda m: print(m, flush=True))
+    nodes = [n for n in NODES if n in requested]  # pipeline order
+    lifecycle = LifecycleManager(args.startup_timeout, args.transition_timeout)
+    sup = Supervisor([NodeProcess(n, node_argv(n, Path(params), ['-p', 'autostart:=false']), die_with_parent=True)
+                      for n in nodes],
+                     restart=not args.no_restart, log=lambda m: print(m, flush=True), lifecycle=lifecycle)
     stop = {'signal': None}
 
     def on_signal(signum, _frame):
         stop['signal'] = signum
+        sup.stopping = True
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    sup.start()
     try:
+        sup.start()
         while stop['signal'] is None:
             sup.poll()
             if args.no_restart and not any(p.alive() for p in sup.processes):
@@ -49,4 +61,5 @@ def run(args: argparse.Namespace) -> int:
     finally:
         print('[supervisor] shutting down', flush=True)
         sup.stop()
+        lifecycle.close()
     return 0

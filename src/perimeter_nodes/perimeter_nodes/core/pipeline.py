@@ -4,28 +4,52 @@ graph runs the same core calls, one stage per node."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
 import numpy as np
 
+from .errors import ConfigError
 from .fusion.tsdf import TsdfConfig, TsdfFuser
 from .perimeter.estimator import PerimeterConfig, estimate_perimeter
 from .segmentation.geometric import GeometricSegConfig, GeometricSegmenter
 from .types import LABEL_WALL, PerimeterEstimate, PosedFrame
 
+SEGMENTERS = ('geometric', 'gated', 'none')
+
+
 @dataclass
 class RgbdPipeline:
-    """Geometric labels + wall-masked TSDF fusion + perimeter estimation of RGB-D frames."""
+    """Labels + wall-masked TSDF fusion + perimeter estimation of RGB-D frames.
+
+    segmenter: 'geometric' (depth normals and gravity, as wall_seg's default), 'gated' (the PSPNet of
+    models/<model_name>.pt gated by that geometry) or 'none' (every depth pixel is fused: the paper's
+    "without segmentation" ablation).
+    """
 
     seg_config: GeometricSegConfig = field(default_factory=GeometricSegConfig)
     tsdf_config: TsdfConfig = field(default_factory=TsdfConfig)
     perimeter_config: PerimeterConfig = field(default_factory=PerimeterConfig)
+    segmenter: str = 'geometric'
+    model_name: str = 'pspnet_r18'
 
     def __post_init__(self) -> None:
-        self.segmenter = GeometricSegmenter(self.seg_config)
+        if self.segmenter not in SEGMENTERS:
+            raise ConfigError(f'unknown segmenter {self.segmenter!r}: use one of {", ".join(SEGMENTERS)}')
+        self.geometric = GeometricSegmenter(self.seg_config)
+        self.network = None
+        if self.segmenter == 'gated':
+            from .segmentation.network import NetworkSegmenter
+            from .segmentation.weights import load_segmentation_model
+            self.network = NetworkSegmenter(load_segmentation_model(self.model_name), geometric=self.geometric)
         self.fuser = TsdfFuser(self.tsdf_config)
 
     def add(self, frame: PosedFrame) -> np.ndarray:
-        """Label and fuse one frame with depth; returns its labels_hw."""
-        labels = self.segmenter.segment(frame.depth_hw, frame.intrinsics.K_33, frame.world_T_cam)
+        """Label and fuse one frame with depth; returns its labels_hw (all wall for segmenter 'none')."""
+        if self.segmenter == 'none':
+            labels = np.full(frame.depth_hw.shape, LABEL_WALL, np.uint8)
+        elif self.network is not None:
+            labels = self.network.segment(frame.rgb_hw3, frame.depth_hw, frame.intrinsics.K_33, frame.world_T_cam)
+        else:
+            labels = self.geometric.segment(frame.depth_hw, frame.intrinsics.K_33, frame.world_T_cam)
         self.fuser.integrate(frame.depth_hw, frame.intrinsics, frame.world_T_cam, labels == LABEL_WALL)
         return labels
 

@@ -1,21 +1,36 @@
-"""What every node of the graph shares: declared parameters, rate-limited warnings with counts,
-per-stage timing, the frame-done topic used for flow control, and /diagnostics."""
+"""What every node of the graph shares: the lifecycle, declared parameters, QoS overridable from
+the params file, rate-limited warnings with counts, per-stage timing, the frame-done topic used
+for flow control, and /diagnostics.
+
+Lifecycle (rclpy LifecycleNode, services `/<node>/change_state`, `/<node>/get_state`, ...): a
+subclass builds its parameters, publishers and subscriptions in `__init__` and may load heavy
+resources in `configure_resources()` (undone by `release_resources()` on cleanup and shutdown).
+Subscriptions made with `subscribe()` only process messages while the node is active; inactive,
+they drop and count them (`inactive_dropped`). With the parameter `autostart` (default true) a
+node configures and activates itself as soon as it is constructed, so stand-alone use, replay and
+tests see an active node; `perimeter launch` starts the nodes with `autostart:=false` and brings
+them up in pipeline order."""
 from __future__ import annotations
 
 import time
 import traceback
 from collections import Counter, deque
 from contextlib import contextmanager
+from functools import partial
 from typing import Any, Callable
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
+from rclpy.qos_overriding_options import InvalidQosOverridesError
 from std_msgs.msg import Header
 
 from ..core.io import messages
-from .qos import latched_qos
+from .qos import latched_qos, overridable
 
 FRAME_DONE_TOPIC = '/perimeter/frame_done'
 FRAME_DONE_HISTORY = 100
@@ -30,11 +45,34 @@ class FrameRejected(Exception):
         self.key = key
 
 
-class GraphNode(Node):
+class _StartsItself(type(LifecycleNode)):
+    """Metaclass of GraphNode: once the whole constructor chain has run (the subclass's publishers
+    and subscriptions exist), a node whose `autostart` parameter is true configures and activates
+    itself."""
+
+    def __call__(cls, *args: Any, **kwargs: Any):
+        node = super().__call__(*args, **kwargs)
+        node._autostart()
+        return node
+
+
+RCLError = _rclpy.RCLError
+SUCCESS = TransitionCallbackReturn.SUCCESS
+FAILURE = TransitionCallbackReturn.FAILURE
+
+
+class GraphNode(LifecycleNode, metaclass=_StartsItself):
     """Base of the four nodes. Subclasses declare parameters through `param()`."""
+
+    _qos_overridable = False  # rclpy's own publishers (parameter events), made in Node.__init__, are not
 
     def __init__(self, name: str, **kwargs: Any):
         super().__init__(name, **kwargs)
+        self._service_change_state.callback = partial(self._refuse_invalid_transitions,
+                                                      self._service_change_state.callback)
+        self._qos_overridable = True
+        self._active = False
+        self.transition_error: str | None = None  # why the last lifecycle transition failed
         self._validators: dict[str, Callable[[Any], str | None]] = {}
         self.counters: Counter = Counter()
         self._last_warn: dict[str, float] = {}
@@ -47,6 +85,108 @@ class GraphNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         period = float(self.param('diagnostics_period_s', 1.0, 'period of /diagnostics messages (s)', (0.1, 60.0)))
         self.create_timer(period, self.publish_diagnostics)
+        self.autostart = bool(self.param('autostart', True, 'configure and activate at start (false: stay '
+                                         'unconfigured until a lifecycle manager such as `perimeter launch` '
+                                         'brings the node up)'))
+
+    # ---------------------------------------------------------------- lifecycle
+    def configure_resources(self) -> None:
+        """Hook of the configure transition (load models, allocate state). An exception fails the
+        transition: the node stays unconfigured, with the reason in its log and diagnostics."""
+
+    def release_resources(self) -> None:
+        """Hook of the cleanup and shutdown transitions: undo `configure_resources`."""
+
+    @property
+    def lifecycle_state(self) -> str:
+        """'unconfigured', 'inactive', 'active', 'finalized' (or a transition state)."""
+        return self._state_machine.current_state[1]
+
+    @property
+    def is_active(self) -> bool:
+        return self._active
+
+    def _hook(self, transition: str, hook: Callable[[], None]) -> TransitionCallbackReturn:
+        self.transition_error = None
+        try:
+            hook()
+        except Exception as err:  # noqa: BLE001 -- a failed transition is reported, the node lives on
+            self.transition_error = f'{transition} failed: {err}'
+            self.get_logger().error(f'{self.transition_error}\n{traceback.format_exc(limit=6)}')
+            return FAILURE
+        return SUCCESS
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        result = self._hook('configure', self.configure_resources)
+        return super().on_configure(state) if result == SUCCESS else result
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        result = super().on_activate(state)
+        self._active = result == SUCCESS
+        return result
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        result = self._hook('cleanup', self.release_resources)
+        return super().on_cleanup(state) if result == SUCCESS else result
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        if state.label in ('inactive', 'active'):
+            self._hook('shutdown', self.release_resources)
+        return super().on_shutdown(state)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        self._hook('error recovery', self.release_resources)
+        return super().on_error(state)  # SUCCESS: back to unconfigured
+
+    def _refuse_invalid_transitions(self, change_state: Callable, request: Any, response: Any) -> Any:
+        """rclpy's change_state service raises on a transition the current state does not have,
+        which stops the node's executor; answer success=False instead."""
+        try:
+            return change_state(request, response)
+        except RCLError as err:
+            t = request.transition
+            self.warn('invalid_transition', f'lifecycle transition {t.label or t.id} refused in state '
+                                            f'{self.lifecycle_state}: {err}')
+            response.success = False
+            return response
+
+    def _autostart(self) -> None:
+        if not self.autostart:
+            return
+        for transition, trigger in (('configure', self.trigger_configure), ('activate', self.trigger_activate)):
+            if trigger() != SUCCESS:
+                name, reason = self.get_name(), self.transition_error or f'{transition} failed'
+                self.destroy_node()
+                raise RuntimeError(f'{name} could not {transition} at start: {reason}')
+
+    # ---------------------------------------------------------------- QoS overridable from the params file
+    def create_publisher(self, msg_type: Any, topic: str, qos_profile: Any, **kwargs: Any):
+        """Node.create_publisher, with the QoS overridable through `qos_overrides.<topic>.publisher.*`."""
+        return self._overridable('publisher', topic, super().create_publisher, msg_type, topic, qos_profile,
+                                 **kwargs)
+
+    def create_subscription(self, msg_type: Any, topic: str, callback: Callable, qos_profile: Any, **kwargs: Any):
+        """Node.create_subscription, with the QoS overridable through `qos_overrides.<topic>.subscription.*`."""
+        return self._overridable('subscription', topic, super().create_subscription, msg_type, topic, callback,
+                                 qos_profile, **kwargs)
+
+    def _overridable(self, kind: str, topic: str, create: Callable, *args: Any, **kwargs: Any):
+        if self._qos_overridable:
+            kwargs.setdefault('qos_overriding_options', overridable())
+        try:
+            return create(*args, **kwargs)
+        except (InvalidQosOverridesError, InvalidParameterTypeException, RuntimeError) as err:
+            if 'qos' not in str(err).lower():
+                raise
+            raise ValueError(f'{self.get_name()}: bad qos_overrides.{self.resolve_topic_name(topic)}.{kind} in the '
+                             f'params file ({err}); reliability is reliable or best_effort, durability volatile '
+                             f'or transient_local, history keep_last or keep_all, depth an integer') from err
 
     # ---------------------------------------------------------------- parameters
     def param(self, name: str, default: Any, description: str, value_range: tuple | None = None,
@@ -68,7 +208,15 @@ class GraphNode(Node):
         if choices is not None:
             desc.additional_constraints = f'one of {list(choices)}'
             self._validators[name] = lambda v, c=choices, n=name: None if v in c else f'{n} must be one of {list(c)}, got {v!r}'
-        value = self.declare_parameter(name, default, desc).value
+        try:
+            value = self.declare_parameter(name, default, desc).value
+        except InvalidParameterTypeException as err:
+            raise ValueError(f'{self.get_name()}: parameter {name} ({description}) has the wrong type: {err}. '
+                             f'Fix it in the params file (a float needs a decimal point, e.g. 1.0)') from err
+        except InvalidParameterValueException as err:
+            allowed = f'; allowed: [{value_range[0]}, {value_range[1]}]' if value_range is not None else ''
+            raise ValueError(f'{self.get_name()}: parameter {name} ({description}) rejected: {err}{allowed}. '
+                             'Fix it in the params file') from err
         check = self._validators.get(name)
         if check is not None and check(value):
             raise ValueError(check(value))
@@ -93,8 +241,13 @@ class GraphNode(Node):
 
     def subscribe(self, msg_type: Any, topic: str, callback: Callable[[bytes], None], qos: Any):
         """A raw (serialized CDR) subscription whose callback can never take the node down: an
-        unexpected exception is counted as `callback_error` and logged (rate-limited) with its trace."""
+        unexpected exception is counted as `callback_error` and logged (rate-limited) with its trace.
+        Messages arriving while the node is not active are dropped and counted (`inactive_dropped`)."""
         def guarded(raw: bytes) -> None:
+            if not self._active:
+                self.warn('inactive_dropped', f'message on {topic} dropped: the node is {self.lifecycle_state}, '
+                                              'not active')
+                return
             try:
                 callback(raw)
             except Exception as err:  # noqa: BLE001 -- one bad message must not kill the node
@@ -140,12 +293,16 @@ class GraphNode(Node):
         self._frame_done_pub.publish(h)
 
     def publish_diagnostics(self) -> None:
-        values = dict(self.diagnostic_values)
+        state = self.lifecycle_state
+        values = {'lifecycle_state': state, **self.diagnostic_values}
         values.update({f'{k}_ms_median': f'{v:.2f}' for k, v in self.timing_medians_ms().items()})
         values.update({f'count_{k}': v for k, v in sorted(self.counters.items())})
-        level = 0 if self.status_message == 'ok' else 1
-        msg = messages.diagnostic_array(self.get_clock().now().nanoseconds, self.get_name(), level,
-                                        self.status_message, values)
+        level, status = (0 if self.status_message == 'ok' else 1), self.status_message
+        if self.transition_error:
+            level, status = 2, self.transition_error
+        elif not self._active and status == 'ok':
+            level, status = 1, f'{state}: not processing messages'
+        msg = messages.diagnostic_array(self.get_clock().now().nanoseconds, self.get_name(), level, status, values)
         self._diag_pub.publish(messages.serialize(msg))
 
 
@@ -157,6 +314,8 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    from ..supervisor import die_with_supervisor
+    die_with_supervisor()
     os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     rclpy.init(args=args)
     node = None

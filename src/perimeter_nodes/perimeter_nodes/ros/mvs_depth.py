@@ -3,8 +3,10 @@
 Sensor depth, when the camera has it, passes through (16UC1 millimetres become metres, invalid
 values 0, resized to the colour resolution). For RGB-only input, depth comes from multi-view
 stereo on keyframes: a 64-plane cost volume over stored past frames within 0.3 m / 25 deg whose
-baseline gives enough parallax at the scene depth (the median of the previous estimate). Pixels
-without a confident depth are 0, never guessed, and so are those that none of the last few
+baseline gives enough parallax at the scene depth (the median of the previous estimate), turned
+into depth by the trained MVDepthNet-style network (`mvs_method: network`, models/<model_name>.pt)
+or by the classical winner-take-all path (`classical`, no weights; also the fallback when the
+model cannot be loaded, said in diagnostics). Pixels without a confident depth are 0, never guessed, and so are those that none of the last few
 keyframes' depth maps confirms (`ConsistencyFilter`; the first keyframe's depth is all 0). Every
 frame gets a frame_done: skipped (not a keyframe) or dropped (no neighbour yet, MVS failed);
 published ones are reported downstream.
@@ -15,10 +17,11 @@ import cv2
 import numpy as np
 from sensor_msgs.msg import Image
 
-from ..core.depth.classical import ClassicalConfig, estimate_depth_classical
+from ..core.depth import DEFAULT_DEPTH_MODEL, NetworkDepthConfig, make_depth_estimator
+from ..core.depth.classical import ClassicalConfig
 from ..core.depth.consistency import ConsistencyConfig, ConsistencyFilter
 from ..core.depth.keyframes import DEFAULT_SCENE_DEPTH_M, KeyframeStore, NeighbourConfig, relative_motion, scene_depth_m
-from ..core.errors import InputError
+from ..core.errors import InputError, ModelError
 from ..core.io import messages
 from ..core.sync import StampMatcher
 from ..core.types import PosedFrame
@@ -62,12 +65,22 @@ class MvsDepthNode(GraphNode):
         self.scene_depth_m = DEFAULT_SCENE_DEPTH_M  # median of the last MVS depth, for the parallax test
         c = ClassicalConfig()
         self.mvs_config = ClassicalConfig(
-            working_width=self.param('mvs_working_width', c.working_width, 'MVS image width (px)', (32, 2048)),
-            z_min_m=self.param('z_min_m', c.z_min_m, 'nearest depth hypothesis (m)', (0.05, 10.0)),
-            z_max_m=self.param('z_max_m', c.z_max_m, 'farthest depth hypothesis (m)', (0.5, 100.0)),
-            n_planes=self.param('n_planes', c.n_planes, 'depth hypotheses of the cost volume', (8, 256)),
+            working_width=self.param('mvs_working_width', c.working_width,
+                                     'classical: MVS image width (px; the network runs at its trained width)',
+                                     (32, 2048)),
+            z_min_m=self.param('z_min_m', c.z_min_m, 'classical: nearest depth hypothesis (m)', (0.05, 10.0)),
+            z_max_m=self.param('z_max_m', c.z_max_m, 'classical: farthest depth hypothesis (m)', (0.5, 100.0)),
+            n_planes=self.param('n_planes', c.n_planes, 'classical: depth hypotheses of the cost volume', (8, 256)),
             min_confidence=self.param('min_confidence', c.min_confidence,
-                                      'pixels below this confidence are left empty', (0.0, 0.99)))
+                                      'classical: pixels below this confidence are left empty', (0.0, 0.99)))
+        self.estimate_depth = None      # set by configure_resources
+        self.param('mvs_method', 'network', 'network (trained MVDepthNet of models/) or classical (no weights; '
+                   'read on configure)', choices=('network', 'classical'))
+        self.param('model_name', DEFAULT_DEPTH_MODEL, 'network: depth model in models/ (read on configure)')
+        self.network_config = NetworkDepthConfig(max_log_error=self.param(
+            'max_log_error', NetworkDepthConfig().max_log_error,
+            'network: pixels whose predicted log-depth error exceeds this are left empty', (0.001, 1.0)))
+        self.param('torch_threads', 1, 'CPU threads of the cost volume and network (read on configure)', (1, 64))
         k = ConsistencyConfig()
         self.consistency = ConsistencyFilter(ConsistencyConfig(
             history=self.param('consistency_history', k.history,
@@ -84,6 +97,28 @@ class MvsDepthNode(GraphNode):
         self._last_keyframe_T: np.ndarray | None = None
         self.inputs = CameraInputs(self, on_image=self._on_image, on_pose=self._on_pose,
                                    on_depth=None if self.mode == 'mvs' else self._on_depth)
+
+    def configure_resources(self) -> None:
+        """Loads the depth network (`mvs_method: network`); a model that cannot be loaded leaves the
+        node on the classical path, said in its diagnostics."""
+        import torch
+        torch.set_num_threads(int(self.get_parameter('torch_threads').value))
+        method, model_name = self.get_parameter('mvs_method').value, self.get_parameter('model_name').value
+        self.status_message = 'ok'
+        if method == 'network':
+            try:
+                self.estimate_depth = make_depth_estimator('network', self.network_config, model_name)
+                self.diagnostic_values['depth_method'] = f'network ({model_name})'
+                return
+            except ModelError as err:
+                self.status_message = f'depth model unavailable, using classical multi-view stereo: {err}'
+                self.get_logger().error(self.status_message)
+        self.diagnostic_values['depth_method'] = 'classical' if method == 'classical' else 'classical (fallback)'
+        self.estimate_depth = make_depth_estimator('classical', self.mvs_config)
+
+    def release_resources(self) -> None:
+        self.estimate_depth = None
+        self.diagnostic_values['depth_method'] = 'none (unconfigured)'
 
     def _on_depth(self, stamp_ns: int, depth_hw: np.ndarray) -> None:
         self.sensor_depth_seen = True
@@ -132,7 +167,7 @@ class MvsDepthNode(GraphNode):
                                                  f'for a scene {self.scene_depth_m:.1f} m away')
         try:
             with self.timed('depth'):
-                estimate = estimate_depth_classical(frame, neighbours, intr, self.mvs_config)
+                estimate = self.estimate_depth(frame, neighbours)
                 self.scene_depth_m = scene_depth_m(estimate.depth_hw, self.scene_depth_m)
                 confirmed_hw = self.consistency.filter(estimate.depth_hw, estimate.intrinsics.K_33, world_T_cam)
                 depth_hw = cv2.resize(confirmed_hw, (intr.width, intr.height), interpolation=cv2.INTER_NEAREST)

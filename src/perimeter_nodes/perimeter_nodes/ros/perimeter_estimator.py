@@ -1,9 +1,18 @@
 """perimeter_estimator: from /perimeter/wall_points, the closed room polygon on /perimeter/polygon
 (PolygonStamped in map, counter-clockwise, transient_local) and /perimeter/markers, republished
-whenever it changes by more than `change_tolerance_m`."""
+whenever it changes by more than `change_tolerance_m`, at most once per `publish_period_s`.
+
+Walls that the new estimate barely moves and whose support grew little keep their place
+(core/perimeter/tracking.py, `hold_walls`). The markers show each wall's support: measured walls
+solid, inferred walls dashed, corner spheres (red measured, orange inferred), a text per wall.
+`~/save`, `~/load`, `~/reset` save, load or clear the published perimeter; a reset (or an empty
+wall cloud, which the fuser publishes on its own reset) publishes an empty polygon and clears
+the markers; the grid keeps its last map until the next polygon."""
 from __future__ import annotations
 
 import dataclasses
+import json
+from pathlib import Path
 
 import numpy as np
 from geometry_msgs.msg import PolygonStamped
@@ -15,8 +24,14 @@ from ..core.errors import ConfigError, InputError
 from ..core.io import messages
 from ..core.navigation.grid import polygon_to_grid
 from ..core.perimeter.estimator import PerimeterConfig, estimate_perimeter
+from ..core.perimeter.tracking import HoldConfig, TrackedPerimeter, track
+from ..core.state import StateError, atomic_write_bytes, read_state_bytes
 from .base import GraphNode, run
 from .qos import latched_qos
+from .state_services import StateServices
+
+STATE_FILE = 'perimeter_estimator.json'
+STATE_FORMAT = 'perimeter-estimate-1'
 
 # Parameter descriptions of the PerimeterConfig fields exposed as ROS parameters.
 CONFIG_PARAMS = {
@@ -82,11 +97,54 @@ class PerimeterEstimatorNode(GraphNode):
                                                 'thickness of the occupied wall cells (m)', (0.01, 1.0))
         self.grid_pub = self.create_publisher(
             OccupancyGrid, self.param('grid_topic', '/perimeter/grid', 'occupancy grid output'), latched_qos())
+        h = HoldConfig()
+        self.hold = HoldConfig(
+            enabled=self.param('hold_walls', h.enabled, 'walls that barely moved and grew little keep their place'),
+            offset_m=self.param('hold_offset_m', h.offset_m, 'a wall line this close to the previous one is the '
+                                'same wall (m)', (0.0, 1.0)),
+            angle_deg=self.param('hold_angle_deg', h.angle_deg, '... and this close in angle (deg)', (0.0, 44.0)),
+            growth=self.param('hold_growth', h.growth, 'hold it while its observed length grew by less than this '
+                              'fraction since its last fit', (0.0, 10.0)),
+            corner_radius_m=self.param('corner_radius_m', h.corner_radius_m, 'wall points within this of a corner '
+                                       'are its support (m)', (0.01, 2.0)))
         self.subscribe(PointCloud2, self.param('input_topic', '/perimeter/wall_points', 'wall points'),
                        self._on_cloud, latched_qos())
-        self.polygon_n2: np.ndarray | None = None
+        self.publish_period_s = self.param('publish_period_s', 0.0, 'at most one estimate per this period '
+                                           '(s; 0: one per wall-point cloud)', (0.0, 60.0))
+        self._pending: bytes | None = None
+        if self.publish_period_s > 0:
+            self.create_timer(self.publish_period_s, self._process_pending)
+        self.tracked: TrackedPerimeter | None = None
+        self.polygon_n2: np.ndarray | None = None  # the polygon last published
+        self._revision = 0
+        self.state_services = StateServices(self, STATE_FILE, save=self._save, load=self._load, reset=self._reset,
+                                            revision=lambda: self._revision)
+
+    def configure_resources(self) -> None:
+        if self.tracked is None:
+            self.state_services.start()
 
     def _on_cloud(self, raw: bytes) -> None:
+        if self.publish_period_s == 0:
+            self._process(raw)
+            return
+        if self._pending is not None:
+            self.frame_done(self._stamp_of(self._pending), 'superseded')
+        self._pending = raw
+
+    @staticmethod
+    def _stamp_of(raw: bytes) -> int:
+        try:
+            return messages.stamp_to_ns(messages.deserialize(raw, messages.POINT_CLOUD2).header.stamp)
+        except InputError:
+            return 0
+
+    def _process_pending(self) -> None:
+        raw, self._pending = self._pending, None
+        if raw is not None:
+            self._process(raw)
+
+    def _process(self, raw: bytes) -> None:
         try:
             msg = messages.deserialize(raw, messages.POINT_CLOUD2)
             points = messages.cloud_to_points(msg)
@@ -94,6 +152,11 @@ class PerimeterEstimatorNode(GraphNode):
             self.warn('bad_cloud', f'skipping wall points: {err}')
             return
         stamp_ns = messages.stamp_to_ns(msg.header.stamp)
+        if len(points) == 0:  # the fuser was reset
+            if self.tracked is not None:
+                self._clear(stamp_ns)
+            self.frame_done(stamp_ns, 'cleared')
+            return
         try:
             estimate = estimate_perimeter(points, self.config)
         except InputError as err:
@@ -104,20 +167,60 @@ class PerimeterEstimatorNode(GraphNode):
         for stage, ms in estimate.timings_ms.items():
             self.record_timing(stage, ms)
         self.status_message = 'ok'
-        if _polygon_change_m(self.polygon_n2, estimate.polygon_n2) <= self.change_tolerance_m:
+        self.tracked = track(self.tracked, estimate, points[:, :2], stamp_ns, self.hold)
+        self._revision += 1
+        self.diagnostic_values['walls_held'] = f'{self.tracked.held}/{len(self.tracked.walls)}'
+        if _polygon_change_m(self.polygon_n2, self.tracked.polygon_n2) <= self.change_tolerance_m:
             self.frame_done(stamp_ns, 'unchanged')
             return
-        self.polygon_n2 = estimate.polygon_n2
+        self._publish(self.tracked, points, stamp_ns)
+        self.frame_done(stamp_ns, 'published')
+
+    def _publish(self, tracked: TrackedPerimeter, points_n3: np.ndarray | None, stamp_ns: int) -> None:
+        self.polygon_n2 = tracked.polygon_n2
         self.polygon_pub.publish(messages.serialize(
-            messages.polygon_to_msg(estimate.polygon_n2, stamp_ns, self.world_frame)))
-        measured = np.array([w.measured for w in estimate.walls]) if estimate.walls else None
-        self.marker_pub.publish(messages.serialize(
-            messages.perimeter_markers(estimate.polygon_n2, measured, points, stamp_ns, self.world_frame)))
-        grid = polygon_to_grid(estimate.polygon_n2, self.grid_resolution_m, wall_thickness_m=self.grid_wall_thickness_m)
+            messages.polygon_to_msg(tracked.polygon_n2, stamp_ns, self.world_frame)))
+        self.marker_pub.publish(messages.serialize(messages.support_markers(
+            tracked.polygon_n2, np.array([w.measured for w in tracked.walls]), [w.describe() for w in tracked.walls],
+            np.array([c.measured for c in tracked.corners]), points_n3, stamp_ns, self.world_frame)))
+        grid = polygon_to_grid(tracked.polygon_n2, self.grid_resolution_m, wall_thickness_m=self.grid_wall_thickness_m)
         self.grid_pub.publish(messages.serialize(messages.grid_to_msg(
             grid.cells_hw, grid.resolution_m, grid.origin_xy_m, stamp_ns, self.world_frame)))
         self.counters['polygons_out'] += 1
-        self.frame_done(stamp_ns, 'published')
+
+    def _clear(self, stamp_ns: int) -> None:
+        """No perimeter: an empty polygon and no markers (the grid keeps its last map)."""
+        self.tracked, self.polygon_n2 = None, None
+        self._revision += 1
+        empty = np.zeros((0, 2))
+        self.polygon_pub.publish(messages.serialize(messages.polygon_to_msg(empty, stamp_ns, self.world_frame)))
+        self.marker_pub.publish(messages.serialize(messages.support_markers(empty, [], [], [], None, stamp_ns,
+                                                                            self.world_frame)))
+
+    # ---------------------------------------------------------------- state
+    def _save(self, path: Path) -> str:
+        if self.tracked is None:
+            raise StateError('no perimeter to save yet: wait for the first polygon (or ~/load one)')
+        atomic_write_bytes(path, json.dumps({'format': STATE_FORMAT, **self.tracked.to_json()}).encode())
+        return f'saved a {len(self.tracked.polygon_n2)}-corner perimeter to {path}'
+
+    def _load(self, path: Path) -> str:
+        try:
+            doc = json.loads(read_state_bytes(path))
+        except (UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise StateError(f'the state file {path} is corrupt (not JSON: {err}); delete it or save again') from err
+        if not isinstance(doc, dict) or doc.get('format') != STATE_FORMAT:
+            raise StateError(f'the state file {path} is not a saved perimeter (format {STATE_FORMAT!r} expected); '
+                             'delete it or save again')
+        self.tracked = TrackedPerimeter.from_json(doc, str(path))
+        self._revision += 1
+        self._publish(self.tracked, None, self.tracked.stamp_ns)
+        return f'loaded a {len(self.tracked.polygon_n2)}-corner perimeter from {path} and published it'
+
+    def _reset(self) -> str:
+        self._pending = None
+        self._clear(self.get_clock().now().nanoseconds)
+        return 'perimeter reset: published an empty polygon and cleared the markers'
 
 
 def main(args=None) -> int:

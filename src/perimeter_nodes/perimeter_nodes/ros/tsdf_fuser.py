@@ -1,30 +1,61 @@
 """tsdf_fuser: fuses the wall pixels of /perimeter/depth (where /perimeter/labels says wall) into
 a TSDF and publishes the fused wall surface on /perimeter/wall_points (PointCloud2 in map) at a
-set rate, or at once when `~/flush` is called."""
+set rate, or at once when `~/flush` is called.
+
+The fused frames are kept in a bounded keyframe store (core/fusion/map_store.py), so the map can be
+saved (`~/save`, autosave), loaded (`~/load`, `load_on_start`) and rebuilt: on a pose jump (a
+relocalisation or loop-closure correction of the map frame) the stored keyframes are moved by the
+correction and re-fused. `~/reset` starts over and publishes an empty cloud, which the estimator
+takes as "no perimeter"."""
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 from sensor_msgs.msg import Image, PointCloud2
 from std_srvs.srv import Trigger
 
 from ..core.errors import InputError
-from ..core.fusion.tsdf import TsdfConfig, TsdfFuser
+from ..core.fusion.map_store import KeyframeStoreConfig, PoseJumpConfig, WallMap
+from ..core.fusion.tsdf import TsdfConfig
 from ..core.io import messages
 from ..core.sync import StampMatcher
 from .base import FrameRejected, GraphNode, run
 from .inputs import CameraInputs
 from .qos import latched_qos, stream_qos
+from .state_services import StateServices
+
+STATE_FILE = 'tsdf_fuser.npz'
 
 
 class TsdfFuserNode(GraphNode):
     def __init__(self, **kwargs):
         super().__init__('tsdf_fuser', **kwargs)
-        d = TsdfConfig()
-        self.fuser = TsdfFuser(TsdfConfig(
-            voxel_size_m=self.param('voxel_size_m', d.voxel_size_m, 'TSDF voxel edge (m)', (0.005, 0.5)),
-            truncation_m=self.param('truncation_m', d.truncation_m, 'SDF truncation distance (m)', (0.01, 2.0)),
-            max_depth_m=self.param('max_depth_m', d.max_depth_m, 'depth beyond this is not fused (m)', (0.5, 50.0)),
-            min_depth_m=self.param('min_depth_m', d.min_depth_m, 'depth below this is not fused (m)', (0.0, 5.0))))
+        d, s, j = TsdfConfig(), KeyframeStoreConfig(), PoseJumpConfig()
+        self.map = WallMap(
+            TsdfConfig(
+                voxel_size_m=self.param('voxel_size_m', d.voxel_size_m, 'TSDF voxel edge (m)', (0.005, 0.5)),
+                truncation_m=self.param('truncation_m', d.truncation_m, 'SDF truncation distance (m)', (0.01, 2.0)),
+                max_depth_m=self.param('max_depth_m', d.max_depth_m, 'depth beyond this is not fused (m)',
+                                       (0.5, 50.0)),
+                min_depth_m=self.param('min_depth_m', d.min_depth_m, 'depth below this is not fused (m)',
+                                       (0.0, 5.0))),
+            KeyframeStoreConfig(
+                max_keyframes=self.param('max_keyframes', s.max_keyframes, 'keyframes kept for rebuilds and '
+                                         'saves (oldest dropped beyond)', (1, 100000)),
+                replace_translation_m=self.param('keyframe_replace_translation_m', s.replace_translation_m,
+                                                 'a keyframe this close to a stored one replaces it (m)', (0.0, 5.0)),
+                replace_rotation_deg=self.param('keyframe_replace_rotation_deg', s.replace_rotation_deg,
+                                                '... and turned at most this much (deg)', (0.0, 180.0))),
+            PoseJumpConfig(
+                translation_m=self.param('pose_jump_translation_m', j.translation_m,
+                                         'a pose moving more than this between two frames is a map correction (m)',
+                                         (0.01, 100.0)),
+                rotation_deg=self.param('pose_jump_rotation_deg', j.rotation_deg,
+                                        '... or turning more than this (deg)', (0.1, 180.0)),
+                window_s=self.param('pose_jump_window_s', j.window_s,
+                                    '... within this much stream time (s)', (0.001, 10.0)),
+                enabled=self.param('pose_jump_rebuild', j.enabled, 'rebuild the map on pose jumps')))
         self.wall_label = messages.LABEL_WALL
         tol_ms = self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)', (0.0, 1000.0))
         self.matcher = StampMatcher(('depth', 'labels', 'pose'), int(tol_ms * 1e6))
@@ -40,8 +71,16 @@ class TsdfFuserNode(GraphNode):
         self.create_timer(period, self._publish_if_new)
         self.create_service(Trigger, '~/flush', self._on_flush)
         self._latest_stamp_ns = 0
-        self._published_frames = 0
+        self._published_revision = self.map.revision
+        self.state_services = StateServices(self, STATE_FILE, save=self._save, load=self._load, reset=self._reset,
+                                   revision=lambda: self.map.revision)
+        self._update_diagnostics()
 
+    def configure_resources(self) -> None:
+        if len(self.map.store) == 0:  # a (re)started node: continue from the saved map if asked to
+            self.state_services.start()
+
+    # ---------------------------------------------------------------- fusion
     def _on_labels_raw(self, raw: bytes) -> None:
         try:
             msg = messages.deserialize(raw, messages.IMAGE)
@@ -67,30 +106,64 @@ class TsdfFuserNode(GraphNode):
             raise FrameRejected('labels_size_mismatch', 'labels and depth differ in size')
         try:
             with self.timed('fusion'):
-                self.fuser.integrate(depth_hw, intr, m.items['pose'], labels_hw == self.wall_label)
+                result = self.map.integrate(m.stamp_ns, depth_hw, intr, m.items['pose'], labels_hw == self.wall_label)
         except InputError as err:
             raise FrameRejected('fusion_rejected', str(err)) from err
+        if result.new_T_old is not None:
+            t, yaw = result.new_T_old[:3, 3], np.degrees(np.arctan2(result.new_T_old[1, 0], result.new_T_old[0, 0]))
+            self.warn('pose_jumps', f'pose jump at {m.stamp_ns} ns: map frame corrected by {np.linalg.norm(t):.2f} m, '
+                                    f'{yaw:.1f} deg yaw; rebuilt the TSDF from {len(self.map.store)} keyframes')
         self._latest_stamp_ns = max(self._latest_stamp_ns, m.stamp_ns)
         self.counters['frames_fused'] += 1
+        self._update_diagnostics()
         self.frame_done(m.stamp_ns, 'fused')
 
+    def _update_diagnostics(self) -> None:
+        store = self.map.store
+        self.counters['keyframes_replaced'] = store.replaced
+        self.counters['keyframes_evicted'] = store.evicted
+        self.diagnostic_values['keyframes'] = str(len(store))
+        self.diagnostic_values['keyframe_store_mb'] = f'{store.nbytes / 1e6:.1f}'
+
+    # ---------------------------------------------------------------- output
     def _publish_if_new(self) -> None:
-        if self.fuser.frames_integrated > self._published_frames:
+        if self.map.revision != self._published_revision:
             self.publish_wall_points()
 
     def publish_wall_points(self) -> int:
         with self.timed('extraction'):
-            points = self.fuser.wall_points()
+            points = self.map.wall_points()
             raw = messages.serialize(messages.points_to_cloud(points, self._latest_stamp_ns, self.world_frame))
         self.pub.publish(raw)
-        self._published_frames = self.fuser.frames_integrated
+        self._published_revision = self.map.revision
         return len(points)
 
     def _on_flush(self, request, response):
         n = self.publish_wall_points()
         response.success = True
-        response.message = f'published {n} wall points from {self.fuser.frames_integrated} fused frames'
+        response.message = f'published {n} wall points from {self.map.frames_integrated} fused frames'
         return response
+
+    # ---------------------------------------------------------------- state
+    def _save(self, path: Path) -> str:
+        with self.timed('save'):
+            self.map.save(path)
+        return f'saved {len(self.map.store)} keyframes to {path}'
+
+    def _load(self, path: Path) -> str:
+        with self.timed('load'):
+            n = self.map.load(path)
+        if self.map.store.keyframes:
+            self._latest_stamp_ns = max(k.stamp_ns for k in self.map.store.keyframes)
+        self._update_diagnostics()
+        n_points = self.publish_wall_points()
+        return f'loaded {n} keyframes from {path}: {n_points} wall points'
+
+    def _reset(self) -> str:
+        self.map.reset()
+        self._update_diagnostics()
+        self.publish_wall_points()  # an empty cloud: the estimator clears its perimeter
+        return 'map reset: empty TSDF and keyframe store; published an empty wall cloud'
 
 
 def main(args=None) -> int:

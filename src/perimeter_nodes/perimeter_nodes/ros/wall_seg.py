@@ -1,8 +1,10 @@
 """wall_seg: labels each depth frame 0 other, 1 floor, 2 wall, 3 ceiling on /perimeter/labels
 (mono8, the depth's header). `segmenter: geometric` (default) labels from depth normals and the
 gravity the pose gives; `segmenter: gated` runs the PSPNet of models/ on the colour image and
-gates its wall probability with that geometry. A model that cannot be loaded leaves the node on
-the geometric path, said in its diagnostics."""
+gates its wall probability with that geometry. The network is loaded on the lifecycle's configure
+transition and released on cleanup; a model that cannot be loaded leaves the node on the
+geometric path, said in its diagnostics. `segmenter` is read at start (it decides whether the
+colour image is subscribed); `model_name` and `torch_threads` at each configure."""
 from __future__ import annotations
 
 import numpy as np
@@ -29,20 +31,33 @@ class WallSegNode(GraphNode):
             wall_min_height_m=self.param('wall_min_height_m', d.wall_min_height_m,
                                          'walls start this far above the floor (m)', (0.0, 2.0)))
         self.segmenter = GeometricSegmenter(cfg)
-        self.network = None
-        if self.param('segmenter', 'geometric', 'geometric, or gated (network gated by geometry)',
-                      choices=('geometric', 'gated')) == 'gated':
-            self.network = self._load_network(self.param('model_name', 'pspnet_r18', 'segmentation model in models/'),
-                                              self.param('torch_threads', 1, 'CPU threads of the network', (1, 64)))
-        tol_ms = self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)', (0.0, 1000.0))
-        streams = ('depth', 'pose', 'image') if self.network is not None else ('depth', 'pose')
-        self.matcher = StampMatcher(streams, int(tol_ms * 1e6), max_buffer=60)
+        self.network = None  # loaded by configure_resources when `segmenter: gated`
+        self.gated = self.param('segmenter', 'geometric', 'geometric, or gated (network gated by geometry)',
+                                choices=('geometric', 'gated')) == 'gated'
+        self.param('model_name', 'pspnet_r18', 'segmentation model in models/ (read on configure)')
+        self.param('torch_threads', 1, 'CPU threads of the network (read on configure)', (1, 64))
+        self.tolerance_ns = int(1e6 * self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)',
+                                                 (0.0, 1000.0)))
+        self.matcher = None  # made on configure: its streams depend on whether the network loaded
         self.pub = self.create_publisher(Image, self.param('output_topic', '/perimeter/labels', 'labels output'),
                                          stream_qos())
         self.inputs = CameraInputs(self, on_pose=self._on_pose, on_depth=self._on_depth,
-                                   on_image=self._on_image if self.network is not None else None,
+                                   on_image=self._on_image if self.gated else None,
                                    depth_topic_param='input_depth_topic', depth_topic_default='/perimeter/depth',
                                    depth_is_sensor=False)
+
+    def configure_resources(self) -> None:
+        self.status_message = 'ok'
+        self.diagnostic_values['model'] = 'geometric'
+        if self.gated:
+            self.network = self._load_network(self.get_parameter('model_name').value,
+                                              self.get_parameter('torch_threads').value)
+        streams = ('depth', 'pose', 'image') if self.network is not None else ('depth', 'pose')
+        self.matcher = StampMatcher(streams, self.tolerance_ns, max_buffer=60)
+
+    def release_resources(self) -> None:
+        self.network = self.matcher = None
+        self.diagnostic_values['model'] = 'none (unconfigured)'
 
     def _load_network(self, model_name: str, threads: int):
         import torch
@@ -61,7 +76,8 @@ class WallSegNode(GraphNode):
         return network
 
     def _on_image(self, stamp_ns: int, rgb_hw3: np.ndarray) -> None:
-        self._handle(*self.matcher.add('image', stamp_ns, rgb_hw3))
+        if self.network is not None:  # else the geometric fallback, which needs no image
+            self._handle(*self.matcher.add('image', stamp_ns, rgb_hw3))
 
     def _on_pose(self, stamp_ns: int, world_T_cam: np.ndarray) -> None:
         self._handle(*self.matcher.add('pose', stamp_ns, world_T_cam))

@@ -43,6 +43,15 @@ class TsdfFuser:
             color_type=o3d.pipelines.integration.TSDFVolumeColorType.NoColor)
         self.frames_integrated = 0
 
+    def masked_depth(self, depth_hw: np.ndarray, mask_hw: np.ndarray | None = None) -> np.ndarray:
+        """The (H, W) float32 depth (metres) that `integrate` fuses: 0 outside mask_hw and outside
+        [min_depth_m, max_depth_m]."""
+        c = self.config
+        depth = np.where((depth_hw >= c.min_depth_m) & (depth_hw <= c.max_depth_m), depth_hw, 0).astype(np.float32)
+        if mask_hw is not None:
+            depth[~mask_hw] = 0
+        return depth
+
     def integrate(self, depth_hw: np.ndarray, intrinsics: Intrinsics, world_T_cam: np.ndarray,
                   mask_hw: np.ndarray | None = None) -> int:
         """Fuse the depth (metres, 0 = none) of pixels where mask_hw is true. Returns pixels fused."""
@@ -50,9 +59,7 @@ class TsdfFuser:
             raise InputError(f'depth is {depth_hw.shape[1]}x{depth_hw.shape[0]} but camera_info says '
                              f'{intrinsics.width}x{intrinsics.height}')
         c = self.config
-        depth = np.where((depth_hw >= c.min_depth_m) & (depth_hw <= c.max_depth_m), depth_hw, 0).astype(np.float32)
-        if mask_hw is not None:
-            depth[~mask_hw] = 0
+        depth = self.masked_depth(depth_hw, mask_hw)
         n = int(np.count_nonzero(depth))
         if n == 0:
             return 0

@@ -332,6 +332,66 @@ def perimeter_markers(polygon_n2: np.ndarray, measured_n: np.ndarray | None, wal
     return T[MARKER_ARRAY](markers=markers)
 
 
+MARKER_TEXT_VIEW_FACING, MARKER_DELETEALL = 9, 3
+
+
+def dashed_segments(start_2: np.ndarray, end_2: np.ndarray, dash_m: float = 0.2,
+                    gap_m: float = 0.15) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The dashes (start, end) of a dashed line from start_2 to end_2 (metres): dash_m drawn,
+    gap_m left out, the last dash cut at the end."""
+    start_2, end_2 = np.asarray(start_2, float), np.asarray(end_2, float)
+    length_m = float(np.linalg.norm(end_2 - start_2))
+    if length_m == 0:
+        return []
+    direction_2 = (end_2 - start_2) / length_m
+    t0 = np.arange(0.0, length_m, dash_m + gap_m)
+    return [(start_2 + a * direction_2, start_2 + min(a + dash_m, length_m) * direction_2) for a in t0]
+
+
+def support_markers(polygon_n2: np.ndarray, measured_n: np.ndarray, wall_texts: list[str],
+                    corner_measured_n: np.ndarray, wall_points_n3: np.ndarray | None, stamp_ns: int,
+                    frame_id: str = 'map', height_m: float = 0.0, text_height_m: float = 0.15) -> Any:
+    """MarkerArray of a perimeter with its support, replacing all earlier markers (DELETEALL
+    first): measured walls as solid green lines, inferred walls dashed orange (LINE_LIST dashes),
+    corners as spheres (red measured, orange inferred), one text per wall (wall_texts[i] at the
+    middle of edge i -> i+1, namespace 'wall_support', id i), and a subsample of the wall points.
+    An empty polygon gives only the DELETEALL (clears the display)."""
+    polygon_n2 = np.asarray(polygon_n2, float).reshape(-1, 2)
+    n = len(polygon_n2)
+    clear = _marker('', 0, 0, stamp_ns, frame_id, 1.0, _color(0, 0, 0, 0), [])
+    clear.action = MARKER_DELETEALL
+    markers = [clear]
+    if n == 0:
+        return T[MARKER_ARRAY](markers=markers)
+    measured = np.asarray(measured_n, bool)
+    solid, dashed = [], []
+    for i in range(n):
+        a, b = polygon_n2[i], polygon_n2[(i + 1) % n]
+        for p, q in ([(a, b)] if measured[i] else dashed_segments(a, b)):
+            (solid if measured[i] else dashed).extend([_point(p[0], p[1], height_m), _point(q[0], q[1], height_m)])
+    markers.append(_marker('walls_measured', 0, MARKER_LINE_LIST, stamp_ns, frame_id, 0.05, _color(0.1, 0.8, 0.2),
+                           solid))
+    markers.append(_marker('walls_inferred', 1, MARKER_LINE_LIST, stamp_ns, frame_id, 0.05, _color(1.0, 0.6, 0.0),
+                           dashed))
+    corners = np.asarray(corner_measured_n, bool)
+    for mid, (ns, flag, color) in enumerate((('corners_measured', True, _color(0.9, 0.1, 0.1)),
+                                             ('corners_inferred', False, _color(1.0, 0.6, 0.0)))):
+        markers.append(_marker(ns, 2 + mid, MARKER_SPHERE_LIST, stamp_ns, frame_id, 0.15, color,
+                               [_point(x, y, height_m) for x, y in polygon_n2[corners == flag]]))
+    for i, text in enumerate(wall_texts):
+        mid_2 = 0.5 * (polygon_n2[i] + polygon_n2[(i + 1) % n])
+        label = _marker('wall_support', i, MARKER_TEXT_VIEW_FACING, stamp_ns, frame_id, text_height_m,
+                        _color(1.0, 1.0, 1.0), [])
+        label.pose.position = _point(mid_2[0], mid_2[1], height_m + 0.3)
+        label.text = str(text)
+        markers.append(label)
+    if wall_points_n3 is not None and len(wall_points_n3):
+        sub = wall_points_n3[:: max(1, len(wall_points_n3) // 5000)]
+        markers.append(_marker('wall_points', 4, MARKER_POINTS, stamp_ns, frame_id, 0.03,
+                               _color(0.3, 0.5, 1.0, 0.8), [_point(*p) for p in sub]))
+    return T[MARKER_ARRAY](markers=markers)
+
+
 def grid_to_msg(cells_hw: np.ndarray, resolution_m: float, origin_xy_m: tuple[float, float], stamp_ns: int,
                 frame_id: str = 'map') -> Any:
     """int8 cells (rows = y from origin, 100 occupied, 0 free, -1 unknown) -> nav_msgs/OccupancyGrid."""

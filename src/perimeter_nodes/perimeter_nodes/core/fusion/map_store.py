@@ -1,0 +1,317 @@
+"""The fused wall map as state: a TSDF plus a bounded store of the keyframes it fused, so that the
+TSDF can be rebuilt (after a load, or after a correction of the map frame), saved and loaded.
+
+Keyframes keep the wall-masked depth that was fused (uint16 millimetres, PNG-compressed in
+memory), the pose `world_T_cam` and the intrinsics. The live TSDF fuses the same millimetre depth,
+so a rebuild from an unpruned store gives back exactly the live TSDF.
+
+Memory stays bounded over long runs in one room: a new keyframe replaces the stored one whose pose
+is nearly the same (within `replace_translation_m` and `replace_rotation_deg` of that slot's anchor,
+the pose of the first keyframe stored in it, so that a slowly moving camera does not drag one slot
+along its path), and beyond `max_keyframes` the oldest is dropped.
+
+A pose jump (the camera pose moving more than `translation_m` or `rotation_deg` between two frames
+at most `window_s` apart in stream time) is taken as a relocalisation / loop-closure correction of
+the map frame: the camera barely moved in one frame period, so the correction is
+new_T_old = world_T_cam(new) @ inv(world_T_cam(previous)); it is applied to every stored keyframe
+and the TSDF re-integrated from them, instead of smearing the walls over two frames.
+"""
+from __future__ import annotations
+
+import io
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..errors import ConfigError, InputError
+from ..state import StateError, atomic_write_bytes, read_state_bytes
+from ..types import Intrinsics
+from .tsdf import TsdfConfig, TsdfFuser
+
+STATE_FORMAT = 'perimeter-wall-map-1'
+
+
+@dataclass(frozen=True)
+class KeyframeStoreConfig:
+    """max_keyframes: hard cap (oldest dropped beyond it); replace_translation_m /
+    replace_rotation_deg: a new keyframe within both of a stored one's pose replaces it
+    (0 and 0: never replace)."""
+
+    max_keyframes: int = 400
+    replace_translation_m: float = 0.05
+    replace_rotation_deg: float = 5.0
+
+    def __post_init__(self) -> None:
+        if int(self.max_keyframes) < 1:
+            raise ConfigError(f'max_keyframes must be >= 1, got {self.max_keyframes}')
+        if self.replace_translation_m < 0 or self.replace_rotation_deg < 0:
+            raise ConfigError(f'replace_translation_m ({self.replace_translation_m}) and replace_rotation_deg '
+                              f'({self.replace_rotation_deg}) must be >= 0')
+
+
+@dataclass(frozen=True)
+class PoseJumpConfig:
+    """A pose moving more than translation_m (metres) or rotation_deg (degrees) between two
+    frames at most window_s (seconds of stream time) apart is a correction of the map frame."""
+
+    translation_m: float = 0.5
+    rotation_deg: float = 20.0
+    window_s: float = 0.5
+    enabled: bool = True
+
+    def __post_init__(self) -> None:
+        if not (self.translation_m > 0 and self.rotation_deg > 0 and self.window_s > 0):
+            raise ConfigError(f'pose jump thresholds must be positive: translation_m={self.translation_m}, '
+                              f'rotation_deg={self.rotation_deg}, window_s={self.window_s}')
+
+
+@dataclass(frozen=True)
+class Keyframe:
+    """One fused frame: depth_png is the 16-bit PNG of the wall-masked depth in millimetres
+    (0 = none); world_T_cam the 4x4 pose (camera -> map) it was fused with."""
+
+    stamp_ns: int
+    world_T_cam: np.ndarray
+    intrinsics: Intrinsics
+    depth_png: bytes
+
+    @staticmethod
+    def encode_depth_mm(depth_mm_hw: np.ndarray) -> bytes:
+        ok, buf = cv2.imencode('.png', np.ascontiguousarray(depth_mm_hw, dtype=np.uint16))
+        if not ok:
+            raise InputError('OpenCV failed to encode a keyframe depth as 16-bit PNG')
+        return buf.tobytes()
+
+    def depth_hw(self) -> np.ndarray:
+        """The fused depth as (H, W) float32 metres (0 = none)."""
+        mm = cv2.imdecode(np.frombuffer(self.depth_png, np.uint8), cv2.IMREAD_UNCHANGED)
+        if mm is None or mm.dtype != np.uint16 or mm.shape != (self.intrinsics.height, self.intrinsics.width):
+            raise InputError(f'keyframe at {self.stamp_ns} ns has a corrupt depth image')
+        return mm.astype(np.float32) * np.float32(0.001)
+
+
+def _pose_distances(poses_k44: np.ndarray, world_T_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-centre distances (metres) and rotation angles (degrees) from each of k poses."""
+    translation_k = np.linalg.norm(poses_k44[:, :3, 3] - world_T_cam[:3, 3], axis=1)
+    trace_k = np.einsum('kij,ij->k', poses_k44[:, :3, :3], world_T_cam[:3, :3])
+    return translation_k, np.degrees(np.arccos(np.clip((trace_k - 1.0) / 2.0, -1.0, 1.0)))
+
+
+class KeyframeStore:
+    """Keyframes in the order they were stored (oldest first), bounded as the config says, each in
+    a slot anchored at the pose of the first keyframe stored there (`anchors_k44`).
+    `replaced` and `evicted` count the keyframes given up so far."""
+
+    def __init__(self, config: KeyframeStoreConfig = KeyframeStoreConfig()):
+        self.config = config
+        self.keyframes: list[Keyframe] = []
+        self.anchors_k44 = np.zeros((0, 4, 4))
+        self.replaced = 0
+        self.evicted = 0
+
+    def set(self, keyframes: list[Keyframe]) -> None:
+        """Hold exactly these keyframes (oldest first), each anchoring its own slot."""
+        self.keyframes = list(keyframes)
+        self.anchors_k44 = np.array([k.world_T_cam for k in self.keyframes], np.float64).reshape(-1, 4, 4)
+
+    def __len__(self) -> int:
+        return len(self.keyframes)
+
+    @property
+    def nbytes(self) -> int:
+        """Compressed depth bytes held."""
+        return sum(len(k.depth_png) for k in self.keyframes)
+
+    def add(self, keyframe: Keyframe) -> str:
+        """Store a keyframe; returns 'replaced' when it replaced the nearest stored one with nearly
+        the same pose, else 'added' (the oldest dropped when the store is full)."""
+        c = self.config
+        anchor_44 = keyframe.world_T_cam
+        if self.keyframes and (c.replace_translation_m > 0 or c.replace_rotation_deg > 0):
+            translation_k, rotation_k = _pose_distances(self.anchors_k44, keyframe.world_T_cam)
+            near_k = np.flatnonzero((translation_k <= c.replace_translation_m) & (rotation_k <= c.replace_rotation_deg))
+            if near_k.size:
+                slot = int(near_k[np.argmin(translation_k[near_k])])
+                anchor_44 = self.anchors_k44[slot]
+                self._drop(slot)
+                self._append(keyframe, anchor_44)
+                self.replaced += 1
+                return 'replaced'
+        self._append(keyframe, anchor_44)
+        while len(self.keyframes) > int(c.max_keyframes):
+            self._drop(0)
+            self.evicted += 1
+        return 'added'
+
+    def _append(self, keyframe: Keyframe, anchor_44: np.ndarray) -> None:
+        self.keyframes.append(keyframe)
+        self.anchors_k44 = np.concatenate([self.anchors_k44, anchor_44[None]])
+
+    def _drop(self, i: int) -> None:
+        del self.keyframes[i]
+        self.anchors_k44 = np.delete(self.anchors_k44, i, axis=0)
+
+    def correct(self, new_T_old: np.ndarray) -> None:
+        """Re-express every keyframe pose in a corrected map frame: pose <- new_T_old @ pose."""
+        self.keyframes = [Keyframe(k.stamp_ns, new_T_old @ k.world_T_cam, k.intrinsics, k.depth_png)
+                          for k in self.keyframes]
+        self.anchors_k44 = new_T_old @ self.anchors_k44
+
+    def clear(self) -> None:
+        self.set([])
+
+
+def pose_jump(prev_stamp_ns: int, prev_world_T_cam: np.ndarray, stamp_ns: int, world_T_cam: np.ndarray,
+              config: PoseJumpConfig) -> np.ndarray | None:
+    """The map-frame correction new_T_old (4x4) when the pose jumped between two frames, else None.
+
+    Frames further apart than config.window_s (or out of order) are never a jump: the camera may
+    have moved that much."""
+    if not config.enabled or not 0 < stamp_ns - prev_stamp_ns <= config.window_s * 1e9:
+        return None
+    translation_k, rotation_k = _pose_distances(prev_world_T_cam[None], world_T_cam)
+    if translation_k[0] <= config.translation_m and rotation_k[0] <= config.rotation_deg:
+        return None
+    return world_T_cam @ np.linalg.inv(prev_world_T_cam)
+
+
+@dataclass(frozen=True)
+class FuseResult:
+    """pixels: wall pixels fused; stored: 'added', 'replaced' or 'none' (no wall pixel);
+    new_T_old: the map correction applied (and the TSDF rebuilt) before fusing, on a pose jump."""
+
+    pixels: int
+    stored: str
+    new_T_old: np.ndarray | None = None
+
+
+class WallMap:
+    """TSDF of the wall pixels plus its keyframe store, with pose-jump rebuilds and save/load.
+
+    `revision` increases whenever the fused surface changes (a fused frame, a rebuild, a reset,
+    a load): publish the wall points when it moved."""
+
+    def __init__(self, tsdf_config: TsdfConfig = TsdfConfig(),
+                 store_config: KeyframeStoreConfig = KeyframeStoreConfig(),
+                 jump_config: PoseJumpConfig = PoseJumpConfig()):
+        self.fuser = TsdfFuser(tsdf_config)
+        self.store = KeyframeStore(store_config)
+        self.jump_config = jump_config
+        self.pose_jumps = 0
+        self.revision = 0
+        self._last_pose: tuple[int, np.ndarray] | None = None
+
+    @property
+    def frames_integrated(self) -> int:
+        return self.fuser.frames_integrated
+
+    def integrate(self, stamp_ns: int, depth_hw: np.ndarray, intrinsics: Intrinsics, world_T_cam: np.ndarray,
+                  mask_hw: np.ndarray | None = None) -> FuseResult:
+        """Check for a pose jump (correct and rebuild on one), then fuse the depth (metres) of the
+        pixels where mask_hw is true and store the frame as a keyframe."""
+        if depth_hw.shape != (intrinsics.height, intrinsics.width):
+            raise InputError(f'depth is {depth_hw.shape[1]}x{depth_hw.shape[0]} but camera_info says '
+                             f'{intrinsics.width}x{intrinsics.height}')
+        world_T_cam = np.asarray(world_T_cam, dtype=np.float64)
+        new_T_old = None
+        if self._last_pose is not None:
+            new_T_old = pose_jump(*self._last_pose, stamp_ns, world_T_cam, self.jump_config)
+        self._last_pose = (int(stamp_ns), world_T_cam)
+        if new_T_old is not None:
+            self.pose_jumps += 1
+            self.correct(new_T_old)
+        depth_mm_hw = np.round(self.fuser.masked_depth(depth_hw, mask_hw) * 1000.0).astype(np.uint16)
+        pixels = self.fuser.integrate(depth_mm_hw.astype(np.float32) * np.float32(0.001), intrinsics, world_T_cam)
+        if pixels == 0:
+            return FuseResult(0, 'none', new_T_old)
+        self.revision += 1
+        stored = self.store.add(Keyframe(int(stamp_ns), world_T_cam, intrinsics,
+                                         Keyframe.encode_depth_mm(depth_mm_hw)))
+        return FuseResult(pixels, stored, new_T_old)
+
+    def correct(self, new_T_old: np.ndarray) -> None:
+        """Move every keyframe into the corrected map frame and rebuild the TSDF from them."""
+        self.store.correct(np.asarray(new_T_old, dtype=np.float64))
+        self.rebuild()
+
+    def rebuild(self) -> None:
+        """A fresh TSDF from the stored keyframes, oldest first."""
+        self.fuser.reset()
+        for k in self.store.keyframes:
+            self.fuser.integrate(k.depth_hw(), k.intrinsics, k.world_T_cam)
+        self.revision += 1
+
+    def reset(self) -> None:
+        """Start over: empty TSDF, empty store, no previous pose."""
+        self.fuser.reset()
+        self.store.clear()
+        self._last_pose = None
+        self.revision += 1
+
+    def wall_points(self) -> np.ndarray:
+        """The fused wall surface as (N, 3) float64 points in `map`, metres."""
+        return self.fuser.wall_points()
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, path: str | Path) -> Path:
+        """Write the keyframes (and the last pose) to `path` atomically (.npz, no pickle)."""
+        kfs = self.store.keyframes
+        blobs = [k.depth_png for k in kfs]
+        last_stamp, last_pose = self._last_pose if self._last_pose is not None else (-1, np.eye(4))
+        buf = io.BytesIO()
+        np.savez(buf, format=np.array(STATE_FORMAT),
+                 stamps_ns=np.array([k.stamp_ns for k in kfs], np.int64),
+                 poses_k44=np.array([k.world_T_cam for k in kfs], np.float64).reshape(-1, 4, 4),
+                 intrinsics_k6=np.array([[k.intrinsics.fx, k.intrinsics.fy, k.intrinsics.cx, k.intrinsics.cy,
+                                          k.intrinsics.width, k.intrinsics.height] for k in kfs],
+                                        np.float64).reshape(-1, 6),
+                 depth_png=np.frombuffer(b''.join(blobs), np.uint8),
+                 depth_png_offsets=np.cumsum([0] + [len(b) for b in blobs]).astype(np.int64),
+                 last_stamp_ns=np.array(last_stamp, np.int64), last_pose_44=np.asarray(last_pose, np.float64))
+        return atomic_write_bytes(path, buf.getvalue())
+
+    def load(self, path: str | Path) -> int:
+        """Replace the map by the one saved at `path` (TSDF rebuilt from its keyframes); returns the
+        keyframes loaded. StateError (the map unchanged) when the file is missing or corrupt."""
+        path = Path(path).expanduser()
+        keyframes, last_pose = _read_keyframes(path, read_state_bytes(path))
+        self.store.set(keyframes)
+        self._last_pose = last_pose
+        self.rebuild()
+        return len(keyframes)
+
+
+def _read_keyframes(path: Path, data: bytes) -> tuple[list[Keyframe], tuple[int, np.ndarray] | None]:
+    corrupt = f'the state file {path} is corrupt'
+    fix = 'delete it (the node then starts empty) or save again'
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as err:
+        raise StateError(f'{corrupt} (not a readable .npz: {err}); {fix}') from err
+    if str(arrays.get('format', '')) != STATE_FORMAT:
+        raise StateError(f'{corrupt} or not a wall map (format {arrays.get("format")!r}, expected '
+                         f'{STATE_FORMAT!r}); {fix}')
+    try:
+        stamps, poses, intr = arrays['stamps_ns'], arrays['poses_k44'], arrays['intrinsics_k6']
+        blob, offsets = arrays['depth_png'].tobytes(), arrays['depth_png_offsets']
+        k = len(stamps)
+        if poses.shape != (k, 4, 4) or intr.shape != (k, 6) or offsets.shape != (k + 1,) or offsets[-1] != len(blob):
+            raise InputError(f'inconsistent array shapes {poses.shape}, {intr.shape}, {offsets.shape}')
+        if not (np.isfinite(poses).all() and np.isfinite(intr).all()):
+            raise InputError('non-finite poses or intrinsics')
+        keyframes = []
+        for i in range(k):
+            fx, fy, cx, cy, w, h = intr[i]
+            kf = Keyframe(int(stamps[i]), poses[i].copy(), Intrinsics(fx, fy, cx, cy, int(w), int(h)),
+                          blob[offsets[i]:offsets[i + 1]])
+            kf.depth_hw()  # decodes, or raises InputError
+            keyframes.append(kf)
+        last_stamp = int(arrays['last_stamp_ns'])
+        last_pose = None if last_stamp < 0 else (last_stamp, arrays['last_pose_44'].reshape(4, 4).copy())
+    except (KeyError, ValueError, IndexError, TypeError) as err:  # InputError is a ValueError
+        raise StateError(f'{corrupt} ({err}); {fix}') from err
+    return keyframes, last_pose

@@ -1,0 +1,176 @@
+"""The fused wall map as state: bounded keyframe store, save/load, pose-jump rebuilds."""
+import numpy as np
+import pytest
+from shapely.geometry import LineString, Point, Polygon
+
+from perimeter_nodes.core.fusion.map_store import (Keyframe, KeyframeStore, KeyframeStoreConfig, PoseJumpConfig,
+                                                   WallMap, pose_jump)
+from perimeter_nodes.core.perimeter.estimator import estimate_perimeter
+from perimeter_nodes.core.evaluation.metrics import evaluate_polygon
+from perimeter_nodes.core.state import StateError
+from perimeter_nodes.core.synthetic.render import render
+from perimeter_nodes.core.synthetic.rooms import sample_floorplan
+from perimeter_nodes.core.synthetic.scene import build_scene
+from perimeter_nodes.core.types import LABEL_WALL, Intrinsics
+
+INTR = Intrinsics(128.0, 128.0, 79.5, 59.5, 160, 120)
+FRAME_NS = 100_000_000  # 10 Hz stream
+
+
+def look(position_3, yaw_rad, pitch_rad=-0.15):
+    """world_T_cam of an optical frame at `position_3` looking along yaw, tilted down by pitch."""
+    f = np.array([np.cos(yaw_rad) * np.cos(pitch_rad), np.sin(yaw_rad) * np.cos(pitch_rad), np.sin(pitch_rad)])
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r /= np.linalg.norm(r)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = r, np.cross(f, r), f, position_3
+    return T
+
+
+def yaw_about_z(yaw_deg, t_3):
+    c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+    T = np.eye(4)
+    T[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    T[:3, 3] = t_3
+    return T
+
+
+@pytest.fixture(scope='module')
+def room():
+    """A rectangle room seen from its centre, one view per 12 degrees (true poses)."""
+    rng = np.random.default_rng(21)
+    plan = sample_floorplan(rng, 'rectangle')
+    centre = np.array(Polygon(plan.polygon_n2).representative_point().coords[0])
+    scene = build_scene(plan, rng, clutter=False)
+    views = []
+    for yaw in np.radians(np.arange(0, 360, 12)):
+        T = look(np.array([centre[0], centre[1], 1.5]), yaw)
+        view = render(scene, INTR, T, np.random.default_rng(0))
+        views.append((T, view.depth_hw, view.labels_hw == LABEL_WALL))
+    return plan, views
+
+
+def boundary_distance_m(points_n3, polygon_n2):
+    ring = LineString(np.vstack([polygon_n2, polygon_n2[:1]]))
+    return np.array([ring.distance(Point(p[:2])) for p in points_n3[::7]])
+
+
+def fill(wall_map, views, first=0):
+    for i, (T, depth, mask) in enumerate(views):
+        wall_map.integrate((first + i) * FRAME_NS, depth, INTR, T, mask)
+
+
+def test_rebuild_save_reset_load_give_back_the_same_wall_points(room, tmp_path):
+    _, views = room
+    wall_map = WallMap()
+    fill(wall_map, views)
+    live = wall_map.wall_points()
+    assert len(wall_map.store) == len(views) and len(live) > 2000
+    wall_map.rebuild()
+    np.testing.assert_array_equal(wall_map.wall_points(), live)  # the store holds what the TSDF fused
+
+    path = wall_map.save(tmp_path / 'state' / 'tsdf_fuser.npz')
+    assert path.is_file() and not list(path.parent.glob('*.tmp'))
+    revision = wall_map.revision
+    wall_map.reset()
+    assert len(wall_map.wall_points()) == 0 and len(wall_map.store) == 0 and wall_map.revision > revision
+    assert wall_map.load(path) == len(views)
+    np.testing.assert_array_equal(wall_map.wall_points(), live)
+    fresh = WallMap()  # another process (a restarted node) loads the same map
+    fresh.load(path)
+    np.testing.assert_array_equal(fresh.wall_points(), live)
+
+
+def test_missing_or_corrupt_state_raises_a_clear_error_and_keeps_the_map(room, tmp_path):
+    _, views = room
+    wall_map = WallMap()
+    fill(wall_map, views[:3])
+    before = wall_map.wall_points()
+    with pytest.raises(StateError, match='no saved state .* call ~/save first'):
+        wall_map.load(tmp_path / 'nothing.npz')
+    good = wall_map.save(tmp_path / 'good.npz').read_bytes()
+    for name, data in (('garbage', b'not a zip at all'), ('truncated', good[:len(good) // 2]),
+                       ('flipped', good[:200] + bytes(b ^ 0xFF for b in good[200:400]) + good[400:])):
+        (tmp_path / f'{name}.npz').write_bytes(data)
+        with pytest.raises(StateError, match='corrupt'):
+            wall_map.load(tmp_path / f'{name}.npz')
+    np.testing.assert_array_equal(wall_map.wall_points(), before)
+    assert len(wall_map.store) == 3
+
+
+def _keyframe(stamp_ns, world_T_cam):
+    return Keyframe(stamp_ns, world_T_cam, Intrinsics(10.0, 10.0, 3.5, 2.5, 8, 6),
+                    Keyframe.encode_depth_mm(np.full((6, 8), 2000, np.uint16)))
+
+
+def test_store_replaces_near_duplicate_poses_and_drops_the_oldest_beyond_its_cap():
+    store = KeyframeStore(KeyframeStoreConfig(max_keyframes=5, replace_translation_m=0.05,
+                                              replace_rotation_deg=5.0))
+    # an hour over one spot: 1000 frames jittering by 2 cm / 2 degrees stay one keyframe
+    rng = np.random.default_rng(0)
+    for i in range(1000):
+        store.add(_keyframe(i, yaw_about_z(rng.uniform(-1, 1), rng.uniform(-0.01, 0.01, 3))))
+    assert len(store) == 1 and store.replaced == 999 and store.keyframes[0].stamp_ns == 999
+    # distinct poses (10 cm apart, or 10 degrees) are kept, up to the cap, oldest dropped first
+    for i in range(1, 8):
+        assert store.add(_keyframe(1000 + i, yaw_about_z(0, [0.1 * i, 0, 0]))) == 'added'
+    assert len(store) == 5 and store.evicted == 3
+    assert [k.stamp_ns for k in store.keyframes] == [1003, 1004, 1005, 1006, 1007]
+    assert store.add(_keyframe(2000, yaw_about_z(10, [0.5, 0, 0]))) == 'added'  # same place, turned
+    assert store.add(_keyframe(2001, yaw_about_z(2, [0.51, 0, 0]))) == 'replaced'  # replaces 1005, not 2000
+    assert [k.stamp_ns for k in store.keyframes] == [1004, 1006, 1007, 2000, 2001]
+    assert store.nbytes == sum(len(k.depth_png) for k in store.keyframes) and len(store) == 5
+
+
+def test_a_slowly_moving_camera_does_not_drag_one_keyframe_along():
+    """1 cm per frame over 2 m: each frame replaces a neighbour, but slots stay anchored where
+    they started, so the path keeps one keyframe per 5 cm."""
+    store = KeyframeStore(KeyframeStoreConfig(max_keyframes=1000, replace_translation_m=0.05))
+    for i in range(201):
+        store.add(_keyframe(i, yaw_about_z(0, [0.01 * i, 0, 0])))
+    xs = np.sort([k.world_T_cam[0, 3] for k in store.keyframes])
+    assert 30 <= len(store) <= 45 and store.replaced == 201 - len(store)
+    assert xs[0] <= 0.05 and xs[-1] >= 1.95 and np.diff(xs).max() <= 0.11
+    store.correct(yaw_about_z(90, [1, 0, 0]))  # anchors move with the keyframes
+    assert store.add(_keyframe(999, yaw_about_z(90, [1, 0.5, 0]))) == 'replaced'
+
+
+def test_pose_jump_needs_a_large_motion_within_the_window():
+    config = PoseJumpConfig(translation_m=0.5, rotation_deg=20.0, window_s=0.5)
+    a = yaw_about_z(0, [1, 2, 1.5])
+    assert pose_jump(0, a, FRAME_NS, yaw_about_z(15, [1.3, 2, 1.5]), config) is None  # a fast but real motion
+    assert pose_jump(0, a, 2_000_000_000, yaw_about_z(0, [3, 2, 1.5]), config) is None  # a gap in the stream
+    assert pose_jump(FRAME_NS, a, 0, yaw_about_z(0, [3, 2, 1.5]), config) is None  # out of order
+    correction = yaw_about_z(30, [1, 0, 0])
+    new_T_old = pose_jump(0, a, FRAME_NS, correction @ a, config)
+    np.testing.assert_allclose(new_T_old, correction, atol=1e-12)
+    assert pose_jump(0, a, FRAME_NS, yaw_about_z(25, [1, 2, 1.5]), config) is not None  # rotation alone
+    assert pose_jump(0, a, FRAME_NS, correction @ a, PoseJumpConfig(enabled=False)) is None
+
+
+def test_a_pose_jump_rebuilds_the_map_in_the_corrected_frame_instead_of_doubling_walls(room):
+    """Half the room is fused, then the map frame is corrected by 1 m + 30 deg (the camera holds
+    still over that frame), and the other half is fused in the new frame."""
+    plan, views = room
+    correction = yaw_about_z(30, [1.0, 0.4, 0])
+    half = len(views) // 2
+    before = views[:half + 1]
+    after = [(correction @ T, d, m) for T, d, m in views[half:]]  # views[half] again: no camera motion
+    corrected_n2 = (np.c_[plan.polygon_n2, np.zeros(len(plan.polygon_n2))] @ correction[:3, :3].T)[:, :2] + \
+        correction[:2, 3]
+
+    results = {}
+    for name, jumps in (('rebuild', PoseJumpConfig()), ('no rebuild', PoseJumpConfig(enabled=False))):
+        wall_map = WallMap(jump_config=jumps)
+        fill(wall_map, before)
+        fill(wall_map, after, first=len(before))
+        points = wall_map.wall_points()
+        results[name] = (wall_map.pose_jumps, boundary_distance_m(points, corrected_n2), points)
+    jumps, dist, points = results['rebuild']
+    assert jumps == 1
+    assert np.percentile(dist, 95) < 0.06, np.percentile(dist, 95)  # one consistent frame: walls on the walls
+    iou = evaluate_polygon(estimate_perimeter(points).polygon_n2, corrected_n2).iou
+    assert iou > 0.95, iou
+    jumps, dist, _ = results['no rebuild']
+    assert jumps == 0
+    assert (dist > 0.2).mean() > 0.3  # without the rebuild, the walls of the first half are doubled

@@ -1,0 +1,48 @@
+"""mvs_depth's depth method: the network of models/ when it loads, else classical MVS, said in diagnostics."""
+import pytest
+from rclpy.parameter import Parameter
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture
+def context():
+    import rclpy
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def _node(context, **params):
+    from perimeter_nodes.ros.mvs_depth import MvsDepthNode
+    return MvsDepthNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+
+
+def test_network_model_is_loaded_on_configure(context, tmp_path, monkeypatch):
+    from perimeter_nodes.core.depth.network import MVDepthNet, MVDepthNetConfig
+    from perimeter_nodes.core.weights import MODELS_DIR_ENV, save_model
+    tiny = MVDepthNetConfig(n_planes=8, base_channels=4, working_width=40)
+    save_model(MVDepthNet(tiny).eval(), 'tiny', tmp_path, tiny.as_dict(), command='test', seed=0)
+    monkeypatch.setenv(MODELS_DIR_ENV, str(tmp_path))
+    node = _node(context, model_name='tiny')
+    try:
+        assert node.estimate_depth is not None and node.diagnostic_values['depth_method'] == 'network (tiny)'
+    finally:
+        node.destroy_node()
+
+
+def test_missing_model_falls_back_to_classical(context, tmp_path, monkeypatch):
+    from perimeter_nodes.core.weights import MODELS_DIR_ENV
+    monkeypatch.setenv(MODELS_DIR_ENV, str(tmp_path))
+    node = _node(context)
+    try:
+        assert node.diagnostic_values['depth_method'] == 'classical (fallback)'
+        assert 'using classical multi-view stereo' in node.status_message and 'not found' in node.status_message
+    finally:
+        node.destroy_node()
+    node = _node(context, mvs_method='classical')
+    try:
+        assert node.diagnostic_values['depth_method'] == 'classical' and node.status_message == 'ok'
+    finally:
+        node.destroy_node()
