@@ -1,12 +1,12 @@
 """Held-out benchmark of the perimeter stage (alpha culling + wall clustering + polygon).
 
-Accuracy: >= 100 synthetic rooms (every floor-plan kind, random rotation, noise, cylindrical
+Accuracy: >= 100 synthetic rooms (every floor-plan kind, 'chain' included, random rotation, noise, cylindrical
 deletions, clutter, partitions; seeds 100000+, never used for training), one markdown table per
 configuration in the paper's columns (IoU, corner error, spurious corners) plus corner F1 at
 0.3 / 0.5 m and wall angle error, with the ablation without alpha culling and each orientation mode.
 Speed (--speed): median wall-clock time of the whole stage on 100k wall points.
 
-    .venv/bin/python benchmarks/perimeter_bench.py [--rooms-per-kind 15] [--speed]
+    .venv/bin/python benchmarks/perimeter_bench.py [--rooms-per-kind 15] [--kinds chain ...] [--speed]
 """
 from __future__ import annotations
 
@@ -37,12 +37,15 @@ class RoomResult:
     diagonals_kept: int
 
 
-def held_out_rooms(rooms_per_kind: int) -> list[RoomCloud]:
-    """The fixed held-out set: room j of kind i uses seed HELD_OUT_SEED + i * 1000 + j."""
+def held_out_rooms(rooms_per_kind: int, kinds: tuple[str, ...] = FLOORPLAN_KINDS,
+                   seed_start: int = HELD_OUT_SEED) -> list[RoomCloud]:
+    """The fixed held-out set: room j of kind FLOORPLAN_KINDS[i] uses seed seed_start + i * 1000 + j
+    (whatever subset of kinds is asked for; another seed_start gives a disjoint set, e.g. for tuning)."""
     clouds = []
-    for i, kind in enumerate(FLOORPLAN_KINDS):
+    for kind in kinds:
+        i = FLOORPLAN_KINDS.index(kind)
         for j in range(rooms_per_kind):
-            rng = np.random.default_rng(HELD_OUT_SEED + i * 1000 + j)
+            rng = np.random.default_rng(seed_start + i * 1000 + j)
             plan = sample_floorplan(rng, kind=kind, rotate=True)
             clouds.append(sample_room_cloud(plan, rng, n_points=N_POINTS, noise_m=float(rng.uniform(0.005, 0.03)),
                                             n_cylinder_deletions=int(rng.integers(0, 5)),
@@ -112,12 +115,13 @@ def print_table(title: str, results: list[RoomResult], per_kind: bool) -> None:
     print(f'\n### {title}\n\n{HEADER}')
     if per_kind:
         for kind in FLOORPLAN_KINDS:
-            print(_row(kind, [r for r in results if r.kind == kind]))
+            if any(r.kind == kind for r in results):
+                print(_row(kind, [r for r in results if r.kind == kind]))
     print(_row('**mean**', results))
 
 
-def accuracy(rooms_per_kind: int) -> None:
-    clouds = held_out_rooms(rooms_per_kind)
+def accuracy(rooms_per_kind: int, kinds: tuple[str, ...]) -> None:
+    clouds = held_out_rooms(rooms_per_kind, kinds)
     default = PerimeterConfig()
     print(f'held-out set: {len(clouds)} rooms x {N_POINTS} points, seeds {HELD_OUT_SEED}+')
     print_table('default (alpha culling, auto orientation)', run_config(clouds, default), per_kind=True)
@@ -157,14 +161,16 @@ def speed(n_runs: int) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--rooms-per-kind', type=int, default=15, help='rooms per floor-plan kind (7 kinds)')
+    parser.add_argument('--rooms-per-kind', type=int, default=15, help='rooms per floor-plan kind')
+    parser.add_argument('--kinds', nargs='+', choices=FLOORPLAN_KINDS, default=FLOORPLAN_KINDS,
+                        help='floor-plan kinds of the held-out set (default: all)')
     parser.add_argument('--speed', action='store_true', help='time the stage on 100k points instead')
     parser.add_argument('--runs', type=int, default=9, help='timed runs of --speed (>= 7)')
     args = parser.parse_args()
     if args.speed:
         speed(max(args.runs, 7))
     else:
-        accuracy(args.rooms_per_kind)
+        accuracy(args.rooms_per_kind, tuple(args.kinds))
 
 
 if __name__ == '__main__':

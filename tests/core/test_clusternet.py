@@ -1,6 +1,7 @@
 """ClusterNet: loss properties, vectorisation, shapes, weights loading, and the shipped model."""
 import hashlib
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -146,3 +147,59 @@ def test_shipped_model_separates_parallel_walls_half_a_metre_apart():
     n_face = int(face.sum())
     same_chance = np.mean(shuffled[:n_face][:, None] == shuffled[n_face:][None, :])
     assert same_across < 0.7 * same_chance
+
+
+def test_recovery_finds_a_wall_among_unclustered_points_and_leaves_scatter_alone():
+    """Labels that cover only the long wall of a corner: the short wall's points, left on no
+    cluster, become a new cluster; random scatter does not."""
+    from perimeter_nodes.core.clustering.clusterer import recover_leftovers
+    from perimeter_nodes.core.perimeter.clustering import RansacLineClusterer
+    rng = np.random.default_rng(0)
+    long_wall = np.column_stack([rng.uniform(0.0, 5.0, 200), rng.normal(0.0, 0.01, 200)])
+    short_wall = np.column_stack([rng.normal(0.0, 0.01, 40), rng.uniform(0.2, 1.2, 40)])
+    scatter = rng.uniform([1.0, 1.5], [4.0, 3.5], size=(30, 2))
+    points_n2 = np.vstack([long_wall, short_wall, scatter])
+    labels_n = np.concatenate([np.zeros(200, dtype=np.int64), np.full(70, -1)])
+    recovered = recover_leftovers(points_n2, labels_n, RansacLineClusterer(min_points=20, min_length_m=0.6),
+                                  np.random.default_rng(1))
+    assert (recovered[:200] == 0).all()
+    short_labels = recovered[200:240]
+    assert np.mean(short_labels == 1) > 0.9
+    assert (recovered[240:] == -1).mean() > 0.9
+    nothing_left = recover_leftovers(points_n2[:200], labels_n[:200], RansacLineClusterer(), np.random.default_rng(1))
+    assert np.array_equal(nothing_left, labels_n[:200])
+
+
+def test_training_fine_tunes_from_given_weights_and_records_both_commands(tmp_path):
+    """A tiny run from scratch (base and extra chain / L / T / U clouds), exported; a fine-tune of
+    its export starts from exactly those weights and its manifest lists both commands."""
+    from perimeter_nodes.core.clustering.data import EXTRA_SEED_START, extra_kind
+    from perimeter_nodes.core.clustering.training import TrainConfig, _initial_weights, export_best, train
+
+    def no_bar(iterable=None, total=None, initial=0):
+        class Bar:
+            def update(self, n): pass
+            def set_postfix(self, **kw): pass
+            def close(self): pass
+        return iter(iterable) if iterable is not None else Bar()
+
+    small = dict(n_train=3, n_val=2, n_extra_train=3, n_extra_val=1, steps=2, batch_size=2, train_points=64,
+                 val_every=2, val_subset=3, n_clusters=4, warmup_steps=1, bf16=False)
+    assert {extra_kind(EXTRA_SEED_START + j) for j in range(6)} == {'chain', 'L', 'T', 'U'}
+    train(TrainConfig(**small), tmp_path / 'a', 'perimeter train-clusternet A', 'cpu', no_bar, log=lambda line: None)
+    first = export_best(tmp_path / 'a', tmp_path / 'a' / 'models', 'cpu', log=lambda line: None)
+    assert first['training_commands'] == ['perimeter train-clusternet A'] and 'init_from' not in first
+    init = str(tmp_path / 'a' / 'models' / MODEL_FILE)
+    tuned_config = TrainConfig(**small, init_from=init, lr=1e-4)
+    model = ClusterNet(n_clusters=4)
+    _initial_weights(model, tuned_config, 'cpu')
+    shipped = torch.load(init, weights_only=True)
+    assert all(torch.equal(v, shipped[k]) for k, v in model.state_dict().items())
+    shutil.copytree(tmp_path / 'a' / 'data', tmp_path / 'b' / 'data')          # same clouds, generated once
+    train(tuned_config, tmp_path / 'b', 'perimeter train-clusternet B', 'cpu', no_bar, log=lambda line: None)
+    tuned = export_best(tmp_path / 'b', tmp_path / 'b' / 'models', 'cpu', log=lambda line: None)
+    assert tuned['training_commands'] == ['perimeter train-clusternet A', 'perimeter train-clusternet B']
+    assert tuned['init_from']['sha256'] == first['sha256']
+    assert tuned['validation']['n_clouds'] == 3 and 'v2' in tuned['data_version']
+    with pytest.raises(Exception, match='init-from'):
+        _initial_weights(model, TrainConfig(**small, init_from=str(tmp_path / 'missing.pt')), 'cpu')

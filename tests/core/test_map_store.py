@@ -146,6 +146,25 @@ def test_pose_jump_needs_a_large_motion_within_the_window():
     np.testing.assert_allclose(new_T_old, correction, atol=1e-12)
     assert pose_jump(0, a, FRAME_NS, yaw_about_z(25, [1, 2, 1.5]), config) is not None  # rotation alone
     assert pose_jump(0, a, FRAME_NS, correction @ a, PoseJumpConfig(enabled=False)) is None
+    # 30 deg over 0.4 s of dropped frames by a camera panning at 60 deg/s is motion, not a jump
+    assert pose_jump(0, a, 400_000_000, yaw_about_z(30, [1, 2, 1.5]), config) is not None
+    assert pose_jump(0, a, 400_000_000, yaw_about_z(30, [1, 2, 1.5]), config, recent_speed=(0.1, 60.0)) is None
+    assert pose_jump(0, a, FRAME_NS, correction @ a, config, recent_speed=(0.1, 60.0)) is not None
+
+
+def test_a_fast_pan_with_dropped_frames_is_not_a_pose_jump():
+    wall_map = WallMap()
+    intrinsics = Intrinsics(100.0, 100.0, 39.5, 29.5, 80, 60)
+    depth_hw = np.full((60, 80), 2.0, np.float32)
+    stamp_ns, yaw_deg = 0, 0.0
+    for step in range(40):                  # 60 deg/s at 15 Hz, every 7th frame pair 6 frames apart
+        gap = 6 if step % 7 == 6 else 1
+        stamp_ns += gap * FRAME_NS
+        yaw_deg += 4.0 * gap
+        wall_map.integrate(stamp_ns, depth_hw, intrinsics, yaw_about_z(yaw_deg, [1, 2, 1.5]))
+    assert wall_map.pose_jumps == 0
+    wall_map.integrate(stamp_ns + FRAME_NS, depth_hw, intrinsics, yaw_about_z(yaw_deg + 4.0, [2.5, 2, 1.5]))
+    assert wall_map.pose_jumps == 1          # 1.5 m in one frame period still is
 
 
 def test_a_pose_jump_rebuilds_the_map_in_the_corrected_frame_instead_of_doubling_walls(room):

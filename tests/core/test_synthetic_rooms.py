@@ -5,8 +5,8 @@ import shapely
 from shapely.geometry import LineString, Polygon
 
 from perimeter_nodes.core.errors import InputError
-from perimeter_nodes.core.synthetic.rooms import (FLOORPLAN_KINDS, FloorPlan, Opening, interior_angles_deg,
-                                                  polygon_signed_area_m2, sample_floorplan)
+from perimeter_nodes.core.synthetic.rooms import (FLOORPLAN_KINDS, RANDOM_FLOORPLAN_KINDS, FloorPlan, Opening,
+                                                  interior_angles_deg, polygon_signed_area_m2, sample_floorplan)
 
 SEEDS = range(40)
 
@@ -49,8 +49,23 @@ def test_kind_shapes():
         assert (lengths_n[cut_edges] >= 1.0 - 1e-9).all()
 
 
+def test_chain_rooms_are_suites_of_three_or_four_bays():
+    corners = set()
+    for seed in range(60):
+        plan = sample_floorplan(np.random.default_rng(seed), 'chain', rotate=False)
+        corners.add(len(plan.polygon_n2))
+        assert plan.interior_walls_k22.shape == (0, 2, 2)
+        # bays side by side along x: the vertical walls stand at 4 or 5 distinct x positions
+        edges_n2 = np.roll(plan.polygon_n2, -1, axis=0) - plan.polygon_n2
+        vertical_x = plan.polygon_n2[np.isclose(edges_n2[:, 0], 0.0), 0]
+        assert len(np.unique(vertical_x.round(6))) in (4, 5)
+        extent_m = plan.polygon_n2.max(axis=0) - plan.polygon_n2.min(axis=0)
+        assert np.linalg.norm(extent_m) <= 12.5 + 1e-9
+    assert {10, 12, 14} <= corners and corners <= set(range(10, 17))
+
+
 def test_manhattan_kinds_stay_manhattan():
-    for kind in ('rectangle', 'L', 'T', 'U', 'two_rooms'):
+    for kind in ('rectangle', 'L', 'T', 'U', 'two_rooms', 'chain'):
         for seed in SEEDS:
             angles_deg = interior_angles_deg(sample_floorplan(np.random.default_rng(seed), kind).polygon_n2)
             assert np.all(np.isclose(angles_deg, 90.0) | np.isclose(angles_deg, 270.0))
@@ -91,7 +106,30 @@ def test_openings_appear_across_seeds():
     plans = [sample_floorplan(np.random.default_rng(seed)) for seed in range(60)]
     kinds = {o.kind for plan in plans for o in plan.openings}
     assert kinds == {'door', 'window'}
-    assert {plan.kind for plan in plans} == set(FLOORPLAN_KINDS)
+    assert {plan.kind for plan in plans} == set(RANDOM_FLOORPLAN_KINDS)
+
+
+# Rooms of kind=None drawn before the 'chain' kind existed (kind, corners, first two vertices,
+# height, rotation): a random draw must stay the same room for every seed (other models'
+# training data are rendered from these seeds).
+_RANDOM_DRAWS_BEFORE_CHAIN = {
+    0: ('free', 8, [[-2.536282, 5.133473], [-3.025955, 3.253941]], 2.421587, 2.123159),
+    1: ('U', 8, [[-1.501206, -7.264204], [4.379003, -0.674827]], 3.044932, 0.842209),
+    5: ('angled45', 8, [[-2.437138, -4.241173], [-1.435396, -4.668679]], 2.887132, 0.382035),
+    42: ('rectangle', 4, [[0.677716, 3.956721], [-2.535149, -0.124848]], 2.927631, 4.045524),
+    1000: ('L', 6, [[2.145852, -2.505564], [0.814002, 4.386132]], 2.471933, 1.761697),
+}
+
+
+def test_random_draws_never_give_chain_and_are_unchanged_by_it():
+    assert 'chain' in FLOORPLAN_KINDS and 'chain' not in RANDOM_FLOORPLAN_KINDS
+    assert FLOORPLAN_KINDS[:len(RANDOM_FLOORPLAN_KINDS)] == RANDOM_FLOORPLAN_KINDS
+    for seed, (kind, n_corners, first_two, height_m, rotation_rad) in _RANDOM_DRAWS_BEFORE_CHAIN.items():
+        plan = sample_floorplan(np.random.default_rng(seed))
+        assert (plan.kind, len(plan.polygon_n2)) == (kind, n_corners)
+        assert np.allclose(plan.polygon_n2[:2], first_two, atol=2e-6)
+        assert plan.height_m == pytest.approx(height_m, abs=2e-6)
+        assert plan.rotation_rad == pytest.approx(rotation_rad, abs=2e-6)
 
 
 def test_deterministic_by_seed():

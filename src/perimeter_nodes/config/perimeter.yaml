@@ -58,6 +58,7 @@ tsdf_fuser:
     pose_jump_translation_m: 0.5
     pose_jump_rotation_deg: 20.0
     pose_jump_window_s: 0.5
+    pose_jump_speed_factor: 3.0           # thresholds >= 3 x the motion the recent speed predicts
     state_dir: ~/.perimeter/state         # ~/save, ~/load, autosave write and read <state_dir>/tsdf_fuser.npz
     load_on_start: false                  # true: a restarted node continues from the saved map
     autosave_period_s: 0.0                # > 0: save the map this often when it changed

@@ -2,7 +2,9 @@
 best weights and their manifest to models/.
 
 Run it again with the same options to resume an interrupted run; --export-only writes the best
-checkpoint so far to the models folder without training further. Also runnable as
+checkpoint so far to the models folder without training further. --init-from fine-tunes given
+weights (e.g. the shipped models/clusternet.pt) instead of training from scratch; the manifest then
+records those weights' sha256 and commands too. Also runnable as
 `python -m perimeter_nodes.commands.train_clusternet [options]`.
 """
 from __future__ import annotations
@@ -27,6 +29,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help='where the exported weights and manifest go (default: models/)')
     parser.add_argument('--n-train', type=int, default=defaults.n_train, help='training clouds (seeds 0..n-1)')
     parser.add_argument('--n-val', type=int, default=defaults.n_val, help='validation clouds (seeds 20000+)')
+    parser.add_argument('--n-extra-train', type=int, default=defaults.n_extra_train,
+                        help='extra training clouds of chain, L, T and U rooms (seeds 40000+)')
+    parser.add_argument('--n-extra-val', type=int, default=defaults.n_extra_val,
+                        help='extra validation clouds of chain, L, T and U rooms (seeds 60000+)')
+    parser.add_argument('--init-from', type=Path, default=None,
+                        help='fine-tune these weights (a clusternet.pt) instead of a random initialisation')
     parser.add_argument('--steps', type=int, default=defaults.steps, help='optimiser steps')
     parser.add_argument('--batch-size', type=int, default=defaults.batch_size, help='clouds per step')
     parser.add_argument('--train-points', type=int, default=defaults.train_points,
@@ -68,7 +76,9 @@ def run(args: argparse.Namespace) -> int:
         config = TrainConfig(n_train=args.n_train, n_val=args.n_val, steps=args.steps, batch_size=args.batch_size,
                              train_points=args.train_points,
                              lr=args.lr, n_clusters=args.n_clusters, val_every=args.val_every,
-                             val_subset=args.val_subset, seed=args.seed, bf16=not args.fp32)
+                             val_subset=args.val_subset, seed=args.seed, bf16=not args.fp32,
+                             n_extra_train=args.n_extra_train, n_extra_val=args.n_extra_val,
+                             init_from=None if args.init_from is None else str(args.init_from))
         options = sys.argv[sys.argv.index(COMMAND) + 1:] if COMMAND in sys.argv else sys.argv[1:]
         command = shlex.join(['perimeter', COMMAND, *options])
         args.run_dir.mkdir(parents=True, exist_ok=True)

@@ -1,12 +1,15 @@
 """Replay of a contract bag onto live topics with flow control, and recording of the graph's
 outputs. Used by `perimeter replay`; the node graph itself runs in other processes or, with
---single-process, in the same executor."""
+--single-process, in the same executor. `bag_frames`, `stream_frames` and `stream_bag` play a bag
+as a live camera would (fixed frame rate, no flow control; looped back and forth with stamps that
+go on): used by `perimeter stream`, the live tests and the live benchmarks (see ros/live.py)."""
 from __future__ import annotations
 
 import threading
 import time
-from collections import deque
+from collections import Counter, OrderedDict, deque
 from dataclasses import dataclass, field
+from typing import Callable, Iterable, Iterator
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped, PoseStamped
@@ -18,7 +21,8 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from ..core.io import messages
-from ..core.io.bag import BagWriter
+from ..core.errors import InputError
+from ..core.io.bag import BagReader, BagWriter
 from ..core.io.contract import (CAMERA_INFO_TOPIC, COMPRESSED_TOPIC, DEPTH_TOPIC, IMAGE_TOPIC,
                                 POSE_TOPIC)
 from .base import FRAME_DONE_HISTORY, FRAME_DONE_TOPIC
@@ -54,13 +58,19 @@ class GraphOutputs:
     wall_points_raw: bytes | None = None
     diagnostics: dict = field(default_factory=dict)
     estimator_failures: dict = field(default_factory=dict)
+    grid_raw: bytes | None = None
+    ack_counts: Counter = field(default_factory=Counter)  # (node, status) -> frame_done messages seen
+    diagnostics_at: dict = field(default_factory=dict)  # node -> monotonic s of its latest /diagnostics
+    # time lines for live runs, bounded (monotonic arrival seconds first):
+    polygons: deque = field(default_factory=lambda: deque(maxlen=5000))      # (t_s, stamp_ns, polygon_n2)
+    frame_events: deque = field(default_factory=lambda: deque(maxlen=200_000))  # (t_s, node, status, stamp_ns)
 
 
 class ReplayNode(Node):
     """Publishes bag messages raw; tracks frames in flight via /perimeter/frame_done; records outputs."""
 
-    def __init__(self, input_topics: list[str], record_path=None):
-        super().__init__('perimeter_replay')
+    def __init__(self, input_topics: list[str], record_path=None, name: str = 'perimeter_replay', **kwargs):
+        super().__init__(name, **kwargs)
         self._pubs = {t: self.create_publisher(INPUT_TOPICS[t][0], t, sensor_qos('reliable', 100))
                       for t in input_topics}
         self._lock = threading.Lock()
@@ -69,6 +79,9 @@ class ReplayNode(Node):
         self.done: dict[int, str] = {}
         self.fused_stamps: deque = deque(maxlen=10)
         self.outputs = GraphOutputs()
+        self.published_at: OrderedDict = OrderedDict()  # stamp_ns -> monotonic s of publication (live streams)
+        self.frames_published = 0
+        self.last_stamp_ns = 0  # newest stamp published (live streams)
         self._writer = BagWriter(record_path) if record_path is not None else None
         for topic, (rtype, msgtype, qos) in OUTPUT_TOPICS.items():
             self.create_subscription(rtype, topic, lambda raw, t=topic, m=msgtype: self._on_output(t, m, raw),
@@ -85,6 +98,8 @@ class ReplayNode(Node):
                 h = messages.deserialize(raw, msgtype)
                 stamp = messages.stamp_to_ns(h.stamp)
                 node, _, status = h.frame_id.partition(':')
+                self.outputs.frame_events.append((time.monotonic(), node, status, stamp))
+                self.outputs.ack_counts[(node, status)] += 1
                 if node == 'perimeter_estimator':
                     self.outputs.estimator_failures[stamp] = status
                 else:
@@ -96,11 +111,16 @@ class ReplayNode(Node):
                 msg = messages.deserialize(raw, msgtype)
                 self.outputs.polygon_raw = raw
                 self.outputs.polygon_stamp_ns = messages.stamp_to_ns(msg.header.stamp)
+                self.outputs.polygons.append((time.monotonic(), self.outputs.polygon_stamp_ns,
+                                              messages.msg_to_polygon(msg)))
+            elif topic == '/perimeter/grid':
+                self.outputs.grid_raw = raw
             elif topic == '/perimeter/wall_points':
                 self.outputs.wall_points_raw = raw
             elif topic == '/diagnostics':
                 for status in messages.deserialize(raw, msgtype).status:
                     self.outputs.diagnostics[status.name] = {kv.key: kv.value for kv in status.values}
+                    self.outputs.diagnostics_at[status.name] = time.monotonic()
             self._cond.notify_all()
 
     def close_recording(self) -> None:
@@ -112,6 +132,20 @@ class ReplayNode(Node):
     # ------------------------------------------------------------------ inputs
     def publish(self, topic: str, raw: bytes) -> None:
         self._pubs[topic].publish(raw)
+
+    def mark_published(self, stamp_ns: int, keep: int = 20_000) -> None:
+        """Note the wall-clock (monotonic) publication of a live frame, for lag and latency."""
+        with self._lock:
+            self.published_at[stamp_ns] = time.monotonic()
+            self.frames_published += 1
+            self.last_stamp_ns = max(self.last_stamp_ns, stamp_ns)
+            while len(self.published_at) > keep:
+                self.published_at.popitem(last=False)
+
+    def publication_times(self) -> dict[int, float]:
+        """stamp_ns -> monotonic s of publication of the latest live frames (a copy)."""
+        with self._lock:
+            return dict(self.published_at)
 
     def mark_in_flight(self, stamp_ns: int) -> None:
         with self._lock:
@@ -149,3 +183,116 @@ class ReplayNode(Node):
         return (all(self._pubs[t].get_subscription_count() >= n for t, n in wanted_subscribers.items())
                 and all(self.count_publishers(t) >= n for t, n in wanted_publishers.items())
                 and self.flush_client.service_is_ready())
+
+
+# ---------------------------------------------------------------------------------------- live streams
+@dataclass(frozen=True)
+class StreamFrame:
+    """The messages of one frame of a contract bag (all written at the frame's stamp)."""
+
+    stamp_ns: int
+    messages: tuple  # ((topic, msgtype, raw CDR), ...)
+
+
+def bag_frames(reader: BagReader, topics: list[str], skipped: list | None = None) -> Iterator[StreamFrame]:
+    """The bag's messages on `topics` grouped into frames by log time (contract bags log every
+    message of a frame at its stamp). Undecodable messages are left out and counted in
+    `skipped[0]` when a one-element list is given."""
+    stamp, group = None, []
+    for msg in reader.messages(topics):
+        try:
+            messages.deserialize(msg.raw, msg.msgtype)
+        except InputError:
+            if skipped is not None:
+                skipped[0] += 1
+            continue
+        if group and msg.log_time_ns != stamp:
+            yield StreamFrame(stamp, tuple(group))
+            group = []
+        stamp = msg.log_time_ns
+        group.append((msg.topic, msg.msgtype, msg.raw))
+    if group:
+        yield StreamFrame(stamp, tuple(group))
+
+
+def restamp(raw: bytes, msgtype: str, stamp_ns: int) -> bytes:
+    """The message with its header stamp set to `stamp_ns` (looped streams need new stamps)."""
+    msg = messages.deserialize(raw, msgtype)
+    msg.header = messages.make_header(stamp_ns, msg.header.frame_id)
+    return messages.serialize(msg)
+
+
+def stream_frames(player: ReplayNode, frames: Iterable[StreamFrame], rate_hz: float, *,
+                  stamps_from_ns: int | None = None, stamp_period_ns: int = 0,
+                  stop: threading.Event | None = None, on_frame: Callable[[int], None] | None = None) -> int:
+    """Publish `frames` at `rate_hz` frames per second as a live camera does: no flow control,
+    a frame is due at t0 + i / rate; a publisher that falls behind by more than a frame restarts
+    its clock instead of bursting. With `stamps_from_ns`, frame i is restamped to
+    stamps_from_ns + i * stamp_period_ns. `on_frame(i)` after each. Returns frames published."""
+    if rate_hz <= 0:
+        raise ValueError(f'rate must be > 0 Hz, got {rate_hz}')
+    period_s = 1.0 / rate_hz
+    due = time.monotonic()
+    n = 0
+    for frame in frames:
+        if stop is not None and stop.is_set():
+            break
+        wait = due - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        elif wait < -period_s:
+            due = time.monotonic()
+        stamp = frame.stamp_ns if stamps_from_ns is None else stamps_from_ns + n * stamp_period_ns
+        for topic, msgtype, raw in frame.messages:
+            player.publish(topic, raw if stamp == frame.stamp_ns else restamp(raw, msgtype, stamp))
+        player.mark_published(stamp)
+        n += 1
+        if on_frame is not None:
+            on_frame(n)
+        due += period_s
+    return n
+
+
+def frame_period_ns(frames: list[StreamFrame]) -> int:
+    """The median stamp step of a recorded stream (ns)."""
+    steps = [abs(b.stamp_ns - a.stamp_ns) for a, b in zip(frames, frames[1:])]
+    return int(sorted(steps)[len(steps) // 2]) if steps else int(1e9 / 15)
+
+
+def stream_bag(player: ReplayNode, reader: BagReader, topics: list[str], rate_hz: float, *, passes: int = 1,
+               seconds: float | None = None, stop: threading.Event | None = None,
+               skipped: list | None = None, on_frame: Callable[[int], None] | None = None) -> int:
+    """Stream the bag `passes` times (or, with `seconds`, loop until that much wall time has
+    passed), back and forth: every second pass plays the trajectory in reverse, so that the
+    camera moves on continuously (a jump back to the start would look like a relocalisation), with
+    stamps continuing at the recorded frame period. `on_frame(total)` after each frame. The first
+    pass streams from the bag; looping keeps its frames in memory. Returns frames published."""
+    deadline = None if seconds is None else time.monotonic() + seconds
+    own_stop = stop or threading.Event()
+    kept: list[StreamFrame] = []
+
+    def first_pass():
+        for f in bag_frames(reader, topics, skipped):
+            if deadline is not None and time.monotonic() >= deadline:
+                own_stop.set()
+                return
+            if passes > 1 or deadline is not None:
+                kept.append(f)
+            yield f
+
+    def timed(frames):
+        for f in frames:
+            if deadline is not None and time.monotonic() >= deadline:
+                own_stop.set()
+                return
+            yield f
+    total = stream_frames(player, first_pass(), rate_hz, stop=own_stop, on_frame=on_frame)
+    period_ns = frame_period_ns(kept)
+    done_passes = 1
+    while kept and (deadline is not None or done_passes < passes) and not own_stop.is_set():
+        order = kept[::-1] if done_passes % 2 else kept
+        total += stream_frames(player, timed(order), rate_hz, stamps_from_ns=player.last_stamp_ns + period_ns,
+                               stamp_period_ns=period_ns, stop=own_stop,
+                               on_frame=None if on_frame is None else (lambda i, t=total: on_frame(t + i)))
+        done_passes += 1
+    return total

@@ -70,6 +70,14 @@ def plan_topics(reader: BagReader, use_depth: bool) -> tuple[str, list[str]]:
     return images[0], topics
 
 
+def graph_requirements(topics: list[str]) -> tuple[dict[str, int], dict[str, int]]:
+    """(subscribers wanted per input topic, publishers wanted per output topic) of a graph that is up."""
+    wanted_subs = {t: (1 if t in IMAGE_TOPICS or t == DEPTH_TOPIC else 3) for t in topics}
+    wanted_pubs = {'/perimeter/depth': 1, '/perimeter/labels': 1, '/perimeter/wall_points': 1,
+                   '/perimeter/polygon': 1, FRAME_DONE_TOPIC: len(NODES)}  # every node's flow-control acks
+    return wanted_subs, wanted_pubs
+
+
 def _set_ros_env(domain_id: int | None) -> None:
     os.environ['ROS_DOMAIN_ID'] = str(domain_id if domain_id is not None else random.randint(1, 100))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -129,9 +137,7 @@ def replay(opts: ReplayOptions, log=print) -> ReplayResult:
 
 def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list[str], n_images: int,
           player, supervisor: Supervisor | None, mcap_path: Path, log) -> ReplayResult:
-    wanted_subs = {t: (1 if t in IMAGE_TOPICS or t == DEPTH_TOPIC else 3) for t in topics}
-    wanted_pubs = {'/perimeter/depth': 1, '/perimeter/labels': 1, '/perimeter/wall_points': 1,
-                   '/perimeter/polygon': 1, FRAME_DONE_TOPIC: len(NODES)}  # every node's flow-control acks
+    wanted_subs, wanted_pubs = graph_requirements(topics)
     deadline = time.monotonic() + opts.startup_timeout_s
     while not player.wait_until(lambda: player.graph_ready(wanted_subs, wanted_pubs), 1.0):
         if supervisor is not None:
@@ -182,6 +188,9 @@ def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list
     if progress is not None:
         progress.close()
     skipped += reader.skipped
+    if reader.damaged_chunks:
+        log(f'[replay] {reader.path}: skipped {reader.damaged_chunks} damaged chunk(s) holding '
+            f'{reader.skipped} messages; replayed the rest')
     if reader.truncated:
         log(f'[replay] {reader.path} is truncated: replayed the {frames_in} frames it holds')
     if not player.wait_until(lambda: not player.in_flight, opts.frame_timeout_s):

@@ -55,6 +55,9 @@ class TsdfFuserNode(GraphNode):
                                         '... or turning more than this (deg)', (0.1, 180.0)),
                 window_s=self.param('pose_jump_window_s', j.window_s,
                                     '... within this much stream time (s)', (0.001, 10.0)),
+                speed_factor=self.param('pose_jump_speed_factor', j.speed_factor,
+                                        'the thresholds grow to this times the motion the recent camera speed '
+                                        'predicts over the gap (fast pans over dropped frames)', (0.0, 100.0)),
                 enabled=self.param('pose_jump_rebuild', j.enabled, 'rebuild the map on pose jumps')))
         self.wall_label = messages.LABEL_WALL
         tol_ms = self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)', (0.0, 1000.0))

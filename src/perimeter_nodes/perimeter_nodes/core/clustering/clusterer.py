@@ -6,8 +6,12 @@ reaches round a corner loses the few points of the other wall, which would tilt 
 ClusterNet's loss leaves collinear walls (the two top walls of a U, a wall interrupted by a door)
 free to share one cluster, because they lie in one plane, so a cluster is then split where its
 points, projected on the cluster's line, leave a gap wider than `gap_m`, as the RANSAC clusterer
-does; runs with fewer than `min_points` points or shorter than `min_length_m` become -1. The
-perimeter stage then merges what belongs together (over-segmentation is harmless there).
+does; runs with fewer than `min_points` points or shorter than `min_length_m` become -1.
+With `recover` on, the points left on no cluster then get a second chance: sequential RANSAC
+lines among them only (the non-learned clusterer's own algorithm), which finds the short walls
+the network folded into a neighbouring wall's cluster and the trimming took away again (the
+walls of the notches of L, T and U rooms). The perimeter stage then merges what belongs
+together (over-segmentation is harmless there).
 The defaults were chosen on validation rooms (seeds 20000+), not on the benchmark's rooms.
 """
 from __future__ import annotations
@@ -16,6 +20,7 @@ import numpy as np
 import torch
 
 from ..errors import ConfigError, InputError
+from ..perimeter.clustering import RansacLineClusterer
 from ..perimeter.lines import fit_line, fit_line_trimmed
 from .clusternet import labels_from_logits, normalise_points
 from .weights import load_clusternet, model_files
@@ -65,6 +70,23 @@ def split_contiguous(points_n2: np.ndarray, labels_n: np.ndarray, gap_m: float, 
     return out_n
 
 
+def recover_leftovers(points_n2: np.ndarray, labels_n: np.ndarray, clusterer: RansacLineClusterer,
+                      rng: np.random.Generator) -> np.ndarray:
+    """Copy of `labels_n` where the walls `clusterer` finds among the unlabelled points (-1) become
+    new clusters, numbered after the existing ones.
+
+    Args:
+        points_n2: (n, 2) metres. labels_n: (n,) int, -1 for no cluster. rng: the clusterer's draws.
+    """
+    leftover_k = np.flatnonzero(labels_n < 0)
+    if len(leftover_k) < clusterer.min_points:
+        return labels_n
+    found_k = clusterer.cluster(points_n2[leftover_k], rng)
+    out_n = labels_n.copy()
+    out_n[leftover_k[found_k >= 0]] = labels_n.max(initial=-1) + 1 + found_k[found_k >= 0]
+    return out_n
+
+
 def native_bf16(device: str) -> bool:
     """Whether bfloat16 matrix products are fast on `device` (cuda, or a CPU with AMX / AVX512-BF16)."""
     if torch.device(device).type == 'cuda':
@@ -83,11 +105,13 @@ class ClusterNetClusterer:
         device: torch device of the forward pass.
         bf16: forward pass under bfloat16 autocast (as trained); None: when the CPU has native bf16
             matrix units (AMX / AVX512-BF16) or on cuda, about 2x faster, same labels in practice.
+        recover: look for walls among the points left on no cluster (see recover_leftovers), with
+            the same inlier_m, gap_m, min_points and min_length_m.
     """
 
     def __init__(self, model_dir: str | None = None, inlier_m: float = 0.06, trim_m: float = 0.1,
                  gap_m: float = 0.4, min_points: int = 20, min_length_m: float = 0.6, device: str = 'cpu',
-                 bf16: bool | None = None) -> None:
+                 bf16: bool | None = None, recover: bool = True) -> None:
         if min(inlier_m, trim_m, gap_m) <= 0 or min_points < 2 or min_length_m < 0:
             raise ConfigError(f'ClusterNet clusterer needs inlier_m, trim_m, gap_m > 0, min_points >= 2 and '
                               f'min_length_m >= 0; got inlier_m={inlier_m}, trim_m={trim_m}, gap_m={gap_m}, '
@@ -100,9 +124,11 @@ class ClusterNetClusterer:
         self.min_length_m = min_length_m
         self.inlier_m = inlier_m
         self.trim_m = trim_m
+        self.recover = (RansacLineClusterer(inlier_m=inlier_m, min_points=min_points, min_length_m=min_length_m,
+                                            gap_m=gap_m) if recover else None)
 
     def cluster(self, points_n2: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Labels (n,) int: 0..m-1 per wall run, -1 for points on no wall (rng is unused: deterministic)."""
+        """Labels (n,) int: 0..m-1 per wall run, -1 for points on no wall (rng: draws of the recovery only)."""
         points_n2 = np.asarray(points_n2, dtype=np.float64)
         if points_n2.ndim != 2 or points_n2.shape[1] != 2 or len(points_n2) < 2 or not np.isfinite(points_n2).all():
             raise InputError(f'ClusterNet needs finite (n >= 2, 2) wall points in metres, got shape {points_n2.shape}')
@@ -111,4 +137,5 @@ class ClusterNetClusterer:
             inputs_1n3 = normalise_points(torch.from_numpy(points_n2[None]).float().to(self.device))
             logits_nc = self.model(inputs_1n3)[0].float()
         labels_n = trim_to_lines(points_n2, labels_from_logits(logits_nc), self.inlier_m, self.trim_m)
-        return split_contiguous(points_n2, labels_n, self.gap_m, self.min_points, self.min_length_m)
+        labels_n = split_contiguous(points_n2, labels_n, self.gap_m, self.min_points, self.min_length_m)
+        return labels_n if self.recover is None else recover_leftovers(points_n2, labels_n, self.recover, rng)

@@ -1,10 +1,12 @@
 """Synthetic training data of ClusterNet: the culled, subsampled wall clouds the perimeter stage clusters.
 
-Each sample is one random room (`sample_floorplan`, every kind, random rotation) sampled as a wall
-cloud (`sample_room_cloud`: Gaussian noise, cylindrical deletions, clutter, partitions), cut to the
-wall band, alpha-culled and subsampled to exactly `n_points` with the estimator's own public
+Each sample is one random room (`sample_floorplan`, random rotation) sampled as a wall cloud
+(`sample_room_cloud`: Gaussian noise, cylindrical deletions, clutter, partitions), cut to the wall band, alpha-culled and subsampled to exactly `n_points` with the estimator's own public
 functions and parameters, so that the network sees what `estimate_perimeter` hands a clusterer.
 Sample `i` of a set is drawn from `np.random.default_rng(seed_i)` and is therefore reproducible.
+A set has two parts: base clouds (seeds 0.., a random one of the seven original kinds each) and
+extra clouds (seeds EXTRA_SEED_START.., kind EXTRA_KINDS[j % 6]: half 'chain' rooms of 10-16 walls,
+half L, T and U rooms), which add the longer chains and the short notch walls the base mix has few of.
 Normals are kept as labels of the loss only; they are never network inputs.
 """
 from __future__ import annotations
@@ -22,11 +24,22 @@ from ..synthetic.clouds import sample_room_cloud
 from ..synthetic.rooms import sample_floorplan
 
 # Bump when anything that changes the generated samples changes (sampling ranges, culling, layout).
-DATA_VERSION = 'clusternet-synth-v1'
+# v2: extra chain / L / T / U clouds; regenerated with the two-scale culling of the estimator (the
+# v1 cache had been made before that culling existed).
+DATA_VERSION = 'clusternet-synth-v2'
 
 TRAIN_SEEDS_END = 20_000        # training seeds are 0 .. TRAIN_SEEDS_END - 1
 VAL_SEED_START = 20_000         # validation seeds are VAL_SEED_START + j (held-out benchmark: 100000+)
+EXTRA_SEED_START = 40_000       # extra training clouds: EXTRA_SEED_START + j, j < EXTRA_SEEDS_PER_SET
+EXTRA_VAL_SEED_START = 60_000   # extra validation clouds: EXTRA_VAL_SEED_START + j
+EXTRA_SEEDS_PER_SET = 20_000
+EXTRA_KINDS = ('chain', 'chain', 'chain', 'L', 'T', 'U')
 CACHE_CHUNK = 1_000             # seeds per cache file
+
+
+def extra_kind(seed: int) -> str:
+    """Room kind of the extra cloud of `seed` (EXTRA_SEED_START.. or EXTRA_VAL_SEED_START..)."""
+    return EXTRA_KINDS[(seed - EXTRA_SEED_START) % len(EXTRA_KINDS)]
 
 
 @dataclass(frozen=True)
@@ -50,7 +63,8 @@ class SyntheticCloudConfig:
     def describe(self) -> str:
         """The parameters that define the data, for the manifest."""
         p = self.perimeter
-        return (f'{DATA_VERSION}: raw={self.n_raw_points} noise={self.noise_range_m} '
+        return (f'{DATA_VERSION}: base kinds random of 7, extra kinds {EXTRA_KINDS} cycled; '
+                f'raw={self.n_raw_points} noise={self.noise_range_m} '
                 f'cyl<={self.max_cylinder_deletions} clutter_p={self.clutter_probability} '
                 f'partitions={self.interior_walls} band=({p.z_min_m},{p.z_max_m}) voxel={p.voxel_m} alpha={p.alpha_per_m}/{p.alpha_fine_per_m} d_cull={p.d_cull_m} n={p.n_points}')
 
@@ -101,15 +115,15 @@ def culled_subsample(points_n3: np.ndarray, config: PerimeterConfig, rng: np.ran
     return subsample_exactly(candidates_m, config.n_points, rng)
 
 
-def sample_cluster_cloud(seed: int, config: SyntheticCloudConfig = SyntheticCloudConfig()
+def sample_cluster_cloud(seed: int, config: SyntheticCloudConfig = SyntheticCloudConfig(), kind: str | None = None
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One culled training cloud of seed `seed`.
+    """One culled training cloud of seed `seed` and room `kind` (None: a random original kind).
 
     Returns (points_n3 metres, normals_n2 unit, wall_ids_n) with n = config.perimeter.n_points.
     Raises InputError when the room leaves no point after culling (callers skip the seed).
     """
     rng = np.random.default_rng(seed)
-    plan = sample_floorplan(rng, kind=None, rotate=True)
+    plan = sample_floorplan(rng, kind=kind, rotate=True)
     cloud = sample_room_cloud(plan, rng, n_points=config.n_raw_points,
                               noise_m=float(rng.uniform(*config.noise_range_m)),
                               n_cylinder_deletions=int(rng.integers(0, config.max_cylinder_deletions + 1)),
@@ -120,15 +134,17 @@ def sample_cluster_cloud(seed: int, config: SyntheticCloudConfig = SyntheticClou
 
 
 def generate_dataset(seeds: Iterable[int], config: SyntheticCloudConfig = SyntheticCloudConfig(),
-                     progress: Callable[[Iterable[int]], Iterable[int]] = iter) -> ClusterDataset:
+                     progress: Callable[[Iterable[int]], Iterable[int]] = iter,
+                     kind_of: Callable[[int], str | None] = lambda seed: None) -> ClusterDataset:
     """The clouds of `seeds` (seeds whose room cannot be culled are skipped).
 
-    progress: wraps the seed iterable (e.g. tqdm) to show progress.
+    progress: wraps the seed iterable (e.g. tqdm) to show progress. kind_of: the room kind of a
+    seed (None: random), e.g. `extra_kind`.
     """
     points, normals, wall_ids, kept = [], [], [], []
     for seed in progress(list(seeds)):
         try:
-            points_n3, normals_n2, wall_ids_n = sample_cluster_cloud(int(seed), config)
+            points_n3, normals_n2, wall_ids_n = sample_cluster_cloud(int(seed), config, kind_of(int(seed)))
         except InputError:
             continue
         points.append(points_n3.astype(np.float32))
@@ -159,15 +175,45 @@ def load_dataset(path: Path) -> ClusterDataset:
 
 
 def cached_dataset(cache_dir: Path, name: str, seeds: range, config: SyntheticCloudConfig,
-                   progress: Callable[[Iterable[int]], Iterable[int]] = iter) -> ClusterDataset:
+                   progress: Callable[[Iterable[int]], Iterable[int]] = iter,
+                   kind_of: Callable[[int], str | None] = lambda seed: None) -> ClusterDataset:
     """The dataset of `seeds`, cached in chunks of CACHE_CHUNK seeds, each generated once as
-    cache_dir/<name>-<version>-<first>-<stop>.npz (an interrupted generation keeps its chunks)."""
+    cache_dir/<name>-<version>-<first>-<stop>.npz (an interrupted generation keeps its chunks).
+    Chunks are independent: several processes may fill one cache_dir at once (the last writer of a
+    chunk wins; both wrote the same clouds)."""
     chunks = []
     for start in range(seeds.start, seeds.stop, CACHE_CHUNK):
         chunk_seeds = range(start, min(start + CACHE_CHUNK, seeds.stop))
         path = cache_dir / f'{name}-{DATA_VERSION}-{chunk_seeds.start}-{chunk_seeds.stop}.npz'
         if not path.exists():
-            save_dataset(path, generate_dataset(chunk_seeds, config, progress))
+            save_dataset(path, generate_dataset(chunk_seeds, config, progress, kind_of))
         chunks.append(load_dataset(path))
-    return ClusterDataset(*(np.concatenate([getattr(c, f) for c in chunks]) for f in
+    return concatenate_datasets(chunks)
+
+
+def concatenate_datasets(parts: list[ClusterDataset]) -> ClusterDataset:
+    """One dataset of the clouds of `parts`, in order (all of n_points points)."""
+    return ClusterDataset(*(np.concatenate([getattr(c, f) for c in parts]) for f in
                             ('points_bn3', 'normals_bn2', 'wall_ids_bn', 'seeds_b')), DATA_VERSION)
+
+
+def training_sets(cache_dir: Path, n_train: int, n_extra_train: int, n_val: int, n_extra_val: int,
+                  config: SyntheticCloudConfig, progress: Callable[[Iterable[int]], Iterable[int]] = iter
+                  ) -> tuple[ClusterDataset, ClusterDataset]:
+    """(train, val): n_train base clouds (seeds 0..) then n_extra_train extra clouds (seeds
+    EXTRA_SEED_START..), and n_val base (VAL_SEED_START..) then n_extra_val extra validation clouds
+    (EXTRA_VAL_SEED_START..), all cached in cache_dir."""
+    if max(n_extra_train, n_extra_val) > EXTRA_SEEDS_PER_SET or n_train > TRAIN_SEEDS_END:
+        raise InputError(f'at most {TRAIN_SEEDS_END} base and {EXTRA_SEEDS_PER_SET} extra clouds per set keep the '
+                         f'training, validation and benchmark seeds disjoint; got {n_train}, {n_extra_train}, '
+                         f'{n_extra_val}')
+    sets = []
+    for name, base, extra_start, n_extra in (('train', range(0, n_train), EXTRA_SEED_START, n_extra_train),
+                                             ('val', range(VAL_SEED_START, VAL_SEED_START + n_val),
+                                              EXTRA_VAL_SEED_START, n_extra_val)):
+        parts = [cached_dataset(cache_dir, name, base, config, progress)]
+        if n_extra > 0:
+            parts.append(cached_dataset(cache_dir, f'{name}-extra', range(extra_start, extra_start + n_extra), config,
+                                        progress, extra_kind))
+        sets.append(concatenate_datasets(parts))
+    return sets[0], sets[1]

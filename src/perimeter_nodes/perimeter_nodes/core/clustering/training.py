@@ -7,7 +7,8 @@ depends on how often the run was interrupted: a resumed run takes the same steps
 uninterrupted one. Checkpoints (model, optimiser, schedule, step, history) are written to
 run_dir/last.ckpt every `val_every` steps; the weights with the lowest validation loss go to
 run_dir/best.ckpt. `export_best` strips best.ckpt to the weights and writes the shipped model
-and its manifest.
+and its manifest. A fine-tune starts from the weights file `init_from` (e.g. the shipped
+models/clusternet.pt) instead of a random initialisation; it resumes like any run.
 """
 from __future__ import annotations
 
@@ -25,7 +26,8 @@ import torch
 from ..errors import ConfigError, InputError
 from .clusterer import split_contiguous
 from .clusternet import ClusterNet, labels_from_logits, normalise_points
-from .data import VAL_SEED_START, TRAIN_SEEDS_END, ClusterDataset, SyntheticCloudConfig, cached_dataset
+from .data import (EXTRA_SEED_START, EXTRA_VAL_SEED_START, VAL_SEED_START, TRAIN_SEEDS_END, ClusterDataset,
+                   SyntheticCloudConfig, training_sets)
 from .loss import clusternet_loss
 from .quality import ClusteringQuality, clustering_quality
 from .weights import MANIFEST_FILE, MODEL_FILE, sha256_of
@@ -33,7 +35,9 @@ from .weights import MANIFEST_FILE, MODEL_FILE, sha256_of
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Hyper-parameters. n_train clouds use seeds 0..n_train-1, n_val clouds VAL_SEED_START+j.
+    """Hyper-parameters. n_train clouds use seeds 0..n_train-1, n_val clouds VAL_SEED_START+j;
+    n_extra_train / n_extra_val extra clouds (chain, L, T, U rooms; see data.EXTRA_KINDS) are added.
+    init_from: weights file (state dict) to fine-tune from; None: random initialisation.
 
     steps: optimiser steps of batch_size clouds, each a random subset of train_points of the
     cloud's n points (PointNet has no neighbourhood features, so a sparser subset of the same
@@ -42,7 +46,8 @@ class TrainConfig:
     n_clusters: k. beta: weight of L_reg. cap_m: D saturation (metres).
     bf16: forward passes under bfloat16 autocast (weights, optimiser and loss stay float32;
     about 2x faster on CPUs with AMX / AVX512-BF16, as the shipped clusterer runs).
-    val_every: steps between validations / checkpoints, on the first val_subset clouds.
+    val_every: steps between validations / checkpoints, on val_subset clouds spread evenly over the
+    validation set (base and extra alike).
     """
 
     n_train: int = 10_000
@@ -59,6 +64,9 @@ class TrainConfig:
     bf16: bool = True
     val_every: int = 150
     val_subset: int = 100
+    n_extra_train: int = 0
+    n_extra_val: int = 0
+    init_from: str | None = None
 
     def __post_init__(self) -> None:
         if not 0 < self.n_train <= TRAIN_SEEDS_END or self.n_val <= 0:
@@ -116,14 +124,16 @@ def _learning_rate(step: int, config: TrainConfig) -> float:
 
 def validate(model: ClusterNet, dataset: ClusterDataset, n_clouds: int, config: TrainConfig, device: str,
              gap_m: float = 0.4, min_points: int = 10) -> Validation:
-    """Loss and clustering quality of `model` on the first n_clouds clouds of `dataset` (no augmentation)."""
+    """Loss and clustering quality of `model` on n_clouds clouds of `dataset` spread evenly over it
+    (all of them when n_clouds >= its size; no augmentation)."""
     model.eval()
     n_clouds = min(n_clouds, len(dataset))
+    clouds_c = np.unique(np.linspace(0, len(dataset) - 1, n_clouds).round().astype(np.int64))
     totals = np.zeros(3)
     raw_labels, split_labels = [], []
     with torch.inference_mode():
-        for start in range(0, n_clouds, config.batch_size):
-            index_b = np.arange(start, min(start + config.batch_size, n_clouds))
+        for start in range(0, len(clouds_c), config.batch_size):
+            index_b = clouds_c[start:start + config.batch_size]
             pad = ((0, 0), (0, 0), (0, 1))
             points_bn3 = torch.from_numpy(np.pad(dataset.points_bn3[index_b, :, :2], pad)).to(device)
             normals_bn3 = torch.from_numpy(np.pad(dataset.normals_bn2[index_b], pad)).to(device)
@@ -136,17 +146,30 @@ def validate(model: ClusterNet, dataset: ClusterDataset, n_clouds: int, config: 
                 raw_labels.append(labels_n)
                 split_labels.append(split_contiguous(dataset.points_bn3[index, :, :2].astype(np.float64), labels_n,
                                                      gap_m, min_points))
-    wall_ids = [dataset.wall_ids_bn[i] for i in range(n_clouds)]
-    loss_mean = totals / n_clouds
-    return Validation(n_clouds, float(loss_mean[0]), float(loss_mean[1]), float(loss_mean[2]),
+    wall_ids = [dataset.wall_ids_bn[i] for i in clouds_c]
+    loss_mean = totals / len(clouds_c)
+    return Validation(len(clouds_c), float(loss_mean[0]), float(loss_mean[1]), float(loss_mean[2]),
                       clustering_quality(raw_labels, wall_ids), clustering_quality(split_labels, wall_ids))
 
 
 def _datasets(config: TrainConfig, cache_dir: Path, progress: Callable) -> tuple[ClusterDataset, ClusterDataset]:
-    data_config = SyntheticCloudConfig()
-    val = cached_dataset(cache_dir, 'val', range(VAL_SEED_START, VAL_SEED_START + config.n_val), data_config, progress)
-    train = cached_dataset(cache_dir, 'train', range(0, config.n_train), data_config, progress)
-    return train, val
+    return training_sets(cache_dir, config.n_train, config.n_extra_train, config.n_val, config.n_extra_val,
+                         SyntheticCloudConfig(), progress)
+
+
+def _initial_weights(model: ClusterNet, config: TrainConfig, device: str) -> None:
+    """Load config.init_from into `model` (fine-tune); nothing when it is None."""
+    if config.init_from is None:
+        return
+    path = Path(config.init_from)
+    if not path.is_file():
+        raise InputError(f'--init-from {path} does not exist: '
+                         'give a ClusterNet weights file such as models/clusternet.pt')
+    try:
+        model.load_state_dict(torch.load(path, map_location=device, weights_only=True))
+    except (RuntimeError, ValueError, KeyError, EOFError) as err:
+        raise InputError(f'--init-from {path} is not a ClusterNet state dict with n_clusters={config.n_clusters} '
+                         f'({err}): give the weights of the same architecture') from err
 
 
 def train(config: TrainConfig, run_dir: Path, command: str, device: str,
@@ -171,7 +194,11 @@ def train(config: TrainConfig, run_dir: Path, command: str, device: str,
         model.load_state_dict(state['model'])
         optimiser.load_state_dict(state['optimiser'])
         step, best_loss, history = state['step'], state['best_loss'], state['history']
+        init_record = state.get('init_record', {})
         log(f'resumed from {last_path} at step {step}')
+    else:
+        _initial_weights(model, config, device)
+        init_record = _init_record(config)
     if step >= config.steps:
         return None
     bar = progress(total=config.steps, initial=step)
@@ -203,13 +230,41 @@ def train(config: TrainConfig, run_dir: Path, command: str, device: str,
             log(json.dumps(record))
             state = {'model': model.state_dict(), 'optimiser': optimiser.state_dict(), 'step': step,
                      'best_loss': min(best_loss, validation.loss), 'history': history, 'config': asdict(config),
-                     'command': command}
+                     'command': command, 'init_record': init_record}
             if validation.loss < best_loss:
                 best_loss = validation.loss
                 torch.save(state, run_dir / 'best.ckpt')
             torch.save(state, last_path)
     bar.close()
     return validation
+
+
+def _init_record(config: TrainConfig) -> dict:
+    """Manifest entries of a fine-tune: the starting weights' sha256 and, from the manifest beside
+    them, the commands that trained them (so the manifest lists every command, in order). Taken
+    when training starts, before the starting weights could be replaced by the new ones."""
+    if config.init_from is None:
+        return {}
+    path = Path(config.init_from)
+    record = {'init_from': {'file': str(path), 'sha256': sha256_of(path)}}
+    manifest_path = path.with_name(MANIFEST_FILE)
+    if manifest_path.is_file():
+        earlier = json.loads(manifest_path.read_text())
+        record['init_from'].update({k: earlier[k] for k in ('training_commands', 'training_command', 'data_version',
+                                                            'validation') if k in earlier})
+    return record
+
+
+def _commands(state: dict) -> list[str]:
+    """Every command that made a checkpoint's weights, in order: its starting weights' ones, then its own."""
+    earlier = state.get('init_record', {}).get('init_from', {})
+    return [*earlier.get('training_commands', [earlier['training_command']] if 'training_command' in earlier else []),
+            state['command']]
+
+
+def _seed_span(start: int, n: int) -> list[int]:
+    """[first, last] seed of n seeds from start, [] when n is 0."""
+    return [start, start + n - 1] if n > 0 else []
 
 
 def _rounded(value, digits: int = 5):
@@ -234,7 +289,7 @@ def export_best(run_dir: Path, models_dir: Path, device: str, log: Callable[[str
     model = ClusterNet(config.n_clusters).to(device)
     model.load_state_dict(state['model'])
     _, val_set = _datasets(config, run_dir / 'data', iter)
-    validation = validate(model, val_set, config.n_val, config, device)
+    validation = validate(model, val_set, len(val_set), config, device)
     models_dir.mkdir(parents=True, exist_ok=True)
     weights_path = models_dir / MODEL_FILE
     torch.save({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, weights_path)
@@ -242,8 +297,12 @@ def export_best(run_dir: Path, models_dir: Path, device: str, log: Callable[[str
         'model': 'ClusterNet (DeepPerimeter): PointNet 3-64-128-1024 + global concat, head 256-128-128-128, k+1 out',
         'file': MODEL_FILE, 'sha256': sha256_of(weights_path), 'size_bytes': weights_path.stat().st_size,
         'n_clusters': config.n_clusters, 'input': 'culled subsampled wall XY, centred, / max radius, z channel 0',
-        'training_command': state['command'], 'seed': config.seed, 'train_config': asdict(config),
+        'training_command': state['command'], 'training_commands': _commands(state),
+        'seed': config.seed, 'train_config': asdict(config),
         'train_seeds': [0, config.n_train - 1], 'val_seeds': [VAL_SEED_START, VAL_SEED_START + config.n_val - 1],
+        'extra_train_seeds': _seed_span(EXTRA_SEED_START, config.n_extra_train),
+        'extra_val_seeds': _seed_span(EXTRA_VAL_SEED_START, config.n_extra_val),
+        **state.get('init_record', {}),
         'data_version': SyntheticCloudConfig().describe(), 'best_step': state['step'],
         'steps_planned': config.steps, 'validation': _validation_dict(validation),
         'history': state['history'], 'torch': torch.__version__, 'python': platform.python_version(),

@@ -55,17 +55,22 @@ class KeyframeStoreConfig:
 @dataclass(frozen=True)
 class PoseJumpConfig:
     """A pose moving more than translation_m (metres) or rotation_deg (degrees) between two
-    frames at most window_s (seconds of stream time) apart is a correction of the map frame."""
+    frames at most window_s (seconds of stream time) apart is a correction of the map frame,
+    unless the camera's recent speed explains it: the thresholds grow to speed_factor times the
+    motion the last speeds (m/s, deg/s, between the previous frames) predict over the gap, so a fast
+    pan across a few dropped frames is not taken for a relocalisation."""
 
     translation_m: float = 0.5
     rotation_deg: float = 20.0
     window_s: float = 0.5
+    speed_factor: float = 3.0
     enabled: bool = True
 
     def __post_init__(self) -> None:
-        if not (self.translation_m > 0 and self.rotation_deg > 0 and self.window_s > 0):
+        if not (self.translation_m > 0 and self.rotation_deg > 0 and self.window_s > 0 and self.speed_factor >= 0):
             raise ConfigError(f'pose jump thresholds must be positive: translation_m={self.translation_m}, '
-                              f'rotation_deg={self.rotation_deg}, window_s={self.window_s}')
+                              f'rotation_deg={self.rotation_deg}, window_s={self.window_s}, '
+                              f'speed_factor={self.speed_factor} (>= 0)')
 
 
 @dataclass(frozen=True)
@@ -165,15 +170,17 @@ class KeyframeStore:
 
 
 def pose_jump(prev_stamp_ns: int, prev_world_T_cam: np.ndarray, stamp_ns: int, world_T_cam: np.ndarray,
-              config: PoseJumpConfig) -> np.ndarray | None:
+              config: PoseJumpConfig, recent_speed: tuple[float, float] = (0.0, 0.0)) -> np.ndarray | None:
     """The map-frame correction new_T_old (4x4) when the pose jumped between two frames, else None.
 
-    Frames further apart than config.window_s (or out of order) are never a jump: the camera may
-    have moved that much."""
-    if not config.enabled or not 0 < stamp_ns - prev_stamp_ns <= config.window_s * 1e9:
+    recent_speed: the camera's recent (m/s, deg/s), see PoseJumpConfig. Frames further apart than
+    config.window_s (or out of order) are never a jump: the camera may have moved that much."""
+    gap_s = (stamp_ns - prev_stamp_ns) * 1e-9
+    if not config.enabled or not 0 < gap_s <= config.window_s:
         return None
     translation_k, rotation_k = _pose_distances(prev_world_T_cam[None], world_T_cam)
-    if translation_k[0] <= config.translation_m and rotation_k[0] <= config.rotation_deg:
+    if translation_k[0] <= max(config.translation_m, config.speed_factor * recent_speed[0] * gap_s) and \
+            rotation_k[0] <= max(config.rotation_deg, config.speed_factor * recent_speed[1] * gap_s):
         return None
     return world_T_cam @ np.linalg.inv(prev_world_T_cam)
 
@@ -203,6 +210,18 @@ class WallMap:
         self.pose_jumps = 0
         self.revision = 0
         self._last_pose: tuple[int, np.ndarray] | None = None
+        self._speed = (0.0, 0.0)    # recent camera speed (m/s, deg/s), for the pose-jump test
+
+    def _update_speed(self, prev_stamp_ns: int, prev_world_T_cam: np.ndarray, stamp_ns: int,
+                      world_T_cam: np.ndarray, jumped: bool) -> None:
+        """A slowly decaying maximum of the speeds between consecutive frames (a jump is no speed)."""
+        gap_s = (stamp_ns - prev_stamp_ns) * 1e-9
+        if jumped or not 0 < gap_s <= self.jump_config.window_s:
+            return
+        translation_k, rotation_k = _pose_distances(prev_world_T_cam[None], world_T_cam)
+        decay = 0.5 ** gap_s                # halves per second of stream time
+        self._speed = (max(decay * self._speed[0], float(translation_k[0]) / gap_s),
+                       max(decay * self._speed[1], float(rotation_k[0]) / gap_s))
 
     @property
     def frames_integrated(self) -> int:
@@ -218,7 +237,8 @@ class WallMap:
         world_T_cam = np.asarray(world_T_cam, dtype=np.float64)
         new_T_old = None
         if self._last_pose is not None:
-            new_T_old = pose_jump(*self._last_pose, stamp_ns, world_T_cam, self.jump_config)
+            new_T_old = pose_jump(*self._last_pose, stamp_ns, world_T_cam, self.jump_config, self._speed)
+            self._update_speed(*self._last_pose, stamp_ns, world_T_cam, jumped=new_T_old is not None)
         self._last_pose = (int(stamp_ns), world_T_cam)
         if new_T_old is not None:
             self.pose_jumps += 1
@@ -249,6 +269,7 @@ class WallMap:
         self.fuser.reset()
         self.store.clear()
         self._last_pose = None
+        self._speed = (0.0, 0.0)
         self.revision += 1
 
     def wall_points(self) -> np.ndarray:

@@ -31,11 +31,13 @@ def _is_mcap_file(path: Path) -> bool:
 
 
 class BagReader:
-    """Iterate the messages of a bag in log-time order. `skipped` counts unreadable records."""
+    """Iterate the messages of a bag in log-time order. `skipped` counts unreadable records (the
+    messages of damaged MCAP chunks included); `damaged_chunks` counts those chunks."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.skipped = 0
+        self.damaged_chunks = 0
         self.truncated = False
         if not self.path.exists():
             raise BagError(f'bag {self.path} does not exist')
@@ -63,27 +65,58 @@ class BagReader:
             raise BagError(f'cannot open rosbag2 {self.path}: {err}') from err
 
     def _iter_mcap(self, topics: set | None = None, count_only: bool = False) -> Iterator[BagMessage]:
-        from mcap.reader import NonSeekingReader
+        """Stream the file record by record. A chunk that fails its CRC or does not decompress is
+        skipped: its messages (counted from the chunk's message indexes) are added to `skipped`."""
         from mcap.exceptions import McapError
+        from mcap.records import Channel, Chunk, Message, MessageIndex, Schema
+        from mcap.stream_reader import StreamReader, breakup_chunk
         try:
             stream = self.path.open('rb')
         except OSError as err:
             raise BagError(f'cannot read {self.path}: {err}') from err
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        self.damaged_chunks = 0
+        after_bad_chunk = False
+
+        def records():
+            nonlocal after_bad_chunk
+            for record in StreamReader(stream, emit_chunks=True).records:
+                if isinstance(record, Chunk):
+                    try:
+                        inner = breakup_chunk(record, validate_crc=True)
+                    except Exception:  # CRC mismatch, zstd/lz4 errors, cut records: the chunk is lost
+                        self.damaged_chunks += 1
+                        after_bad_chunk = True
+                        continue
+                    after_bad_chunk = False
+                    yield from inner
+                elif isinstance(record, MessageIndex):
+                    if after_bad_chunk:
+                        self.skipped += len(record.records)
+                else:
+                    yield record
         with stream:
             try:
-                reader = NonSeekingReader(stream, validate_crcs=False)
-                for schema, channel, message in reader.iter_messages(topics=list(topics) if topics else None,
-                                                                     log_time_order=False):
-                    if schema is None or channel.message_encoding != 'cdr':
-                        self.skipped += 1
-                        continue
-                    yield BagMessage(channel.topic, schema.name, message.log_time,
-                                     b'' if count_only else bytes(message.data))
+                for record in records():
+                    if isinstance(record, Schema):
+                        schemas[record.id] = record
+                    elif isinstance(record, Channel):
+                        channels[record.id] = record
+                    elif isinstance(record, Message):
+                        channel = channels.get(record.channel_id)
+                        schema = schemas.get(channel.schema_id) if channel is not None else None
+                        if schema is None or channel.message_encoding != 'cdr':
+                            self.skipped += 1
+                            continue
+                        if topics is None or channel.topic in topics:
+                            yield BagMessage(channel.topic, schema.name, record.log_time,
+                                             b'' if count_only else bytes(record.data))
             except (McapError, EOFError, ValueError, OSError) as err:
                 if 'magic' in str(err).lower() and self.skipped == 0:
                     raise BagError(f'{self.path} is not an MCAP file ({err})') from err
                 self.truncated = True
-            except Exception as err:  # the mcap library raises plain struct/zstd errors on corrupt data
+            except Exception as err:  # the mcap library raises plain struct errors on corrupt framing
                 self.truncated = True
                 if not count_only:
                     raise BagError(f'{self.path} is corrupt: {err}') from err

@@ -14,7 +14,10 @@ from shapely.geometry import Polygon, box
 
 from ..errors import InputError
 
-FLOORPLAN_KINDS = ('rectangle', 'L', 'T', 'U', 'angled45', 'free', 'two_rooms')
+# Kinds that sample_floorplan(kind=None) draws from; fixed, so that every seed keeps its room.
+RANDOM_FLOORPLAN_KINDS = ('rectangle', 'L', 'T', 'U', 'angled45', 'free', 'two_rooms')
+# Every kind; those after the random ones are drawn only when named ('chain': 10-16 walls).
+FLOORPLAN_KINDS = (*RANDOM_FLOORPLAN_KINDS, 'chain')
 OPENING_KINDS = ('door', 'window')
 
 HEIGHT_RANGE_M = (2.3, 3.2)
@@ -113,13 +116,15 @@ def interior_angles_deg(polygon_n2: np.ndarray) -> np.ndarray:
 
 
 def sample_floorplan(rng: np.random.Generator, kind: str | None = None, rotate: bool = True) -> FloorPlan:
-    """Draw a random room of `kind` (a random kind when None), about 3-9 m across.
+    """Draw a random room of `kind` (one of FLOORPLAN_KINDS), about 3-9 m across (chains up to 12 m).
 
+    kind None draws one of RANDOM_FLOORPLAN_KINDS (the original seven kinds, not 'chain'), with the
+    same draws as before 'chain' existed, so a seed gives the same room as it always did.
     The room is drawn axis-aligned, then rotated by a uniform angle in [0, 2 pi) about the origin when
     `rotate`, then shifted by up to OFFSET_RANGE_M in x and y. Deterministic for a given `rng` state.
     """
     if kind is None:
-        kind = FLOORPLAN_KINDS[int(rng.integers(len(FLOORPLAN_KINDS)))]
+        kind = RANDOM_FLOORPLAN_KINDS[int(rng.integers(len(RANDOM_FLOORPLAN_KINDS)))]
     if kind not in _SHAPE_SAMPLERS:
         raise InputError(f'floor plan kind {kind!r} is unknown: use one of {FLOORPLAN_KINDS} (or None for random)')
     polygon_n2, interior_walls_k22 = _SHAPE_SAMPLERS[kind](rng)
@@ -236,8 +241,41 @@ def _two_rooms(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(union.exterior.coords)[:-1], walls_k22
 
 
+CHAIN_CORNERS = (10, 16)          # corners of a 'chain' room
+CHAIN_MAX_DIAGONAL_M = 12.5       # bounding-box diagonal of a 'chain' room
+CHAIN_OVERLAP_M = 1.5             # consecutive bays share at least this much wall
+
+
+def _chain(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A suite of 3-4 axis-aligned bays (boxes 1.6-3.2 m wide, 2-5 m deep) side by side along x,
+    each shifted in y against the previous one by a random jog (consecutive bays overlap by at
+    least CHAIN_OVERLAP_M; a jog under MIN_EDGE_M is snapped flush), their union rejection-sampled
+    until it has CHAIN_CORNERS corners, is well-formed and fits CHAIN_MAX_DIAGONAL_M."""
+    while True:
+        n_bays = int(rng.integers(3, 5))
+        widths_k = rng.uniform(1.6, 3.2, size=n_bays)
+        depths_k = rng.uniform(2.0, 5.0, size=n_bays)
+        y0_k = np.zeros(n_bays)
+        for k in range(1, n_bays):
+            y0_k[k] = y0_k[k - 1] + rng.uniform(CHAIN_OVERLAP_M - depths_k[k], depths_k[k - 1] - CHAIN_OVERLAP_M)
+            if abs(y0_k[k] - y0_k[k - 1]) < MIN_EDGE_M:              # flush floors
+                y0_k[k] = y0_k[k - 1]
+            top_jog_m = y0_k[k] + depths_k[k] - (y0_k[k - 1] + depths_k[k - 1])
+            if abs(top_jog_m) < MIN_EDGE_M:                          # flush tops
+                depths_k[k] -= top_jog_m
+        x0_k = np.concatenate([[0.0], np.cumsum(widths_k)[:-1]])
+        union = shapely.union_all([box(x, y, x + w, y + d) for x, y, w, d in zip(x0_k, y0_k, widths_k, depths_k)])
+        if union.geom_type != 'Polygon' or len(union.interiors) > 0:
+            continue
+        polygon_n2 = _clean_polygon(np.asarray(union.exterior.coords)[:-1])
+        extent_2 = polygon_n2.max(axis=0) - polygon_n2.min(axis=0)
+        if (CHAIN_CORNERS[0] <= len(polygon_n2) <= CHAIN_CORNERS[1] and _well_formed(polygon_n2)
+                and np.linalg.norm(extent_2) <= CHAIN_MAX_DIAGONAL_M):
+            return polygon_n2, _no_walls()
+
+
 _SHAPE_SAMPLERS = {'rectangle': _rectangle, 'L': _l_shape, 'T': _t_shape, 'U': _u_shape,
-                   'angled45': _angled45, 'free': _free, 'two_rooms': _two_rooms}
+                   'angled45': _angled45, 'free': _free, 'two_rooms': _two_rooms, 'chain': _chain}
 
 
 def _well_formed(polygon_n2: np.ndarray) -> bool:

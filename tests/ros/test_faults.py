@@ -1,0 +1,129 @@
+"""Issue 8: faults of the live stream and of bags. The upstream stream pausing and resuming, a
+burst at 10x the normal rate, a bag with a damaged chunk and garbage messages, and a short soak
+(the hour-long one is benchmarks/soak.py). The streams go back and forth along the trajectory
+with stamps that go on, so that the camera never jumps (a jump is a relocalisation to tsdf_fuser)."""
+import json
+import time
+
+import numpy as np
+import pytest
+from live_support import (FRAMES, RATE_HZ, bag_topics, estimator_caught_up, launched, small_room)
+
+from perimeter_nodes.cli import main as cli
+from perimeter_nodes.core.evaluation.metrics import polygon_iou
+from perimeter_nodes.core.io.bag import BagReader, BagWriter
+from perimeter_nodes.core.io.report import read_polygon_json
+from perimeter_nodes.ros.live import soak
+from perimeter_nodes.ros.player import bag_frames, frame_period_ns, stream_frames
+from perimeter_nodes.supervisor import NODES
+
+pytestmark = pytest.mark.ros
+PAUSE_S = 20.0
+
+
+def test_stream_pause_and_resume(tmp_path):
+    bag, gt_n2 = small_room(tmp_path, 'T', 22)
+    reader, topics = bag_topics(bag)
+    frames = list(bag_frames(reader, topics))
+    with launched(tmp_path, topics) as (graph, live):
+        player = live.player
+        stream_frames(player, frames[:50], RATE_HZ)  # a third of the trajectory, then the camera stops
+        assert estimator_caught_up(live)
+        paused = time.monotonic()
+        before = live.latest_polygon()
+        time.sleep(PAUSE_S)
+        assert graph.restarts() == 0
+        # every node is alive and reporting through the pause
+        assert all(player.outputs.diagnostics_at.get(n, 0) > paused + PAUSE_S - 3 for n in NODES), \
+            player.outputs.diagnostics_at
+        stream_frames(player, frames[50:], RATE_HZ)
+        assert estimator_caught_up(live)
+        final = live.latest_polygon()
+        assert final is not None and player.outputs.polygon_stamp_ns > frames[50].stamp_ns  # updated after resuming
+        assert polygon_iou(final, gt_n2) >= 0.85
+        if before is not None:
+            print(f'IoU before the pause {polygon_iou(before, gt_n2):.3f}, after {polygon_iou(final, gt_n2):.3f}')
+        assert graph.restarts() == 0
+
+
+def test_burst_at_ten_times_the_rate(tmp_path):
+    bag, gt_n2 = small_room(tmp_path, 'rectangle', 23)
+    reader, topics = bag_topics(bag)
+    frames = list(bag_frames(reader, topics))
+    with launched(tmp_path, topics) as (graph, live):
+        player = live.player
+        rss, took = [], []
+        period_ns = frame_period_ns(frames)
+        for k in range(4):  # 4 x 150 frames at 150 Hz, back and forth along the trajectory
+            start = time.monotonic()
+            stream_frames(player, frames[::-1] if k % 2 else frames, 10 * RATE_HZ,
+                          stamps_from_ns=player.last_stamp_ns + period_ns if k else None, stamp_period_ns=period_ns)
+            took.append(time.monotonic() - start)
+            estimator_caught_up(live)
+            rss.append(graph.rss_mb())
+        assert np.median(took) < 0.5 * FRAMES / RATE_HZ, took  # it did burst (well above 15 Hz)
+        assert graph.restarts() == 0 and graph.proc.poll() is None
+        published = player.frames_published
+        fused = player.outputs.ack_counts[('tsdf_fuser', 'fused')]
+        assert live.player.wait_until(lambda: all(n in player.outputs.diagnostics for n in NODES), 10)
+        diag = player.outputs.diagnostics
+        counted = {n: {k: int(v) for k, v in diag[n].items() if k.startswith('count_')} for n in NODES}
+        dropped = sum(c.get('count_frame_unmatched', 0) for c in counted.values())
+        print(f'burst: {published} frames published, {fused} fused, {dropped} drops counted; '
+              f'seconds per pass {[round(t, 2) for t in took]}; counters {counted}')
+        print('RSS MiB per pass:', [{n: round(v) for n, v in r.items()} for r in rss])
+        assert fused < published and dropped > 0  # frames were dropped, and the drops are counted
+        for node in NODES:  # no growth without bound: second pass to last within 100 MiB
+            assert rss[-1][node] - rss[1][node] < 100, (node, rss)
+        iou = polygon_iou(live.latest_polygon(), gt_n2)
+        assert iou >= 0.85
+
+
+def _damage(bag, out, tmp_path):
+    """A copy of `bag` with one chunk in the middle overwritten by garbage and one image replaced
+    by bytes that are not CDR."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+    garbled = tmp_path / 'garbled.mcap'
+    with BagWriter(garbled) as w:
+        for i, msg in enumerate(BagReader(bag).messages()):
+            bad = msg.topic == '/camera/image_raw' and i // 5 == 20
+            w.write(msg.topic, msg.msgtype, msg.log_time_ns, b'\x00\x01\x00\x00garbage' if bad else msg.raw)
+    data = bytearray(garbled.read_bytes())
+    with garbled.open('rb') as f:
+        chunks = [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+    middle = chunks[len(chunks) // 2].data
+    pos = data.find(middle[:64])
+    data[pos + 100:pos + 4100] = bytes(range(256)) * 15 + bytes(160)
+    out.write_bytes(bytes(data))
+
+
+def test_replay_skips_a_damaged_chunk_and_garbage_messages(tmp_path, capsys):
+    bag, gt_n2 = small_room(tmp_path, 'rectangle', 24)
+    damaged = tmp_path / 'damaged.mcap'
+    _damage(bag, damaged, tmp_path)
+    reader = BagReader(damaged)
+    assert reader.damaged_chunks == 1 and reader.topics['/camera/image_raw'][1] < FRAMES
+    out = tmp_path / 'out'
+    assert cli(['replay', str(damaged), '--out', str(out), '--single-process', '--no-progress']) == 0
+    printed = capsys.readouterr().out
+    skipped = int(printed.split(' unreadable messages skipped')[0].rsplit(' ', 1)[-1])
+    assert skipped >= 6, printed  # the garbage image and the damaged chunk's messages
+    assert 'damaged chunk' in printed and 'skipping an undecodable /camera/image_raw' in printed
+    result = json.loads((out / 'perimeter.json').read_text())
+    assert 100 < result['frames_in'] < FRAMES  # the frames of the damaged chunk are gone, the rest went through
+    assert polygon_iou(np.asarray(result['polygon']), read_polygon_json(tmp_path / 'rectangle_24.gt.json')) >= 0.85
+
+
+def test_short_soak_memory_and_accuracy(tmp_path):
+    """~1 minute of the looped room at twice the live rate through `perimeter launch`."""
+    bag, gt_n2 = small_room(tmp_path, 'U', 25)
+    result = soak(bag, gt_n2, seconds=60.0, rate_hz=2 * RATE_HZ, samples=4, log_path=tmp_path / 'launch.log',
+                  log=print)
+    start, middle, end = result.at(0.0), result.at(0.5), result.at(1.0)
+    assert result.restarts == 0 and result.frames_published >= 3 * FRAMES
+    for node in NODES:
+        grew = end.rss_mb[node] - middle.rss_mb[node]
+        assert grew < 100 or grew < 0.3 * middle.rss_mb[node], (node, middle.rss_mb, end.rss_mb)
+    for point in (start, middle, end):
+        assert point.iou >= 0.85, point
