@@ -33,7 +33,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from perimeter_nodes.core.depth import make_depth_estimator  # noqa: E402
+from perimeter_nodes.core.depth import NetworkDepthConfig, make_depth_estimator  # noqa: E402
 from perimeter_nodes.core.depth.cost_volume import build_cost_volume, inverse_depth_planes  # noqa: E402
 from perimeter_nodes.core.depth.evaluation import DepthErrorSums, depth_error_sums, reference_at  # noqa: E402
 from perimeter_nodes.core.depth.keyframes import (DEFAULT_SCENE_DEPTH_M, KeyframeStore, NeighbourConfig,  # noqa: E402
@@ -83,13 +83,13 @@ def reference_indices(n_total: int, n_frames: int, split: str, first_usable: int
     return [candidates[i] for i in picks]
 
 
-def evaluate_frames(frames: list, n_frames: int, split: str, estimator,
-                    neighbour_config: NeighbourConfig) -> dict[str, tuple[DepthErrorSums, float, int]]:
+def evaluate_frames(frames: list, n_frames: int, split: str, estimator, neighbour_config: NeighbourConfig,
+                    counts: tuple[str, ...] = NEIGHBOUR_COUNTS) -> dict[str, tuple[DepthErrorSums, float, int]]:
     """Pooled error sums, mean ms per frame and frames scored for each neighbour count."""
     buffer_config = replace(neighbour_config, max_neighbours=ALL_NEIGHBOURS)
     results = {}
     refs = reference_indices(len(frames), n_frames, split, first_usable=1)
-    for label in NEIGHBOUR_COUNTS:
+    for label in counts:
         limit = ALL_NEIGHBOURS if label == 'all' else int(label)
         total, times_ms, scored, depth_m = DepthErrorSums(), [], 0, DEFAULT_SCENE_DEPTH_M
         for index in refs:
@@ -119,6 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--skip-accuracy', action='store_true', help='leave out the accuracy part')
     parser.add_argument('--methods', nargs='+', choices=('network', 'classical'), default=['network', 'classical'])
     parser.add_argument('--synthetic-rooms', type=int, default=3, help='held-out synthetic rooms (0: none)')
+    parser.add_argument('--max-log-error', type=float, default=None,
+                        help="network: largest predicted log-depth error kept (default: the node's)")
+    parser.add_argument('--neighbour-counts', nargs='+', choices=NEIGHBOUR_COUNTS, default=list(NEIGHBOUR_COUNTS))
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
 
@@ -148,7 +151,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f'## Depth accuracy ({args.split} half, {args.frames} reference frames per set, 0.5-5 m, 1 thread)\n')
     print('| data | method | neighbours | Rel | RMSE (m) | kept fraction | ms per frame | frames |')
     print('|---|---|---|---|---|---|---|---|')
-    estimators = {method: make_depth_estimator(method) for method in args.methods}
+    network_config = NetworkDepthConfig() if args.max_log_error is None else NetworkDepthConfig(args.max_log_error)
+    estimators = {method: make_depth_estimator(method, network_config if method == 'network' else None)
+                  for method in args.methods}
     for name, load in datasets:
         if load is None:
             print(f'| {name} | missing under {args.data} (set PERIMETER_SHARED_DATA or --data) | | | | | | |')
@@ -156,8 +161,8 @@ def main(argv: list[str] | None = None) -> int:
         sequences = load()      # one list of frames per room / capture: neighbours never cross them
         for method, estimator in estimators.items():
             parts = [evaluate_frames(frames, max(1, args.frames // len(sequences)), args.split, estimator,
-                                     neighbour_config) for frames in sequences]
-            for label in NEIGHBOUR_COUNTS:
+                                     neighbour_config, tuple(args.neighbour_counts)) for frames in sequences]
+            for label in args.neighbour_counts:
                 sums = sum((part[label][0] for part in parts), DepthErrorSums())
                 scored = sum(part[label][2] for part in parts)
                 ms = sum(part[label][1] * part[label][2] for part in parts if part[label][2]) / max(1, scored)

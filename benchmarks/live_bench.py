@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> dict:
     with LaunchedGraph(log_path=work / 'launch.log') as graph, LiveSession(topics) as live:
         live.wait_for_graph(graph=graph)
         player = live.player
-        samples = []  # (t_s, published, fused, acked, lag of the newest fused frame in s)
+        samples = []  # (t_s, published, fused, acked, lag of the newest fused frame in s, 1-min load average)
         streamer = threading.Thread(target=stream_bag, args=(player, reader, topics, args.rate),
                                     kwargs={'seconds': args.seconds}, daemon=True)
         t0 = time.monotonic()
@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> dict:
             now = time.monotonic()
             published_at = player.publication_times()
             lag = now - published_at[newest] if newest in published_at else float('nan')
-            samples.append((now - t0, player.frames_published, len(fused), acked, lag))
+            samples.append((now - t0, player.frames_published, len(fused), acked, lag, os.getloadavg()[0]))
         time.sleep(3.0)  # the last frames through the graph
         stream_s = samples[-1][0] if samples else float('nan')
         events = list(player.outputs.frame_events)
@@ -103,6 +103,7 @@ def run(args: argparse.Namespace) -> dict:
         'resolution': f'{args.width}x{args.height}', 'rate_hz': args.rate, 'stream_s': stream_s,
         'room': f'{args.kind} seed {args.seed}, {args.frames} frames per pass, back and forth',
         'load_average_before': load_before, 'load_average_after': load_after, 'cpus': os.cpu_count(),
+        'load_average_during_median': _pct([s[5] for s in samples], 50),
         'frames_in': frames_in, 'frames_fused': fused_n, 'acks': {f'{n}:{s}': c for (n, s), c in counts.items()},
         'input_hz': frames_in / stream_s, 'fused_hz': fused_n / stream_s,
         'newest_fused_lag_s_first_third': lag_first, 'newest_fused_lag_s_last_third': lag_last,
@@ -112,14 +113,16 @@ def run(args: argparse.Namespace) -> dict:
         'polygon_answers': len(polygon_latency),
         'final_iou': float('nan') if polygon is None else polygon_iou(polygon, gt),
         'stage_ms_median': stages, 'node_counts': node_counts, 'rss_mb_end': rss, 'restarts': restarts,
-        'timeline': [dict(zip(('t_s', 'frames_in', 'frames_fused', 'acks', 'newest_fused_lag_s'), s)) for s in samples],
+        'timeline': [dict(zip(('t_s', 'frames_in', 'frames_fused', 'acks', 'newest_fused_lag_s', 'load_1m'), s))
+                     for s in samples],
     }
 
 
 def print_report(r: dict) -> None:
     la, lb = r['load_average_before'], r['load_average_after']
     print(f"\n{r['input']}, {r['resolution']} at {r['rate_hz']:.0f} Hz for {r['stream_s']:.0f} s ({r['room']}); "
-          f"load average {la[0]:.1f} before, {lb[0]:.1f} after, on {r['cpus']} CPUs\n")
+          f"load average {la[0]:.1f} before, {r['load_average_during_median']:.1f} during (median), {lb[0]:.1f} after, "
+          f"on {r['cpus']} CPUs\n")
     print('| measure | value |')
     print('|---|---|')
     rows = [

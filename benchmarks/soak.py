@@ -54,12 +54,13 @@ def main() -> int:
     print(f'\nsoak: {args.minutes:g} min, {args.kind} room {args.width}x{args.height} at {args.rate:g} Hz; '
           f'{result.frames_published} frames in, {result.frames_fused} fused, {result.restarts} restarts; '
           f'load average {load_before[0]:.1f} before, {load_after[0]:.1f} after\n')
-    print('| point | time (min) | frames in | IoU | ' + ' | '.join(f'{n} RSS (MiB)' for n in NODES) + ' |')
-    print('|---' * (4 + len(NODES)) + '|')
+    print('| point | time (min) | frames in | frames fused | IoU | load average | '
+          + ' | '.join(f'{n} RSS (MiB)' for n in NODES) + ' |')
+    print('|---' * (6 + len(NODES)) + '|')
     for label, fraction in (('start', 0.0), ('middle', 0.5), ('end', 1.0)):
         p = result.at(fraction)
-        print(f'| {label} | {p.t_s / 60:.1f} | {p.frames_published} | {p.iou:.3f} | '
-              + ' | '.join(f'{p.rss_mb.get(n, float("nan")):.0f}' for n in NODES) + ' |')
+        print(f'| {label} | {p.t_s / 60:.1f} | {p.frames_published:,} | {p.frames_fused:,} | {p.iou:.3f} | '
+              f'{p.load_1m:.1f} | ' + ' | '.join(f'{p.rss_mb.get(n, float("nan")):.0f}' for n in NODES) + ' |')
     jumps = result.diagnostics.get('tsdf_fuser', {}).get('count_pose_jumps', '0')
     print(f'\ntsdf_fuser pose jumps counted: {jumps}')
     if args.json is not None:

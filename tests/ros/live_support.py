@@ -29,10 +29,10 @@ def bag_topics(bag: Path) -> tuple[BagReader, list[str]]:
 
 
 @contextmanager
-def launched(tmp_path: Path, topics: list[str]):
-    """`perimeter launch` with the default parameters (best-effort camera subscriptions, as live),
-    and a LiveSession publishing `topics`, once every node is up."""
-    with LaunchedGraph(log_path=tmp_path / 'launch.log') as graph, LiveSession(topics) as live:
+def launched(tmp_path: Path, topics: list[str], params_file: Path | None = None):
+    """`perimeter launch` with the default parameters (best-effort camera subscriptions, as live)
+    or `params_file`, and a LiveSession publishing `topics`, once every node is up."""
+    with LaunchedGraph(params_file, tmp_path / 'launch.log') as graph, LiveSession(topics) as live:
         live.wait_for_graph(graph=graph)
         yield graph, live
 

@@ -1,8 +1,11 @@
 """Issue 8: faults of the live stream and of bags. The upstream stream pausing and resuming, a
-burst at 10x the normal rate, a bag with a damaged chunk and garbage messages, and a short soak
-(the hour-long one is benchmarks/soak.py). The streams go back and forth along the trajectory
+burst at 10x the normal rate, a bag with a damaged chunk and garbage messages, a short soak
+(the long one is benchmarks/soak.py), and a node killed mid-stream that the supervisor restarts
+from its autosaved state. The streams go back and forth along the trajectory
 with stamps that go on, so that the camera never jumps (a jump is a relocalisation to tsdf_fuser)."""
 import json
+import os
+import signal
 import time
 
 import numpy as np
@@ -12,13 +15,17 @@ from live_support import (FRAMES, RATE_HZ, bag_topics, estimator_caught_up, laun
 from perimeter_nodes.cli import main as cli
 from perimeter_nodes.core.evaluation.metrics import polygon_iou
 from perimeter_nodes.core.io.bag import BagReader, BagWriter
+from perimeter_nodes.core.io import messages
 from perimeter_nodes.core.io.report import read_polygon_json
+from perimeter_nodes.params import load_params, write_params
 from perimeter_nodes.ros.live import soak
 from perimeter_nodes.ros.player import bag_frames, frame_period_ns, stream_frames
 from perimeter_nodes.supervisor import NODES
 
 pytestmark = pytest.mark.ros
 PAUSE_S = 20.0
+AUTOSAVE_S = 1.0
+RECOVERY_FRAMES = 30  # a restarted fuser fuses again, and the estimator answers, within 2 s of stream
 
 
 def test_stream_pause_and_resume(tmp_path):
@@ -113,6 +120,18 @@ def test_replay_skips_a_damaged_chunk_and_garbage_messages(tmp_path, capsys):
     result = json.loads((out / 'perimeter.json').read_text())
     assert 100 < result['frames_in'] < FRAMES  # the frames of the damaged chunk are gone, the rest went through
     assert polygon_iou(np.asarray(result['polygon']), read_polygon_json(tmp_path / 'rectangle_24.gt.json')) >= 0.85
+    # the estimator's per-wall and per-corner support (issue 7), one entry per edge and per vertex
+    n = len(result['polygon'])
+    assert len(result['walls']) == len(result['corners']) == n, result
+    assert all(w['measured'] and w['n_points'] > 0 and w['observed_length_m'] > 0.5 for w in result['walls'])
+    assert all(0 < w['last_update_ns'] <= result['stamp_ns'] for w in result['walls'] + result['corners'])
+    assert all(c['measured'] and c['n_points'] > 0 for c in result['corners'])
+    # the per-stage medians of every stage (issue 7); conversion is timed by each input node
+    stages = {'conversion', 'depth', 'segmentation', 'fusion', 'culling', 'clustering', 'polygon'}
+    assert stages <= set(result['timings_ms']), result['timings_ms']
+    by_node = result['timings_ms_by_node']
+    assert all('conversion' in by_node[n] for n in ('mvs_depth', 'wall_seg', 'tsdf_fuser')), by_node
+    assert result['timings_ms']['conversion'] == max(by_node[n].get('conversion', 0) for n in by_node)
 
 
 def test_short_soak_memory_and_accuracy(tmp_path):
@@ -125,5 +144,66 @@ def test_short_soak_memory_and_accuracy(tmp_path):
     for node in NODES:
         grew = end.rss_mb[node] - middle.rss_mb[node]
         assert grew < 100 or grew < 0.3 * middle.rss_mb[node], (node, middle.rss_mb, end.rss_mb)
-    for point in (start, middle, end):
+    assert start.frames_fused > 0
+    for point in (middle, end):     # the start sample comes before the first pass has seen the whole room
         assert point.iou >= 0.85, point
+
+
+def _cloud_points(raw) -> int:
+    return 0 if raw is None else len(messages.cloud_to_points(messages.deserialize(raw, messages.POINT_CLOUD2)))
+
+
+def test_killed_fuser_is_restarted_and_continues_from_its_autosave(tmp_path):
+    """tsdf_fuser SIGKILLed mid-stream under `perimeter launch` with state_dir, autosave and
+    load_on_start from the params file: the supervisor restarts it, it comes back active with the
+    autosaved keyframes and republishes their walls before any new frame, and the perimeter goes on."""
+    bag, gt_n2 = small_room(tmp_path, 'L', 27)
+    reader, topics = bag_topics(bag)
+    frames = list(bag_frames(reader, topics))
+    kill_at = 90  # of 150: most of the room is fused
+    state = {'state_dir': str(tmp_path / 'state'), 'autosave_period_s': AUTOSAVE_S, 'load_on_start': True}
+    params = write_params(load_params(), tmp_path / 'params.yaml',
+                          overrides={'tsdf_fuser': state, 'perimeter_estimator': state})
+    with launched(tmp_path, topics, params) as (graph, live):
+        player, outputs = live.player, live.player.outputs
+        stream_frames(player, frames[:kill_at], RATE_HZ)
+        assert estimator_caught_up(live)
+        settled = time.monotonic() + 2 * AUTOSAVE_S  # an autosave after the last fused frame
+        assert player.wait_until(lambda: outputs.diagnostics_at.get('tsdf_fuser', 0) > settled + 1.0, 20)
+        saved = outputs.diagnostics['tsdf_fuser']
+        assert int(saved['count_autosaves']) >= 1 and (tmp_path / 'state' / 'tsdf_fuser.npz').is_file(), saved
+        keyframes, cloud_before = int(saved['keyframes']), outputs.wall_points_raw
+        assert keyframes > 10 and live.latest_polygon() is not None
+
+        killed = time.monotonic()
+        os.kill(graph.pids['tsdf_fuser'], signal.SIGKILL)
+        assert player.wait_until(lambda: graph.starts['tsdf_fuser'] == 2, 30), ''.join(graph.lines)
+        assert player.wait_until(lambda: sum('] tsdf_fuser active' in line for line in graph.lines) == 2, 90), \
+            ''.join(list(graph.lines)[-30:])
+        assert any(f'load_on_start: loaded {keyframes} keyframes' in line for line in graph.lines), \
+            [line for line in graph.lines if 'load_on_start' in line]
+        # before any new frame: the walls of the saved map, and the estimator's answer to them
+        assert player.wait_until(lambda: outputs.wall_points_raw is not cloud_before, 20)
+        assert _cloud_points(outputs.wall_points_raw) > 0.8 * _cloud_points(cloud_before)
+        assert player.wait_until(lambda: any(t > killed and n == 'perimeter_estimator'
+                                             for t, n, _, _ in list(outputs.frame_events)), 30)
+        answers = [st for t, n, st, _ in list(outputs.frame_events) if t > killed and n == 'perimeter_estimator']
+        assert set(answers) <= {'published', 'unchanged'}, answers  # neither cleared nor failed
+        assert polygon_iou(live.latest_polygon(), gt_n2) >= 0.85
+        up = time.monotonic()
+        assert player.wait_until(lambda: outputs.diagnostics_at.get('tsdf_fuser', 0) > up + 0.5, 10)
+        back = outputs.diagnostics['tsdf_fuser']
+        assert back['lifecycle_state'] == 'active' and int(back['keyframes']) == keyframes, back
+
+        stream_frames(player, frames[kill_at:], RATE_HZ)
+        assert estimator_caught_up(live)
+        resumed = {f.stamp_ns: i for i, f in enumerate(frames[kill_at:])}
+        fused = [resumed[s] for _, n, st, s in list(outputs.frame_events) if n == 'tsdf_fuser' and st == 'fused'
+                 and s in resumed]
+        answered = [resumed[s] for _, n, st, s in list(outputs.frame_events)
+                    if n == 'perimeter_estimator' and st in ('published', 'unchanged') and s in resumed]
+        print(f'restart: {keyframes} keyframes reloaded; after resuming, first frame fused #{min(fused, default=-1)}, '
+              f'first answered #{min(answered, default=-1)}, {len(fused)} fused of {len(resumed)}')
+        assert fused and min(fused) < RECOVERY_FRAMES and answered and min(answered) < RECOVERY_FRAMES
+        assert polygon_iou(live.latest_polygon(), gt_n2) >= 0.85
+        assert graph.restarts() == 1 and graph.proc.poll() is None

@@ -25,7 +25,7 @@ def test_network_model_is_loaded_on_configure(context, tmp_path, monkeypatch):
     tiny = MVDepthNetConfig(n_planes=8, base_channels=4, working_width=40)
     save_model(MVDepthNet(tiny).eval(), 'tiny', tmp_path, tiny.as_dict(), command='test', seed=0)
     monkeypatch.setenv(MODELS_DIR_ENV, str(tmp_path))
-    node = _node(context, model_name='tiny')
+    node = _node(context, mvs_method='network', model_name='tiny')
     try:
         assert node.estimate_depth is not None and node.diagnostic_values['depth_method'] == 'network (tiny)'
     finally:
@@ -35,7 +35,7 @@ def test_network_model_is_loaded_on_configure(context, tmp_path, monkeypatch):
 def test_missing_model_falls_back_to_classical(context, tmp_path, monkeypatch):
     from perimeter_nodes.core.weights import MODELS_DIR_ENV
     monkeypatch.setenv(MODELS_DIR_ENV, str(tmp_path))
-    node = _node(context)
+    node = _node(context, mvs_method='network')
     try:
         assert node.diagnostic_values['depth_method'] == 'classical (fallback)'
         assert 'using classical multi-view stereo' in node.status_message and 'not found' in node.status_message

@@ -2,6 +2,9 @@
 mvs_depth:
   ros__parameters:
     depth_source: auto            # auto | sensor | mvs
+    mvs_method: classical         # classical | network (models/<model_name>.pt; falls back to classical)
+    model_name: mvdepthnet
+    max_log_error: 0.2            # network: pixels predicted worse than this log-depth error stay empty
     stamp_tolerance_ms: 20.0
     image_topic: /camera/image_raw
     compressed_image_topic: /camera/image_raw/compressed

@@ -5,6 +5,7 @@ stream`, tests/ros/test_live.py, tests/ros/test_faults.py, benchmarks/live_bench
 benchmarks/soak.py."""
 from __future__ import annotations
 
+import os
 import re
 import signal
 import subprocess
@@ -175,13 +176,15 @@ class LiveSession:
 @dataclass(frozen=True)
 class SoakPoint:
     """One sample of a soak run: seconds since streaming began, frames published and fused so
-    far, resident MiB per node process, IoU of the latest polygon against the ground truth."""
+    far, resident MiB per node process, IoU of the latest polygon against the ground truth, the
+    machine's 1-minute load average."""
 
     t_s: float
     frames_published: int
     frames_fused: int
     rss_mb: dict
     iou: float
+    load_1m: float = float('nan')
 
 
 @dataclass(frozen=True)
@@ -227,10 +230,12 @@ def soak(bag: Path, gt_polygon_n2: np.ndarray, seconds: float, rate_hz: float, *
         def sample() -> SoakPoint:
             polygon = live.latest_polygon()
             point = SoakPoint(time.monotonic() - t0, player.frames_published, fused_count(player), graph.rss_mb(),
-                              float('nan') if polygon is None else polygon_iou(polygon, gt_polygon_n2))
+                              float('nan') if polygon is None else polygon_iou(polygon, gt_polygon_n2),
+                              os.getloadavg()[0])
             if log is not None:
                 log(f'[soak] {point.t_s:7.1f} s: {point.frames_published} frames in, {point.frames_fused} fused, '
-                    f'IoU {point.iou:.3f}, RSS MiB ' + ', '.join(f'{k} {v:.0f}' for k, v in point.rss_mb.items()))
+                    f'IoU {point.iou:.3f}, load {point.load_1m:.1f}, RSS MiB '
+                    + ', '.join(f'{k} {v:.0f}' for k, v in point.rss_mb.items()))
             return point
         try:
             player.wait_until(lambda: player.frames_published >= n_frames, seconds + 60)

@@ -4,9 +4,9 @@ Sensor depth, when the camera has it, passes through (16UC1 millimetres become m
 values 0, resized to the colour resolution). For RGB-only input, depth comes from multi-view
 stereo on keyframes: a 64-plane cost volume over stored past frames within 0.3 m / 25 deg whose
 baseline gives enough parallax at the scene depth (the median of the previous estimate), turned
-into depth by the trained MVDepthNet-style network (`mvs_method: network`, models/<model_name>.pt)
-or by the classical winner-take-all path (`classical`, no weights; also the fallback when the
-model cannot be loaded, said in diagnostics). Pixels without a confident depth are 0, never guessed, and so are those that none of the last few
+into depth by the classical winner-take-all path (`mvs_method: classical`, the default: it measures
+better on the real captures) or by the trained MVDepthNet-style network (`network`,
+models/<model_name>.pt; a model that cannot be loaded falls back to classical, said in diagnostics). Pixels without a confident depth are 0, never guessed, and so are those that none of the last few
 keyframes' depth maps confirms (`ConsistencyFilter`; the first keyframe's depth is all 0). Every
 frame gets a frame_done: skipped (not a keyframe) or dropped (no neighbour yet, MVS failed);
 published ones are reported downstream.
@@ -74,8 +74,8 @@ class MvsDepthNode(GraphNode):
             min_confidence=self.param('min_confidence', c.min_confidence,
                                       'classical: pixels below this confidence are left empty', (0.0, 0.99)))
         self.estimate_depth = None      # set by configure_resources
-        self.param('mvs_method', 'network', 'network (trained MVDepthNet of models/) or classical (no weights; '
-                   'read on configure)', choices=('network', 'classical'))
+        self.param('mvs_method', 'classical', 'classical (no weights) or network (the MVDepthNet of models/; '
+                   'read on configure)', choices=('classical', 'network'))
         self.param('model_name', DEFAULT_DEPTH_MODEL, 'network: depth model in models/ (read on configure)')
         self.network_config = NetworkDepthConfig(max_log_error=self.param(
             'max_log_error', NetworkDepthConfig().max_log_error,

@@ -1,6 +1,7 @@
 """`perimeter replay`: a bag through the live node graph, outputs recorded and summarised."""
 from __future__ import annotations
 
+import json
 import os
 import random
 import threading
@@ -18,6 +19,7 @@ from ..core.types import PerimeterEstimate
 from ..params import load_params, write_params
 from ..supervisor import NODES, NodeProcess, Supervisor, node_argv
 from .base import FRAME_DONE_TOPIC
+from .perimeter_estimator import STATE_FILE as ESTIMATOR_STATE_FILE
 
 
 @dataclass(frozen=True)
@@ -91,8 +93,14 @@ def replay(opts: ReplayOptions, log=print) -> ReplayResult:
     mcap_path = opts.out_dir / 'output.mcap'
     if mcap_path.exists():
         mcap_path.unlink()
-    overrides = {'perimeter_estimator': {'clusterer': opts.clusterer}} if opts.clusterer else None
-    params_path = write_params(load_params(opts.params_file), opts.out_dir / 'params.yaml', overrides=overrides,
+    # the estimator saves its final perimeter (with the walls' and corners' support) into DIR/state
+    state_dir = opts.out_dir / 'state'
+    (state_dir / ESTIMATOR_STATE_FILE).unlink(missing_ok=True)  # never a previous run's perimeter
+    estimator = {'state_dir': str(state_dir.resolve())}
+    if opts.clusterer:
+        estimator['clusterer'] = opts.clusterer
+    params_path = write_params(load_params(opts.params_file), opts.out_dir / 'params.yaml',
+                               overrides={'perimeter_estimator': estimator},
                                common={'sensor_qos_reliability': 'reliable', 'sensor_qos_depth': 100})
     _set_ros_env(opts.domain_id)
 
@@ -196,7 +204,9 @@ def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list
     if not player.wait_until(lambda: not player.in_flight, opts.frame_timeout_s):
         lost += player.forget_in_flight()
     _flush_and_wait(player, opts.frame_timeout_s * 2)
-    return _summarise(opts, player, frames_in, lost, skipped, np.asarray(camera_xyz).reshape(-1, 3), mcap_path)
+    tracked = _saved_perimeter(player, opts.out_dir / 'state' / ESTIMATOR_STATE_FILE, opts.frame_timeout_s, log)
+    return _summarise(opts, player, frames_in, lost, skipped, np.asarray(camera_xyz).reshape(-1, 3), mcap_path,
+                      tracked)
 
 
 def _flush_and_wait(player, timeout_s: float) -> None:
@@ -211,26 +221,65 @@ def _flush_and_wait(player, timeout_s: float) -> None:
                       or last_fused in player.outputs.estimator_failures, timeout_s)
 
 
+def _saved_perimeter(player, path: Path, timeout_s: float, log):
+    """The estimator's final perimeter with its per-wall and per-corner support: asks
+    `/perimeter_estimator/save` (into the replay's state_dir) and reads the file back. None, said
+    in the log, when the estimator has no perimeter or does not answer."""
+    from std_srvs.srv import Trigger
+
+    from ..core.perimeter.tracking import TrackedPerimeter
+    from ..core.state import StateError
+    if player.outputs.polygon_raw is None:
+        return None
+    client = player.create_client(Trigger, '/perimeter_estimator/save')
+    try:
+        future = client.call_async(Trigger.Request()) if client.wait_for_service(timeout_sec=timeout_s) else None
+        if future is None or not player.wait_until(future.done, timeout_s) or future.result() is None:
+            log('[replay] /perimeter_estimator/save did not answer: perimeter.json has no wall support')
+            return None
+        if not future.result().success:
+            log(f'[replay] /perimeter_estimator/save failed ({future.result().message}): '
+                'perimeter.json has no wall support')
+            return None
+        try:
+            return TrackedPerimeter.from_json(json.loads(path.read_text()), str(path))
+        except (OSError, ValueError, StateError) as err:
+            log(f'[replay] cannot read the saved perimeter {path} ({err}): perimeter.json has no wall support')
+            return None
+    finally:
+        player.destroy_client(client)
+
+
 def _summarise(opts: ReplayOptions, player, frames_in: int, lost: int, skipped: int, camera_xyz_n3: np.ndarray,
-               mcap_path: Path) -> ReplayResult:
+               mcap_path: Path, tracked=None) -> ReplayResult:
+    """Writes perimeter.json and perimeter.png. With the estimator's saved perimeter (`tracked`,
+    a TrackedPerimeter) perimeter.json is that perimeter with its support: the last polygon
+    published, or one its estimator computed after it and did not publish because it moved less
+    than `change_tolerance_m`; without, the last /perimeter/polygon without support."""
     from ..core.io.report import plot_topdown, read_polygon_json, write_perimeter_json
     out = player.outputs
     statuses = list(player.done.values())
     fused = sum(s.endswith(':fused') for s in statuses)
     dropped = sum(s.endswith(':dropped') for s in statuses)
-    timings = {}
-    for values in out.diagnostics.values():
-        timings.update({k[:-len('_ms_median')]: float(v) for k, v in values.items() if k.endswith('_ms_median')})
+    by_node = {node: {k[:-len('_ms_median')]: float(v) for k, v in values.items() if k.endswith('_ms_median')}
+               for node, values in sorted(out.diagnostics.items())}
+    timings = {}  # a stage timed by several nodes (conversion): the slowest node's median
+    for stages in by_node.values():
+        for stage, ms in stages.items():
+            timings[stage] = max(ms, timings.get(stage, ms))
     polygon = wall_points = None
     if out.wall_points_raw is not None:
         wall_points = messages.cloud_to_points(messages.deserialize(out.wall_points_raw, messages.POINT_CLOUD2))
     json_path = png_path = None
     if out.polygon_raw is not None:
         msg = messages.deserialize(out.polygon_raw, messages.POLYGON_STAMPED)
-        polygon = messages.msg_to_polygon(msg)
+        polygon, stamp_ns, perimeter = messages.msg_to_polygon(msg), messages.stamp_to_ns(msg.header.stamp), None
+        if tracked is not None and tracked.stamp_ns >= stamp_ns:
+            polygon, stamp_ns, perimeter = tracked.polygon_n2, tracked.stamp_ns, tracked
         json_path = opts.out_dir / 'perimeter.json'
-        write_perimeter_json(json_path, PerimeterEstimate(polygon), stamp_ns=messages.stamp_to_ns(msg.header.stamp),
-                             frames_in=frames_in, keyframes_used=fused, timings_ms=timings)
+        write_perimeter_json(json_path, perimeter or PerimeterEstimate(polygon), stamp_ns=stamp_ns,
+                             frames_in=frames_in, keyframes_used=fused, timings_ms=timings,
+                             timings_ms_by_node={n: t for n, t in by_node.items() if t})
     gt_path = Path(str(opts.bag).removesuffix('.mcap') + '.gt.json')
     gt = read_polygon_json(gt_path) if gt_path.is_file() else None
     png_path = opts.out_dir / 'perimeter.png'

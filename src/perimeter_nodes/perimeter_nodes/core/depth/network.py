@@ -167,10 +167,11 @@ def network_inputs(volume: CostVolume, n_neighbours: int) -> tuple[torch.Tensor,
 class NetworkDepthConfig:
     """Inference (at the model's working resolution, `MVDepthNetConfig.working_width`).
     max_log_error: pixels whose predicted absolute error of log depth (about the relative depth
-    error) exceeds it are left empty; match_brightness: scale each neighbour's grey image to the
+    error) exceeds it are left empty (0.2: chosen on the synthetic validation rooms, where the
+    shipped model keeps 15 % of the pixels at Rel 0.15); match_brightness: scale each neighbour's grey image to the
     reference's mean (auto exposure), as in training."""
 
-    max_log_error: float = 0.05
+    max_log_error: float = 0.2
     match_brightness: bool = True
 
     def __post_init__(self) -> None:

@@ -2,9 +2,13 @@
 
 perimeter.json: {"frame_id": "map", "stamp_ns": int, "polygon": [[x, y], ...] (ccw, metres,
 first vertex not repeated), "area_m2": float, "perimeter_m": float, "frames_in": int,
-"keyframes_used": int, "timings_ms": {stage: median ms}, "walls": [{"n_points", "observed_length_m",
-"measured"}, ...] (edge i = vertex i -> i+1)}. Ground truth: {"frame_id": "map", "polygon": [...],
-"height": h}.
+"keyframes_used": int, "timings_ms": {stage: median ms}[, "timings_ms_by_node": {node: {stage: median
+ms}}], "walls": [{"n_points", "observed_length_m",
+"measured"[, "last_update_ns"]}, ...] (edge i = vertex i -> i+1)[, "corners": [{"n_points", "measured",
+"last_update_ns"}, ...] (corner i = vertex i)]}. The bracketed keys come with a tracked perimeter
+(the estimator's, core/perimeter/tracking.py): last_update_ns is the stamp of the wall-point cloud
+whose fit last placed the wall (of the later of a corner's two walls). Ground truth: {"frame_id":
+"map", "polygon": [...], "height": h}.
 """
 from __future__ import annotations
 
@@ -14,13 +18,18 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..perimeter.tracking import TrackedPerimeter
 from ..types import PerimeterEstimate
 
 
-def perimeter_json(estimate: PerimeterEstimate, *, stamp_ns: int, frames_in: int, keyframes_used: int,
-                   timings_ms: dict, frame_id: str = 'map') -> dict:
-    """The perimeter.json document of an estimate (timings_ms: stage -> median milliseconds)."""
-    return {
+def perimeter_json(perimeter: PerimeterEstimate | TrackedPerimeter, *, stamp_ns: int, frames_in: int,
+                   keyframes_used: int, timings_ms: dict, frame_id: str = 'map',
+                   timings_ms_by_node: dict | None = None) -> dict:
+    """The perimeter.json document of an estimate, or of a tracked perimeter with the stamps of its
+    walls and its corners' support (timings_ms: stage -> median milliseconds; timings_ms_by_node,
+    when given: node -> stage -> median milliseconds)."""
+    estimate = perimeter.estimate() if isinstance(perimeter, TrackedPerimeter) else perimeter
+    doc = {
         'frame_id': frame_id,
         'stamp_ns': int(stamp_ns),
         'polygon': [[float(x), float(y)] for x, y in np.asarray(estimate.polygon_n2)],
@@ -32,13 +41,23 @@ def perimeter_json(estimate: PerimeterEstimate, *, stamp_ns: int, frames_in: int
         'walls': [{'n_points': int(w.n_points), 'observed_length_m': float(w.observed_length_m),
                    'measured': bool(w.measured)} for w in estimate.walls],
     }
+    if timings_ms_by_node is not None:
+        doc['timings_ms_by_node'] = {str(n): {str(k): float(v) for k, v in t.items()}
+                                     for n, t in timings_ms_by_node.items()}
+    if isinstance(perimeter, TrackedPerimeter):
+        for wall, tracked in zip(doc['walls'], perimeter.walls):
+            wall['last_update_ns'] = int(tracked.last_update_ns)
+        doc['corners'] = [{'n_points': int(c.n_points), 'measured': bool(c.measured),
+                           'last_update_ns': int(c.last_update_ns)} for c in perimeter.corners]
+    return doc
 
 
-def write_perimeter_json(path: str | Path, estimate: PerimeterEstimate, *, stamp_ns: int, frames_in: int,
-                         keyframes_used: int, timings_ms: dict, frame_id: str = 'map') -> dict:
+def write_perimeter_json(path: str | Path, perimeter: PerimeterEstimate | TrackedPerimeter, *, stamp_ns: int,
+                         frames_in: int, keyframes_used: int, timings_ms: dict, frame_id: str = 'map',
+                         timings_ms_by_node: dict | None = None) -> dict:
     """Write perimeter.json to `path` (parents created) and return the document."""
-    doc = perimeter_json(estimate, stamp_ns=stamp_ns, frames_in=frames_in, keyframes_used=keyframes_used,
-                         timings_ms=timings_ms, frame_id=frame_id)
+    doc = perimeter_json(perimeter, stamp_ns=stamp_ns, frames_in=frames_in, keyframes_used=keyframes_used,
+                         timings_ms=timings_ms, frame_id=frame_id, timings_ms_by_node=timings_ms_by_node)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=2) + '\n')
