@@ -1,30 +1,17 @@
 """The fused wall map as state: bounded keyframe store, save/load, pose-jump rebuilds."""
 import numpy as np
 import pytest
-from shapely.geometry import LineString, Point, Polygon
+from room_views import INTR, room_views
+from shapely.geometry import LineString, Point
 
 from perimeter_nodes.core.fusion.map_store import (Keyframe, KeyframeStore, KeyframeStoreConfig, PoseJumpConfig,
                                                    WallMap, pose_jump)
 from perimeter_nodes.core.perimeter.estimator import estimate_perimeter
 from perimeter_nodes.core.evaluation.metrics import evaluate_polygon
 from perimeter_nodes.core.state import StateError
-from perimeter_nodes.core.synthetic.render import render
-from perimeter_nodes.core.synthetic.rooms import sample_floorplan
-from perimeter_nodes.core.synthetic.scene import build_scene
 from perimeter_nodes.core.types import LABEL_WALL, Intrinsics
 
-INTR = Intrinsics(128.0, 128.0, 79.5, 59.5, 160, 120)
 FRAME_NS = 100_000_000  # 10 Hz stream
-
-
-def look(position_3, yaw_rad, pitch_rad=-0.15):
-    """world_T_cam of an optical frame at `position_3` looking along yaw, tilted down by pitch."""
-    f = np.array([np.cos(yaw_rad) * np.cos(pitch_rad), np.sin(yaw_rad) * np.cos(pitch_rad), np.sin(pitch_rad)])
-    r = np.cross(f, [0.0, 0.0, 1.0])
-    r /= np.linalg.norm(r)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = r, np.cross(f, r), f, position_3
-    return T
 
 
 def yaw_about_z(yaw_deg, t_3):
@@ -38,16 +25,8 @@ def yaw_about_z(yaw_deg, t_3):
 @pytest.fixture(scope='module')
 def room():
     """A rectangle room seen from its centre, one view per 12 degrees (true poses)."""
-    rng = np.random.default_rng(21)
-    plan = sample_floorplan(rng, 'rectangle')
-    centre = np.array(Polygon(plan.polygon_n2).representative_point().coords[0])
-    scene = build_scene(plan, rng, clutter=False)
-    views = []
-    for yaw in np.radians(np.arange(0, 360, 12)):
-        T = look(np.array([centre[0], centre[1], 1.5]), yaw)
-        view = render(scene, INTR, T, np.random.default_rng(0))
-        views.append((T, view.depth_hw, view.labels_hw == LABEL_WALL))
-    return plan, views
+    plan, views = room_views(21, 12.0)
+    return plan, [(T, view.depth_hw, view.labels_hw == LABEL_WALL) for T, view in views]
 
 
 def boundary_distance_m(points_n3, polygon_n2):

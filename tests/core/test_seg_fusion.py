@@ -1,40 +1,19 @@
 """Geometric wall labels and TSDF fusion on rendered synthetic views of a known room."""
 import numpy as np
 import pytest
-from shapely.geometry import LineString, Point, Polygon
+from room_views import INTR, room_views
+from shapely.geometry import LineString, Point
 
 from perimeter_nodes.core.errors import InputError
 from perimeter_nodes.core.fusion.tsdf import TsdfConfig, TsdfFuser
 from perimeter_nodes.core.segmentation.geometric import GeometricSegmenter
-from perimeter_nodes.core.synthetic.render import render
-from perimeter_nodes.core.synthetic.rooms import sample_floorplan
-from perimeter_nodes.core.synthetic.scene import build_scene
-from perimeter_nodes.core.types import LABEL_FLOOR, LABEL_WALL, Intrinsics
+from perimeter_nodes.core.types import LABEL_FLOOR, LABEL_WALL
 
-INTR = Intrinsics(128.0, 128.0, 79.5, 59.5, 160, 120)
-
-
-def look(position_3, yaw_rad, pitch_rad=-0.15):
-    """world_T_cam of an optical frame at `position_3` looking along yaw, tilted down by pitch."""
-    f = np.array([np.cos(yaw_rad) * np.cos(pitch_rad), np.sin(yaw_rad) * np.cos(pitch_rad), np.sin(pitch_rad)])
-    r = np.cross(f, [0.0, 0.0, 1.0])
-    r /= np.linalg.norm(r)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = r, np.cross(f, r), f, position_3
-    return T
 
 
 @pytest.fixture(scope='module')
 def room():
-    rng = np.random.default_rng(21)
-    plan = sample_floorplan(rng, 'rectangle')
-    centre = np.array(Polygon(plan.polygon_n2).representative_point().coords[0])
-    scene = build_scene(plan, rng, clutter=False)
-    views = []
-    for yaw in np.linspace(0, 2 * np.pi, 24, endpoint=False):
-        T = look(np.array([centre[0], centre[1], 1.5]), yaw)
-        views.append((T, render(scene, INTR, T, np.random.default_rng(0))))
-    return plan, views
+    return room_views(21, 15.0)
 
 
 def test_geometric_labels_find_walls_and_floor(room):

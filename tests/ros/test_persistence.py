@@ -156,6 +156,12 @@ def _answered(g, wait_for):
     assert wait_for(lambda: g.estimator.tracked is not None and g.estimator.tracked.stamp_ns >= stamp_ns
                     and len(g.polygons) > 0, 30.0)
 
+    def received_latest() -> bool:     # the tester's subscription may lag the estimator's own state
+        published = g.estimator.polygon_n2
+        received = g.last_polygon()
+        return published is not None and received.shape == published.shape and np.allclose(received, published)
+    assert wait_for(received_latest, 10.0)
+
 
 def test_save_reset_load_and_bad_state_files(room, graph_factory, wait_for, tmp_path):
     plan, views = room
