@@ -106,6 +106,32 @@ def gray_at(frame: PosedFrame, working: Intrinsics) -> np.ndarray:
     return gray_hw.astype(np.float32) / 255.0
 
 
+def checked_intrinsics(ref: PosedFrame, neighbours: Sequence[PosedFrame], intrinsics: Intrinsics | None,
+                       caller: str) -> Intrinsics:
+    """The intrinsics of the frames (`ref.intrinsics` when None), after checking that there is a
+    neighbour and that every image has their size. Raises InputError otherwise."""
+    if len(neighbours) == 0:
+        raise InputError(f'{caller} needs at least one neighbour frame: wait until the frame buffer holds a frame '
+                         'with enough baseline to the reference')
+    intrinsics = ref.intrinsics if intrinsics is None else intrinsics
+    for frame in (ref, *neighbours):
+        if np.asarray(frame.rgb_hw3).shape[:2] != (intrinsics.height, intrinsics.width):
+            raise InputError(f'frame at stamp {frame.stamp_ns} is {np.asarray(frame.rgb_hw3).shape[1::-1]} but the '
+                             f'intrinsics are for {intrinsics.width}x{intrinsics.height}: pass frames of one camera')
+    return intrinsics
+
+
+def neighbour_grays(ref_gray_hw: np.ndarray, neighbours: Sequence[PosedFrame], working: Intrinsics,
+                    match_brightness: bool) -> np.ndarray:
+    """float32 (N, H, W) grey images of the neighbours at the working size, gain-matched to the reference's
+    mean when match_brightness (auto exposure)."""
+    nbr_gray_nhw = np.stack([gray_at(frame, working) for frame in neighbours])
+    if match_brightness:
+        gain_n = ref_gray_hw.mean() / np.maximum(nbr_gray_nhw.mean(axis=(1, 2)), 1e-3)
+        nbr_gray_nhw = np.clip(nbr_gray_nhw * gain_n[:, None, None], 0.0, 1.0)
+    return nbr_gray_nhw
+
+
 def _box_hwc(image_hwc: np.ndarray, radius_px: int) -> np.ndarray:
     """Mean over a (2r+1)^2 window (border reflected) of float32 (H, W) or (H, W, C) channels."""
     size = (2 * radius_px + 1,) * 2
@@ -225,20 +251,10 @@ def estimate_depth_classical(ref: PosedFrame, neighbours: Sequence[PosedFrame],
     Raises:
         InputError: no neighbours, or frames whose images or intrinsics disagree.
     """
-    if len(neighbours) == 0:
-        raise InputError('estimate_depth_classical needs at least one neighbour frame: wait until the '
-                         'frame buffer holds a frame with enough baseline to the reference')
-    intrinsics = ref.intrinsics if intrinsics is None else intrinsics
-    for frame in (ref, *neighbours):
-        if np.asarray(frame.rgb_hw3).shape[:2] != (intrinsics.height, intrinsics.width):
-            raise InputError(f'frame at stamp {frame.stamp_ns} is {np.asarray(frame.rgb_hw3).shape[1::-1]} but the '
-                             f'intrinsics are for {intrinsics.width}x{intrinsics.height}: pass frames of one camera')
+    intrinsics = checked_intrinsics(ref, neighbours, intrinsics, 'estimate_depth_classical')
     working = working_intrinsics(intrinsics, config.working_width)
     ref_gray_hw = gray_at(ref, working)
-    nbr_gray_nhw = np.stack([gray_at(frame, working) for frame in neighbours])
-    if config.match_brightness:
-        gain_n = ref_gray_hw.mean() / np.maximum(nbr_gray_nhw.mean(axis=(1, 2)), 1e-3)
-        nbr_gray_nhw = np.clip(nbr_gray_nhw * gain_n[:, None, None], 0.0, 1.0)
+    nbr_gray_nhw = neighbour_grays(ref_gray_hw, neighbours, working, config.match_brightness)
     depths_d = inverse_depth_planes(config.z_min_m, config.z_max_m, config.n_planes)
     volume = build_cost_volume(ref_gray_hw, np.asarray(ref.world_T_cam, dtype=np.float64), nbr_gray_nhw,
                                np.stack([np.asarray(frame.world_T_cam, dtype=np.float64) for frame in neighbours]),

@@ -7,9 +7,10 @@ level refines. Besides the image and the raw cost volume the network sees a soft
 cost volume box-filtered over 5 x 5 pixels, a softmax over planes at a learned temperature, its
 expected inverse depth and its peak probability (GC-Net's soft argmin); the finest level predicts a
 residual on that prior, which lets a network small enough to train on a CPU use the cost volume
-from the first iterations instead of having to discover plane indexing on its own. The full-resolution level also predicts `log_b`, the log of the expected absolute
-error of log depth (a Laplace scale, trained by negative log-likelihood), which becomes the
-confidence: pixels the network itself expects to be wrong are left empty.
+from the first iterations instead of having to discover plane indexing on its own. The
+full-resolution level also predicts `log_b`, the log of the expected absolute error of log depth
+(a Laplace scale, trained by negative log-likelihood), which becomes the confidence: pixels the
+network itself expects to be wrong are left empty.
 
 Shapes: B batch, D cost planes, H x W the working resolution (any size: inputs are padded to a
 multiple of 16 and the outputs cropped back).
@@ -25,9 +26,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..errors import ConfigError, InputError
+from ..errors import ConfigError
 from ..types import Intrinsics, PosedFrame
-from .classical import DepthEstimate, gray_at, working_intrinsics
+from .classical import DepthEstimate, checked_intrinsics, gray_at, neighbour_grays, working_intrinsics
 from .cost_volume import CostVolume, build_cost_volume, inverse_depth_planes
 
 _LEVELS = 4          # encoder downsamplings: inputs are padded to a multiple of 2**_LEVELS
@@ -179,16 +180,6 @@ class NetworkDepthConfig:
             raise ConfigError(f'network depth config {self}: need max_log_error > 0')
 
 
-def neighbour_grays(ref_gray_hw: np.ndarray, neighbours: Sequence[PosedFrame], working: Intrinsics,
-                    match_brightness: bool) -> np.ndarray:
-    """float32 (N, H, W) grey images of the neighbours at the working size, gain-matched to the reference."""
-    nbr_gray_nhw = np.stack([gray_at(frame, working) for frame in neighbours])
-    if match_brightness:
-        gain_n = ref_gray_hw.mean() / np.maximum(nbr_gray_nhw.mean(axis=(1, 2)), 1e-3)
-        nbr_gray_nhw = np.clip(nbr_gray_nhw * gain_n[:, None, None], 0.0, 1.0)
-    return nbr_gray_nhw
-
-
 def estimate_depth_network(ref: PosedFrame, neighbours: Sequence[PosedFrame], model: MVDepthNet,
                            intrinsics: Intrinsics | None = None,
                            config: NetworkDepthConfig = NetworkDepthConfig()) -> DepthEstimate:
@@ -207,14 +198,7 @@ def estimate_depth_network(ref: PosedFrame, neighbours: Sequence[PosedFrame], mo
     Raises:
         InputError: no neighbours or frames that disagree with the intrinsics.
     """
-    if len(neighbours) == 0:
-        raise InputError('estimate_depth_network needs at least one neighbour frame: wait until the frame buffer '
-                         'holds a frame with enough baseline to the reference')
-    intrinsics = ref.intrinsics if intrinsics is None else intrinsics
-    for frame in (ref, *neighbours):
-        if np.asarray(frame.rgb_hw3).shape[:2] != (intrinsics.height, intrinsics.width):
-            raise InputError(f'frame at stamp {frame.stamp_ns} is {np.asarray(frame.rgb_hw3).shape[1::-1]} but the '
-                             f'intrinsics are for {intrinsics.width}x{intrinsics.height}: pass frames of one camera')
+    intrinsics = checked_intrinsics(ref, neighbours, intrinsics, 'estimate_depth_network')
     arch = model.config
     working = working_intrinsics(intrinsics, int(arch.working_width))
     ref_gray_hw = gray_at(ref, working)
