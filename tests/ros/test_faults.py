@@ -28,7 +28,9 @@ AUTOSAVE_S = 1.0
 RECOVERY_FRAMES = 30  # a restarted fuser fuses again, and the estimator answers, within 2 s of stream
 
 
-def test_stream_pause_and_resume(tmp_path):
+@pytest.mark.parametrize('pause_s', [PAUSE_S, pytest.param(180.0, marks=pytest.mark.slow)])
+def test_stream_pause_and_resume(tmp_path, pause_s):
+    """The camera stops for pause_s (20 s in the default suite, 3 minutes with -m slow) and goes on."""
     bag, gt_n2 = small_room(tmp_path, 'T', 22)
     reader, topics = bag_topics(bag)
     frames = list(bag_frames(reader, topics))
@@ -38,10 +40,10 @@ def test_stream_pause_and_resume(tmp_path):
         assert estimator_caught_up(live)
         paused = time.monotonic()
         before = live.latest_polygon()
-        time.sleep(PAUSE_S)
+        time.sleep(pause_s)
         assert graph.restarts() == 0
         # every node is alive and reporting through the pause
-        assert all(player.outputs.diagnostics_at.get(n, 0) > paused + PAUSE_S - 3 for n in NODES), \
+        assert all(player.outputs.diagnostics_at.get(n, 0) > paused + pause_s - 3 for n in NODES), \
             player.outputs.diagnostics_at
         stream_frames(player, frames[50:], RATE_HZ)
         assert estimator_caught_up(live)
@@ -134,11 +136,13 @@ def test_replay_skips_a_damaged_chunk_and_garbage_messages(tmp_path, capsys):
     assert result['timings_ms']['conversion'] == max(by_node[n].get('conversion', 0) for n in by_node)
 
 
-def test_short_soak_memory_and_accuracy(tmp_path):
-    """~1 minute of the looped room at twice the live rate through `perimeter launch`."""
+@pytest.mark.parametrize('seconds', [60.0, pytest.param(3600.0, marks=pytest.mark.slow)])
+def test_soak_memory_and_accuracy(tmp_path, seconds):
+    """The looped room at twice the live rate through `perimeter launch`: 1 minute in the default
+    suite, the hour of the soak with -m slow (benchmarks/soak.py prints the same figures)."""
     bag, gt_n2 = small_room(tmp_path, 'U', 25)
-    result = soak(bag, gt_n2, seconds=60.0, rate_hz=2 * RATE_HZ, samples=4, log_path=tmp_path / 'launch.log',
-                  log=print)
+    result = soak(bag, gt_n2, seconds=seconds, rate_hz=2 * RATE_HZ, samples=4 if seconds <= 60 else 7,
+                  log_path=tmp_path / 'launch.log', log=print)
     start, middle, end = result.at(0.0), result.at(0.5), result.at(1.0)
     assert result.restarts == 0 and result.frames_published >= 3 * FRAMES
     for node in NODES:
