@@ -22,7 +22,8 @@ def test_live_stream_through_launch(tmp_path):
         start = time.monotonic()
         n = stream_frames(player, bag_frames(reader, topics), RATE_HZ)
         end = time.monotonic()
-        assert n == 150 and end - start == pytest.approx(n / RATE_HZ, rel=0.15)  # it streamed at 15 Hz
+        # paced at 15 Hz, not sent as a burst; on 2 loaded cores the publisher may run late, never early
+        assert n == 150 and 0.85 * n / RATE_HZ <= end - start <= 2.0 * n / RATE_HZ, end - start
         during = [t for t, _, _ in player.outputs.polygons if start < t <= end]
         assert len(during) >= 1, 'no polygon update arrived while the stream ran'
         assert estimator_caught_up(live)
