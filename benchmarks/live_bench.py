@@ -27,11 +27,9 @@ import numpy as np
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(1, 100)))
 
-from perimeter_nodes.cli import main as cli  # noqa: E402
 from perimeter_nodes.core.evaluation.metrics import polygon_iou  # noqa: E402
 from perimeter_nodes.core.io.bag import BagReader  # noqa: E402
-from perimeter_nodes.core.io.report import read_polygon_json  # noqa: E402
-from perimeter_nodes.ros.live import LaunchedGraph, LiveSession  # noqa: E402
+from perimeter_nodes.ros.live import LaunchedGraph, LiveSession, synthetic_bag  # noqa: E402
 from perimeter_nodes.ros.player import stream_bag  # noqa: E402
 from perimeter_nodes.ros.replay import plan_topics  # noqa: E402
 from perimeter_nodes.supervisor import NODES  # noqa: E402
@@ -50,11 +48,7 @@ def _thirds(values: list[float]) -> tuple[float, float]:
 def run(args: argparse.Namespace) -> dict:
     work = args.workdir or Path(tempfile.mkdtemp(prefix='live_bench_'))
     work.mkdir(parents=True, exist_ok=True)
-    bag = work / f'{args.kind}_{args.seed}_{args.width}x{args.height}.mcap'
-    if not bag.exists():
-        assert cli(['synth', str(bag), '--kind', args.kind, '--seed', str(args.seed), '--frames', str(args.frames),
-                    '--width', str(args.width), '--height', str(args.height)]) == 0
-    gt = read_polygon_json(Path(str(bag).removesuffix('.mcap') + '.gt.json'))
+    bag, gt = synthetic_bag(work, args.kind, args.seed, args.frames, args.width, args.height)
     reader = BagReader(bag)
     _, topics = plan_topics(reader, not args.no_depth)
     load_before = os.getloadavg()

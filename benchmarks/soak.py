@@ -19,9 +19,7 @@ from pathlib import Path
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(1, 100)))
 
-from perimeter_nodes.cli import main as cli  # noqa: E402
-from perimeter_nodes.core.io.report import read_polygon_json  # noqa: E402
-from perimeter_nodes.ros.live import soak  # noqa: E402
+from perimeter_nodes.ros.live import soak, synthetic_bag  # noqa: E402
 from perimeter_nodes.supervisor import NODES  # noqa: E402
 
 
@@ -41,11 +39,7 @@ def main() -> int:
     args = ap.parse_args()
     work = args.workdir or Path(tempfile.mkdtemp(prefix='soak_'))
     work.mkdir(parents=True, exist_ok=True)
-    bag = work / f'{args.kind}_{args.seed}_{args.width}x{args.height}.mcap'
-    if not bag.exists():
-        assert cli(['synth', str(bag), '--kind', args.kind, '--seed', str(args.seed), '--frames', str(args.frames),
-                    '--width', str(args.width), '--height', str(args.height)]) == 0
-    gt = read_polygon_json(Path(str(bag).removesuffix('.mcap') + '.gt.json'))
+    bag, gt = synthetic_bag(work, args.kind, args.seed, args.frames, args.width, args.height)
     load_before = os.getloadavg()
     result = soak(bag, gt, 60.0 * args.minutes, args.rate, samples=args.samples, params_file=args.params,
                   log_path=work / 'launch.log',

@@ -37,6 +37,16 @@ def ros_graph(tmp_path):
 
 
 @pytest.fixture
+def context():
+    """A private rclpy context for tests that build a node themselves."""
+    import rclpy
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture
 def ros_node():
     """A plain node in its own context, spun in a background thread."""
     import rclpy

@@ -5,15 +5,6 @@ from rclpy.parameter import Parameter
 pytestmark = pytest.mark.ros
 
 
-@pytest.fixture
-def context():
-    import rclpy
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
-
 def _node(context, **params):
     from perimeter_nodes.ros.mvs_depth import MvsDepthNode
     return MvsDepthNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])

@@ -5,15 +5,6 @@ from rclpy.parameter import Parameter
 pytestmark = pytest.mark.ros
 
 
-@pytest.fixture
-def context():
-    import rclpy
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
-
 def test_gated_segmenter_loads_the_shipped_model(context):
     from perimeter_nodes.ros.wall_seg import WallSegNode
     node = WallSegNode(context=context, parameter_overrides=[Parameter('segmenter', value='gated')])

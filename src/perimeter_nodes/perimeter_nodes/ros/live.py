@@ -25,6 +25,18 @@ from ..supervisor import NODES
 _STARTED = re.compile(r'started (\w+) \(pid (\d+)\)')
 
 
+def synthetic_bag(folder: Path, kind: str, seed: int, frames: int, width: int, height: int) -> tuple[Path, np.ndarray]:
+    """`folder/<kind>_<seed>_<W>x<H>.mcap`, synthesised on first use, and its ground-truth polygon (n, 2) metres."""
+    from ..cli import main as cli
+    from ..core.io.report import read_polygon_json
+    from ..core.synthetic.recording import gt_path_for
+    bag = Path(folder) / f'{kind}_{seed}_{width}x{height}.mcap'
+    if not bag.exists() and cli(['synth', str(bag), '--kind', kind, '--seed', str(seed), '--frames', str(frames),
+                                 '--width', str(width), '--height', str(height)]) != 0:
+        raise PerimeterError(f'perimeter synth could not write {bag}: see its message above')
+    return bag, read_polygon_json(gt_path_for(bag))
+
+
 def rss_mb(pid: int) -> float:
     """Resident memory (VmRSS of /proc/<pid>/status) of a process in MiB; nan when it is gone."""
     try:
