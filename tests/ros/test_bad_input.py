@@ -71,7 +71,8 @@ def test_bad_messages_are_counted_and_skipped(ros_graph, wait_for):
     expected = {'bad_image': 2, 'image_size_mismatch': 1, 'bad_compressed_image': 1, 'bad_pose': 1,
                 'pose_wrong_frame': 1, 'bad_camera_info': 1, 'bad_depth': 1}
     assert wait_for(lambda: all(mvs.counters[k] >= n for k, n in expected.items())), dict(mvs.counters)
-    assert seg.counters['bad_pose'] >= 1 and seg.counters['pose_wrong_frame'] >= 1
+    assert wait_for(lambda: seg.counters['bad_pose'] >= 1 and seg.counters['pose_wrong_frame'] >= 1), \
+        dict(seg.counters)  # wall_seg gets the same messages on its own subscriptions, maybe later
 
     # NaN / negative / inf depth and a depth image of another resolution still give a frame
     t = 3_000_000_000
