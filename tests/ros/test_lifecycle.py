@@ -152,6 +152,23 @@ def test_failed_configure_leaves_the_node_unconfigured_with_the_reason(make_cont
         Broken(context=ctx)
 
 
+def test_a_destroyed_node_publishes_nothing_more(make_context):
+    """A callback still running while the node is destroyed (test teardown, Ctrl-C) must not fail with
+    rclpy's InvalidHandle on the destroyed publishers: it is dropped quietly."""
+    from perimeter_nodes.ros.base import GraphNode
+
+    ctx = make_context()
+    node = GraphNode('doomed', context=ctx)
+    handled = []
+    from sensor_msgs.msg import Image
+    guarded = node.subscribe(Image, '/doomed/in', handled.append, 10).callback
+    node.destroy_node()
+    node.frame_done(1_000_000_000, 'done')
+    node.publish_diagnostics()
+    guarded(b'raw')
+    assert handled == [] and node.counters['callback_error'] == 0 and not node.is_active
+
+
 def test_parameters_are_checked_against_ranges_and_choices(make_context):
     from perimeter_nodes.ros.wall_seg import WallSegNode
     ctx = make_context()

@@ -72,6 +72,7 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
                                                       self._service_change_state.callback)
         self._qos_overridable = True
         self._active = False
+        self._destroyed = False  # set by destroy_node: callbacks still in flight publish nothing more
         self.transition_error: str | None = None  # why the last lifecycle transition failed
         self._validators: dict[str, Callable[[Any], str | None]] = {}
         self.counters: Counter = Counter()
@@ -88,6 +89,13 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
         self.autostart = bool(self.param('autostart', True, 'configure and activate at start (false: stay '
                                          'unconfigured until a lifecycle manager such as `perimeter launch` '
                                          'brings the node up)'))
+
+    def destroy_node(self) -> None:
+        """Destroy the node; a callback still running in another thread stops publishing (its
+        publishers' handles are gone) instead of failing with rclpy's InvalidHandle."""
+        self._destroyed = True
+        self._active = False
+        super().destroy_node()
 
     # ---------------------------------------------------------------- lifecycle
     def configure_resources(self) -> None:
@@ -244,6 +252,8 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
         unexpected exception is counted as `callback_error` and logged (rate-limited) with its trace.
         Messages arriving while the node is not active are dropped and counted (`inactive_dropped`)."""
         def guarded(raw: bytes) -> None:
+            if self._destroyed:
+                return
             if not self._active:
                 self.warn('inactive_dropped', f'message on {topic} dropped: the node is {self.lifecycle_state}, '
                                               'not active')
@@ -286,6 +296,8 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
 
     def frame_done(self, stamp_ns: int, status: str) -> None:
         """Tell the flow controller (replay) that this node finished with or dropped a frame."""
+        if self._destroyed:
+            return
         sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
         h = Header()
         h.stamp.sec, h.stamp.nanosec = sec, nanosec
@@ -293,6 +305,8 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
         self._frame_done_pub.publish(h)
 
     def publish_diagnostics(self) -> None:
+        if self._destroyed:
+            return
         state = self.lifecycle_state
         values = {'lifecycle_state': state, **self.diagnostic_values}
         values.update({f'{k}_ms_median': f'{v:.2f}' for k, v in self.timing_medians_ms().items()})
