@@ -62,6 +62,8 @@ def _check_inputs(ref_gray_hw: np.ndarray, ref_world_T_cam: np.ndarray, nbr_gray
     if nbr_gray_nhw.ndim != 3 or nbr_gray_nhw.shape[1:] != (height, width) or nbr_gray_nhw.shape[0] < 1:
         raise InputError(f'nbr_gray_nhw must be (N >= 1, {height}, {width}), got {nbr_gray_nhw.shape}: resample '
                          'the neighbours to the reference resolution and pass at least one')
+    if nbr_gray_nhw.shape[0] > 255:
+        raise InputError(f'{nbr_gray_nhw.shape[0]} neighbours given: pass at most 255 (a few nearby frames suffice)')
     if nbr_world_T_cam_n44.shape != (nbr_gray_nhw.shape[0], 4, 4) or ref_world_T_cam.shape != (4, 4):
         raise InputError(f'poses must be (4, 4) for the reference and ({nbr_gray_nhw.shape[0]}, 4, 4) for the '
                          f'neighbours, got {ref_world_T_cam.shape} and {nbr_world_T_cam_n44.shape}')
@@ -192,8 +194,10 @@ def build_cost_volume(ref_gray_hw: np.ndarray, ref_world_T_cam: np.ndarray, nbr_
             sampled_n1ph = F.grid_sample(source_n1hw, grid_ncp2.view(n_nbrs, n_chunk * height, width, 2),
                                          mode='bilinear', padding_mode='border', align_corners=True)
             difference_nchw = sampled_n1ph.view(n_nbrs, n_chunk, height, width).sub_(ref_hw).abs_()
-            count_chw = torch.isnan(difference_nchw).logical_not_().sum(dim=0, dtype=torch.float32)
-            cost_chw = torch.nansum(difference_nchw, dim=0).div_(count_chw.clamp(min=1.0))
+            # Seen = not NaN, counted in uint8 (at most 255 neighbours, checked in _check_inputs): on the CPU the
+            # cheapest reduction of a mask, well ahead of isnan + a float sum.
+            count_chw = torch.eq(difference_nchw, difference_nchw).to(torch.uint8).sum(dim=0, dtype=torch.uint8).float()
+            cost_chw = difference_nchw.nan_to_num_(0.0).sum(dim=0).div_(count_chw.clamp(min=1.0))
             cost_dhw[start:start + n_chunk] = cost_chw.masked_fill_(count_chw == 0, float(empty_cost))
             valid_count_dhw[start:start + n_chunk] = count_chw
     return CostVolume(cost_dhw=cost_dhw, valid_count_dhw=valid_count_dhw, depths_d=depths_d)
