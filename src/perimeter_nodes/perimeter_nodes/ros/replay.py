@@ -21,6 +21,8 @@ from ..supervisor import NODES, NodeProcess, Supervisor, node_argv
 from .base import FRAME_DONE_TOPIC
 from .perimeter_estimator import STATE_FILE as ESTIMATOR_STATE_FILE
 
+DIAGNOSTICS_WAIT_S = 3.0  # longest wait for the nodes' last /diagnostics (sent every diagnostics_period_s, 1 s)
+
 
 @dataclass(frozen=True)
 class ReplayOptions:
@@ -204,7 +206,12 @@ def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list
     if not player.wait_until(lambda: not player.in_flight, opts.frame_timeout_s):
         lost += player.forget_in_flight()
     _flush_and_wait(player, opts.frame_timeout_s * 2)
+    finished_at = time.monotonic()
     tracked = _saved_perimeter(player, opts.out_dir / 'state' / ESTIMATOR_STATE_FILE, opts.frame_timeout_s, log)
+    # perimeter.json's per-stage timings come from each node's /diagnostics (one a second): wait for one
+    # sent after the last frame, so that the estimator's stages are in it even for a short bag.
+    player.wait_until(lambda: all(player.outputs.diagnostics_at.get(node, 0.0) > finished_at for node in NODES),
+                      DIAGNOSTICS_WAIT_S)
     return _summarise(opts, player, frames_in, lost, skipped, np.asarray(camera_xyz).reshape(-1, 3), mcap_path,
                       tracked)
 
