@@ -171,8 +171,12 @@ def test_save_reset_load_and_bad_state_files(room, graph_factory, wait_for, tmp_
     _fused(g, wait_for, len(views))
     points = g.last_cloud()
     assert evaluate_polygon(g.last_polygon(), plan.polygon_n2).iou > 0.95
-    texts = [mk.text for mk in m.deserialize(g.markers[-1], m.MARKER_ARRAY).markers if mk.ns == 'wall_support']
-    assert len(texts) == len(g.last_polygon()) and all(' m seen, ' in t for t in texts)
+
+    def support_texts() -> list:    # the markers go out with the polygon but may arrive after it
+        return [mk.text for mk in m.deserialize(g.markers[-1], m.MARKER_ARRAY).markers
+                if mk.ns == 'wall_support'] if g.markers else []
+    assert wait_for(lambda: len(support_texts()) == len(g.last_polygon()), 10.0), support_texts()
+    assert all(' m seen, ' in t for t in support_texts())
 
     res = g.call('tsdf_fuser', 'save', wait_for)
     assert res.success and (tmp_path / 'state' / 'tsdf_fuser.npz').is_file(), res.message
