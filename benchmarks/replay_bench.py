@@ -3,7 +3,7 @@
 For each room kind and seed: `perimeter synth` a bag, `perimeter replay` it through the real
 DDS graph (one process per node), and score perimeter.json against <name>.gt.json.
 
-    python benchmarks/replay_bench.py [--kinds rectangle L T U] [--seeds 5001 5002] [--no-depth]
+    python benchmarks/replay_bench.py [--kinds rectangle L T U] [--seeds 5001 5002] [--no-depth] [--params FILE]
 """
 from __future__ import annotations
 
@@ -33,6 +33,9 @@ def main() -> int:
     ap.add_argument('--frames', type=int, default=240)
     ap.add_argument('--no-depth', action='store_true', help='RGB-only replay (multi-view stereo depth)')
     ap.add_argument('--single-process', action='store_true')
+    ap.add_argument('--params', type=Path, default=None,
+                    help='parameters file for the graph (e.g. a copy with mvs_method: network)')
+    ap.add_argument('--tag', default='', help='suffix of the output folders (keeps runs with other params apart)')
     ap.add_argument('--workdir', type=Path, default=None)
     args = ap.parse_args()
     work = args.workdir or Path(tempfile.mkdtemp(prefix='replay_bench_'))
@@ -45,9 +48,10 @@ def main() -> int:
                 if r.returncode:
                     print(r.stdout, r.stderr, file=sys.stderr)
                     return 1
-            out = work / f'{kind}_{seed}{"_rgb" if args.no_depth else ""}'
+            out = work / f'{kind}_{seed}{"_rgb" if args.no_depth else ""}{args.tag}'
             start = time.perf_counter()
-            extra = (['--no-depth'] if args.no_depth else []) + (['--single-process'] if args.single_process else [])
+            extra = (['--no-depth'] if args.no_depth else []) + (['--single-process'] if args.single_process else []) \
+                + (['--params', str(args.params)] if args.params else [])
             r = perimeter('replay', str(bag), '--out', str(out), '--no-progress', *extra)
             wall_s = time.perf_counter() - start
             gt = read_polygon_json(work / f'{kind}_{seed}.gt.json')
@@ -64,7 +68,8 @@ def main() -> int:
             print(f'{kind:10s} seed {seed}: IoU {metrics.iou:.3f}, corner error {metrics.corner_error_m:.3f} m, '
                   f'{wall_s:.0f} s', file=sys.stderr)
     mode = 'RGB-only (MVS depth)' if args.no_depth else 'RGB-D (sensor depth)'
-    print(f'\n{mode}, {args.frames} frames per bag, 320x240, seeds {args.seeds}\n')
+    params = f', params {args.params}' if args.params else ''
+    print(f'\n{mode}, {args.frames} frames per bag, 320x240, seeds {args.seeds}{params}\n')
     print('| room | seed | 2D IoU | corner error (m) | spurious corners | frames | replay wall time (s) |')
     print('|---|---|---|---|---|---|---|')
     for kind, seed, iou, ce, sp, wall_s, n in rows:
