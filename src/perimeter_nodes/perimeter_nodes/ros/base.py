@@ -261,6 +261,8 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
             try:
                 callback(raw)
             except Exception as err:  # noqa: BLE001 -- one bad message must not kill the node
+                if self._destroyed:  # destroyed mid-callback: its publishers are gone, nothing to report
+                    return
                 self.warn('callback_error', f'error while handling a message on {topic}: {err!r}\n'
                                             f'{traceback.format_exc(limit=6)}')
         return self.create_subscription(msg_type, topic, guarded, qos, raw=True)
