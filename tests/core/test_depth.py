@@ -179,6 +179,22 @@ def test_keyframe_store_keeps_frames_by_motion_and_is_bounded():
         store.add(_frame(gray_hw, np.full((4, 4), np.nan), 99))
 
 
+def test_a_turning_camera_falls_back_to_neighbours_of_larger_rotation():
+    gray_hw = _texture_hw()
+    ref = _frame(gray_hw, _pose((0.2, 0.0, 0.0), yaw_deg=30.0), 100)
+    for fallback_deg, expected in ((40.0, [0]), (0.0, []), (25.0, [])):
+        store = KeyframeStore(NeighbourConfig(max_rotation_deg=25.0, fallback_rotation_deg=fallback_deg,
+                                              store_min_translation_m=0.0))
+        store.add(_frame(gray_hw, _pose((0.0, 0.0, 0.0)), 0))  # 30 deg away: only the fallback takes it
+        assert [f.stamp_ns for f in store.neighbours(ref, scene_depth_m=2.0)] == expected
+    store = KeyframeStore(NeighbourConfig(store_min_translation_m=0.0))
+    store.add(_frame(gray_hw, _pose((0.0, 0.0, 0.0)), 0))
+    store.add(_frame(gray_hw, _pose((0.1, 0.0, 0.0), yaw_deg=20.0), 1))  # within 25 deg: preferred
+    assert [f.stamp_ns for f in store.neighbours(ref, scene_depth_m=2.0)] == [1]  # over the larger baseline
+    with pytest.raises(ConfigError, match='fallback_rotation_deg'):
+        NeighbourConfig(max_rotation_deg=25.0, fallback_rotation_deg=10.0)
+
+
 def test_neighbours_need_parallax_relative_to_the_scene_depth():
     config = NeighbourConfig(max_rotation_deg=15.0, min_baseline_m=0.02, min_parallax=0.05, max_neighbours=2,
                              store_min_translation_m=0.0)

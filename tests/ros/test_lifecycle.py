@@ -98,7 +98,8 @@ def test_inactive_node_drops_and_counts_then_processes_once_active(make_context,
     from perimeter_nodes.ros.wall_seg import WallSegNode
     ctx = make_context()
     node = WallSegNode(context=ctx, parameter_overrides=[Parameter('autostart', value=False),
-                                                         Parameter('sensor_qos_reliability', value='reliable')])
+                                                         Parameter('sensor_qos_reliability', value='reliable'),
+                                                         Parameter('segmenter', value='geometric')])  # no image sent
     tester = Node('lifecycle_tester', context=ctx)
     pubs = {'info': tester.create_publisher(CameraInfo, '/camera/camera_info', sensor_qos('reliable', 10)),
             'pose': tester.create_publisher(PoseStamped, '/camera/pose', sensor_qos('reliable', 10)),
@@ -182,7 +183,7 @@ def test_parameters_are_checked_against_ranges_and_choices(make_context):
         [res] = node.set_parameters([Parameter('torch_threads', value=0)])
         assert not res.successful and 'out of range' in res.reason
         [res] = node.set_parameters([Parameter('segmenter', value='magic')])
-        assert not res.successful and "segmenter must be one of ['geometric', 'gated']" in res.reason
+        assert not res.successful and "segmenter must be one of ['auto', 'geometric', 'gated']" in res.reason
         [res] = node.set_parameters([Parameter('vertical_max_abs_nz', value=0.3)])
         assert res.successful
     finally:

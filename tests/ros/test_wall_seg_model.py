@@ -24,3 +24,25 @@ def test_missing_model_falls_back_to_geometry(context, tmp_path, monkeypatch):
         assert 'using the geometric labeller' in node.status_message
     finally:
         node.destroy_node()
+
+
+def test_auto_segmenter_uses_the_network_only_while_the_camera_publishes_no_depth(context):
+    import time
+
+    from rclpy.node import Node
+    from sensor_msgs.msg import Image
+
+    from perimeter_nodes.ros.wall_seg import WallSegNode
+    node = WallSegNode(context=context)
+    camera = Node('rgbd_camera', context=context)
+    try:
+        assert node.mode == 'auto' and node.network is not None   # the default loads the model
+        assert node._uses_network()                               # nobody publishes camera depth: RGB-only
+        camera.create_publisher(Image, '/camera/depth/image_raw', 1)
+        deadline = time.monotonic() + 10.0
+        while node._uses_network() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not node._uses_network()                           # an RGB-D camera: geometric labels
+    finally:
+        camera.destroy_node()
+        node.destroy_node()

@@ -22,7 +22,8 @@ mvs_depth:
 wall_seg:
   ros__parameters:
     stamp_tolerance_ms: 20.0
-    segmenter: geometric          # geometric | gated (PSPNet of models/ gated by geometry)
+    segmenter: auto               # auto (gated for a camera without depth, else geometric) | geometric | gated (PSPNet of models/ gated by geometry)
+    camera_depth_topic: /camera/depth/image_raw  # auto: no publisher here means an RGB-only camera
     model_name: pspnet_r18
     vertical_max_abs_nz: 0.26
     horizontal_min_abs_nz: 0.9

@@ -1,10 +1,13 @@
 """wall_seg: labels each depth frame 0 other, 1 floor, 2 wall, 3 ceiling on /perimeter/labels
-(mono8, the depth's header). `segmenter: geometric` (default) labels from depth normals and the
-gravity the pose gives; `segmenter: gated` runs the PSPNet of models/ on the colour image and
-gates its wall probability with that geometry. The network is loaded on the lifecycle's configure
-transition and released on cleanup; a model that cannot be loaded leaves the node on the
-geometric path, said in its diagnostics. `segmenter` is read at start (it decides whether the
-colour image is subscribed); `model_name` and `torch_threads` at each configure."""
+(mono8, the depth's header). `segmenter: geometric` labels from depth normals and the gravity the
+pose gives; `segmenter: gated` runs the PSPNet of models/ on the colour image and gates its wall
+probability with that geometry; `segmenter: auto` (default) is geometric while the camera
+publishes depth (`camera_depth_topic` has a publisher) and gated while it does not, so an
+RGB-only camera, whose depth is multi-view stereo (sparse on plain walls), gets the network's
+wall labels. The network is loaded on the lifecycle's configure transition and released on
+cleanup; a model that cannot be loaded leaves the node on the geometric path, said in its
+diagnostics. `segmenter` is read at start (it decides whether the colour image is subscribed);
+`model_name` and `torch_threads` at each configure."""
 from __future__ import annotations
 
 import numpy as np
@@ -31,32 +34,38 @@ class WallSegNode(GraphNode):
             wall_min_height_m=self.param('wall_min_height_m', d.wall_min_height_m,
                                          'walls start this far above the floor (m)', (0.0, 2.0)))
         self.segmenter = GeometricSegmenter(cfg)
-        self.network = None  # loaded by configure_resources when `segmenter: gated`
-        self.gated = self.param('segmenter', 'geometric', 'geometric, or gated (network gated by geometry)',
-                                choices=('geometric', 'gated')) == 'gated'
+        self.network = None  # loaded by configure_resources unless `segmenter: geometric`
+        self.mode = self.param('segmenter', 'auto', 'auto (gated while the camera publishes no depth, else '
+                               'geometric), geometric, or gated (network gated by geometry)',
+                               choices=('auto', 'geometric', 'gated'))
+        self.camera_depth_topic = self.param('camera_depth_topic', '/camera/depth/image_raw',
+                                             "auto: the camera's own depth topic (no publisher: RGB-only)")
         self.param('model_name', 'pspnet_r18', 'segmentation model in models/ (read on configure)')
         self.param('torch_threads', 1, 'CPU threads of the network (read on configure)', (1, 64))
         self.tolerance_ns = int(1e6 * self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)',
                                                  (0.0, 1000.0)))
-        self.matcher = None  # made on configure: its streams depend on whether the network loaded
+        self.matchers = None  # made on configure
         self.pub = self.create_publisher(Image, self.param('output_topic', '/perimeter/labels', 'labels output'),
                                          stream_qos())
         self.inputs = CameraInputs(self, on_pose=self._on_pose, on_depth=self._on_depth,
-                                   on_image=self._on_image if self.gated else None,
+                                   on_image=self._on_image if self.mode != 'geometric' else None,
                                    depth_topic_param='input_depth_topic', depth_topic_default='/perimeter/depth',
                                    depth_is_sensor=False)
 
     def configure_resources(self) -> None:
         self.status_message = 'ok'
         self.diagnostic_values['model'] = 'geometric'
-        if self.gated:
+        self.diagnostic_values['labeller'] = 'geometric'
+        if self.mode != 'geometric':
             self.network = self._load_network(self.get_parameter('model_name').value,
                                               self.get_parameter('torch_threads').value)
-        streams = ('depth', 'pose', 'image') if self.network is not None else ('depth', 'pose')
-        self.matcher = StampMatcher(streams, self.tolerance_ns, max_buffer=60)
+        # frames wait for their image only while the network labels them (its own matcher)
+        self.matchers = {False: StampMatcher(('depth', 'pose'), self.tolerance_ns, max_buffer=60),
+                         True: StampMatcher(('depth', 'pose', 'image'), self.tolerance_ns, max_buffer=60)}
+        self._network_active = False
 
     def release_resources(self) -> None:
-        self.network = self.matcher = None
+        self.network = self.matchers = None
         self.diagnostic_values['model'] = 'none (unconfigured)'
 
     def _load_network(self, model_name: str, threads: int):
@@ -75,15 +84,33 @@ class WallSegNode(GraphNode):
         self.diagnostic_values['model'] = model_name
         return network
 
+    def _uses_network(self) -> bool:
+        """gated: always (when the model loaded); auto: while the camera publishes no depth."""
+        if self.network is None:
+            return False
+        return self.mode == 'gated' or self.count_publishers(self.camera_depth_topic) == 0
+
+    def _matcher(self) -> StampMatcher:
+        """The matcher of the labeller in use; frames pending in the other one are dropped on a switch."""
+        network = self._uses_network()
+        if network != self._network_active:
+            old = self.matchers[self._network_active]
+            self._network_active = network
+            self.diagnostic_values['labeller'] = 'gated' if network else 'geometric'
+            if old.pending():
+                self._handle([], old.drain('the labeller changed (camera depth appeared or went away)'))
+        return self.matchers[network]
+
     def _on_image(self, stamp_ns: int, rgb_hw3: np.ndarray) -> None:
-        if self.network is not None:  # else the geometric fallback, which needs no image
-            self._handle(*self.matcher.add('image', stamp_ns, rgb_hw3))
+        matcher = self._matcher()
+        if self._network_active:  # the geometric labeller needs no image
+            self._handle(*matcher.add('image', stamp_ns, rgb_hw3))
 
     def _on_pose(self, stamp_ns: int, world_T_cam: np.ndarray) -> None:
-        self._handle(*self.matcher.add('pose', stamp_ns, world_T_cam))
+        self._handle(*self._matcher().add('pose', stamp_ns, world_T_cam))
 
     def _on_depth(self, stamp_ns: int, depth_hw: np.ndarray) -> None:
-        self._handle(*self.matcher.add('depth', stamp_ns, depth_hw))
+        self._handle(*self._matcher().add('depth', stamp_ns, depth_hw))
 
     def _handle(self, matched: list, dropped: list) -> None:
         self.handle_frames(matched, dropped, self._label)
@@ -92,7 +119,7 @@ class WallSegNode(GraphNode):
         depth_hw = m.items['depth']
         intr = self.inputs.intrinsics_for(depth_hw.shape, 'depth')
         with self.timed('segmentation'):
-            if self.network is not None:
+            if 'image' in m.items:
                 labels = self.network.segment(m.items['image'], depth_hw, intr.K_33, m.items['pose'])
             else:
                 labels = self.segmenter.segment(depth_hw, intr.K_33, m.items['pose'])

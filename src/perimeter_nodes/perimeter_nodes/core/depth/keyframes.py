@@ -31,6 +31,11 @@ class NeighbourConfig:
         scans: ~2.5 deg and ~7 mm per frame) has a past frame with 2.5 % parallax within 15 deg
         for ~40 % of its frames but within 25 deg for ~75-90 %; at the 60-70 deg field of view 25 deg
         still leaves ~60 % overlap.
+    fallback_rotation_deg: a reference with no neighbour within max_rotation_deg takes neighbours
+        within this angle instead (0: never). A camera turning on the spot has no stored frame of
+        enough baseline within 25 deg for long stretches: with 25 deg alone, 130 of the 180 keyframe
+        candidates of synthetic T room 5001 get no neighbour (and its walls seen while turning no
+        depth); with 40 deg, 5. Frames that have a neighbour within 25 deg keep their choice.
     min_baseline_m: smallest camera-centre distance to the reference, metres (a floor under the
         parallax test, against pose noise).
     min_parallax: smallest baseline / scene depth (radians of parallax at the scene depth); a neighbour
@@ -43,6 +48,7 @@ class NeighbourConfig:
 
     max_translation_m: float = 0.3
     max_rotation_deg: float = 25.0
+    fallback_rotation_deg: float = 40.0
     min_baseline_m: float = 0.02
     min_parallax: float = 0.012
     max_neighbours: int = 4
@@ -56,6 +62,9 @@ class NeighbourConfig:
                               f'({self.max_translation_m})')
         if not 0.0 < self.max_rotation_deg <= 180.0:
             raise ConfigError(f'max_rotation_deg must be in (0, 180], got {self.max_rotation_deg}')
+        if not (self.fallback_rotation_deg == 0.0 or self.max_rotation_deg <= self.fallback_rotation_deg <= 180.0):
+            raise ConfigError(f'fallback_rotation_deg must be 0 (off) or in [max_rotation_deg, 180] '
+                              f'= [{self.max_rotation_deg}, 180], got {self.fallback_rotation_deg}')
         if not 0.0 <= self.min_parallax < 1.0:
             raise ConfigError(f'min_parallax (baseline / depth) must be in [0, 1), got {self.min_parallax}')
         if self.store_min_translation_m < 0.0 or self.store_min_rotation_deg < 0.0:
@@ -114,8 +123,9 @@ class KeyframeStore:
 
         A frame qualifies when its camera centre is within [min_baseline_m, max_translation_m] of the
         reference, its baseline / scene_depth_m is at least min_parallax, and its rotation to the
-        reference is at most max_rotation_deg; frames with the reference's own stamp are skipped. At
-        most `max_neighbours` are returned (possibly none).
+        reference is at most max_rotation_deg (or, when no frame qualifies, fallback_rotation_deg);
+        frames with the reference's own stamp are skipped. At most `max_neighbours` are returned
+        (possibly none).
 
         Args:
             ref: the reference frame (world_T_cam 4x4, metres).
@@ -127,12 +137,14 @@ class KeyframeStore:
         config = self.config
         min_baseline_m = max(config.min_baseline_m, config.min_parallax * scene_depth_m)
         ref_world_T_cam = np.asarray(ref.world_T_cam, dtype=np.float64)
-        candidates: list[tuple[float, PosedFrame]] = []
+        in_reach: list[tuple[float, float, PosedFrame]] = []  # (translation m, rotation deg, frame)
         for frame in self._frames:
             if frame.stamp_ns == ref.stamp_ns:
                 continue
             translation_m, rotation_deg = relative_motion(ref_world_T_cam, np.asarray(frame.world_T_cam))
-            if min_baseline_m <= translation_m <= config.max_translation_m and rotation_deg <= config.max_rotation_deg:
-                candidates.append((translation_m, frame))
+            if min_baseline_m <= translation_m <= config.max_translation_m:
+                in_reach.append((translation_m, rotation_deg, frame))
+        candidates = [c for c in in_reach if c[1] <= config.max_rotation_deg] \
+            or [c for c in in_reach if c[1] <= config.fallback_rotation_deg]
         candidates.sort(key=lambda item: -item[0])
-        return [frame for _, frame in candidates[:int(config.max_neighbours)]]
+        return [frame for _, _, frame in candidates[:int(config.max_neighbours)]]
