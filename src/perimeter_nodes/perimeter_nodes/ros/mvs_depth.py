@@ -1,15 +1,16 @@
 """mvs_depth: publishes /perimeter/depth (32FC1 metres, the colour image's header) per frame.
 
 Sensor depth, when the camera has it, passes through (16UC1 millimetres become metres, invalid
-values 0, resized to the colour resolution). For RGB-only input, depth comes from multi-view
-stereo on keyframes: a 64-plane cost volume over stored past frames within 0.3 m / 25 deg (40 deg
-when none is within 25) whose baseline gives enough parallax at the scene depth (the median of the previous estimate), turned
-into depth by the classical winner-take-all path (`mvs_method: classical`, the default: it measures
-better on the real captures) or by the trained MVDepthNet-style network (`network`,
-models/<model_name>.pt; a model that cannot be loaded falls back to classical, said in diagnostics). Pixels without a confident depth are 0, never guessed, and so are those that none of the last few
-keyframes' depth maps confirms (`ConsistencyFilter`; the first keyframe's depth is all 0). Every
-frame gets a frame_done: skipped (not a keyframe) or dropped (no neighbour yet, MVS failed);
-published ones are reported downstream.
+values 0, resized to the colour resolution). For RGB-only input, depth comes from multi-view stereo
+on keyframes: a 64-plane cost volume over stored past frames within 0.3 m / 25 deg (40 deg when
+none is within 25) whose baseline gives enough parallax at the scene depth (the median of the
+previous estimate), turned into depth by the classical winner-take-all path
+(`mvs_method: classical`, the default: it measures better on the real captures) or by the trained
+MVDepthNet-style network (`network`, models/<model_name>.pt; a model that cannot be loaded falls
+back to classical, said in diagnostics). Pixels without a confident depth are 0, never guessed, and
+so are those that none of the last few keyframes' depth maps confirms (`ConsistencyFilter`; the
+first keyframe's depth is all 0). Every frame gets a frame_done: skipped (not a keyframe) or
+dropped (no neighbour yet, MVS failed); published ones are reported downstream.
 """
 from __future__ import annotations
 

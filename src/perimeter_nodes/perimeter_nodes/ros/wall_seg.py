@@ -119,7 +119,7 @@ class WallSegNode(GraphNode):
         depth_hw = m.items['depth']
         intr = self.inputs.intrinsics_for(depth_hw.shape, 'depth')
         with self.timed('segmentation'):
-            if 'image' in m.items:
+            if 'image' in m.items:  # matched by the network's matcher
                 labels = self.network.segment(m.items['image'], depth_hw, intr.K_33, m.items['pose'])
             else:
                 labels = self.segmenter.segment(depth_hw, intr.K_33, m.items['pose'])
