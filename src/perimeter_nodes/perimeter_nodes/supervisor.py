@@ -17,6 +17,7 @@ from .core.errors import PerimeterError
 
 NODES = ('mvs_depth', 'wall_seg', 'tsdf_fuser', 'perimeter_estimator')  # pipeline order
 DIE_WITH_PARENT_ENV = 'PERIMETER_DIE_WITH_PARENT'
+CHANGE_STATE_RESEND_S = 8.0  # first resend of an unanswered lifecycle transition (configure loads models)
 _PR_SET_PDEATHSIG = 1
 
 
@@ -113,16 +114,18 @@ class LifecycleManager:
         self._executor.add_node(self._node)
         self._clients: dict[str, object] = {}
 
-    def _call(self, srv_type, service: str, request, timeout_s: float, abort: Callable[[], str | None]):
-        """The service's response. The request is sent again after 1, 2, 4, ... s without an answer: a
-        request sent just as the service's endpoints match can get no answer (a restarted node's
-        service also looks ready while the dead one is still known), and the requests sent here are
-        safe to repeat (bring_up checks the state reached, not the answer)."""
+    def _call(self, srv_type, service: str, request, timeout_s: float, abort: Callable[[], str | None],
+              first_resend_s: float = 1.0):
+        """The service's response. The request is sent again after first_resend_s, then twice, four
+        times ... as long without an answer: a request sent just as the service's endpoints match can
+        get no answer (a restarted node's service also looks ready while the dead one is still known),
+        and the requests sent here are safe to repeat (bring_up checks the state reached, not the
+        answer)."""
         client = self._clients.get(service)
         if client is None:
             client = self._clients[service] = self._node.create_client(srv_type, service)
         deadline = time.monotonic() + timeout_s
-        future, resend_at, wait_s = None, 0.0, 1.0
+        future, resend_at, wait_s = None, 0.0, float(first_resend_s)
         try:
             while future is None or not future.done():
                 if client.service_is_ready() and time.monotonic() >= resend_at:
@@ -166,7 +169,9 @@ class LifecycleManager:
             if state != start:
                 continue
             request = ChangeState.Request(transition=Transition(id=transition_id))
-            self._call(ChangeState, f'/{node}/change_state', request, self.transition_timeout_s, abort)
+            # a configure that loads a network takes seconds: a resend within them is refused as invalid
+            self._call(ChangeState, f'/{node}/change_state', request, self.transition_timeout_s, abort,
+                       first_resend_s=CHANGE_STATE_RESEND_S)
             state = self.state(node, self.transition_timeout_s, abort)
             if state != goal:
                 raise LifecycleError(f'{node} failed to {verb} and is {state}; its log and /diagnostics say why')
