@@ -19,11 +19,13 @@ class CameraInputs:
     """Decodes the contract's camera topics for `node` and hands numpy payloads to callbacks.
 
     on_pose(stamp_ns, world_T_cam), on_image(stamp_ns, rgb_hw3), on_depth(stamp_ns, depth_hw):
-    any may be None (not subscribed). camera_info is kept as `intrinsics` (latest valid)."""
+    any may be None (not subscribed). camera_info is kept as `intrinsics` (latest valid).
+    image_wanted(): when given, colour images arriving while it returns False are not decoded."""
 
     def __init__(self, node: GraphNode, *, on_pose: Callable | None = None, on_image: Callable | None = None,
                  on_depth: Callable | None = None, depth_topic_param: str = 'depth_topic',
-                 depth_topic_default: str = '/camera/depth/image_raw', depth_is_sensor: bool = True):
+                 depth_topic_default: str = '/camera/depth/image_raw', depth_is_sensor: bool = True,
+                 image_wanted: Callable[[], bool] | None = None):
         self.node = node
         self.intrinsics: Intrinsics | None = None
         self.camera_frame = 'camera'  # frame_id of the latest colour image
@@ -35,6 +37,7 @@ class CameraInputs:
         topic = node.param('camera_info_topic', '/camera/camera_info', 'sensor_msgs/CameraInfo topic')
         node.subscribe(CameraInfo, topic, self._on_info, qos)
         self._on_pose, self._on_image, self._on_depth = on_pose, on_image, on_depth
+        self._image_wanted = image_wanted
         if on_pose is not None:
             topic = node.param('pose_topic', '/camera/pose', 'geometry_msgs/PoseStamped: optical frame in map')
             node.subscribe(PoseStamped, topic, self._pose_cb, qos)
@@ -90,11 +93,13 @@ class CameraInputs:
         self._on_pose(messages.stamp_to_ns(msg.header.stamp), world_T_cam)
 
     def _image_cb(self, raw: bytes) -> None:
-        self._emit_image(self._decode(raw, messages.IMAGE, messages.image_to_rgb, 'bad_image', 'image'))
+        if self._image_wanted is None or self._image_wanted():
+            self._emit_image(self._decode(raw, messages.IMAGE, messages.image_to_rgb, 'bad_image', 'image'))
 
     def _compressed_cb(self, raw: bytes) -> None:
-        self._emit_image(self._decode(raw, messages.COMPRESSED_IMAGE, messages.compressed_to_rgb,
-                                      'bad_compressed_image', 'compressed image'))
+        if self._image_wanted is None or self._image_wanted():
+            self._emit_image(self._decode(raw, messages.COMPRESSED_IMAGE, messages.compressed_to_rgb,
+                                          'bad_compressed_image', 'compressed image'))
 
     def _emit_image(self, decoded: tuple | None) -> None:
         if decoded is None:

@@ -50,7 +50,7 @@ class WallSegNode(GraphNode):
         self.inputs = CameraInputs(self, on_pose=self._on_pose, on_depth=self._on_depth,
                                    on_image=self._on_image if self.mode != 'geometric' else None,
                                    depth_topic_param='input_depth_topic', depth_topic_default='/perimeter/depth',
-                                   depth_is_sensor=False)
+                                   depth_is_sensor=False, image_wanted=self._uses_network)
 
     def configure_resources(self) -> None:
         self.status_message = 'ok'
@@ -103,7 +103,7 @@ class WallSegNode(GraphNode):
 
     def _on_image(self, stamp_ns: int, rgb_hw3: np.ndarray) -> None:
         matcher = self._matcher()
-        if self._network_active:  # the geometric labeller needs no image
+        if self._network_active:  # the geometric labeller needs no image (nor is it decoded for it)
             self._handle(*matcher.add('image', stamp_ns, rgb_hw3))
 
     def _on_pose(self, stamp_ns: int, world_T_cam: np.ndarray) -> None:
