@@ -50,7 +50,7 @@ class WallSegNode(GraphNode):
         self.inputs = CameraInputs(self, on_pose=self._on_pose, on_depth=self._on_depth,
                                    on_image=self._on_image if self.mode != 'geometric' else None,
                                    depth_topic_param='input_depth_topic', depth_topic_default='/perimeter/depth',
-                                   depth_is_sensor=False, image_wanted=self._uses_network)
+                                   depth_is_sensor=False, image_wanted=self._wants_image)
 
     def configure_resources(self) -> None:
         self.status_message = 'ok'
@@ -101,10 +101,14 @@ class WallSegNode(GraphNode):
                 self._handle([], old.drain('the labeller changed (camera depth appeared or went away)'))
         return self.matchers[network]
 
+    def _wants_image(self) -> bool:
+        """Before an image is decoded: whether the network's matcher is the one in use (the
+        geometric labeller needs no image)."""
+        return self._matcher() is self.matchers[True]
+
     def _on_image(self, stamp_ns: int, rgb_hw3: np.ndarray) -> None:
-        matcher = self._matcher()
-        if self._network_active:  # the geometric labeller needs no image (nor is it decoded for it)
-            self._handle(*matcher.add('image', stamp_ns, rgb_hw3))
+        # only called after _wants_image said yes for this image
+        self._handle(*self.matchers[True].add('image', stamp_ns, rgb_hw3))
 
     def _on_pose(self, stamp_ns: int, world_T_cam: np.ndarray) -> None:
         self._handle(*self._matcher().add('pose', stamp_ns, world_T_cam))
