@@ -197,7 +197,7 @@ def test_a_turning_camera_falls_back_to_neighbours_of_larger_rotation():
 
 def test_neighbours_need_parallax_relative_to_the_scene_depth():
     config = NeighbourConfig(max_rotation_deg=15.0, min_baseline_m=0.02, min_parallax=0.05, max_neighbours=2,
-                             store_min_translation_m=0.0)
+                             store_min_translation_m=0.0, fallback_scene_depth_m=10.0)
     store = KeyframeStore(config)
     gray_hw = _texture_hw()
     for i, x_m in enumerate((0.0, 0.08, 0.12, 0.15)):
@@ -219,6 +219,21 @@ def test_neighbours_need_parallax_relative_to_the_scene_depth():
         NeighbourConfig(min_baseline_m=0.5)
     with pytest.raises(ConfigError, match='min_parallax'):
         NeighbourConfig(min_parallax=-0.1)
+
+
+def test_an_inflated_scene_depth_falls_back_to_the_default_depth_for_its_parallax_test():
+    # One far-off estimate must not leave every later keyframe without neighbours.
+    gray_hw = _texture_hw()
+    store = KeyframeStore(NeighbourConfig(min_parallax=0.012, store_min_translation_m=0.0))
+    store.add(_frame(gray_hw, _pose((0.0, 0.0, 0.0)), 0))
+    ref = _frame(gray_hw, _pose((0.05, 0.0, 0.0)), 1)       # 5 cm: enough at 2.5 m, not at 7 m (8.4 cm)
+    assert [f.stamp_ns for f in store.neighbours(ref, scene_depth_m=7.0)] == [0]
+    strict = KeyframeStore(NeighbourConfig(min_parallax=0.012, store_min_translation_m=0.0,
+                                           fallback_scene_depth_m=7.0))
+    strict.add(_frame(gray_hw, _pose((0.0, 0.0, 0.0)), 0))
+    assert strict.neighbours(ref, scene_depth_m=7.0) == []
+    with pytest.raises(ConfigError, match='fallback_scene_depth_m'):
+        NeighbourConfig(fallback_scene_depth_m=0.0)
 
 
 def test_scene_depth_is_the_median_of_the_kept_depths():

@@ -9,7 +9,7 @@ from perimeter_nodes.core.perimeter.clustering import (RansacLineClusterer, avai
                                                         register_clusterer)
 from perimeter_nodes.core.perimeter.estimator import PerimeterConfig, estimate_perimeter
 from perimeter_nodes.core.perimeter.lines import angle_between_rad, fit_line, intersect
-from perimeter_nodes.core.perimeter.polygon import merge_consecutive, shortest_tour
+from perimeter_nodes.core.perimeter.polygon import corners_from_walls, merge_consecutive, polygon_from_walls, shortest_tour, wall_tour
 from perimeter_nodes.core.perimeter.walls import (dominant_orientation_rad, drop_stubs, fit_wall, merge_overlapping,
                                                  snap_walls)
 from perimeter_nodes.core.synthetic.clouds import sample_room_cloud
@@ -110,6 +110,24 @@ def test_two_perpendicular_walls_only_raise_input_error():
     keep = (corner_n3[:, 0] < 0.2) | (corner_n3[:, 1] < 0.2)      # the hypotenuse removed
     with pytest.raises(InputError, match='at least three walls'):
         estimate_perimeter(corner_n3[keep])
+
+
+def test_walls_of_a_partly_seen_room_whose_lines_cross_are_bridged_into_a_simple_polygon():
+    # Three walls of a 4 x 3 m room seen in part, and a short slanted piece past the top right
+    # corner: intersecting consecutive lines crosses the ring over itself.
+    def wall(a, b):
+        return fit_wall(np.asarray(a) + np.linspace(0, 1, 40)[:, None] * (np.asarray(b) - np.asarray(a)), 0.1)
+    walls = [wall((0.5, 0), (3.5, 0)), wall((4, 0.5), (4, 2.5)), wall((3.5, 3), (0.5, 3)),
+             wall((4.13, 3.31), (3.28, 3.65))]
+    walls = [walls[i] for i in wall_tour(walls)]
+    crossing_n2, _ = corners_from_walls(walls, np.deg2rad(10.0))
+    assert not Polygon(crossing_n2).is_valid
+    polygon_n2, supports = polygon_from_walls(walls, np.vstack([w.points_k2 for w in walls]),
+                                              parallel_rad=np.deg2rad(10.0), support_band_m=0.15)
+    ring = Polygon(polygon_n2)
+    assert ring.is_valid and ring.exterior.is_ccw
+    assert evaluate_polygon(polygon_n2, np.array([[0, 0], [4, 0], [4, 3], [0, 3.0]])).iou > 0.75
+    assert sum(not s.measured for s in supports) == 2         # the two bridges are inferred edges
 
 
 def test_config_validates_its_values():

@@ -46,6 +46,8 @@ tsdf_fuser:
     truncation_m: 0.12
     max_depth_m: 6.0
     min_depth_m: 0.3
+    wall_completion: auto         # auto (while the camera publishes no depth) | on | off: wall depth from floor/ceiling contacts
+    camera_depth_topic: /camera/depth/image_raw  # auto: no publisher here means an RGB-only camera
     publish_period_s: 1.0
     input_depth_topic: /perimeter/depth
     labels_topic: /perimeter/labels

@@ -4,7 +4,7 @@ Sensor depth, when the camera has it, passes through (16UC1 millimetres become m
 values 0, resized to the colour resolution). For RGB-only input, depth comes from multi-view stereo
 on keyframes: a 64-plane cost volume over stored past frames within 0.3 m / 25 deg (40 deg when
 none is within 25) whose baseline gives enough parallax at the scene depth (the median of the
-previous estimate), turned into depth by the classical winner-take-all path
+previous estimate; 2.5 m when none passes at that), turned into depth by the classical winner-take-all path
 (`mvs_method: classical`, the default: it measures better on the real captures) or by the trained
 MVDepthNet-style network (`network`, models/<model_name>.pt; a model that cannot be loaded falls
 back to classical, said in diagnostics). Pixels without a confident depth are 0, never guessed, and
@@ -55,6 +55,9 @@ class MvsDepthNode(GraphNode):
             fallback_rotation_deg=self.param('fallback_rotation_deg', n.fallback_rotation_deg,
                                              'largest neighbour rotation when none is within max_rotation_deg '
                                              '(deg; 0: none)', (0.0, 180.0)),
+            fallback_scene_depth_m=self.param('fallback_scene_depth_m', n.fallback_scene_depth_m,
+                                              'parallax test at this depth when none passes at the last '
+                                              "estimate's median depth (m)", (0.1, 100.0)),
             min_baseline_m=self.param('min_baseline_m', n.min_baseline_m,
                                       'smallest neighbour baseline (m), against pose noise', (0.0, 1.0)),
             min_parallax=self.param('min_parallax', n.min_parallax,

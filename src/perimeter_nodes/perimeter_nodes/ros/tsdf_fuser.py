@@ -6,7 +6,12 @@ The fused frames are kept in a bounded keyframe store (core/fusion/map_store.py)
 saved (`~/save`, autosave), loaded (`~/load`, `load_on_start`) and rebuilt: on a pose jump (a
 relocalisation or loop-closure correction of the map frame) the stored keyframes are moved by the
 correction and re-fused. `~/reset` starts over and publishes an empty cloud, which the estimator
-takes as "no perimeter"."""
+takes as "no perimeter".
+
+`wall_completion: auto` (default) fills wall pixels from where the walls meet the floor and the
+ceiling (core/fusion/completion.py) while the camera publishes no depth of its own
+(`camera_depth_topic` has no publisher: the depth is multi-view stereo, which leaves plain walls
+empty); `on` always, `off` never. Sensor depth is fused as it comes."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -16,6 +21,7 @@ from sensor_msgs.msg import Image, PointCloud2
 from std_srvs.srv import Trigger
 
 from ..core.errors import InputError
+from ..core.fusion.completion import WallCompleter
 from ..core.fusion.map_store import KeyframeStoreConfig, PoseJumpConfig, WallMap
 from ..core.fusion.tsdf import TsdfConfig
 from ..core.io import messages
@@ -60,6 +66,12 @@ class TsdfFuserNode(GraphNode):
                                         'predicts over the gap (fast pans over dropped frames)', (0.0, 100.0)),
                 enabled=self.param('pose_jump_rebuild', j.enabled, 'rebuild the map on pose jumps')))
         self.wall_label = messages.LABEL_WALL
+        self.completion = self.param('wall_completion', 'auto', 'fill wall pixels from the floor and ceiling '
+                                     'contacts: auto (while the camera publishes no depth), on, off',
+                                     choices=('auto', 'on', 'off'))
+        self.camera_depth_topic = self.param('camera_depth_topic', '/camera/depth/image_raw',
+                                             "auto: the camera's own depth topic (no publisher: RGB-only)")
+        self.completer = WallCompleter()
         tol_ms = self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)', (0.0, 1000.0))
         self.matcher = StampMatcher(('depth', 'labels', 'pose'), int(tol_ms * 1e6))
         self.world_frame = self.param('world_frame', 'map', 'frame of the published wall points')
@@ -108,6 +120,9 @@ class TsdfFuserNode(GraphNode):
         if labels_hw.shape != depth_hw.shape:
             raise FrameRejected('labels_size_mismatch', 'labels and depth differ in size')
         try:
+            if self._completes():
+                with self.timed('completion'):
+                    depth_hw = self.completer.complete(depth_hw, labels_hw, intr.K_33, m.items['pose'])
             with self.timed('fusion'):
                 result = self.map.integrate(m.stamp_ns, depth_hw, intr, m.items['pose'], labels_hw == self.wall_label)
         except InputError as err:
@@ -121,8 +136,17 @@ class TsdfFuserNode(GraphNode):
         self._update_diagnostics()
         self.frame_done(m.stamp_ns, 'fused')
 
+    def _completes(self) -> bool:
+        completes = self.completion == 'on' or (self.completion == 'auto'
+                                                and self.count_publishers(self.camera_depth_topic) == 0)
+        self.diagnostic_values['wall_completion'] = 'on' if completes else 'off'
+        return completes
+
     def _update_diagnostics(self) -> None:
         store = self.map.store
+        floor_z, ceiling_z = self.completer.floor_z_m, self.completer.ceiling_z_m
+        self.diagnostic_values['floor_z_m'] = 'unknown' if floor_z is None else f'{floor_z:.2f}'
+        self.diagnostic_values['ceiling_z_m'] = 'unknown' if ceiling_z is None else f'{ceiling_z:.2f}'
         self.counters['keyframes_replaced'] = store.replaced
         self.counters['keyframes_evicted'] = store.evicted
         self.diagnostic_values['keyframes'] = str(len(store))
@@ -164,6 +188,7 @@ class TsdfFuserNode(GraphNode):
 
     def _reset(self) -> str:
         self.map.reset()
+        self.completer.reset()
         self._update_diagnostics()
         self.publish_wall_points()  # an empty cloud: the estimator clears its perimeter
         return 'map reset: empty TSDF and keyframe store; published an empty wall cloud'

@@ -36,6 +36,12 @@ class NeighbourConfig:
         enough baseline within 25 deg for long stretches: with 25 deg alone, 130 of the 180 keyframe
         candidates of synthetic T room 5001 get no neighbour (and its walls seen while turning no
         depth); with 40 deg, 5. Frames that have a neighbour within 25 deg keep their choice.
+    fallback_scene_depth_m: a reference with no neighbour of enough parallax at the scene depth
+        given takes those of enough parallax at this depth (metres) when the given one is larger. The
+        scene depth is the median of the previous estimate, and far outliers can inflate it: on
+        synthetic T room 5001 one classical estimate gave 6.9 m in a room whose walls are 1-4 m
+        away, so no stored frame had the 8 cm baseline asked for, no further estimate came to
+        correct it, and the next 125 keyframe candidates (8 s of the scan) got no depth.
     min_baseline_m: smallest camera-centre distance to the reference, metres (a floor under the
         parallax test, against pose noise).
     min_parallax: smallest baseline / scene depth (radians of parallax at the scene depth); a neighbour
@@ -49,6 +55,7 @@ class NeighbourConfig:
     max_translation_m: float = 0.3
     max_rotation_deg: float = 25.0
     fallback_rotation_deg: float = 40.0
+    fallback_scene_depth_m: float = DEFAULT_SCENE_DEPTH_M
     min_baseline_m: float = 0.02
     min_parallax: float = 0.012
     max_neighbours: int = 4
@@ -65,6 +72,9 @@ class NeighbourConfig:
         if not (self.fallback_rotation_deg == 0.0 or self.max_rotation_deg <= self.fallback_rotation_deg <= 180.0):
             raise ConfigError(f'fallback_rotation_deg must be 0 (off) or in [max_rotation_deg, 180] '
                               f'= [{self.max_rotation_deg}, 180], got {self.fallback_rotation_deg}')
+        if not self.fallback_scene_depth_m > 0.0:
+            raise ConfigError(f'fallback_scene_depth_m must be a positive depth in metres, got '
+                              f'{self.fallback_scene_depth_m}')
         if not 0.0 <= self.min_parallax < 1.0:
             raise ConfigError(f'min_parallax (baseline / depth) must be in [0, 1), got {self.min_parallax}')
         if self.store_min_translation_m < 0.0 or self.store_min_rotation_deg < 0.0:
@@ -124,7 +134,8 @@ class KeyframeStore:
         A frame qualifies when its camera centre is within [min_baseline_m, max_translation_m] of the
         reference, its baseline / scene_depth_m is at least min_parallax, and its rotation to the
         reference is at most max_rotation_deg (or, when no frame qualifies, fallback_rotation_deg);
-        frames with the reference's own stamp are skipped. At most `max_neighbours` are returned
+        when none qualifies at all, the parallax test is retried at fallback_scene_depth_m if that is
+        the smaller depth; frames with the reference's own stamp are skipped. At most `max_neighbours` are returned
         (possibly none).
 
         Args:
@@ -135,16 +146,24 @@ class KeyframeStore:
         if not scene_depth_m > 0.0:
             raise InputError(f'scene_depth_m must be a positive depth in metres, got {scene_depth_m}')
         config = self.config
+        candidates = self._candidates(ref, scene_depth_m)
+        if not candidates and scene_depth_m > config.fallback_scene_depth_m:
+            candidates = self._candidates(ref, config.fallback_scene_depth_m)
+        candidates.sort(key=lambda item: -item[0])
+        return [frame for _, _, frame in candidates[:int(config.max_neighbours)]]
+
+    def _candidates(self, ref: PosedFrame, scene_depth_m: float) -> list[tuple[float, float, PosedFrame]]:
+        """(translation m, rotation deg, frame) of the stored frames that qualify at scene_depth_m,
+        within max_rotation_deg or, when none is, within fallback_rotation_deg."""
+        config = self.config
         min_baseline_m = max(config.min_baseline_m, config.min_parallax * scene_depth_m)
         ref_world_T_cam = np.asarray(ref.world_T_cam, dtype=np.float64)
-        in_reach: list[tuple[float, float, PosedFrame]] = []  # (translation m, rotation deg, frame)
+        in_reach: list[tuple[float, float, PosedFrame]] = []
         for frame in self._frames:
             if frame.stamp_ns == ref.stamp_ns:
                 continue
             translation_m, rotation_deg = relative_motion(ref_world_T_cam, np.asarray(frame.world_T_cam))
             if min_baseline_m <= translation_m <= config.max_translation_m:
                 in_reach.append((translation_m, rotation_deg, frame))
-        candidates = [c for c in in_reach if c[1] <= config.max_rotation_deg] \
+        return [c for c in in_reach if c[1] <= config.max_rotation_deg] \
             or [c for c in in_reach if c[1] <= config.fallback_rotation_deg]
-        candidates.sort(key=lambda item: -item[0])
-        return [frame for _, _, frame in candidates[:int(config.max_neighbours)]]

@@ -98,12 +98,23 @@ def _end_away_from(wall: Wall, other: Wall) -> np.ndarray:
     return ends_22[int(np.argmax(d_22.min(axis=1)))]
 
 
-def corners_from_walls(walls: list[Wall], parallel_rad: float) -> tuple[np.ndarray, np.ndarray]:
+def _extension_m(wall: Wall, point_2: np.ndarray) -> float:
+    """How far (metres) `point_2`, on the wall's line, lies beyond the wall's observed extent."""
+    lo, hi = wall.t_range_m
+    t = float(wall.line.project_m(point_2[None])[0])
+    return max(lo - t, t - hi, 0.0)
+
+
+def corners_from_walls(walls: list[Wall], parallel_rad: float,
+                       max_extension_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Corners (n, 2) of the closed wall sequence, vertex i starting edge i, and (n,) bool:
     edge i lies on a wall (False: inferred).
 
     Consecutive walls within `parallel_rad` of parallel are joined by an inferred segment
     orthogonal to the first, halfway between the end of the first and the start of the second.
+    With `max_extension_m`, two walls whose lines meet farther than that beyond the observed
+    extent of either are joined by an inferred straight segment from the end of the first to
+    the start of the second instead (a gap where a wall was never seen).
     """
     vertices, measured = [], []
     k = len(walls)
@@ -113,10 +124,15 @@ def corners_from_walls(walls: list[Wall], parallel_rad: float) -> tuple[np.ndarr
         corner = None
         if angle_between_rad(a.line.angle_rad, b.line.angle_rad) > parallel_rad:
             corner = intersect(a.line, b.line)
-        if corner is not None:
+        if corner is not None and (max_extension_m is None
+                                   or max(_extension_m(a, corner), _extension_m(b, corner)) <= max_extension_m):
             vertices.append(corner)
             continue
         end_a, start_b = _end_away_from(a, walls[i - 1]), _end_away_from(b, walls[(i + 2) % k])
+        if corner is not None:      # a gap: bridged end to start
+            vertices.extend([end_a, start_b])
+            measured.append(False)
+            continue
         middle_2 = 0.5 * (end_a + start_b)
         join = Line2(normal_2=a.line.direction_2, offset_m=float(a.line.direction_2 @ middle_2))
         vertices.extend([intersect(a.line, join), intersect(join, b.line)])
@@ -168,25 +184,57 @@ def _drop_redundant_vertices(vertices_n2: np.ndarray, measured_n: np.ndarray,
     return np.array(vertices), np.array(measured, dtype=bool)
 
 
+GAP_EXTENSIONS_M = (3.0, 1.5, 0.75)   # retries of a tour that does not close: bridge gaps beyond these
+MIN_HULL_FRACTION = 0.25               # a ring enclosing less of the walls' convex hull is no room
+
+
+def _simple_ring(walls: list[Wall], parallel_rad: float, collinear_tol_m: float,
+                 max_extension_m: float | None) -> tuple[np.ndarray, np.ndarray, str]:
+    """(vertices, measured, '') of the walls' polygon, or (.., .., why) when it is not simple."""
+    vertices_n2, measured_n = corners_from_walls(walls, parallel_rad, max_extension_m)
+    vertices_n2, measured_n = _drop_redundant_vertices(vertices_n2, measured_n, collinear_tol_m)
+    if len(vertices_n2) < 3:
+        return vertices_n2, measured_n, f'they close into only {len(vertices_n2)} corner(s)'
+    ring = Polygon(vertices_n2)
+    if not ring.is_valid or ring.area <= 0:
+        return vertices_n2, measured_n, f'they do not close into a simple polygon ({shapely.is_valid_reason(ring)})'
+    hull_m2 = shapely.MultiPoint(np.vstack([w.endpoints_22 for w in walls])).convex_hull.area
+    if ring.area < MIN_HULL_FRACTION * hull_m2:
+        return vertices_n2, measured_n, (f'they close into {ring.area:.1f} m2, too little of the '
+                                         f'{hull_m2:.1f} m2 they span')
+    return vertices_n2, measured_n, ''
+
+
 def polygon_from_walls(walls: list[Wall], points_n2: np.ndarray, *, parallel_rad: float,
                        support_band_m: float, collinear_tol_m: float = 0.01,
                        bin_m: float = 0.1) -> tuple[np.ndarray, tuple[WallSupport, ...]]:
     """Simple counter-clockwise polygon (n, 2) without collinear vertices, and the support of
     each edge (edge i = vertex i -> i+1) by `points_n2` within `support_band_m`.
 
+    Consecutive walls meet where their lines intersect. When that ring is not simple (a room seen
+    in part, whose walls' lines cross far from where they were seen), intersections farther than
+    GAP_EXTENSIONS_M beyond the observed walls are replaced by inferred straight bridges, and if
+    the ring still crosses itself (or encloses less than MIN_HULL_FRACTION of the convex hull of
+    the walls) the wall with the fewest points is left out, until a simple ring of at least three
+    walls is found.
+
     Raises InputError when the walls do not close into a simple polygon.
     """
-    vertices_n2, measured_n = corners_from_walls(walls, parallel_rad)
-    vertices_n2, measured_n = _drop_redundant_vertices(vertices_n2, measured_n, collinear_tol_m)
-    if len(vertices_n2) < 3:
-        raise InputError(f'the {len(walls)} walls found close into only {len(vertices_n2)} corner(s); the room is '
-                         'seen too partially: record the missing walls')
-    ring = Polygon(vertices_n2)
-    if not ring.is_valid or ring.area <= 0:
-        raise InputError(f'the {len(walls)} walls found do not close into a simple polygon '
-                         f'(reason: {shapely.is_valid_reason(ring)}); '
+    walls = list(walls)
+    first_reason = ''
+    while True:
+        for max_extension_m in (None, *GAP_EXTENSIONS_M):
+            vertices_n2, measured_n, reason = _simple_ring(walls, parallel_rad, collinear_tol_m, max_extension_m)
+            first_reason = first_reason or reason
+            if not reason:
+                break
+        if not reason or len(walls) <= 3:
+            break
+        del walls[int(np.argmin([len(w.points_k2) for w in walls]))]
+    if reason:
+        raise InputError(f'the walls found do not close: {first_reason}; '
                          'the room is seen too partially: record the missing walls')
-    if ring.exterior.is_ccw is False:
+    if Polygon(vertices_n2).exterior.is_ccw is False:
         vertices_n2 = vertices_n2[::-1]
         measured_n = np.roll(measured_n[::-1], -1)
     supports = []
