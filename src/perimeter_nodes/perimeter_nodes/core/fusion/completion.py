@@ -32,7 +32,12 @@ class CompletionConfig:
     than min_run_columns or whose points scatter from their line by more than max_residual_m
     (median) are not used. min_floor_pixels: floor pixels with depth a frame needs to measure the
     floor; min_ceiling_samples: columns with both contacts before the ceiling is used.
-    history: per-frame level measurements kept (their median is the level). Depths in metres.
+    history: per-frame level measurements kept (their median is the level).
+    A floor contact counts only where the floor below it is confirmed by the depth: among the floor
+    pixels with depth in the confirm_rows rows under it (and 2 columns either side), at least half
+    lie within confirm_tolerance (relative) of the floor plane. A furniture top taken for floor, or
+    floor seen through a doorway, is not. use_ceiling: also fill from the ceiling contacts (their
+    ceiling cannot be confirmed that way: ceilings are plain). Depths in metres.
     """
 
     min_run_px: int = 3
@@ -44,13 +49,17 @@ class CompletionConfig:
     min_floor_pixels: int = 50
     min_ceiling_samples: int = 30
     history: int = 200
+    confirm_rows: int = 12
+    confirm_tolerance: float = 0.05
+    use_ceiling: bool = True
     min_depth_m: float = 0.2
     max_depth_m: float = 12.0
 
     def __post_init__(self) -> None:
         counts = {k: getattr(self, k) for k in ('min_run_px', 'min_run_columns', 'min_floor_pixels',
-                                                'min_ceiling_samples', 'history')}
-        lengths = {k: getattr(self, k) for k in ('max_jump_m', 'straight_tol_m', 'max_residual_m')}
+                                                'min_ceiling_samples', 'history', 'confirm_rows')}
+        lengths = {k: getattr(self, k) for k in ('max_jump_m', 'straight_tol_m', 'max_residual_m',
+                                                 'confirm_tolerance')}
         if any(int(v) < 1 for v in counts.values()) or any(not v > 0 for v in lengths.values()) \
                 or self.max_gap_px < 0 or not 0 < self.min_depth_m < self.max_depth_m:
             raise ConfigError(f'completion config {self}: counts must be >= 1, lengths > 0, max_gap_px >= 0 '
@@ -99,6 +108,29 @@ def contact_points(cols: np.ndarray, rows: np.ndarray, level_label: int, K_33: n
         t_n = (level_z_m - origin_3[2]) / ray_3n[2]
     ok = np.isfinite(t_n) & (t_n > 0)
     return cols[ok], (origin_3[:2, None] + ray_3n[:2] * t_n)[:, ok].T
+
+
+def confirmed_by_floor_depth(cols: np.ndarray, rows: np.ndarray, depth_hw: np.ndarray, labels_hw: np.ndarray,
+                             K_33: np.ndarray, world_T_cam: np.ndarray, floor_z_m: float, n_rows: int,
+                             tolerance: float) -> np.ndarray:
+    """(n,) bool: the floor pixels with depth under floor contact (cols, rows), n_rows deep and 2
+    columns either side, are mostly (at least half, at least one) within `tolerance` (relative) of
+    the depth their ray has on the plane z = floor_z_m."""
+    if len(cols) == 0:
+        return np.zeros(0, bool)
+    h, w = depth_hw.shape
+    dr = np.arange(1, n_rows + 1)
+    dc = np.arange(-2, 3)
+    rr = (rows[:, None, None] + dr[None, :, None] + 0 * dc[None, None, :]).clip(0, h - 1)
+    cc = (cols[:, None, None] + 0 * dr[None, :, None] + dc[None, None, :]).clip(0, w - 1)
+    rr, cc = rr.reshape(len(cols), -1), cc.reshape(len(cols), -1)
+    measured = (labels_hw[rr, cc] == LABEL_FLOOR) & (depth_hw[rr, cc] > 0)
+    cam_3n, ray_3n = _rays_world_3n(K_33, world_T_cam, rr.ravel(), cc.ravel())
+    with np.errstate(divide='ignore', invalid='ignore'):
+        plane_z_n = (floor_z_m - world_T_cam[2, 3]) / ray_3n[2] * cam_3n[2]
+    agree = measured & (np.abs(depth_hw[rr, cc] / plane_z_n.reshape(rr.shape) - 1.0) <= tolerance)
+    n_measured = measured.sum(axis=1)
+    return (n_measured > 0) & (2 * agree.sum(axis=1) >= n_measured)
 
 
 def _split_bends(points_n2: np.ndarray, tol_m: float) -> list[tuple[int, int]]:
@@ -176,10 +208,12 @@ class WallCompleter:
         floor_z = self.floor_z_m
         if floor_z is None:
             return
-        k = self.config.min_run_px
-        floor_cols, floor_xy = contact_points(*contact_rows(labels_hw, LABEL_FLOOR, k), LABEL_FLOOR, K_33,
-                                              world_T_cam, floor_z)
-        ceiling_cols, ceiling_rows = contact_rows(labels_hw, LABEL_CEILING, k)
+        c = self.config
+        cols, rows = contact_rows(labels_hw, LABEL_FLOOR, c.min_run_px)
+        keep = confirmed_by_floor_depth(cols, rows, depth_hw, labels_hw, K_33, world_T_cam, floor_z,
+                                        c.confirm_rows, c.confirm_tolerance)
+        floor_cols, floor_xy = contact_points(cols[keep], rows[keep], LABEL_FLOOR, K_33, world_T_cam, floor_z)
+        ceiling_cols, ceiling_rows = contact_rows(labels_hw, LABEL_CEILING, c.min_run_px)
         both, i_floor, i_ceiling = np.intersect1d(floor_cols, ceiling_cols, return_indices=True)
         if len(both) == 0:
             return
@@ -189,18 +223,25 @@ class WallCompleter:
         self._ceiling_z.append(float(np.median(height_n)))
         self._ceiling_samples += len(both)
 
-    def wall_depth(self, labels_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.ndarray) -> np.ndarray:
+    def wall_depth(self, depth_hw: np.ndarray, labels_hw: np.ndarray, K_33: np.ndarray,
+                   world_T_cam: np.ndarray) -> np.ndarray:
         """float32 (H, W) depth in metres (0 = none) of the wall pixels the contacts reach, at the
-        current levels."""
+        current levels; depth_hw (the frame's own depth) confirms the floor contacts."""
         h, w = labels_hw.shape
-        depth_hw = np.zeros((h, w), np.float32)
+        filled_hw = np.zeros((h, w), np.float32)
         wall_hw = labels_hw == LABEL_WALL
         row_h1 = np.arange(h)[:, None]
         origin_3 = world_T_cam[:3, 3]
-        for level_label, level_z in ((LABEL_FLOOR, self.floor_z_m), (LABEL_CEILING, self.ceiling_z_m)):
+        c = self.config
+        for level_label, level_z in ((LABEL_FLOOR, self.floor_z_m),
+                                     (LABEL_CEILING, self.ceiling_z_m if c.use_ceiling else None)):
             if level_z is None:
                 continue
-            cols, rows = contact_rows(labels_hw, level_label, self.config.min_run_px)
+            cols, rows = contact_rows(labels_hw, level_label, c.min_run_px)
+            if level_label == LABEL_FLOOR:
+                keep = confirmed_by_floor_depth(cols, rows, depth_hw, labels_hw, K_33, world_T_cam, level_z,
+                                                c.confirm_rows, c.confirm_tolerance)
+                cols, rows = cols[keep], rows[keep]
             row_of_col = np.full(w, -1)
             row_of_col[cols] = rows
             for run_cols, centre_2, direction_2 in straight_runs(
@@ -221,10 +262,10 @@ class WallCompleter:
                 normal_2 = np.array([-direction_2[1], direction_2[0]])
                 with np.errstate(divide='ignore', invalid='ignore'):
                     z_n = ((centre_2 - origin_3[:2]) @ normal_2) / (normal_2 @ ray_3n[:2]) * cam_3n[2]
-                ok = np.isfinite(z_n) & (z_n >= self.config.min_depth_m) & (z_n <= self.config.max_depth_m)
-                current = depth_hw[rr[ok], cc[ok]]
-                depth_hw[rr[ok], cc[ok]] = np.where(current > 0, np.minimum(current, z_n[ok]), z_n[ok])
-        return depth_hw
+                ok = np.isfinite(z_n) & (z_n >= c.min_depth_m) & (z_n <= c.max_depth_m)
+                current = filled_hw[rr[ok], cc[ok]]
+                filled_hw[rr[ok], cc[ok]] = np.where(current > 0, np.minimum(current, z_n[ok]), z_n[ok])
+        return filled_hw
 
     def complete(self, depth_hw: np.ndarray, labels_hw: np.ndarray, K_33: np.ndarray,
                  world_T_cam: np.ndarray) -> np.ndarray:
@@ -237,5 +278,5 @@ class WallCompleter:
                              'depth image itself')
         K_33, world_T_cam = np.asarray(K_33, np.float64), np.asarray(world_T_cam, np.float64)
         self._measure_levels(depth_hw, labels_hw, K_33, world_T_cam)
-        contact_hw = self.wall_depth(labels_hw, K_33, world_T_cam)
+        contact_hw = self.wall_depth(depth_hw, labels_hw, K_33, world_T_cam)
         return np.where(contact_hw > 0, contact_hw, depth_hw).astype(np.float32)
