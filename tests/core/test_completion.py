@@ -58,3 +58,20 @@ def test_nothing_is_filled_before_the_floor_is_measured_and_bad_input_is_refused
         completer.complete(empty_hw[:-1], labels_hw, K_33, world_T_cam)
     with pytest.raises(ConfigError):
         CompletionConfig(min_run_px=0)
+
+
+def test_floor_contacts_need_floor_depth_on_the_floor_plane_below_them(room_views):
+    # A furniture top labelled floor (here: the floor depth 20 % short of the floor plane) or a
+    # floor without any depth gives no wall depth; the true floor does.
+    _, views = room_views
+    completer = WallCompleter(CompletionConfig(use_ceiling=False))
+    for labels_hw, depth_hw, K_33, world_T_cam in views:
+        completer.complete(np.where(labels_hw == LABEL_FLOOR, depth_hw, 0.0), labels_hw, K_33, world_T_cam)
+    fills = []
+    for labels_hw, depth_hw, K_33, world_T_cam in views:
+        floor_hw = np.where(labels_hw == LABEL_FLOOR, depth_hw, 0.0).astype(np.float32)
+        fills.append([int((completer.wall_depth(scale * floor_hw, labels_hw, K_33, world_T_cam) > 0).sum())
+                      for scale in (1.0, 0.8, 0.0)])
+    fills_v3 = np.array(fills)
+    assert fills_v3[:, 0].max() > 1000
+    assert fills_v3[:, 1].max() == 0 and fills_v3[:, 2].max() == 0

@@ -37,3 +37,32 @@ def test_missing_model_falls_back_to_classical(context, tmp_path, monkeypatch):
         assert node.diagnostic_values['depth_method'] == 'classical' and node.status_message == 'ok'
     finally:
         node.destroy_node()
+
+
+def test_auto_mode_waits_for_sensor_depth_only_while_the_depth_topic_has_a_publisher(context):
+    # An RGB-only camera (nobody publishes depth) gets multi-view stereo from its first frame; the
+    # grace period that waits for a first depth image applies only when a depth publisher exists.
+    import time
+
+    import numpy as np
+    from rclpy.node import Node
+    from sensor_msgs.msg import Image
+    rgb_hw3 = np.zeros((24, 32, 3), np.uint8)
+    node = _node(context)
+    try:
+        node._on_image(1_000, rgb_hw3)
+        assert node.mvs.pending() == 1 and node.rgbd.pending() == 0
+    finally:
+        node.destroy_node()
+    node = _node(context)
+    camera = Node('rgbd_camera', context=context)
+    try:
+        camera.create_publisher(Image, '/camera/depth/image_raw', 1)
+        deadline = time.monotonic() + 10.0
+        while node.count_publishers('/camera/depth/image_raw') == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        node._on_image(1_000, rgb_hw3)
+        assert node.rgbd.pending() == 1 and node.mvs.pending() == 0     # waits for the depth image
+    finally:
+        camera.destroy_node()
+        node.destroy_node()

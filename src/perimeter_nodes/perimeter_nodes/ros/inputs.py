@@ -47,9 +47,11 @@ class CameraInputs:
             topic = node.param('compressed_image_topic', '/camera/image_raw/compressed',
                                'sensor_msgs/CompressedImage colour topic')
             node.subscribe(CompressedImage, topic, self._compressed_cb, qos)
+        self.depth_topic: str | None = None
         if on_depth is not None:
             topic = node.param(depth_topic_param, depth_topic_default, 'depth image topic (32FC1 m or 16UC1 mm)')
             node.subscribe(Image, topic, self._depth_cb, qos if depth_is_sensor else stream_qos())
+            self.depth_topic = topic
 
     def intrinsics_for(self, shape_hw: tuple, what: str) -> Intrinsics:
         """The camera_info intrinsics, checked against an image of `shape_hw`; FrameRejected if none."""

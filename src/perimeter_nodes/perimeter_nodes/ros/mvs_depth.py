@@ -42,7 +42,8 @@ class MvsDepthNode(GraphNode):
         self.rgbd = StampMatcher(('image', 'depth'), int(tol_ms * 1e6))
         self.mvs = StampMatcher(('image', 'pose'), int(tol_ms * 1e6))
         self.depth_grace_ns = int(1e9 * self.param(
-            'depth_grace_s', 1.0, 'auto mode: stream time to wait for a first depth image before using MVS (s)',
+            'depth_grace_s', 1.0, 'auto mode: stream time to wait for a first depth image before using MVS, '
+            'while the depth topic has a publisher (s)',
             (0.0, 30.0)))
         self.sensor_depth_seen = False
         self._first_image_ns: int | None = None
@@ -138,7 +139,8 @@ class MvsDepthNode(GraphNode):
     def _on_image(self, stamp_ns: int, rgb_hw3: np.ndarray) -> None:
         if self._first_image_ns is None:
             self._first_image_ns = stamp_ns
-        in_grace = self.mode == 'auto' and stamp_ns - self._first_image_ns < self.depth_grace_ns
+        in_grace = (self.mode == 'auto' and stamp_ns - self._first_image_ns < self.depth_grace_ns
+                    and self.count_publishers(self.inputs.depth_topic) > 0)
         if self._uses_mvs() and not in_grace:
             if self.rgbd.pending():
                 self._handle([], self.rgbd.drain('no depth image arrived for it'), passthrough=True)

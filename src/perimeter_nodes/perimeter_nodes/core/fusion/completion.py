@@ -9,9 +9,9 @@ the top of the same wall. Straight runs of such contact points along the image g
 vertical plane, and every wall pixel of the run's columns between the contact and the next non-wall
 pixel gets the depth of its ray on that plane.
 
-Measured on the 8 synthetic RGB-only benchmark rooms (see README): the fill is within 1-2 % of the
-true depth where it applies; walls nearer than about 3 m show neither contact in a 240-pixel-high
-image and keep their stereo depth.
+With the true labels and floor depth the fill covers 43-53 % of the wall pixels of three synthetic
+rooms, 98-99 % of them within 3 % of the true depth; walls nearer than about 3 m show neither
+contact in a 240-pixel-high image and keep their stereo depth (README, "Depth from a plain camera").
 """
 from __future__ import annotations
 

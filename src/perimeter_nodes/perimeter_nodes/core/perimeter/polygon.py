@@ -188,9 +188,10 @@ GAP_EXTENSIONS_M = (3.0, 1.5, 0.75)   # retries of a tour that does not close: b
 MIN_HULL_FRACTION = 0.25               # a ring enclosing less of the walls' convex hull is no room
 
 
-def _simple_ring(walls: list[Wall], parallel_rad: float, collinear_tol_m: float,
-                 max_extension_m: float | None) -> tuple[np.ndarray, np.ndarray, str]:
-    """(vertices, measured, '') of the walls' polygon, or (.., .., why) when it is not simple."""
+def _simple_ring(walls: list[Wall], parallel_rad: float, collinear_tol_m: float, max_extension_m: float | None,
+                 hull_m2: float) -> tuple[np.ndarray, np.ndarray, str]:
+    """(vertices, measured, '') of the walls' polygon, or (.., .., why) when it is not simple or
+    encloses less than MIN_HULL_FRACTION of hull_m2."""
     vertices_n2, measured_n = corners_from_walls(walls, parallel_rad, max_extension_m)
     vertices_n2, measured_n = _drop_redundant_vertices(vertices_n2, measured_n, collinear_tol_m)
     if len(vertices_n2) < 3:
@@ -198,7 +199,6 @@ def _simple_ring(walls: list[Wall], parallel_rad: float, collinear_tol_m: float,
     ring = Polygon(vertices_n2)
     if not ring.is_valid or ring.area <= 0:
         return vertices_n2, measured_n, f'they do not close into a simple polygon ({shapely.is_valid_reason(ring)})'
-    hull_m2 = shapely.MultiPoint(np.vstack([w.endpoints_22 for w in walls])).convex_hull.area
     if ring.area < MIN_HULL_FRACTION * hull_m2:
         return vertices_n2, measured_n, (f'they close into {ring.area:.1f} m2, too little of the '
                                          f'{hull_m2:.1f} m2 they span')
@@ -215,16 +215,18 @@ def polygon_from_walls(walls: list[Wall], points_n2: np.ndarray, *, parallel_rad
     in part, whose walls' lines cross far from where they were seen), intersections farther than
     GAP_EXTENSIONS_M beyond the observed walls are replaced by inferred straight bridges, and if
     the ring still crosses itself (or encloses less than MIN_HULL_FRACTION of the convex hull of
-    the walls) the wall with the fewest points is left out, until a simple ring of at least three
+    all the walls' ends) the wall with the fewest points is left out, until a simple ring of at least three
     walls is found.
 
     Raises InputError when the walls do not close into a simple polygon.
     """
     walls = list(walls)
+    hull_m2 = shapely.MultiPoint(np.vstack([w.endpoints_22 for w in walls])).convex_hull.area
     first_reason = ''
     while True:
         for max_extension_m in (None, *GAP_EXTENSIONS_M):
-            vertices_n2, measured_n, reason = _simple_ring(walls, parallel_rad, collinear_tol_m, max_extension_m)
+            vertices_n2, measured_n, reason = _simple_ring(walls, parallel_rad, collinear_tol_m, max_extension_m,
+                                                           hull_m2)
             first_reason = first_reason or reason
             if not reason:
                 break
