@@ -121,18 +121,25 @@ def _flood(neighbors_t3: np.ndarray, passable_t: np.ndarray, seed_t: np.ndarray)
     return passable_t & (label[:n_tri] == label[n_tri])
 
 
-def _largest_solid_component(neighbors_t3: np.ndarray, solid_t: np.ndarray,
-                             exterior_len_t: np.ndarray) -> np.ndarray:
-    """Solid triangles of the connected solid component with the longest outer boundary.
+MIN_COMPONENT_FRACTION = 0.3   # a solid component with this share of the longest outer boundary is room
+
+
+def _main_solid_components(neighbors_t3: np.ndarray, solid_t: np.ndarray,
+                           exterior_len_t: np.ndarray) -> np.ndarray:
+    """Solid triangles of the connected solid components whose outer boundary is at least
+    MIN_COMPONENT_FRACTION of the longest one's.
 
     Isolated blobs outside the room (reflections, points seen through windows) form their own
-    components and would otherwise keep their own contour.
+    small components and would otherwise keep their own contour. A room seen in parts (an arm
+    whose connecting walls were never seen) is several large components, all kept: with the
+    longest only, synthetic RGB-only T room 5001 lost its whole stem (7,000 of 29,000 points).
     """
     r, c = _adjacency(neighbors_t3, solid_t)
     graph = coo_matrix((np.ones(len(r), dtype=np.int8), (r, c)), shape=(len(solid_t), len(solid_t)))
     _, label_t = connected_components(graph, directed=False)
     length_per_label = np.bincount(label_t[solid_t], weights=exterior_len_t[solid_t])
-    return solid_t & (label_t == int(np.argmax(length_per_label)))
+    main_labels = np.flatnonzero(length_per_label >= MIN_COMPONENT_FRACTION * length_per_label.max())
+    return solid_t & np.isin(label_t, main_labels)
 
 
 def outer_alpha_contour(vertices_k2: np.ndarray, alpha_per_m: float, step_m: float,
@@ -185,7 +192,7 @@ def outer_alpha_contour(vertices_k2: np.ndarray, alpha_per_m: float, step_m: flo
     length_e = np.linalg.norm(end_e2 - start_e2, axis=1)
 
     exterior_len_t = np.bincount(owner_e, weights=length_e, minlength=len(simplices_t3))
-    on_main = _largest_solid_component(neighbors_t3, solid_t, exterior_len_t)[owner_e]
+    on_main = _main_solid_components(neighbors_t3, solid_t, exterior_len_t)[owner_e]
     start_e2, end_e2, length_e = start_e2[on_main], end_e2[on_main], length_e[on_main]
 
     n_samples_e = np.ceil(length_e / step_m).astype(np.int64) + 1
