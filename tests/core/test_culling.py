@@ -84,6 +84,22 @@ def test_far_outlier_blob_is_dropped():
     assert not result.keep_mask_n[len(exterior_n2):].any()
 
 
+def test_a_room_seen_in_two_parts_keeps_both(monkeypatch):
+    # A T room whose stem walls were not seen for their first 2 m below the bar: the stem is a
+    # solid component of its own, as long as the bar's, and must not be culled as an outlier.
+    from perimeter_nodes.core.perimeter import culling
+    rng = np.random.default_rng(3)
+    bar = [((0, 0), (0, 3)), ((0, 3), (6, 3)), ((6, 3), (6, 0)), ((6, 0), (3.5, 0)), ((1.5, 0), (0, 0))]
+    stem = [((1.5, -5), (1.5, -2)), ((3.5, -5), (3.5, -2)), ((1.5, -5), (3.5, -5))]
+    bar_n2 = np.vstack([_segment_points(rng, a, b, 1500) for a, b in bar])
+    stem_n2 = np.vstack([_segment_points(rng, a, b, 1500) for a, b in stem])
+    points_n2 = np.vstack([bar_n2, stem_n2])
+    keep_n = alpha_cull(points_n2, alpha_fine_per_m=1.5).keep_mask_n
+    assert keep_n.all()
+    monkeypatch.setattr(culling, 'MIN_COMPONENT_FRACTION', 1.0)      # the longest component only
+    assert not alpha_cull(points_n2, alpha_fine_per_m=1.5).keep_mask_n[len(bar_n2):].any()
+
+
 def test_collinear_points_raise_input_error():
     points_n2 = np.column_stack([np.linspace(0, 5, 500), np.zeros(500)])
     with pytest.raises(InputError, match='one line'):
