@@ -206,19 +206,21 @@ class WallCompleter:
             _, ray_3n = _rays_world_3n(K_33, world_T_cam, rows, cols)
             self._floor_z.append(float(np.median(world_T_cam[2, 3] + ray_3n[2] * depth_hw[rows, cols])))
 
-    def floor_contacts(self, depth_hw: np.ndarray, labels_hw: np.ndarray, K_33: np.ndarray,
-                       world_T_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(cols, rows) of the floor contacts that the floor depth confirms at the current floor height."""
+    def contacts(self, depth_hw: np.ndarray, labels_hw: np.ndarray, K_33: np.ndarray,
+                 world_T_cam: np.ndarray) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """(cols, rows) per level label: the floor contacts that the floor depth confirms at the
+        current floor height (needs one), and the ceiling contacts."""
         c = self.config
         cols, rows = contact_rows(labels_hw, LABEL_FLOOR, c.min_run_px)
         keep = confirmed_by_floor_depth(cols, rows, depth_hw, labels_hw, K_33, world_T_cam, self.floor_z_m,
                                         c.confirm_rows, c.confirm_tolerance)
-        return cols[keep], rows[keep]
+        return {LABEL_FLOOR: (cols[keep], rows[keep]),
+                LABEL_CEILING: contact_rows(labels_hw, LABEL_CEILING, c.min_run_px)}
 
-    def _measure_ceiling(self, floor_cols: np.ndarray, floor_rows: np.ndarray, labels_hw: np.ndarray,
-                         K_33: np.ndarray, world_T_cam: np.ndarray) -> None:
-        floor_cols, floor_xy = contact_points(floor_cols, floor_rows, LABEL_FLOOR, K_33, world_T_cam, self.floor_z_m)
-        ceiling_cols, ceiling_rows = contact_rows(labels_hw, LABEL_CEILING, self.config.min_run_px)
+    def _measure_ceiling(self, contacts: dict[int, tuple[np.ndarray, np.ndarray]], K_33: np.ndarray,
+                         world_T_cam: np.ndarray) -> None:
+        floor_cols, floor_xy = contact_points(*contacts[LABEL_FLOOR], LABEL_FLOOR, K_33, world_T_cam, self.floor_z_m)
+        ceiling_cols, ceiling_rows = contacts[LABEL_CEILING]
         both, i_floor, i_ceiling = np.intersect1d(floor_cols, ceiling_cols, return_indices=True)
         if len(both) == 0:
             return
@@ -229,10 +231,10 @@ class WallCompleter:
         self._ceiling_samples += len(both)
 
     def wall_depth(self, depth_hw: np.ndarray, labels_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.ndarray,
-                   floor_contacts: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+                   contacts: dict[int, tuple[np.ndarray, np.ndarray]] | None = None) -> np.ndarray:
         """float32 (H, W) depth in metres (0 = none) of the wall pixels the contacts reach, at the
         current levels; depth_hw (the frame's own depth) confirms the floor contacts, unless they
-        are given (`floor_contacts`, as returned by that method)."""
+        are given (`contacts`, as that method returns them)."""
         h, w = labels_hw.shape
         filled_hw = np.zeros((h, w), np.float32)
         wall_hw = labels_hw == LABEL_WALL
@@ -243,10 +245,9 @@ class WallCompleter:
                                      (LABEL_CEILING, self.ceiling_z_m if c.use_ceiling else None)):
             if level_z is None:
                 continue
-            if level_label == LABEL_FLOOR:
-                cols, rows = floor_contacts or self.floor_contacts(depth_hw, labels_hw, K_33, world_T_cam)
-            else:
-                cols, rows = contact_rows(labels_hw, level_label, c.min_run_px)
+            if contacts is None:
+                contacts = self.contacts(depth_hw, labels_hw, K_33, world_T_cam)
+            cols, rows = contacts[level_label]
             row_of_col = np.full(w, -1)
             row_of_col[cols] = rows
             for run_cols, centre_2, direction_2 in straight_runs(
@@ -285,7 +286,7 @@ class WallCompleter:
         self._measure_floor(depth_hw, labels_hw, K_33, world_T_cam)
         if self.floor_z_m is None:
             return depth_hw
-        floor_contacts = self.floor_contacts(depth_hw, labels_hw, K_33, world_T_cam)
-        self._measure_ceiling(*floor_contacts, labels_hw, K_33, world_T_cam)
-        contact_hw = self.wall_depth(depth_hw, labels_hw, K_33, world_T_cam, floor_contacts)
+        contacts = self.contacts(depth_hw, labels_hw, K_33, world_T_cam)
+        self._measure_ceiling(contacts, K_33, world_T_cam)
+        contact_hw = self.wall_depth(depth_hw, labels_hw, K_33, world_T_cam, contacts)
         return np.where(contact_hw > 0, contact_hw, depth_hw).astype(np.float32)
