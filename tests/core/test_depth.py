@@ -143,6 +143,26 @@ def test_classical_recovers_plane_depth_and_leaves_textureless_empty():
     assert np.all((confidence_hw >= 0) & (confidence_hw <= 1)) and np.all(confidence_hw[depth_hw == 0] == 0)
 
 
+def test_classical_leaves_pixels_whose_near_planes_leave_the_neighbours_empty():
+    # One neighbour 0.3 m to the right: for the reference's left 75 columns the planes nearer than 1 m
+    # (min_judged_depth_m; 75 px of disparity there) warp out of its image, only the farther ones stay in. A winner
+    # among those alone is not trusted (at an image border it is often a far, false wall): those pixels stay
+    # empty, even where the true plane (33 px) was seen; the rest still gets the plane's depth.
+    plane_depth_m = 2.3
+    texture_hw = _texture_hw()
+    texture_hw[:, :TEXTURELESS_COLUMNS] = _texture_hw(seed=2)[:, :TEXTURELESS_COLUMNS]
+    pose = _pose((0.3, 0.0, 0.0))
+    ref = _frame(texture_hw, np.eye(4), 0)
+    neighbour = _frame(_plane_view(texture_hw, plane_depth_m, pose), pose, 1)
+    config = ClassicalConfig()
+    depth_hw = estimate_depth_classical(ref, [neighbour], config=config).depth_hw
+    unjudged_px = int(250.0 * 0.3 / config.min_judged_depth_m)
+    assert (depth_hw[:, :unjudged_px - 2] > 0).mean() == 0.0
+    seen_hw = depth_hw[10:-10, unjudged_px + 15:-10]
+    assert (seen_hw > 0).mean() > 0.8
+    assert np.median(np.abs(seen_hw[seen_hw > 0] / plane_depth_m - 1.0)) < 0.02
+
+
 def test_classical_leaves_out_of_range_depth_empty():
     ref, neighbours = _scene(20.0)
     estimate = estimate_depth_classical(ref, neighbours, config=ClassicalConfig(z_max_m=6.0))

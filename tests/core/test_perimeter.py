@@ -137,6 +137,33 @@ def test_config_validates_its_values():
             PerimeterConfig(**kw)
 
 
+def test_the_polygon_most_trials_agree_on_wins_over_one_unlucky_clustering():
+    class FirstCallScrambled:
+        """RANSAC clustering, except that its first call labels the points at random (an unlucky trial)."""
+
+        def __init__(self):
+            self.calls = 0
+
+        def cluster(self, points_n2, rng):
+            self.calls += 1
+            if self.calls == 1:
+                return rng.integers(0, 6, len(points_n2))
+            return RansacLineClusterer().cluster(points_n2, rng)
+
+    register_clusterer('first_call_scrambled', FirstCallScrambled)
+    gt_n2 = np.array([[0, 0], [6.0, 0], [6.0, 2.5], [2.5, 2.5], [2.5, 5.0], [0, 5.0]])
+    cloud_n3 = _wall_cloud(gt_n2, np.random.default_rng(3))
+    one = PerimeterConfig(clusterer='first_call_scrambled', n_trials=1)
+    try:
+        assert evaluate_polygon(estimate_perimeter(cloud_n3, one).polygon_n2, gt_n2).iou < 0.9
+    except InputError:
+        pass
+    three = PerimeterConfig(clusterer='first_call_scrambled', n_trials=3)
+    assert evaluate_polygon(estimate_perimeter(cloud_n3, three).polygon_n2, gt_n2).iou > 0.98
+    with pytest.raises(ConfigError):
+        PerimeterConfig(n_trials=0)
+
+
 def test_clusterer_registry_allows_a_learned_clusterer_by_name():
     class Everything:
         def cluster(self, points_n2, rng):

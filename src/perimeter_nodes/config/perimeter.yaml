@@ -82,7 +82,8 @@ perimeter_estimator:
     change_tolerance_m: 0.02
     alpha_per_m: 0.5
     d_cull_m: 0.5
-    n_points: 1280
+    n_points: 2560                        # paper: 1280; sparse walls of RGB-only clouds need more (README); clusternet: 1280
+    n_trials: 9                           # subsample-and-cluster trials; the polygon most agreed on wins
     use_culling: true
     clusterer: ransac
     orientation: auto

@@ -47,6 +47,7 @@ CONFIG_PARAMS = {
     'stub_margin_m': ('how far from the other wall\'s ends such a stub must end (m)', (0.0, 2.0)),
     'auto_snap_min_deg': ('auto mode always snaps walls this close to a snapping angle (deg)', (0.0, 45.0)),
     'n_points': ('points kept after culling (exactly)', (16, 100000)),
+    'n_trials': ('clustering trials on different subsamples; the most agreed polygon wins', (1, 50)),
     'use_culling': ('alpha-shape culling of internal walls on/off', None),
     'clusterer': ('wall clusterer: ransac or clusternet', None),
     'theta_merge_deg': ('merge walls whose normals differ by less than this (deg)', (0.1, 89.9)),

@@ -3,7 +3,7 @@
 Pipeline: grey images at the working resolution -> cost volume (`build_cost_volume`) -> edge-aware
 cost aggregation (guided filter, the reference image as guide) -> winner-take-all with parabola
 sub-plane refinement in inverse depth -> confidence (cost distinctiveness x texture, out-of-range and
-unseen pixels rejected) -> confidence- and colour-weighted median filtering of the depth, which also
+pixels unseen at a plane from min_judged_depth_m out rejected) -> confidence- and colour-weighted median filtering of the depth, which also
 drops pixels that disagree with their neighbourhood. Pixels below the confidence threshold stay 0.
 """
 from __future__ import annotations
@@ -38,6 +38,9 @@ class ClassicalConfig:
     median_sigma_gray: grey-difference scale of the weighted median's colour weights.
     max_median_deviation: relative depth deviation from the weighted median above which a pixel is
         dropped as an outlier.
+    min_judged_depth_m: a pixel is judged only where a neighbour sees it at every plane from this depth
+        out (nearer planes may leave the neighbours' images): near an image border, a winner among the
+        far planes alone is a guess, often a false wall far behind the true one.
     """
 
     working_width: int = 320
@@ -54,6 +57,7 @@ class ClassicalConfig:
     median_radius_px: int = 3
     median_sigma_gray: float = 0.1
     max_median_deviation: float = 0.05
+    min_judged_depth_m: float = 1.0
 
     def __post_init__(self) -> None:
         if int(self.working_width) < 16:
@@ -289,8 +293,7 @@ def depth_from_cost_volume(volume: CostVolume, ref_gray_hw: np.ndarray,
     local_std_hw = np.sqrt(np.maximum(_box_hwc(ref_gray_hw * ref_gray_hw, int(config.texture_radius_px))
                                       - mean_hw * mean_hw, 0.0))
     texture_hw = np.clip(local_std_hw / config.texture_std_full, 0.0, 1.0)
-    rows_hw, cols_hw = np.mgrid[0:depth_hw.shape[0], 0:depth_hw.shape[1]]
-    seen_hw = seen_hwd[rows_hw, cols_hw, best_plane_hw]
+    seen_hw = seen_hwd[:, :, depths_d >= config.min_judged_depth_m].all(axis=2)
     inside_range_hw = (best_plane_hw > 0) & (best_plane_hw < len(depths_d) - 1)
     confidence_hw = ((1.0 - ratio_hw) * texture_hw * seen_hw * inside_range_hw).astype(np.float32)
     keep_hw = confidence_hw >= config.min_confidence

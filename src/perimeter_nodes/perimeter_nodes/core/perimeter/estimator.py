@@ -9,6 +9,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from shapely.geometry import Polygon
 
 from ..errors import ConfigError, InputError
 from ..types import PerimeterEstimate
@@ -30,6 +31,9 @@ class PerimeterConfig:
     which also culls the walls of notches narrower than 2/alpha). d_cull_m: points farther from
     the outer contour are dropped.
     n_points: culled points kept (exactly). use_culling: False skips culling (ablation).
+    n_trials: clustering trials, each on its own random subsample of n_points of the culled points;
+    the polygon that agrees best with the others (largest summed IoU) is returned, so that one
+    unlucky subsample of a sparse, noisy cloud does not decide the room (1: one trial, the paper).
     clusterer / clusterer_params: name in the clusterer registry and its keyword parameters.
     theta_merge_deg / e_merge_m: the paper's merge test. shadow_m: a parallel overlapping wall
     closer than this to a larger one is a face in front of it and is dropped.
@@ -52,6 +56,7 @@ class PerimeterConfig:
     alpha_fine_per_m: float | None = 1.5
     d_cull_m: float = 0.5
     n_points: int = 1280
+    n_trials: int = 9
     use_culling: bool = True
     clusterer: str = 'ransac'
     clusterer_params: tuple[tuple[str, object], ...] = ()
@@ -73,7 +78,8 @@ class PerimeterConfig:
             raise ConfigError(f'wall band z_min_m={self.z_min_m} .. z_max_m={self.z_max_m} is empty: '
                               'give z_max_m > z_min_m (metres above the floor)')
         positive = {name: getattr(self, name) for name in
-                    ('voxel_m', 'alpha_per_m', 'd_cull_m', 'n_points', 'e_merge_m', 'trim_m', 'support_band_m')}
+                    ('voxel_m', 'alpha_per_m', 'd_cull_m', 'n_points', 'n_trials', 'e_merge_m', 'trim_m',
+                     'support_band_m')}
         bad = {k: v for k, v in positive.items() if not v > 0}
         if bad:
             raise ConfigError(f'perimeter parameters must be positive: {bad}')
@@ -115,9 +121,8 @@ def _distinct_directions(angles_rad: list[float], tolerance_rad: float) -> int:
     return len(distinct)
 
 
-def culled_points(points_n3: np.ndarray, config: PerimeterConfig, rng: np.random.Generator) -> np.ndarray:
-    """The (config.n_points, 2) XY points (metres) left by the wall band, alpha culling and
-    subsampling."""
+def culled_candidates(points_n3: np.ndarray, config: PerimeterConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(XY (m, 2) metres of the wall band, indices into them of the points alpha culling keeps)."""
     band_n3 = wall_band(points_n3, config.z_min_m, config.z_max_m)
     if len(band_n3) < 3:
         raise InputError(f'only {len(band_n3)} wall points between {config.z_min_m} and {config.z_max_m} m above '
@@ -128,7 +133,23 @@ def culled_points(points_n3: np.ndarray, config: PerimeterConfig, rng: np.random
         culled = alpha_cull(band_n2, alpha_per_m=config.alpha_per_m, d_cull_m=config.d_cull_m,
                             voxel_m=config.voxel_m, alpha_fine_per_m=config.alpha_fine_per_m)
         candidates_m = np.flatnonzero(culled.keep_mask_n)
+    return band_n2, candidates_m
+
+
+def culled_points(points_n3: np.ndarray, config: PerimeterConfig, rng: np.random.Generator) -> np.ndarray:
+    """The (config.n_points, 2) XY points (metres) left by the wall band, alpha culling and
+    subsampling."""
+    band_n2, candidates_m = culled_candidates(points_n3, config)
     return band_n2[subsample_exactly(candidates_m, config.n_points, rng)]
+
+
+def _most_agreeing(polygons: list[np.ndarray]) -> int:
+    """Index of the polygon (n, 2) with the largest summed IoU with the others (the first of equals)."""
+    if len(polygons) == 1:
+        return 0
+    shapes = [Polygon(p) for p in polygons]
+    agreement = [sum(a.intersection(b).area / a.union(b).area for b in shapes) for a in shapes]
+    return int(np.argmax(agreement))
 
 
 def room_walls(points_k2: np.ndarray, labels_k: np.ndarray, config: PerimeterConfig) -> list[Wall]:
@@ -160,7 +181,8 @@ def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = Perimete
 
     points_n3: wall points in `map` (z up, metres); non-finite rows are ignored.
     rng: randomness of subsampling and RANSAC (default: seeded, so results are repeatable).
-    timings_ms holds the wall-clock time of 'culling' (band included), 'clustering', 'polygon'.
+    timings_ms holds the wall-clock time of 'culling' (band included), 'clustering', 'polygon'
+    (the last two summed over config.n_trials).
     walls[i].n_points counts the culled, subsampled points (config.n_points in all) within
     support_band_m of edge i; measured is False for edges the polygon inferred (joints of
     parallel walls).
@@ -170,17 +192,27 @@ def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = Perimete
     timings_ms = {}
 
     start = time.perf_counter()
-    points_k2 = culled_points(points_n3, config, rng)
+    band_n2, candidates_m = culled_candidates(points_n3, config)
     timings_ms['culling'] = (time.perf_counter() - start) * 1e3
 
-    start = time.perf_counter()
     clusterer = make_clusterer(config.clusterer, **dict(config.clusterer_params))
-    labels_k = clusterer.cluster(points_k2, rng)
-    timings_ms['clustering'] = (time.perf_counter() - start) * 1e3
+    timings_ms['clustering'] = timings_ms['polygon'] = 0.0
+    trials, refusal = [], None
+    for _ in range(config.n_trials):
+        start = time.perf_counter()
+        points_k2 = band_n2[subsample_exactly(candidates_m, config.n_points, rng)]
+        labels_k = clusterer.cluster(points_k2, rng)
+        timings_ms['clustering'] += (time.perf_counter() - start) * 1e3
 
-    start = time.perf_counter()
-    walls = room_walls(points_k2, labels_k, config)
-    polygon_n2, supports = polygon_from_walls(walls, points_k2, parallel_rad=np.deg2rad(config.parallel_deg),
-                                              support_band_m=config.support_band_m)
-    timings_ms['polygon'] = (time.perf_counter() - start) * 1e3
+        start = time.perf_counter()
+        try:
+            walls = room_walls(points_k2, labels_k, config)
+            trials.append(polygon_from_walls(walls, points_k2, parallel_rad=np.deg2rad(config.parallel_deg),
+                                             support_band_m=config.support_band_m))
+        except InputError as err:
+            refusal = refusal or err
+        timings_ms['polygon'] += (time.perf_counter() - start) * 1e3
+    if not trials:
+        raise refusal
+    polygon_n2, supports = trials[_most_agreeing([polygon for polygon, _ in trials])]
     return PerimeterEstimate(polygon_n2=polygon_n2, walls=supports, timings_ms=timings_ms)
