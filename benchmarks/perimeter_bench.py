@@ -7,6 +7,7 @@ configuration in the paper's columns (IoU, corner error, spurious corners) plus 
 Speed (--speed): median wall-clock time of the whole stage on 100k wall points.
 
     .venv/bin/python benchmarks/perimeter_bench.py [--rooms-per-kind 15] [--kinds chain ...] [--speed]
+        [--n-points 2560] [--n-trials 9]
 """
 from __future__ import annotations
 
@@ -120,13 +121,14 @@ def print_table(title: str, results: list[RoomResult], per_kind: bool) -> None:
     print(_row('**mean**', results))
 
 
-def accuracy(rooms_per_kind: int, kinds: tuple[str, ...]) -> None:
+def accuracy(rooms_per_kind: int, kinds: tuple[str, ...], default: PerimeterConfig) -> None:
     clouds = held_out_rooms(rooms_per_kind, kinds)
-    default = PerimeterConfig()
-    print(f'held-out set: {len(clouds)} rooms x {N_POINTS} points, seeds {HELD_OUT_SEED}+')
+    print(f'held-out set: {len(clouds)} rooms x {N_POINTS} points, seeds {HELD_OUT_SEED}+; '
+          f'N = {default.n_points}, {default.n_trials} clustering trials')
     print_table('default (alpha culling, auto orientation)', run_config(clouds, default), per_kind=True)
     ablations = (  # (title, config, one row per kind)
         ('ablation: without alpha culling', replace(default, use_culling=False), True),
+        ('ablation: one clustering trial, N = 1280 (paper)', replace(default, n_trials=1, n_points=1280), False),
         ('ablation: single-scale alpha (paper culling, alpha_fine off)',
          replace(default, alpha_fine_per_m=None), False),
         ('ablation: tour through medians (paper)', replace(default, tour_through='medians'), False),
@@ -138,23 +140,23 @@ def accuracy(rooms_per_kind: int, kinds: tuple[str, ...]) -> None:
         print(_row(mode, run_config(clouds, replace(default, orientation=mode))))
 
 
-def speed(n_runs: int) -> None:
+def speed(n_runs: int, config: PerimeterConfig) -> None:
     rng = np.random.default_rng(HELD_OUT_SEED - 1)
     cloud = sample_room_cloud(sample_floorplan(rng, kind='L'), rng, n_points=N_POINTS, noise_m=0.01,
                               n_cylinder_deletions=3, clutter=True)
     points_n3 = cloud.points_n3
-    estimate_perimeter(points_n3)                      # warm-up (imports, caches)
+    estimate_perimeter(points_n3, config)              # warm-up (imports, caches)
     wall_ms, cpu_ms, stages = [], [], {}
     for i in range(n_runs):
         start, start_cpu = time.perf_counter(), time.process_time()
-        estimate = estimate_perimeter(points_n3, rng=np.random.default_rng(i))
+        estimate = estimate_perimeter(points_n3, config, rng=np.random.default_rng(i))
         wall_ms.append((time.perf_counter() - start) * 1e3)
         cpu_ms.append((time.process_time() - start_cpu) * 1e3)
         for stage, ms in estimate.timings_ms.items():
             stages.setdefault(stage, []).append(ms)
     per_stage = ', '.join(f'{k} {statistics.median(v):.1f}' for k, v in stages.items())
     # CPU time is printed too: on a shared machine the wall-clock time includes waiting for a core.
-    print(f'speed: {len(points_n3)} wall points, {n_runs} runs: median wall-clock {statistics.median(wall_ms):.1f} ms '
+    print(f'speed: {len(points_n3)} wall points, N = {config.n_points}, {config.n_trials} trials, {n_runs} runs: median wall-clock {statistics.median(wall_ms):.1f} ms '
           f'(min {min(wall_ms):.1f}, max {max(wall_ms):.1f}), median CPU {statistics.median(cpu_ms):.1f} ms; '
           f'median wall-clock per stage (ms): {per_stage}; load average {os.getloadavg()[0]:.1f}')
 
@@ -166,11 +168,15 @@ def main() -> None:
                         help='floor-plan kinds of the held-out set (default: all)')
     parser.add_argument('--speed', action='store_true', help='time the stage on 100k points instead')
     parser.add_argument('--runs', type=int, default=9, help='timed runs of --speed (>= 7)')
+    parser.add_argument('--n-points', type=int, default=PerimeterConfig.n_points,
+                        help='points kept after culling (the core default; the graph\'s config/perimeter.yaml uses 2560)')
+    parser.add_argument('--n-trials', type=int, default=PerimeterConfig.n_trials, help='clustering trials')
     args = parser.parse_args()
+    config = PerimeterConfig(n_points=args.n_points, n_trials=args.n_trials)
     if args.speed:
-        speed(max(args.runs, 7))
+        speed(max(args.runs, 7), config)
     else:
-        accuracy(args.rooms_per_kind, tuple(args.kinds))
+        accuracy(args.rooms_per_kind, tuple(args.kinds), config)
 
 
 if __name__ == '__main__':
