@@ -2,9 +2,10 @@
 
 Pipeline: grey images at the working resolution -> cost volume (`build_cost_volume`) -> edge-aware
 cost aggregation (guided filter, the reference image as guide) -> winner-take-all with parabola
-sub-plane refinement in inverse depth -> confidence (cost distinctiveness x texture, out-of-range and
-pixels unseen at a plane from min_judged_depth_m out rejected) -> confidence- and colour-weighted median filtering of the depth, which also
-drops pixels that disagree with their neighbourhood. Pixels below the confidence threshold stay 0.
+sub-plane refinement in inverse depth -> confidence (cost distinctiveness x texture; out-of-range
+pixels and pixels unseen at a plane from min_judged_depth_m out rejected) -> confidence- and
+colour-weighted median filtering of the depth, which also drops pixels that disagree with their
+neighbourhood. Pixels below the confidence threshold stay 0.
 """
 from __future__ import annotations
 

@@ -136,13 +136,6 @@ def culled_candidates(points_n3: np.ndarray, config: PerimeterConfig) -> tuple[n
     return band_n2, candidates_m
 
 
-def culled_points(points_n3: np.ndarray, config: PerimeterConfig, rng: np.random.Generator) -> np.ndarray:
-    """The (config.n_points, 2) XY points (metres) left by the wall band, alpha culling and
-    subsampling."""
-    band_n2, candidates_m = culled_candidates(points_n3, config)
-    return band_n2[subsample_exactly(candidates_m, config.n_points, rng)]
-
-
 def _most_agreeing(polygons: list[np.ndarray]) -> int:
     """Index of the polygon (n, 2) with the largest summed IoU with the others (the first of equals)."""
     if len(polygons) == 1:
