@@ -63,8 +63,9 @@ def test_stream_command_publishes_at_its_rate_and_needs_a_graph(tmp_path, ros_no
                                  sensor_qos('best_effort', 100), raw=True)
     assert cli(['stream', str(bag), '--wait-s', '1']) == 2  # no graph listening
     assert 'no graph subscribed' in capsys.readouterr().err
-    assert cli(['stream', str(bag), '--rate', '30', '--loop', '2', '--wait-s', '0']) == 0
-    assert 'streamed 120 frames' in capsys.readouterr().out
-    assert wait_for(lambda: len(got) >= 60, 10), len(got)  # discovery may cost the first few
+    # Four passes (8 s): discovery of the test's subscription costs the first frames (62 of 120 were lost once).
+    assert cli(['stream', str(bag), '--rate', '30', '--loop', '4', '--wait-s', '0']) == 0
+    assert 'streamed 240 frames' in capsys.readouterr().out
+    assert wait_for(lambda: len(got) >= 100, 10), len(got)
     rate = (len(got) - 1) / (got[-1] - got[0])
     assert 20 < rate < 40, rate
