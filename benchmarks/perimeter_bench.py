@@ -156,7 +156,8 @@ def speed(n_runs: int, config: PerimeterConfig) -> None:
             stages.setdefault(stage, []).append(ms)
     per_stage = ', '.join(f'{k} {statistics.median(v):.1f}' for k, v in stages.items())
     # CPU time is printed too: on a shared machine the wall-clock time includes waiting for a core.
-    print(f'speed: {len(points_n3)} wall points, N = {config.n_points}, {config.n_trials} trials, {n_runs} runs: median wall-clock {statistics.median(wall_ms):.1f} ms '
+    print(f'speed: {len(points_n3)} wall points, N = {config.n_points}, {config.n_trials} trials, {n_runs} runs: '
+          f'median wall-clock {statistics.median(wall_ms):.1f} ms '
           f'(min {min(wall_ms):.1f}, max {max(wall_ms):.1f}), median CPU {statistics.median(cpu_ms):.1f} ms; '
           f'median wall-clock per stage (ms): {per_stage}; load average {os.getloadavg()[0]:.1f}')
 

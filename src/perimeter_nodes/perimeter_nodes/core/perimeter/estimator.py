@@ -141,7 +141,12 @@ def _most_agreeing(polygons: list[np.ndarray]) -> int:
     if len(polygons) == 1:
         return 0
     shapes = [Polygon(p) for p in polygons]
-    agreement = [sum(a.intersection(b).area / a.union(b).area for b in shapes) for a in shapes]
+    agreement = np.zeros(len(shapes))
+    for i in range(len(shapes)):        # each pair once: IoU is symmetric
+        for j in range(i + 1, len(shapes)):
+            iou = shapes[i].intersection(shapes[j]).area / shapes[i].union(shapes[j]).area
+            agreement[i] += iou
+            agreement[j] += iou
     return int(np.argmax(agreement))
 
 
