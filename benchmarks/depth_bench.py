@@ -2,7 +2,7 @@
 paths) on held-out synthetic rooms and on the real captures.
 
     .venv/bin/python benchmarks/depth_bench.py [--data DIR] [--frames 30] [--split report|tune]
-        [--methods network classical] [--synthetic-rooms 3]
+        [--methods network classical] [--synthetic-rooms 3] [--classical FIELD=VALUE ...]
 
 (a) speed: ms per neighbour pair of `build_cost_volume` at 320x256 with 64 planes, median of 7 runs,
     with torch.set_num_threads(2) (the only place with two threads) and, for comparison on a loaded
@@ -22,7 +22,7 @@ import os
 import statistics
 import sys
 import time
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 # Threads that spin while waiting for a busy core make two-thread runs on a loaded 2-core machine
@@ -33,12 +33,13 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from perimeter_nodes.core.depth import NetworkDepthConfig, make_depth_estimator  # noqa: E402
+from perimeter_nodes.core.depth import ClassicalConfig, NetworkDepthConfig, make_depth_estimator  # noqa: E402
 from perimeter_nodes.core.depth.cost_volume import build_cost_volume, inverse_depth_planes  # noqa: E402
 from perimeter_nodes.core.depth.evaluation import DepthErrorSums, depth_error_sums, reference_at  # noqa: E402
 from perimeter_nodes.core.depth.keyframes import (DEFAULT_SCENE_DEPTH_M, KeyframeStore, NeighbourConfig,  # noqa: E402
                                                    scene_depth_m)
 from perimeter_nodes.core.depth.network_training import TEST_SEED  # noqa: E402
+from perimeter_nodes.core.errors import ConfigError  # noqa: E402
 from perimeter_nodes.core.io.captures import iter_capture  # noqa: E402
 from perimeter_nodes.core.synthetic.recording import sequence_frames  # noqa: E402
 from perimeter_nodes.core.synthetic.sequence import SynthConfig, generate  # noqa: E402
@@ -110,6 +111,26 @@ def evaluate_frames(frames: list, n_frames: int, split: str, estimator, neighbou
     return results
 
 
+def classical_config(assignments: list[str], parser: argparse.ArgumentParser) -> ClassicalConfig:
+    """ClassicalConfig with the FIELD=VALUE assignments applied (each value parsed as its field's type)."""
+    defaults = ClassicalConfig()
+    changes = {}
+    for assignment in assignments:
+        name, _, text = assignment.partition('=')
+        if not hasattr(defaults, name) or not text:
+            parser.error(f'--classical {assignment!r}: give FIELD=VALUE with FIELD one of '
+                         f'{", ".join(f.name for f in fields(ClassicalConfig))}')
+        kind = type(getattr(defaults, name))
+        try:
+            changes[name] = text.lower() in ('1', 'true', 'yes') if kind is bool else kind(text)
+        except ValueError:
+            parser.error(f'--classical {assignment!r}: {name} takes a {kind.__name__}')
+    try:
+        return replace(defaults, **changes)
+    except ConfigError as err:
+        parser.error(f'--classical: {err}')
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--data', type=Path, default=default_data_dir(), help='folder holding the captures')
@@ -122,6 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--max-log-error', type=float, default=None,
                         help="network: largest predicted log-depth error kept (default: the node's)")
     parser.add_argument('--neighbour-counts', nargs='+', choices=NEIGHBOUR_COUNTS, default=list(NEIGHBOUR_COUNTS))
+    parser.add_argument('--classical', nargs='+', default=[], metavar='FIELD=VALUE',
+                        help='classical: ClassicalConfig fields to change, e.g. min_confidence=0.04')
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
 
@@ -152,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
     print('| data | method | neighbours | Rel | RMSE (m) | kept fraction | ms per frame | frames |')
     print('|---|---|---|---|---|---|---|---|')
     network_config = NetworkDepthConfig() if args.max_log_error is None else NetworkDepthConfig(args.max_log_error)
-    estimators = {method: make_depth_estimator(method, network_config if method == 'network' else None)
+    estimators = {method: make_depth_estimator(method, network_config if method == 'network'
+                                               else classical_config(args.classical, parser))
                   for method in args.methods}
     for name, load in datasets:
         if load is None:

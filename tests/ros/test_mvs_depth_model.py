@@ -66,3 +66,16 @@ def test_auto_mode_waits_for_sensor_depth_only_while_the_depth_topic_has_a_publi
     finally:
         camera.destroy_node()
         node.destroy_node()
+
+
+def test_classical_parameters_reach_the_depth_path(context):
+    # A real camera's operating point (README, "Multi-view-stereo depth") is set in the params file.
+    from perimeter_nodes.core.depth.classical import ClassicalConfig
+    node = _node(context, min_confidence=0.04, aggregation_radius_px=20, aggregation_eps=0.3, texture_std_full=0.015)
+    try:
+        assert node.mvs_config == ClassicalConfig(min_confidence=0.04, aggregation_radius_px=20, aggregation_eps=0.3,
+                                                  texture_std_full=0.015)
+    finally:
+        node.destroy_node()
+    with pytest.raises(ValueError, match='aggregation_radius_px'):
+        _node(context, aggregation_radius_px=-1)

@@ -5,6 +5,12 @@ mvs_depth:
     mvs_method: classical         # classical | network (models/<model_name>.pt; falls back to classical)
     model_name: mvdepthnet
     max_log_error: 0.2            # network: pixels predicted worse than this log-depth error stay empty
+    # classical: the defaults suit the synthetic rooms (their plain walls); a real camera keeps more
+    # of its pixels with these (README "Multi-view-stereo depth", the real-camera rows):
+    # min_confidence: 0.04
+    # aggregation_radius_px: 20
+    # aggregation_eps: 0.3
+    # texture_std_full: 0.015
     stamp_tolerance_ms: 20.0
     image_topic: /camera/image_raw
     compressed_image_topic: /camera/image_raw/compressed

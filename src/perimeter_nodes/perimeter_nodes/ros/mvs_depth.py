@@ -80,7 +80,15 @@ class MvsDepthNode(GraphNode):
             z_max_m=self.param('z_max_m', c.z_max_m, 'classical: farthest depth hypothesis (m)', (0.5, 100.0)),
             n_planes=self.param('n_planes', c.n_planes, 'classical: depth hypotheses of the cost volume', (8, 256)),
             min_confidence=self.param('min_confidence', c.min_confidence,
-                                      'classical: pixels below this confidence are left empty', (0.0, 0.99)))
+                                      'classical: pixels below this confidence are left empty', (0.0, 0.99)),
+            aggregation_radius_px=self.param('aggregation_radius_px', c.aggregation_radius_px,
+                                             'classical: half size of the cost-aggregation window (px)', (0, 64)),
+            aggregation_eps=self.param('aggregation_eps', c.aggregation_eps,
+                                       'classical: guided-filter regulariser (grey variance; larger = box filter)',
+                                       (1e-4, 10.0)),
+            texture_std_full=self.param('texture_std_full', c.texture_std_full,
+                                        'classical: local grey std (0-1) at which texture stops lowering the '
+                                        'confidence', (1e-3, 1.0)))
         self.estimate_depth = None      # set by configure_resources
         self.param('mvs_method', 'classical', 'classical (no weights) or network (the MVDepthNet of models/; '
                    'read on configure)', choices=('classical', 'network'))
