@@ -113,13 +113,12 @@ def evaluate_frames(frames: list, n_frames: int, split: str, estimator, neighbou
 
 def classical_config(assignments: list[str], parser: argparse.ArgumentParser) -> ClassicalConfig:
     """ClassicalConfig with the FIELD=VALUE assignments applied (each value parsed as its field's type)."""
-    defaults = ClassicalConfig()
+    defaults, names = ClassicalConfig(), [field.name for field in fields(ClassicalConfig)]
     changes = {}
     for assignment in assignments:
         name, _, text = assignment.partition('=')
-        if not hasattr(defaults, name) or not text:
-            parser.error(f'--classical {assignment!r}: give FIELD=VALUE with FIELD one of '
-                         f'{", ".join(f.name for f in fields(ClassicalConfig))}')
+        if name not in names or not text:
+            parser.error(f'--classical {assignment!r}: give FIELD=VALUE with FIELD one of {", ".join(names)}')
         kind = type(getattr(defaults, name))
         try:
             changes[name] = text.lower() in ('1', 'true', 'yes') if kind is bool else kind(text)

@@ -6,7 +6,7 @@ mvs_depth:
     model_name: mvdepthnet
     max_log_error: 0.2            # network: pixels predicted worse than this log-depth error stay empty
     # classical: the defaults suit the synthetic rooms (their plain walls); a real camera keeps more
-    # of its pixels with these (README "Multi-view-stereo depth", the real-camera rows):
+    # of its pixels with these (README "A real camera's operating point"):
     # min_confidence: 0.04
     # aggregation_radius_px: 20
     # aggregation_eps: 0.3
