@@ -58,6 +58,7 @@ def test_rebuild_save_reset_load_give_back_the_same_wall_points(room, tmp_path):
     fresh = WallMap()  # another process (a restarted node) loads the same map
     fresh.load(path)
     np.testing.assert_array_equal(fresh.wall_points(), live)
+    np.testing.assert_array_equal(fresh.viewpoints(), [T[:3, 3] for T, _, _ in views])   # where the camera was
 
 
 def test_missing_or_corrupt_state_raises_a_clear_error_and_keeps_the_map(room, tmp_path):
@@ -164,6 +165,10 @@ def test_a_pose_jump_rebuilds_the_map_in_the_corrected_frame_instead_of_doubling
         fill(wall_map, after, first=len(before))
         points = wall_map.wall_points()
         results[name] = (wall_map.pose_jumps, boundary_distance_m(points, corrected_n2), points)
+        if name == 'rebuild':   # the camera centres moved with the keyframes into the corrected frame
+            centre_3 = views[0][0][:3, 3]
+            np.testing.assert_allclose(wall_map.viewpoints(), np.tile(correction[:3, :3] @ centre_3 + correction[:3, 3],
+                                                                      (len(wall_map.store), 1)), atol=1e-9)
     jumps, dist, points = results['rebuild']
     assert jumps == 1
     assert np.percentile(dist, 95) < 0.06, np.percentile(dist, 95)  # one consistent frame: walls on the walls

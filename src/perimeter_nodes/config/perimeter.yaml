@@ -60,6 +60,7 @@ tsdf_fuser:
     camera_info_topic: /camera/camera_info
     pose_topic: /camera/pose
     output_topic: /perimeter/wall_points
+    viewpoints_topic: /perimeter/viewpoints  # camera centres of the stored keyframes, with each cloud
     world_frame: map
     sensor_qos_reliability: best_effort
     sensor_qos_depth: 5
@@ -82,6 +83,7 @@ tsdf_fuser:
 perimeter_estimator:
   ros__parameters:
     input_topic: /perimeter/wall_points
+    viewpoints_topic: /perimeter/viewpoints
     polygon_topic: /perimeter/polygon
     markers_topic: /perimeter/markers
     world_frame: map
@@ -95,6 +97,8 @@ perimeter_estimator:
     orientation: auto
     theta_merge_deg: 30.0
     e_merge_m: 0.3
+    viewpoint_clearance_m: 0.3            # a wall the points miss lies at least this beyond the camera path (0: off)
+    weak_edge_cover: 0.5                  # edges covered by points over less than this fraction may move for it
     publish_period_s: 0.0                 # at most one estimate per period (0: one per wall-point cloud)
     hold_walls: true                      # walls that barely moved and grew little keep their place
     hold_offset_m: 0.05

@@ -41,6 +41,7 @@ class RgbdPipeline:
             from .segmentation.weights import load_segmentation_model
             self.network = NetworkSegmenter(load_segmentation_model(self.model_name), geometric=self.geometric)
         self.fuser = TsdfFuser(self.tsdf_config)
+        self.viewpoints: list[np.ndarray] = []     # camera centres (3,) of the fused frames, `map`
 
     def add(self, frame: PosedFrame) -> np.ndarray:
         """Label and fuse one frame with depth; returns its labels_hw (all wall for segmenter 'none')."""
@@ -50,8 +51,10 @@ class RgbdPipeline:
             labels = self.network.segment(frame.rgb_hw3, frame.depth_hw, frame.intrinsics.K_33, frame.world_T_cam)
         else:
             labels = self.geometric.segment(frame.depth_hw, frame.intrinsics.K_33, frame.world_T_cam)
-        self.fuser.integrate(frame.depth_hw, frame.intrinsics, frame.world_T_cam, labels == LABEL_WALL)
+        if self.fuser.integrate(frame.depth_hw, frame.intrinsics, frame.world_T_cam, labels == LABEL_WALL):
+            self.viewpoints.append(np.asarray(frame.world_T_cam)[:3, 3])
         return labels
 
     def estimate(self) -> PerimeterEstimate:
-        return estimate_perimeter(self.fuser.wall_points(), self.perimeter_config)
+        viewpoints_n2 = np.array(self.viewpoints)[:, :2] if self.viewpoints else None
+        return estimate_perimeter(self.fuser.wall_points(), self.perimeter_config, viewpoints_n2=viewpoints_n2)

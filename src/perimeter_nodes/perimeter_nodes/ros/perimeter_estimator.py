@@ -1,6 +1,8 @@
 """perimeter_estimator: from /perimeter/wall_points, the closed room polygon on /perimeter/polygon
 (PolygonStamped in map, counter-clockwise, transient_local) and /perimeter/markers, republished
 whenever it changes by more than `change_tolerance_m`, at most once per `publish_period_s`.
+The latest /perimeter/viewpoints (the fuser's camera centres) keep the room around the camera's
+path: a wall the points miss is placed at least `viewpoint_clearance_m` beyond it.
 
 Walls that the new estimate barely moves and whose support grew little keep their place
 (core/perimeter/tracking.py, `hold_walls`). The markers show each wall's support: measured walls
@@ -58,6 +60,10 @@ CONFIG_PARAMS = {
     'auto_snap_deg': ('auto mode snaps walls this close to a snapping angle (deg)', (0.0, 45.0)),
     'parallel_deg': ('consecutive walls closer to parallel get an orthogonal joint (deg)', (0.0, 44.9)),
     'support_band_m': ('distance of the points counted as support of an edge (m)', (0.01, 1.0)),
+    'viewpoint_clearance_m': ('weak edges move out until the camera centres are this far inside (m; 0: off)',
+                              (0.0, 3.0)),
+    'weak_edge_cover': ('an edge covered by its points over less than this fraction of its length is weak',
+                        (0.0, 1.0)),
 }
 
 
@@ -110,6 +116,10 @@ class PerimeterEstimatorNode(GraphNode):
                                        'are its support (m)', (0.01, 2.0)))
         self.subscribe(PointCloud2, self.param('input_topic', '/perimeter/wall_points', 'wall points'),
                        self._on_cloud, latched_qos())
+        self.subscribe(PointCloud2, self.param('viewpoints_topic', '/perimeter/viewpoints',
+                                               'camera centres of the fused keyframes'),
+                       self._on_viewpoints, latched_qos())
+        self.viewpoints_n2: np.ndarray | None = None   # XY of the latest viewpoints, None before any
         self.publish_period_s = self.param('publish_period_s', 0.0, 'at most one estimate per this period '
                                            '(s; 0: one per wall-point cloud)', (0.0, 60.0))
         self._pending: bytes | None = None
@@ -132,6 +142,15 @@ class PerimeterEstimatorNode(GraphNode):
         if self._pending is not None:
             self.frame_done(self._stamp_of(self._pending), 'superseded')
         self._pending = raw
+
+    def _on_viewpoints(self, raw: bytes) -> None:
+        try:
+            viewpoints_n3 = messages.cloud_to_points(messages.deserialize(raw, messages.POINT_CLOUD2))
+        except InputError as err:
+            self.warn('bad_viewpoints', f'keeping the previous viewpoints: {err}')
+            return
+        self.viewpoints_n2 = viewpoints_n3[:, :2] if len(viewpoints_n3) else None
+        self.diagnostic_values['viewpoints'] = str(len(viewpoints_n3))
 
     @staticmethod
     def _stamp_of(raw: bytes) -> int:
@@ -159,7 +178,7 @@ class PerimeterEstimatorNode(GraphNode):
             self.frame_done(stamp_ns, 'cleared')
             return
         try:
-            estimate = estimate_perimeter(points, self.config)
+            estimate = estimate_perimeter(points, self.config, viewpoints_n2=self.viewpoints_n2)
         except InputError as err:
             self.status_message = f'no polygon yet: {err}'
             self.warn('no_polygon', f'no polygon from {len(points)} wall points: {err}')

@@ -41,6 +41,7 @@ OUTPUT_TOPICS = {
     '/perimeter/depth': (Image, messages.IMAGE, stream_qos(200)),
     '/perimeter/labels': (Image, messages.IMAGE, stream_qos(200)),
     '/perimeter/wall_points': (PointCloud2, messages.POINT_CLOUD2, latched_qos()),
+    '/perimeter/viewpoints': (PointCloud2, messages.POINT_CLOUD2, latched_qos()),
     '/perimeter/polygon': (PolygonStamped, messages.POLYGON_STAMPED, latched_qos()),
     '/perimeter/markers': (MarkerArray, messages.MARKER_ARRAY, latched_qos()),
     '/perimeter/grid': (OccupancyGrid, messages.OCCUPANCY_GRID, latched_qos()),

@@ -1,6 +1,8 @@
 """tsdf_fuser: fuses the wall pixels of /perimeter/depth (where /perimeter/labels says wall) into
 a TSDF and publishes the fused wall surface on /perimeter/wall_points (PointCloud2 in map) at a
-set rate, or at once when `~/flush` is called.
+set rate, or at once when `~/flush` is called; with each cloud, the camera centres of the stored
+keyframes on /perimeter/viewpoints (PointCloud2 in map, the same stamp), which tell the estimator
+where the room is free.
 
 The fused frames are kept in a bounded keyframe store (core/fusion/map_store.py), so the map can be
 saved (`~/save`, autosave), loaded (`~/load`, `load_on_start`) and rebuilt: on a pose jump (a
@@ -77,6 +79,10 @@ class TsdfFuserNode(GraphNode):
         self.world_frame = self.param('world_frame', 'map', 'frame of the published wall points')
         self.pub = self.create_publisher(PointCloud2, self.param('output_topic', '/perimeter/wall_points',
                                                                  'wall point cloud output'), latched_qos())
+        self.viewpoints_pub = self.create_publisher(
+            PointCloud2, self.param('viewpoints_topic', '/perimeter/viewpoints',
+                                    'camera centres of the fused keyframes, published with each wall cloud'),
+            latched_qos())
         self.subscribe(Image, self.param('labels_topic', '/perimeter/labels', 'labels input'),
                        self._on_labels_raw, stream_qos())
         self.inputs = CameraInputs(self, on_pose=self._on_pose, on_depth=self._on_depth,
@@ -161,6 +167,9 @@ class TsdfFuserNode(GraphNode):
         with self.timed('extraction'):
             points = self.map.wall_points()
             raw = messages.serialize(messages.points_to_cloud(points, self._latest_stamp_ns, self.world_frame))
+            viewpoints_raw = messages.serialize(messages.points_to_cloud(
+                self.map.viewpoints(), self._latest_stamp_ns, self.world_frame))
+        self.viewpoints_pub.publish(viewpoints_raw)     # first: the estimator takes the latest with the cloud
         self.pub.publish(raw)
         self._published_revision = self.map.revision
         return len(points)

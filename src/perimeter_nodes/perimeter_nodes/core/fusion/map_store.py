@@ -276,6 +276,10 @@ class WallMap:
         """The fused wall surface as (N, 3) float64 points in `map`, metres."""
         return self.fuser.wall_points()
 
+    def viewpoints(self) -> np.ndarray:
+        """The camera centres (k, 3) of the stored keyframes in `map`, metres (where the camera was)."""
+        return np.array([k.world_T_cam[:3, 3] for k in self.store.keyframes], np.float64).reshape(-1, 3)
+
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | Path) -> Path:
         """Write the keyframes (and the last pose) to `path` atomically (.npz, no pickle)."""

@@ -17,6 +17,7 @@ from .clustering import make_clusterer
 from .culling import alpha_cull, subsample_exactly
 from .lines import angle_between_rad
 from .polygon import TOUR_MODES, merge_consecutive, polygon_from_walls, wall_tour
+from .viewpoints import enclose_viewpoints, thin_viewpoints
 from .walls import ORIENTATION_MODES, Wall, drop_stubs, merge_overlapping, snap_walls, walls_from_labels
 
 
@@ -47,6 +48,9 @@ class PerimeterConfig:
     error) of a snapping angle, that tolerance clipped to [auto_snap_min_deg, auto_snap_deg].
     parallel_deg: consecutive walls closer to parallel are joined by an orthogonal segment.
     support_band_m: distance of the points counted as support of a polygon edge.
+    viewpoint_clearance_m: with viewpoints (camera centres) given, every weak edge (inferred, or
+    covered by its points over less than weak_edge_cover of its length) is moved out until the
+    viewpoints nearest to it are this far inside (viewpoints.py; 0: off).
     """
 
     z_min_m: float = 0.1
@@ -72,6 +76,8 @@ class PerimeterConfig:
     auto_snap_deg: float = 5.0
     parallel_deg: float = 10.0
     support_band_m: float = 0.15
+    viewpoint_clearance_m: float = 0.3
+    weak_edge_cover: float = 0.5
 
     def __post_init__(self) -> None:
         if not self.z_max_m > self.z_min_m:
@@ -81,6 +87,8 @@ class PerimeterConfig:
                     ('voxel_m', 'alpha_per_m', 'd_cull_m', 'n_points', 'n_trials', 'e_merge_m', 'trim_m',
                      'support_band_m')}
         bad = {k: v for k, v in positive.items() if not v > 0}
+        if not self.viewpoint_clearance_m >= 0 or not 0 <= self.weak_edge_cover <= 1:
+            bad.update(viewpoint_clearance_m=self.viewpoint_clearance_m, weak_edge_cover=self.weak_edge_cover)
         if bad:
             raise ConfigError(f'perimeter parameters must be positive: {bad}')
         if self.alpha_fine_per_m is not None and not self.alpha_fine_per_m >= self.alpha_per_m:
@@ -174,10 +182,13 @@ def room_walls(points_k2: np.ndarray, labels_k: np.ndarray, config: PerimeterCon
 
 
 def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = PerimeterConfig(),
-                       rng: np.random.Generator | None = None) -> PerimeterEstimate:
+                       rng: np.random.Generator | None = None,
+                       viewpoints_n2: np.ndarray | None = None) -> PerimeterEstimate:
     """Closed counter-clockwise room polygon (metres, `map`) with per-wall support.
 
     points_n3: wall points in `map` (z up, metres); non-finite rows are ignored.
+    viewpoints_n2: optional XY (m, 2) of the camera centres that saw the walls (fused frames); the
+    room contains them (config.viewpoint_clearance_m), which places walls the points miss.
     rng: randomness of subsampling and RANSAC (default: seeded, so results are repeatable).
     timings_ms holds the wall-clock time of 'culling' (band included), 'clustering', 'polygon'
     (the last two summed over config.n_trials).
@@ -188,6 +199,10 @@ def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = Perimete
     """
     rng = np.random.default_rng(0) if rng is None else rng
     timings_ms = {}
+    if viewpoints_n2 is not None and config.viewpoint_clearance_m > 0:
+        viewpoints_n2 = thin_viewpoints(viewpoints_n2)
+    else:
+        viewpoints_n2 = None
 
     start = time.perf_counter()
     band_n2, candidates_m = culled_candidates(points_n3, config)
@@ -205,8 +220,13 @@ def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = Perimete
         start = time.perf_counter()
         try:
             walls = room_walls(points_k2, labels_k, config)
-            trials.append(polygon_from_walls(walls, points_k2, parallel_rad=np.deg2rad(config.parallel_deg),
-                                             support_band_m=config.support_band_m))
+            polygon_n2, supports = polygon_from_walls(walls, points_k2, parallel_rad=np.deg2rad(config.parallel_deg),
+                                                      support_band_m=config.support_band_m)
+            if viewpoints_n2 is not None:
+                polygon_n2, supports = enclose_viewpoints(
+                    polygon_n2, supports, viewpoints_n2, points_k2, clearance_m=config.viewpoint_clearance_m,
+                    min_cover=config.weak_edge_cover, support_band_m=config.support_band_m)
+            trials.append((polygon_n2, supports))
         except InputError as err:
             refusal = refusal or err
         timings_ms['polygon'] += (time.perf_counter() - start) * 1e3

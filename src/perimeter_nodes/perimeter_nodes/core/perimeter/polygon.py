@@ -239,9 +239,16 @@ def polygon_from_walls(walls: list[Wall], points_n2: np.ndarray, *, parallel_rad
     if Polygon(vertices_n2).exterior.is_ccw is False:
         vertices_n2 = vertices_n2[::-1]
         measured_n = np.roll(measured_n[::-1], -1)
+    return vertices_n2, edge_supports(vertices_n2, measured_n, points_n2, support_band_m, bin_m)
+
+
+def edge_supports(vertices_n2: np.ndarray, measured_n: np.ndarray, points_n2: np.ndarray, band_m: float,
+                  bin_m: float = 0.1) -> tuple[WallSupport, ...]:
+    """The support of each edge i (vertex i -> i+1) of a closed polygon by the points within band_m;
+    measured_n (n,) bool says which edges lie on a wall."""
     supports = []
     for i in range(len(vertices_n2)):
         n_points, observed_m = _edge_support(vertices_n2[i], vertices_n2[(i + 1) % len(vertices_n2)],
-                                             points_n2, support_band_m, bin_m)
+                                             points_n2, band_m, bin_m)
         supports.append(WallSupport(n_points=n_points, observed_length_m=observed_m, measured=bool(measured_n[i])))
-    return vertices_n2, tuple(supports)
+    return tuple(supports)

@@ -1,0 +1,101 @@
+"""Room polygons that leave room for the camera that recorded them.
+
+The camera walked (or was carried) inside the room, so every viewpoint (the camera centre of a
+fused frame) lies inside the perimeter, at some clearance from its walls. Where a wall was never
+measured (an RGB-only camera leaves plain walls seen from nearby without depth), the polygon's
+edge there is a guess: the closing bridge of the tour or an extension of its neighbours. Such a
+weak edge is moved outward, parallel to itself, until the viewpoints nearest to it are inside by
+`clearance_m`; its neighbours are extended (or shortened) to meet it. Edges that the wall points
+cover are never moved: a viewpoint beyond a measured wall (seen through a doorway, or a pose
+error) does not override the walls. XY of `map`, metres.
+"""
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon
+
+from ..errors import InputError
+from ..types import WallSupport
+from .lines import Line2, angle_between_rad, intersect
+from .polygon import edge_supports
+
+VIEWPOINT_CELL_M = 0.1              # viewpoints closer than this are one
+MIN_MEET_RAD = np.deg2rad(10.0)     # a moved edge meets a neighbour at least this far from parallel
+
+
+def thin_viewpoints(viewpoints_n2: np.ndarray, cell_m: float = VIEWPOINT_CELL_M) -> np.ndarray:
+    """One viewpoint (the cell centre) per occupied cell_m grid cell of the finite rows of (n, 2)."""
+    viewpoints_n2 = np.asarray(viewpoints_n2, dtype=np.float64)
+    if viewpoints_n2.ndim != 2 or viewpoints_n2.shape[1] != 2:
+        raise InputError(f'viewpoints must have shape (n, 2), got {viewpoints_n2.shape}')
+    viewpoints_n2 = viewpoints_n2[np.isfinite(viewpoints_n2).all(axis=1)]
+    cells_n2 = np.unique(np.floor(viewpoints_n2 / cell_m).astype(np.int64), axis=0)
+    return (cells_n2 + 0.5) * cell_m
+
+
+def _line_through(a_2: np.ndarray, b_2: np.ndarray) -> Line2:
+    direction_2 = (b_2 - a_2) / np.linalg.norm(b_2 - a_2)
+    normal_2 = np.array([-direction_2[1], direction_2[0]])
+    return Line2(normal_2=normal_2, offset_m=float(normal_2 @ a_2))
+
+
+def weak_edges(polygon_n2: np.ndarray, supports: tuple[WallSupport, ...], min_cover: float) -> np.ndarray:
+    """(n,) bool: edge i is inferred, or its points cover less than min_cover of its length."""
+    length_n = np.linalg.norm(np.roll(polygon_n2, -1, axis=0) - polygon_n2, axis=1)
+    return np.array([not s.measured or s.observed_length_m < min_cover * length
+                     for s, length in zip(supports, length_n)])
+
+
+def enclose_viewpoints(polygon_n2: np.ndarray, supports: tuple[WallSupport, ...], viewpoints_n2: np.ndarray,
+                       points_n2: np.ndarray, *, clearance_m: float, min_cover: float, support_band_m: float,
+                       ) -> tuple[np.ndarray, tuple[WallSupport, ...]]:
+    """The counter-clockwise polygon (n, 2) with its weak edges (see `weak_edges`) moved out so that
+    the viewpoints (m, 2) nearest to them lie at least clearance_m inside, and the supports of its
+    edges by points_n2 recomputed. Each edge moves at most once, the one needing the largest move
+    first; a move that would make the polygon non-simple or flip it is not made."""
+    polygon_n2 = np.array(polygon_n2, dtype=np.float64)
+    n = len(polygon_n2)
+    if len(viewpoints_n2) == 0 or n < 3:
+        return polygon_n2, supports
+    weak_n = weak_edges(polygon_n2, supports, min_cover)
+    views = shapely.points(viewpoints_n2)
+    tried: set[int] = set()
+    moved = False
+    while len(tried) < n:
+        ring = Polygon(polygon_n2)
+        depth_m = np.where(shapely.contains(ring, views), 1.0, -1.0) * shapely.distance(views, ring.exterior)
+        short = np.flatnonzero(depth_m < clearance_m)
+        if len(short) == 0:
+            break
+        edges = shapely.linestrings(np.stack([polygon_n2, np.roll(polygon_n2, -1, axis=0)], axis=1))
+        nearest_m = np.argmin(shapely.distance(edges[None, :], views[short, None]), axis=1)
+        start_n2, end_n2 = polygon_n2, np.roll(polygon_n2, -1, axis=0)
+        direction_n2 = (end_n2 - start_n2) / np.linalg.norm(end_n2 - start_n2, axis=1, keepdims=True)
+        inward_n2 = np.stack([-direction_n2[:, 1], direction_n2[:, 0]], axis=1)    # left of a ccw edge
+        shift_n = np.zeros(n)
+        for view, edge in zip(short, nearest_m):
+            if weak_n[edge] and edge not in tried:
+                need_m = clearance_m - float(inward_n2[edge] @ (viewpoints_n2[view] - start_n2[edge]))
+                shift_n[edge] = max(shift_n[edge], need_m)
+        if not shift_n.max() > 0:
+            break
+        edge = int(np.argmax(shift_n))
+        tried.add(edge)
+        offset_2 = -shift_n[edge] * inward_n2[edge]
+        new_line = _line_through(start_n2[edge] + offset_2, end_n2[edge] + offset_2)
+        before, after = (edge - 1) % n, (edge + 1) % n
+        candidate_n2 = polygon_n2.copy()
+        for vertex, neighbour_line in ((edge, _line_through(start_n2[before], end_n2[before])),
+                                       (after, _line_through(start_n2[after], end_n2[after]))):
+            # A neighbour nearly parallel to the moved edge would meet it far away: shift the corner instead.
+            corner_2 = intersect(neighbour_line, new_line) \
+                if angle_between_rad(neighbour_line.angle_rad, new_line.angle_rad) > MIN_MEET_RAD else None
+            candidate_n2[vertex] = polygon_n2[vertex] + offset_2 if corner_2 is None else corner_2
+        candidate = Polygon(candidate_n2)
+        if candidate.is_valid and candidate.exterior.is_ccw and candidate.area > ring.area:
+            polygon_n2, moved = candidate_n2, True
+    if not moved:
+        return polygon_n2, supports
+    return polygon_n2, edge_supports(polygon_n2, np.array([s.measured for s in supports]), points_n2,
+                                     support_band_m)
