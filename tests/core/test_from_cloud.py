@@ -136,3 +136,20 @@ def test_fuzz_read_cloud_npy_of_any_shape_and_dtype(tmp_path, shape, dtype):
     except InputError:
         return
     assert points_n3.shape[1] == 3 and len(points_n3) > 0
+
+
+def test_from_cloud_viewpoints_place_a_wall_the_cloud_misses(tmp_path, capsys):
+    rng = np.random.default_rng(5)
+    segments = [((0, 0), (3.0, 0)), ((0, 4.0), (3.0, 4.0)), ((0, 0), (0, 4.0))]   # a 6 x 4 m room, x < 3 seen
+    points_n3 = np.concatenate([np.column_stack([np.asarray(a) + rng.random((1500, 1)) * (np.asarray(b) - np.asarray(a)),
+                                                 rng.uniform(0.0, 2.5, 1500)]) for a, b in segments])
+    np.save(tmp_path / 'walls.npy', points_n3.astype(np.float32))
+    np.save(tmp_path / 'cameras.npy', np.array([[1.0, 2.0, 1.5], [3.0, 2.2, 1.5], [5.0, 1.8, 1.5]], np.float32))
+    for name, extra in (('plain', []), ('viewpoints', ['--viewpoints', str(tmp_path / 'cameras.npy')])):
+        assert main(['from-cloud', str(tmp_path / 'walls.npy'), '--out', str(tmp_path / name), *extra]) == 0
+    right_x = {name: max(x for x, _ in json.loads((tmp_path / name / 'perimeter.json').read_text())['polygon'])
+               for name in ('plain', 'viewpoints')}
+    assert right_x['plain'] < 3.3 and right_x['viewpoints'] == pytest.approx(5.3, abs=0.08)
+    assert main(['from-cloud', str(tmp_path / 'walls.npy'), '--out', str(tmp_path / 'bad'),
+                 '--viewpoints', str(tmp_path / 'missing.npy')]) != 0
+    assert 'missing.npy: no such file' in capsys.readouterr().err

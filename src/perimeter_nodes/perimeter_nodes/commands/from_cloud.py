@@ -1,5 +1,6 @@
-"""`perimeter from-cloud CLOUD --out DIR`: room perimeter of a wall point cloud (.ply, .pcd,
-.npy, .bin; metres), written to DIR/perimeter.json and DIR/perimeter.png."""
+"""`perimeter from-cloud CLOUD --out DIR [--viewpoints FILE]`: room perimeter of a wall point cloud
+(.ply, .pcd, .npy, .bin; metres), written to DIR/perimeter.json and DIR/perimeter.png. The optional
+viewpoints (camera centres, the same formats and up axis) place walls the cloud misses."""
 from __future__ import annotations
 
 import argparse
@@ -38,6 +39,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help='wall band bottom above the floor, m (default %(default)s)')
     parser.add_argument('--z-max', type=float, default=_DEFAULTS.z_max_m,
                         help='wall band top above the floor, m (default %(default)s)')
+    parser.add_argument('--viewpoints', default=None, metavar='FILE',
+                        help='camera centres (a cloud file in the same frame): the room contains them')
     parser.add_argument('--seed', type=int, default=0, help='random seed of subsampling and RANSAC')
     parser.set_defaults(func=run)
 
@@ -47,7 +50,10 @@ def run(args: argparse.Namespace) -> int:
     config = PerimeterConfig(alpha_per_m=args.alpha, d_cull_m=args.d_cull, n_points=args.n_points,
                              clusterer=args.clusterer, orientation=args.orientation,
                              z_min_m=args.z_min, z_max_m=args.z_max)
-    estimate = estimate_perimeter(points_n3, config, np.random.default_rng(args.seed))
+    viewpoints_n2 = None
+    if args.viewpoints is not None:
+        viewpoints_n2 = read_cloud(args.viewpoints, up=args.up, max_bytes=args.max_bytes)[:, :2]
+    estimate = estimate_perimeter(points_n3, config, np.random.default_rng(args.seed), viewpoints_n2)
     args.out.mkdir(parents=True, exist_ok=True)
     write_perimeter_json(args.out / 'perimeter.json', estimate, stamp_ns=Path(args.cloud).stat().st_mtime_ns,
                          frames_in=0, keyframes_used=0, timings_ms=estimate.timings_ms)
