@@ -90,3 +90,22 @@ def test_viewpoint_inputs_and_settings_are_checked():
         PerimeterConfig(viewpoint_clearance_m=-0.1)
     with pytest.raises(ConfigError, match='weak_edge_cover'):
         PerimeterConfig(weak_edge_cover=1.5)
+    with pytest.raises(ConfigError, match='min_views_beyond_wall'):
+        PerimeterConfig(min_views_beyond_wall=-1)
+
+
+def test_a_measured_wall_moves_when_a_metre_of_the_camera_path_lies_beyond_it():
+    """A U room's notch side taken for its outer wall (the outer wall got no points): the camera
+    walked 1.5 m beyond it, so it is an inner face and the room extends past the path."""
+    square_n2 = np.array([[0, 0], [4.0, 0], [4.0, 4.0], [0, 4.0]])
+    points_n2 = np.concatenate([np.column_stack([np.linspace(0, 4, 200), np.zeros(200)]),
+                                np.column_stack([np.full(200, 4.0), np.linspace(0, 4, 200)])])
+    supports = edge_supports(square_n2, np.ones(4, bool), points_n2, 0.15)     # right wall (edge 1) measured
+    path_n2 = np.column_stack([np.full(20, 4.6), np.linspace(0.5, 3.5, 20)])   # 20 cells beyond it
+    kwargs = dict(clearance_m=0.3, min_cover=0.5, support_band_m=0.15)
+    moved, _ = enclose_viewpoints(square_n2, supports, path_n2, points_n2, min_views_beyond_wall=10, **kwargs)
+    assert moved[:, 0].max() == pytest.approx(4.9)
+    for few in (path_n2[:5], path_n2):     # 5 cells beyond a measured wall, or the rule off: it stays
+        stays, _ = enclose_viewpoints(square_n2, supports, few, points_n2,
+                                      min_views_beyond_wall=10 if len(few) == 5 else 0, **kwargs)
+        np.testing.assert_allclose(stays, square_n2)

@@ -64,6 +64,8 @@ CONFIG_PARAMS = {
                               (0.0, 3.0)),
     'weak_edge_cover': ('an edge covered by its points over less than this fraction of its length is weak',
                         (0.0, 1.0)),
+    'min_views_beyond_wall': ('a measured edge moves too with this many 10 cm viewpoint cells beyond it (0: never)',
+                              (0, 100000)),
 }
 
 

@@ -49,7 +49,8 @@ class PerimeterConfig:
     parallel_deg: consecutive walls closer to parallel are joined by an orthogonal segment.
     support_band_m: distance of the points counted as support of a polygon edge.
     viewpoint_clearance_m: with viewpoints (camera centres) given, every weak edge (inferred, or
-    covered by its points over less than weak_edge_cover of its length) is moved out until the
+    covered by its points over less than weak_edge_cover of its length), and every edge with at
+    least min_views_beyond_wall viewpoints (10 cm cells) outside beyond it, is moved out until the
     viewpoints nearest to it are this far inside (viewpoints.py; 0: off).
     """
 
@@ -78,6 +79,7 @@ class PerimeterConfig:
     support_band_m: float = 0.15
     viewpoint_clearance_m: float = 0.3
     weak_edge_cover: float = 0.5
+    min_views_beyond_wall: int = 10
 
     def __post_init__(self) -> None:
         if not self.z_max_m > self.z_min_m:
@@ -87,10 +89,12 @@ class PerimeterConfig:
                     ('voxel_m', 'alpha_per_m', 'd_cull_m', 'n_points', 'n_trials', 'e_merge_m', 'trim_m',
                      'support_band_m')}
         bad = {k: v for k, v in positive.items() if not v > 0}
-        if not self.viewpoint_clearance_m >= 0 or not 0 <= self.weak_edge_cover <= 1:
-            bad.update(viewpoint_clearance_m=self.viewpoint_clearance_m, weak_edge_cover=self.weak_edge_cover)
         if bad:
             raise ConfigError(f'perimeter parameters must be positive: {bad}')
+        if not (self.viewpoint_clearance_m >= 0 and 0 <= self.weak_edge_cover <= 1 and self.min_views_beyond_wall >= 0):
+            raise ConfigError(f'viewpoint_clearance_m={self.viewpoint_clearance_m} and min_views_beyond_wall='
+                              f'{self.min_views_beyond_wall} must be >= 0 (0: off), weak_edge_cover='
+                              f'{self.weak_edge_cover} within 0..1')
         if self.alpha_fine_per_m is not None and not self.alpha_fine_per_m >= self.alpha_per_m:
             raise ConfigError(f'alpha_fine_per_m={self.alpha_fine_per_m} must be >= alpha_per_m='
                               f'{self.alpha_per_m} (a finer scale), or None for the single-scale alpha shape')
@@ -225,7 +229,8 @@ def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = Perimete
             if viewpoints_n2 is not None:
                 polygon_n2, supports = enclose_viewpoints(
                     polygon_n2, supports, viewpoints_n2, points_k2, clearance_m=config.viewpoint_clearance_m,
-                    min_cover=config.weak_edge_cover, support_band_m=config.support_band_m)
+                    min_cover=config.weak_edge_cover, support_band_m=config.support_band_m,
+                    min_views_beyond_wall=int(config.min_views_beyond_wall))
             trials.append((polygon_n2, supports))
         except InputError as err:
             refusal = refusal or err

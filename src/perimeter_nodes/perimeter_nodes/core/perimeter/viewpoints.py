@@ -5,9 +5,11 @@ fused frame) lies inside the perimeter, at some clearance from its walls. Where 
 measured (an RGB-only camera leaves plain walls seen from nearby without depth), the polygon's
 edge there is a guess: the closing bridge of the tour or an extension of its neighbours. Such a
 weak edge is moved outward, parallel to itself, until the viewpoints nearest to it are inside by
-`clearance_m`; its neighbours are extended (or shortened) to meet it. Edges that the wall points
-cover are never moved: a viewpoint beyond a measured wall (seen through a doorway, or a pose
-error) does not override the walls. XY of `map`, metres.
+`clearance_m`; its neighbours are extended (or shortened) to meet it. An edge that the wall points
+cover moves only when at least `min_views_beyond_wall` viewpoints (10 cm cells: a metre of path at
+10) lie beyond it: then the camera walked there, and the "wall" is an inner face (the notch side of
+a U room taken for its outer wall when the outer wall has no points). A few viewpoints beyond a
+measured wall (a look in through a doorway, a pose error) do not override it. XY of `map`, metres.
 """
 from __future__ import annotations
 
@@ -49,8 +51,9 @@ def weak_edges(polygon_n2: np.ndarray, supports: tuple[WallSupport, ...], min_co
 
 def enclose_viewpoints(polygon_n2: np.ndarray, supports: tuple[WallSupport, ...], viewpoints_n2: np.ndarray,
                        points_n2: np.ndarray, *, clearance_m: float, min_cover: float, support_band_m: float,
-                       ) -> tuple[np.ndarray, tuple[WallSupport, ...]]:
-    """The counter-clockwise polygon (n, 2) with its weak edges (see `weak_edges`) moved out so that
+                       min_views_beyond_wall: int = 0) -> tuple[np.ndarray, tuple[WallSupport, ...]]:
+    """The counter-clockwise polygon (n, 2) with its weak edges (see `weak_edges`), and the edges
+    with at least min_views_beyond_wall viewpoints outside beyond them (0: none), moved out so that
     the viewpoints (m, 2) nearest to them lie at least clearance_m inside, and the supports of its
     edges by points_n2 recomputed. Each edge moves at most once, the one needing the largest move
     first; a move that would make the polygon non-simple or flip it is not made."""
@@ -74,8 +77,10 @@ def enclose_viewpoints(polygon_n2: np.ndarray, supports: tuple[WallSupport, ...]
         direction_n2 = (end_n2 - start_n2) / np.linalg.norm(end_n2 - start_n2, axis=1, keepdims=True)
         inward_n2 = np.stack([-direction_n2[:, 1], direction_n2[:, 0]], axis=1)    # left of a ccw edge
         shift_n = np.zeros(n)
+        beyond_n = np.bincount(nearest_m[depth_m[short] < 0], minlength=n)
+        movable_n = weak_n | ((beyond_n >= min_views_beyond_wall) if min_views_beyond_wall > 0 else False)
         for view, edge in zip(short, nearest_m):
-            if weak_n[edge] and edge not in tried:
+            if movable_n[edge] and edge not in tried:
                 need_m = clearance_m - float(inward_n2[edge] @ (viewpoints_n2[view] - start_n2[edge]))
                 shift_n[edge] = max(shift_n[edge], need_m)
         if not shift_n.max() > 0:
