@@ -74,7 +74,7 @@ def test_enclose_viewpoints_moves_only_weak_edges_and_recounts_their_support():
     assert polygon_n2[:, 0].min() == pytest.approx(-1.3)         # left moved out to -1.0 - 0.3
     assert polygon_n2[:, 0].max() == pytest.approx(4.0)          # the measured right wall stays
     assert new_supports[0].observed_length_m == pytest.approx(4.0, abs=0.11)   # bottom: its points, not more
-    assert [s.measured for s in new_supports] == [True, True, True, False]
+    assert [s.measured for s in new_supports] == [True, True, False, False]    # a moved edge is inferred
     same, same_supports = enclose_viewpoints(square_n2, supports, np.array([[2.0, 2.0]]), points_n2,
                                              clearance_m=0.3, min_cover=0.5, support_band_m=0.15)
     np.testing.assert_allclose(same, square_n2)
@@ -103,8 +103,10 @@ def test_a_measured_wall_moves_when_a_metre_of_the_camera_path_lies_beyond_it():
     supports = edge_supports(square_n2, np.ones(4, bool), points_n2, 0.15)     # right wall (edge 1) measured
     path_n2 = np.column_stack([np.full(20, 4.6), np.linspace(0.5, 3.5, 20)])   # 20 cells beyond it
     kwargs = dict(clearance_m=0.3, min_cover=0.5, support_band_m=0.15)
-    moved, _ = enclose_viewpoints(square_n2, supports, path_n2, points_n2, min_views_beyond_wall=10, **kwargs)
+    moved, moved_supports = enclose_viewpoints(square_n2, supports, path_n2, points_n2, min_views_beyond_wall=10,
+                                               **kwargs)
     assert moved[:, 0].max() == pytest.approx(4.9)
+    assert [s.measured for s in moved_supports] == [True, False, True, True]
     for few in (path_n2[:5], path_n2):     # 5 cells beyond a measured wall, or the rule off: it stays
         stays, _ = enclose_viewpoints(square_n2, supports, few, points_n2,
                                       min_views_beyond_wall=10 if len(few) == 5 else 0, **kwargs)

@@ -55,8 +55,9 @@ def enclose_viewpoints(polygon_n2: np.ndarray, supports: tuple[WallSupport, ...]
     """The counter-clockwise polygon (n, 2) with its weak edges (see `weak_edges`), and the edges
     with at least min_views_beyond_wall viewpoints outside beyond them (0: none), moved out so that
     the viewpoints (m, 2) nearest to them lie at least clearance_m inside, and the supports of its
-    edges by points_n2 recomputed. Each edge moves at most once, the one needing the largest move
-    first; a move that would make the polygon non-simple or flip it is not made."""
+    edges by points_n2 recomputed; a moved edge is inferred (measured False). Each edge moves at most
+    once, the one needing the largest move first; a move that would make the polygon non-simple or
+    flip it is not made."""
     polygon_n2 = np.array(polygon_n2, dtype=np.float64)
     n = len(polygon_n2)
     if len(viewpoints_n2) == 0 or n < 3:
@@ -64,6 +65,7 @@ def enclose_viewpoints(polygon_n2: np.ndarray, supports: tuple[WallSupport, ...]
     weak_n = weak_edges(polygon_n2, supports, min_cover)
     views = shapely.points(viewpoints_n2)
     tried: set[int] = set()
+    measured_n = np.array([s.measured for s in supports])
     moved = False
     while len(tried) < n:
         ring = Polygon(polygon_n2)
@@ -100,7 +102,7 @@ def enclose_viewpoints(polygon_n2: np.ndarray, supports: tuple[WallSupport, ...]
         candidate = Polygon(candidate_n2)
         if candidate.is_valid and candidate.exterior.is_ccw and candidate.area > ring.area:
             polygon_n2, moved = candidate_n2, True
+            measured_n[edge] = False     # no longer on the points it was fitted to
     if not moved:
         return polygon_n2, supports
-    return polygon_n2, edge_supports(polygon_n2, np.array([s.measured for s in supports]), points_n2,
-                                     support_band_m)
+    return polygon_n2, edge_supports(polygon_n2, measured_n, points_n2, support_band_m)
