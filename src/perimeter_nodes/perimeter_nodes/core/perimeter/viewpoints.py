@@ -24,6 +24,7 @@ from .polygon import edge_supports
 
 VIEWPOINT_CELL_M = 0.1              # viewpoints closer than this are one
 MIN_MEET_RAD = np.deg2rad(10.0)     # a moved edge meets a neighbour at least this far from parallel
+MIN_EDGE_M = 0.01                   # a move that shrinks an edge below this is not made
 
 
 def thin_viewpoints(viewpoints_n2: np.ndarray, cell_m: float = VIEWPOINT_CELL_M) -> np.ndarray:
@@ -56,8 +57,8 @@ def enclose_viewpoints(polygon_n2: np.ndarray, supports: tuple[WallSupport, ...]
     with at least min_views_beyond_wall viewpoints outside beyond them (0: none), moved out so that
     the viewpoints (m, 2) nearest to them lie at least clearance_m inside, and the supports of its
     edges by points_n2 recomputed; a moved edge is inferred (measured False). Each edge moves at most
-    once, the one needing the largest move first; a move that would make the polygon non-simple or
-    flip it is not made."""
+    once, the one needing the largest move first; a move that would make the polygon non-simple, flip
+    it or shrink an edge to nothing is not made."""
     polygon_n2 = np.array(polygon_n2, dtype=np.float64)
     n = len(polygon_n2)
     if len(viewpoints_n2) == 0 or n < 3:
@@ -100,7 +101,9 @@ def enclose_viewpoints(polygon_n2: np.ndarray, supports: tuple[WallSupport, ...]
                 if angle_between_rad(neighbour_line.angle_rad, new_line.angle_rad) > MIN_MEET_RAD else None
             candidate_n2[vertex] = polygon_n2[vertex] + offset_2 if corner_2 is None else corner_2
         candidate = Polygon(candidate_n2)
-        if candidate.is_valid and candidate.exterior.is_ccw and candidate.area > ring.area:
+        shortest_m = float(np.linalg.norm(np.roll(candidate_n2, -1, axis=0) - candidate_n2, axis=1).min())
+        if candidate.is_valid and candidate.exterior.is_ccw and candidate.area > ring.area \
+                and shortest_m >= MIN_EDGE_M:
             polygon_n2, moved = candidate_n2, True
             measured_n[edge] = False     # no longer on the points it was fitted to
     if not moved:
