@@ -40,6 +40,13 @@ class Line2:
         return self.offset_m * self.normal_2 + t_m * self.direction_2
 
 
+def line_through(a_2: np.ndarray, b_2: np.ndarray) -> Line2:
+    """The line through two points (metres), its direction from a_2 to b_2 (normal to its left)."""
+    direction_2 = (b_2 - a_2) / max(float(np.linalg.norm(b_2 - a_2)), 1e-12)
+    normal_2 = np.array([-direction_2[1], direction_2[0]])
+    return Line2(normal_2=normal_2, offset_m=float(normal_2 @ a_2))
+
+
 def fit_line(points_n2: np.ndarray) -> Line2:
     """Total least-squares line through >= 2 points (principal axis of their scatter)."""
     centroid_2 = points_n2.mean(axis=0)

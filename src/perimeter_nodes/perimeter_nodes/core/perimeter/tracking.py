@@ -18,7 +18,7 @@ from shapely.geometry import Polygon
 from ..errors import ConfigError
 from ..state import StateError
 from ..types import PerimeterEstimate, WallSupport
-from .lines import Line2, angle_between_rad, intersect
+from .lines import Line2, angle_between_rad, intersect, line_through
 
 
 @dataclass(frozen=True)
@@ -113,12 +113,7 @@ class TrackedPerimeter:
 
 def _edge_lines(polygon_n2: np.ndarray) -> list[tuple[Line2, np.ndarray, np.ndarray]]:
     """(line, start, end) of each edge i -> i+1."""
-    out = []
-    for a, b in zip(polygon_n2, np.roll(polygon_n2, -1, axis=0)):
-        d = (b - a) / max(float(np.linalg.norm(b - a)), 1e-12)
-        normal_2 = np.array([-d[1], d[0]])
-        out.append((Line2(normal_2, float(normal_2 @ a)), a, b))
-    return out
+    return [(line_through(a, b), a, b) for a, b in zip(polygon_n2, np.roll(polygon_n2, -1, axis=0))]
 
 
 def _same_wall(new: tuple, old: tuple, offset_m: float, angle_rad: float) -> float | None:

@@ -19,7 +19,7 @@ from shapely.geometry import Polygon
 
 from ..errors import InputError
 from ..types import WallSupport
-from .lines import Line2, angle_between_rad, intersect
+from .lines import angle_between_rad, intersect, line_through
 from .polygon import edge_supports
 
 VIEWPOINT_CELL_M = 0.1              # viewpoints closer than this are one
@@ -35,12 +35,6 @@ def thin_viewpoints(viewpoints_n2: np.ndarray, cell_m: float = VIEWPOINT_CELL_M)
     viewpoints_n2 = viewpoints_n2[np.isfinite(viewpoints_n2).all(axis=1)]
     cells_n2 = np.unique(np.floor(viewpoints_n2 / cell_m).astype(np.int64), axis=0)
     return (cells_n2 + 0.5) * cell_m
-
-
-def _line_through(a_2: np.ndarray, b_2: np.ndarray) -> Line2:
-    direction_2 = (b_2 - a_2) / np.linalg.norm(b_2 - a_2)
-    normal_2 = np.array([-direction_2[1], direction_2[0]])
-    return Line2(normal_2=normal_2, offset_m=float(normal_2 @ a_2))
 
 
 def weak_edges(polygon_n2: np.ndarray, supports: tuple[WallSupport, ...], min_cover: float) -> np.ndarray:
@@ -74,9 +68,9 @@ def enclose_viewpoints(polygon_n2: np.ndarray, supports: tuple[WallSupport, ...]
         short = np.flatnonzero(depth_m < clearance_m)
         if len(short) == 0:
             break
-        edges = shapely.linestrings(np.stack([polygon_n2, np.roll(polygon_n2, -1, axis=0)], axis=1))
-        nearest_m = np.argmin(shapely.distance(edges[None, :], views[short, None]), axis=1)
         start_n2, end_n2 = polygon_n2, np.roll(polygon_n2, -1, axis=0)
+        edges = shapely.linestrings(np.stack([start_n2, end_n2], axis=1))
+        nearest_m = np.argmin(shapely.distance(edges[None, :], views[short, None]), axis=1)
         direction_n2 = (end_n2 - start_n2) / np.linalg.norm(end_n2 - start_n2, axis=1, keepdims=True)
         inward_n2 = np.stack([-direction_n2[:, 1], direction_n2[:, 0]], axis=1)    # left of a ccw edge
         shift_n = np.zeros(n)
@@ -91,11 +85,11 @@ def enclose_viewpoints(polygon_n2: np.ndarray, supports: tuple[WallSupport, ...]
         edge = int(np.argmax(shift_n))
         tried.add(edge)
         offset_2 = -shift_n[edge] * inward_n2[edge]
-        new_line = _line_through(start_n2[edge] + offset_2, end_n2[edge] + offset_2)
+        new_line = line_through(start_n2[edge] + offset_2, end_n2[edge] + offset_2)
         before, after = (edge - 1) % n, (edge + 1) % n
         candidate_n2 = polygon_n2.copy()
-        for vertex, neighbour_line in ((edge, _line_through(start_n2[before], end_n2[before])),
-                                       (after, _line_through(start_n2[after], end_n2[after]))):
+        for vertex, neighbour_line in ((edge, line_through(start_n2[before], end_n2[before])),
+                                       (after, line_through(start_n2[after], end_n2[after]))):
             # A neighbour nearly parallel to the moved edge would meet it far away: shift the corner instead.
             corner_2 = intersect(neighbour_line, new_line) \
                 if angle_between_rad(neighbour_line.angle_rad, new_line.angle_rad) > MIN_MEET_RAD else None
