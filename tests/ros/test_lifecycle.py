@@ -1,6 +1,7 @@
 """Graph nodes as lifecycle nodes: autostart, configure/cleanup hooks (wall_seg's network), inactive
 nodes drop and count, diagnostics report the state; parameter validation; QoS from the params file;
 the supervisor's lifecycle client."""
+import random
 import threading
 
 import numpy as np
@@ -237,7 +238,11 @@ def test_bad_qos_override_is_a_clear_error(make_context, tmp_path):
         WallSegNode(context=ctx)
 
 
-def test_lifecycle_manager_brings_a_waiting_node_up(make_context, spin, wait_for):
+def test_lifecycle_manager_brings_a_waiting_node_up(make_context, spin, wait_for, monkeypatch):
+    # A domain of its own: the earlier tests' wall_seg nodes (other contexts of this process, shut
+    # down but possibly still known to DDS) must not answer, or fail to answer, for this one; in two
+    # full suite runs of 2026-12-18 the manager's calls to /wall_seg/get_state went unanswered for 20 s.
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(random.randint(101, 200)))
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState
     from rclpy.node import Node
