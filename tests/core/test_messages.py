@@ -111,8 +111,6 @@ def test_cdr_is_what_rclpy_reads():
     pc.header.frame_id = 'map'
     back = m.deserialize(serialize_message(pc), m.POINT_CLOUD2)
     assert back.header.frame_id == 'map' and m.cloud_to_points(back).shape == (0, 3)
-    m.serialize(m.perimeter_markers(np.array([[0, 0], [1, 0], [0, 1]]), np.array([True, False, True]),
-                                    np.zeros((3, 3)), 0))
 
 
 @settings(max_examples=200, deadline=None)

@@ -107,7 +107,8 @@ def test_markers_draw_inferred_walls_dashed_with_a_support_text_per_wall():
     tracked = track(None, estimate(RECT, [3.5, 2.5, 3.5, 0.0], [True, True, True, False]), wall_points(RECT[:3]), 9)
     msg = m.deserialize(m.serialize(m.support_markers(
         tracked.polygon_n2, np.array([w.measured for w in tracked.walls]), [w.describe() for w in tracked.walls],
-        np.array([c.measured for c in tracked.corners]), np.zeros((10, 3)), 9)), m.MARKER_ARRAY)
+        np.array([c.measured for c in tracked.corners]), np.zeros((10, 3)), 9,
+        viewpoints_n2=np.array([[1.0, 1.0], [2.0, 1.5]]))), m.MARKER_ARRAY)
     by_ns = {}
     for mk in msg.markers:
         by_ns.setdefault(mk.ns, []).append(mk)
@@ -122,5 +123,6 @@ def test_markers_draw_inferred_walls_dashed_with_a_support_text_per_wall():
     texts = by_ns['wall_support']
     assert [t.text for t in texts] == [w.describe() for w in tracked.walls] and texts[3].text.startswith('inferred')
     assert (texts[0].pose.position.x, texts[0].pose.position.y) == (2.0, 0.0)
+    assert [(p.x, p.y) for p in by_ns['viewpoints'][0].points] == [(1.0, 1.0), (2.0, 1.5)]
     cleared = m.support_markers(np.zeros((0, 2)), [], [], [], None, 10)
     assert [mk.action for mk in cleared.markers] == [m.MARKER_DELETEALL]

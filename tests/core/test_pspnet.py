@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from perimeter_nodes.commands import seg_eval
-from perimeter_nodes.core.errors import InputError, ModelError
+from perimeter_nodes.core.errors import ConfigError, InputError, ModelError
 from perimeter_nodes.core.io import messages
 from perimeter_nodes.core.io.bag import BagWriter
 from perimeter_nodes.core.segmentation.data import IGNORE_LABEL, AugmentConfig, augment, synthetic_frames
@@ -180,3 +180,53 @@ def test_seg_eval_cli_json(tmp_path, tiny_models_dir, frames, capsys, labels):
     if labels:       # the geometric labeller against ground truth: a sanity floor
         assert _seg_eval([str(bag), '--mode', 'geometric', '--json']) == 0
         assert json.loads(capsys.readouterr().out)['wall_iou'] > 0.5
+
+
+def test_training_starts_from_shipped_weights_with_init_from(tmp_path):
+    """--init-from: the run starts at the given weights (at learning rate 0 they come out unchanged),
+    not at a fresh random initialisation."""
+    from perimeter_nodes.core.segmentation.training import TrainConfig, train
+    torch.manual_seed(5)
+    start = PSPNet(PRESETS['pspnet_r18']).eval()
+    save_segmentation_model(start, 'pspnet_r18', tmp_path / 'start', command='test', seed=5, metrics={}, training={})
+
+    class Bar:
+        def __init__(self, **kwargs):
+            pass
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def update(self, n):
+            pass
+
+        def set_postfix(self, **kwargs):
+            pass
+
+        def write(self, text):
+            pass
+
+    def trained(init_from, out):
+        config = TrainConfig(run_dir=tmp_path / f'run_{out}', size_wh=(80, 64), synthetic_rooms=1, frames_per_room=2,
+                             val_rooms=1, real_fraction=0.0, iterations=1, batch_size=2, learning_rate=0.0, eval_every=1,
+                             augment=AugmentConfig(crop_hw=(48, 64)), init_from=init_from)
+        train(config, Bar, 'test', tmp_path / out)
+        return load_segmentation_model('pspnet_r18', tmp_path / out)
+
+    expected = dict(start.named_parameters())
+    continued = trained(tmp_path / 'start' / 'pspnet_r18.pt', 'continued')
+    manifest = json.loads((tmp_path / 'continued' / 'pspnet_r18.manifest.json').read_text())
+    shipped = json.loads((tmp_path / 'start' / 'pspnet_r18.manifest.json').read_text())
+    assert manifest['training']['init_from']['sha256'] == shipped['sha256']
+    assert all(torch.equal(p, expected[name]) for name, p in continued.named_parameters())
+    fresh = trained(None, 'fresh')
+    assert not all(torch.equal(p, expected[name]) for name, p in fresh.named_parameters())
+    with pytest.raises(ModelError, match='train-seg'):
+        trained(tmp_path / 'nowhere.pt', 'missing')
+    save_segmentation_model(PSPNet(TINY).eval(), 'tiny', tmp_path / 'start', command='test', seed=0, metrics={},
+                            training={})
+    with pytest.raises(ConfigError, match='--model'):
+        trained(tmp_path / 'start' / 'tiny.pt', 'other_architecture')

@@ -22,6 +22,8 @@ def test_the_estimator_keeps_the_room_around_the_published_viewpoints(context):
         np.random.default_rng(0)), 1, 'map'))
     path_n3 = np.column_stack([np.linspace(1.0, 5.0, 20), np.full(20, 2.0), np.full(20, 1.5)])
     node = PerimeterEstimatorNode(context=context, parameter_overrides=[Parameter('n_trials', value=3)])
+    published_markers = []
+    node.marker_pub.publish = published_markers.append
     try:
         node._process(cloud_raw)
         assert node.polygon_n2[:, 0].max() < 3.3                  # no viewpoints yet: closed where the points end
@@ -31,6 +33,9 @@ def test_the_estimator_keeps_the_room_around_the_published_viewpoints(context):
         assert node.diagnostic_values['viewpoints'] == '20'
         node._process(cloud_raw)
         assert node.polygon_n2[:, 0].max() == pytest.approx(5.0 + node.config.viewpoint_clearance_m, abs=0.08)
+        drawn = [mk for mk in messages.deserialize(published_markers[-1], messages.MARKER_ARRAY).markers
+                 if mk.ns == 'viewpoints']
+        assert len(drawn) == 1 and len(drawn[0].points) == 20       # the path is drawn with the polygon
         node._on_viewpoints(messages.serialize(messages.points_to_cloud(np.zeros((0, 3)), 3, 'map')))   # reset
         assert node.viewpoints_n2 is None
     finally:

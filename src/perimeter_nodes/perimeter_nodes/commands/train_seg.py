@@ -1,5 +1,6 @@
-"""`perimeter train-seg`: train the wall segmentation PSPNet from scratch (synthetic rooms + real
-pseudo-labels), resumably, and export it to models/<name>.pt with its manifest."""
+"""`perimeter train-seg`: train the wall segmentation PSPNet from scratch, or on from shipped weights
+(--init-from), on synthetic rooms + real pseudo-labels, resumably, and export it to models/<name>.pt
+with its manifest."""
 from __future__ import annotations
 
 import argparse
@@ -47,6 +48,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--eval-every', type=int, default=500)
     p.add_argument('--threads', type=int, default=1, help='torch CPU threads')
     p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--init-from', type=Path, default=None, metavar='WEIGHTS',
+                   help='start from these weights (e.g. models/pspnet_r18.pt, its manifest beside it) instead of '
+                        'random ones')
     p.set_defaults(func=run)
 
 
@@ -65,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
                          frames_per_room=args.frames_per_room, real_captures=captures,
                          real_fraction=args.real_fraction if captures else 0.0, iterations=args.iterations,
                          batch_size=args.batch_size, learning_rate=args.lr, eval_every=args.eval_every,
-                         threads=args.threads, seed=args.seed,
+                         threads=args.threads, seed=args.seed, init_from=args.init_from,
                          augment=AugmentConfig(crop_hw=(args.crop[1], args.crop[0])))
     command = 'perimeter train-seg ' + ' '.join(shlex.quote(a) for a in sys.argv[2:])
     result = train(config, lambda **kw: tqdm(mininterval=5.0, **kw), command, args.out)

@@ -204,7 +204,8 @@ class PerimeterEstimatorNode(GraphNode):
             messages.polygon_to_msg(tracked.polygon_n2, stamp_ns, self.world_frame)))
         self.marker_pub.publish(messages.serialize(messages.support_markers(
             tracked.polygon_n2, np.array([w.measured for w in tracked.walls]), [w.describe() for w in tracked.walls],
-            np.array([c.measured for c in tracked.corners]), points_n3, stamp_ns, self.world_frame)))
+            np.array([c.measured for c in tracked.corners]), points_n3, stamp_ns, self.world_frame,
+            viewpoints_n2=self.viewpoints_n2)))
         grid = polygon_to_grid(tracked.polygon_n2, self.grid_resolution_m, wall_thickness_m=self.grid_wall_thickness_m)
         self.grid_pub.publish(messages.serialize(messages.grid_to_msg(
             grid.cells_hw, grid.resolution_m, grid.origin_xy_m, stamp_ns, self.world_frame)))

@@ -309,29 +309,6 @@ def _marker(ns: str, mid: int, mtype: int, stamp_ns: int, frame_id: str, scale: 
 MARKER_LINE_LIST, MARKER_SPHERE_LIST, MARKER_POINTS = 5, 7, 8
 
 
-def perimeter_markers(polygon_n2: np.ndarray, measured_n: np.ndarray | None, wall_points_n3: np.ndarray | None,
-                      stamp_ns: int, frame_id: str = 'map', height_m: float = 0.0) -> Any:
-    """MarkerArray: measured walls (solid green lines), inferred walls (orange), corners (spheres),
-    and a subsample of the wall points. `measured_n` flags each edge i -> i+1."""
-    n = len(polygon_n2)
-    measured = np.ones(n, bool) if measured_n is None else np.asarray(measured_n, bool)
-    markers = []
-    for mid, (ns, flag, color) in enumerate((('walls_measured', True, _color(0.1, 0.8, 0.2)),
-                                             ('walls_inferred', False, _color(1.0, 0.6, 0.0)))):
-        pts = []
-        for i in np.nonzero(measured == flag)[0]:
-            a, b = polygon_n2[i], polygon_n2[(i + 1) % n]
-            pts += [_point(a[0], a[1], height_m), _point(b[0], b[1], height_m)]
-        markers.append(_marker(ns, mid, MARKER_LINE_LIST, stamp_ns, frame_id, 0.05, color, pts))
-    markers.append(_marker('corners', 2, MARKER_SPHERE_LIST, stamp_ns, frame_id, 0.15, _color(0.9, 0.1, 0.1),
-                           [_point(x, y, height_m) for x, y in polygon_n2]))
-    if wall_points_n3 is not None and len(wall_points_n3):
-        sub = wall_points_n3[:: max(1, len(wall_points_n3) // 5000)]
-        markers.append(_marker('wall_points', 3, MARKER_POINTS, stamp_ns, frame_id, 0.03,
-                               _color(0.3, 0.5, 1.0, 0.8), [_point(*p) for p in sub]))
-    return T[MARKER_ARRAY](markers=markers)
-
-
 MARKER_TEXT_VIEW_FACING, MARKER_DELETEALL = 9, 3
 
 
@@ -350,12 +327,15 @@ def dashed_segments(start_2: np.ndarray, end_2: np.ndarray, dash_m: float = 0.2,
 
 def support_markers(polygon_n2: np.ndarray, measured_n: np.ndarray, wall_texts: list[str],
                     corner_measured_n: np.ndarray, wall_points_n3: np.ndarray | None, stamp_ns: int,
-                    frame_id: str = 'map', height_m: float = 0.0, text_height_m: float = 0.15) -> Any:
+                    frame_id: str = 'map', height_m: float = 0.0, text_height_m: float = 0.15,
+                    viewpoints_n2: np.ndarray | None = None) -> Any:
     """MarkerArray of a perimeter with its support, replacing all earlier markers (DELETEALL
     first): measured walls as solid green lines, inferred walls dashed orange (LINE_LIST dashes),
     corners as spheres (red measured, orange inferred), one text per wall (wall_texts[i] at the
-    middle of edge i -> i+1, namespace 'wall_support', id i), and a subsample of the wall points.
-    An empty polygon gives only the DELETEALL (clears the display)."""
+    middle of edge i -> i+1, namespace 'wall_support', id i), a subsample of the wall points, and
+    the viewpoints (XY (m, 2) of the camera centres the room was made to contain; namespace
+    'viewpoints', grey points at height_m). An empty polygon gives only the DELETEALL (clears the
+    display)."""
     polygon_n2 = np.asarray(polygon_n2, float).reshape(-1, 2)
     n = len(polygon_n2)
     clear = _marker('', 0, 0, stamp_ns, frame_id, 1.0, _color(0, 0, 0, 0), [])
@@ -389,6 +369,9 @@ def support_markers(polygon_n2: np.ndarray, measured_n: np.ndarray, wall_texts: 
         sub = wall_points_n3[:: max(1, len(wall_points_n3) // 5000)]
         markers.append(_marker('wall_points', 4, MARKER_POINTS, stamp_ns, frame_id, 0.03,
                                _color(0.3, 0.5, 1.0, 0.8), [_point(*p) for p in sub]))
+    if viewpoints_n2 is not None and len(viewpoints_n2):
+        markers.append(_marker('viewpoints', 5, MARKER_POINTS, stamp_ns, frame_id, 0.05, _color(0.8, 0.8, 0.8, 0.9),
+                               [_point(x, y, height_m) for x, y in np.asarray(viewpoints_n2, float)[:, :2]]))
     return T[MARKER_ARRAY](markers=markers)
 
 

@@ -1,4 +1,5 @@
-"""Training the wall segmentation PSPNet from scratch: synthetic frames plus real pseudo-labels.
+"""Training the wall segmentation PSPNet (from scratch, or on from shipped weights): synthetic frames
+plus real pseudo-labels.
 
 Each batch mixes augmented crops of the cached synthetic frames with a share of real frames whose
 labels come from the geometric labeller on the sensor depth (train split of each capture).
@@ -24,7 +25,8 @@ from .data import (IGNORE_LABEL, AugmentConfig, augment, cached_pseudo_labels, r
 from .evaluation import WallScorer, WallScores
 from .network import NetworkSegmenter
 from .pspnet import PRESETS, PSPNet, normalize_rgb
-from .weights import save_segmentation_model
+from ..weights import sha256_of
+from .weights import load_segmentation_model, save_segmentation_model
 
 # Seeds of the synthetic rooms: training, validation (model selection) and test (benchmark only).
 SYNTHETIC_TRAIN_SEED, SYNTHETIC_VAL_SEED, SYNTHETIC_TEST_SEED = 1000, 1001, 2000
@@ -37,7 +39,9 @@ class TrainConfig:
     the synthetic validation set; real_captures: (format, folder) RGB-D captures for pseudo-labels;
     real_fraction: share of each batch taken from them; iterations, batch_size, learning_rate,
     weight_decay, warmup_iterations: the optimisation; eval_every / checkpoint_every: in iterations;
-    threads: torch CPU threads; seed: batch sampling and initialisation."""
+    threads: torch CPU threads; seed: batch sampling and initialisation; init_from: a weights file
+    with its manifest beside it (e.g. models/pspnet_r18.pt) that starts the run instead of a random
+    initialisation (continued training; same architecture as `model`)."""
 
     model: str = 'pspnet_r18'
     run_dir: Path = Path('runs/seg')
@@ -57,6 +61,7 @@ class TrainConfig:
     threads: int = 1
     seed: int = 0
     augment: AugmentConfig = field(default_factory=AugmentConfig)
+    init_from: Path | None = None
 
     def __post_init__(self) -> None:
         if self.model not in PRESETS:
@@ -174,6 +179,8 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
         model.load_state_dict(checkpoint['model'])
         optimizer.load_state_dict(checkpoint['optimizer'])
         iteration, best = checkpoint['iteration'], checkpoint['best']
+    elif config.init_from is not None:
+        _load_initial_weights(model, Path(config.init_from))
     model.train()
     with progress_factory(total=config.iterations, initial=iteration, desc=f'train {config.model}',
                           unit='it') as bar:
@@ -217,9 +224,20 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
                                                              'test': SYNTHETIC_TEST_SEED},
                         real_split='per capture, frame order: even frames of the first half train, odd frames of '
                                    'the first half validate, the second half is held out')
+        if config.init_from is not None:
+            training['init_from'] = {'file': str(config.init_from), 'sha256': sha256_of(Path(config.init_from))}
         weights_path = save_segmentation_model(export.eval(), config.model, Path(models_dir), command=command,
                                                seed=config.seed, metrics={'validation': best['val']}, training=training)
     return TrainResult(best['iteration'], best['val'], weights_path, time.monotonic() - start)
+
+
+def _load_initial_weights(model: PSPNet, weights_path: Path) -> None:
+    """Copy the weights of `weights_path` (hash checked against the manifest beside it) into `model`."""
+    start = load_segmentation_model(weights_path.stem, weights_path.parent)
+    if start.config != model.config:
+        raise ConfigError(f'{weights_path} holds a {start.config} network, not the {model.config} being trained: '
+                          'pass the --model it was trained as')
+    model.load_state_dict(start.state_dict())
 
 
 def _config_key(config: TrainConfig) -> str:
