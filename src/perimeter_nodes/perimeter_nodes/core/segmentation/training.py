@@ -20,12 +20,12 @@ import torch
 import torch.nn.functional as F
 
 from ..errors import ConfigError, ModelError
+from ..weights import sha256_of
 from .data import (IGNORE_LABEL, AugmentConfig, augment, cached_pseudo_labels, read_synthetic_cache,
                    write_synthetic_cache)
 from .evaluation import WallScorer, WallScores
 from .network import NetworkSegmenter
 from .pspnet import PRESETS, PSPNet, normalize_rgb
-from ..weights import sha256_of
 from .weights import load_segmentation_model, save_segmentation_model
 
 # Seeds of the synthetic rooms: training, validation (model selection) and test (benchmark only).
