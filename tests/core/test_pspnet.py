@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from tqdm import tqdm
 
 from perimeter_nodes.commands import seg_eval
 from perimeter_nodes.core.errors import ConfigError, InputError, ModelError
@@ -190,30 +191,11 @@ def test_training_starts_from_shipped_weights_with_init_from(tmp_path):
     start = PSPNet(PRESETS['pspnet_r18']).eval()
     save_segmentation_model(start, 'pspnet_r18', tmp_path / 'start', command='test', seed=5, metrics={}, training={})
 
-    class Bar:
-        def __init__(self, **kwargs):
-            pass
-
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            return False
-
-        def update(self, n):
-            pass
-
-        def set_postfix(self, **kwargs):
-            pass
-
-        def write(self, text):
-            pass
-
     def trained(init_from, out):
         config = TrainConfig(run_dir=tmp_path / f'run_{out}', size_wh=(80, 64), synthetic_rooms=1, frames_per_room=2,
                              val_rooms=1, real_fraction=0.0, iterations=1, batch_size=2, learning_rate=0.0, eval_every=1,
                              augment=AugmentConfig(crop_hw=(48, 64)), init_from=init_from)
-        train(config, Bar, 'test', tmp_path / out)
+        train(config, lambda **kwargs: tqdm(disable=True, **kwargs), 'test', tmp_path / out)
         return load_segmentation_model('pspnet_r18', tmp_path / out)
 
     expected = dict(start.named_parameters())
