@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from perimeter_nodes.core.depth import make_depth_estimator
-from perimeter_nodes.core.depth.classical import ClassicalConfig, estimate_depth_classical
+from perimeter_nodes.core.depth.classical import ClassicalConfig, estimate_depth_classical, image_noise_sigma
 from perimeter_nodes.core.depth.cost_volume import build_cost_volume, inverse_depth_planes
 from perimeter_nodes.core.depth.consistency import ConsistencyConfig, ConsistencyFilter
 from perimeter_nodes.core.depth.evaluation import depth_error_sums, evaluate_depths, reference_at
@@ -161,6 +161,44 @@ def test_classical_leaves_pixels_whose_near_planes_leave_the_neighbours_empty():
     seen_hw = depth_hw[10:-10, unjudged_px + 15:-10]
     assert (seen_hw > 0).mean() > 0.8
     assert np.median(np.abs(seen_hw[seen_hw > 0] / plane_depth_m - 1.0)) < 0.02
+
+
+@pytest.mark.parametrize('sigma', [0.002, 0.005, 0.012])
+def test_image_noise_sigma_measures_the_noise_not_the_scene(sigma):
+    rows_hw, cols_hw = np.mgrid[0:HEIGHT, 0:WIDTH].astype(np.float32)
+    scene_hw = 0.2 + 0.5 * cols_hw / WIDTH + 0.1 * np.sin(rows_hw / 9.0)     # shading and slow texture
+    scene_hw[:, WIDTH // 2:] += 0.2                                           # and a strong edge
+    noisy_hw = scene_hw + np.random.default_rng(3).normal(0.0, sigma, scene_hw.shape).astype(np.float32)
+    assert image_noise_sigma(noisy_hw) == pytest.approx(sigma, rel=0.15)
+    assert image_noise_sigma(scene_hw) < 0.1 * sigma
+    with pytest.raises(InputError, match='3x3'):
+        image_noise_sigma(np.zeros((2, 5), np.float32))
+
+
+def test_low_noise_thresholds_replace_the_defaults_only_below_low_noise_sigma():
+    config = ClassicalConfig()
+    low = config.for_image_noise(0.5 * config.low_noise_sigma)
+    assert (low.min_confidence, low.aggregation_radius_px, low.aggregation_eps, low.texture_std_full) == (
+        config.low_noise_min_confidence, config.low_noise_aggregation_radius_px, config.low_noise_aggregation_eps,
+        config.low_noise_texture_std_full)
+    assert config.for_image_noise(config.low_noise_sigma) is config
+    assert ClassicalConfig(low_noise_sigma=0.0).for_image_noise(0.0) == ClassicalConfig(low_noise_sigma=0.0)
+    with pytest.raises(ConfigError, match='low_noise_sigma'):
+        ClassicalConfig(low_noise_sigma=-1.0)
+    with pytest.raises(ConfigError, match='low_noise_min_confidence'):
+        ClassicalConfig(low_noise_min_confidence=1.5)
+    # the estimate says which thresholds it used, and they are the low-noise values
+    ref, neighbours = _scene(2.3)
+    always = estimate_depth_classical(ref, neighbours, config=ClassicalConfig(low_noise_sigma=1.0))
+    explicit = estimate_depth_classical(ref, neighbours, config=ClassicalConfig(
+        low_noise_sigma=0.0, min_confidence=config.low_noise_min_confidence,
+        aggregation_radius_px=config.low_noise_aggregation_radius_px,
+        aggregation_eps=config.low_noise_aggregation_eps, texture_std_full=config.low_noise_texture_std_full))
+    never = estimate_depth_classical(ref, neighbours, config=ClassicalConfig(low_noise_sigma=0.0))
+    assert always.low_noise and not explicit.low_noise and not never.low_noise
+    assert always.image_noise_sigma == pytest.approx(explicit.image_noise_sigma)
+    np.testing.assert_array_equal(always.depth_hw, explicit.depth_hw)
+    assert not np.array_equal(always.depth_hw, never.depth_hw)
 
 
 def test_classical_leaves_out_of_range_depth_empty():

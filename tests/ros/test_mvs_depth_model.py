@@ -69,12 +69,14 @@ def test_auto_mode_waits_for_sensor_depth_only_while_the_depth_topic_has_a_publi
 
 
 def test_classical_parameters_reach_the_depth_path(context):
-    # A real camera's operating point (README, "Multi-view-stereo depth") is set in the params file.
+    # Both threshold sets (README, "The image noise decides the classical thresholds") are parameters.
     from perimeter_nodes.core.depth.classical import ClassicalConfig
-    node = _node(context, min_confidence=0.04, aggregation_radius_px=20, aggregation_eps=0.3, texture_std_full=0.015)
+    values = dict(min_confidence=0.05, aggregation_radius_px=16, aggregation_eps=0.2, texture_std_full=0.018,
+                  low_noise_sigma=0.005, low_noise_min_confidence=0.03, low_noise_aggregation_radius_px=24,
+                  low_noise_aggregation_eps=0.25, low_noise_texture_std_full=0.012)
+    node = _node(context, **values)
     try:
-        assert node.mvs_config == ClassicalConfig(min_confidence=0.04, aggregation_radius_px=20, aggregation_eps=0.3,
-                                                  texture_std_full=0.015)
+        assert node.mvs_config == ClassicalConfig(**values)
     finally:
         node.destroy_node()
     with pytest.raises(ValueError, match='aggregation_radius_px'):

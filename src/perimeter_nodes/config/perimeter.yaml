@@ -5,12 +5,17 @@ mvs_depth:
     mvs_method: classical         # classical | network (models/<model_name>.pt; falls back to classical)
     model_name: mvdepthnet
     max_log_error: 0.2            # network: pixels predicted worse than this log-depth error stay empty
-    # classical: the defaults suit the synthetic rooms (their plain walls); a real camera keeps more
-    # of its pixels with these (README "A real camera's operating point"):
-    # min_confidence: 0.04
-    # aggregation_radius_px: 20
-    # aggregation_eps: 0.3
-    # texture_std_full: 0.015
+    # classical thresholds (README "The image noise decides the classical thresholds"), for a noisy image:
+    min_confidence: 0.07
+    aggregation_radius_px: 12
+    aggregation_eps: 0.1
+    texture_std_full: 0.02
+    # and for an image whose noise (grey std 0-1) is below low_noise_sigma (0: never):
+    low_noise_sigma: 0.008
+    low_noise_min_confidence: 0.04
+    low_noise_aggregation_radius_px: 20
+    low_noise_aggregation_eps: 0.3
+    low_noise_texture_std_full: 0.015
     stamp_tolerance_ms: 20.0
     image_topic: /camera/image_raw
     compressed_image_topic: /camera/image_raw/compressed

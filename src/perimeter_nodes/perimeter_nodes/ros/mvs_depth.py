@@ -9,8 +9,10 @@ previous estimate; 2.5 m when none passes at that), turned into depth by the cla
 MVDepthNet-style network (`network`, models/<model_name>.pt; a model that cannot be loaded falls
 back to classical, said in diagnostics). Pixels without a confident depth are 0, never guessed, and
 so are those that none of the last few keyframes' depth maps confirms (`ConsistencyFilter`; the
-first keyframe's depth is all 0). Every frame gets a frame_done: skipped (not a keyframe) or
-dropped (no neighbour yet, MVS failed); published ones are reported downstream.
+first keyframe's depth is all 0). The classical thresholds follow each keyframe's image noise
+(`low_noise_sigma`; the choice is `classical_thresholds` in diagnostics). Every frame gets a
+frame_done: skipped (not a keyframe) or dropped (no neighbour yet, MVS failed); published ones are
+reported downstream.
 """
 from __future__ import annotations
 
@@ -88,7 +90,19 @@ class MvsDepthNode(GraphNode):
                                        (1e-4, 10.0)),
             texture_std_full=self.param('texture_std_full', c.texture_std_full,
                                         'classical: local grey std (0-1) at which texture stops lowering the '
-                                        'confidence', (1e-3, 1.0)))
+                                        'confidence', (1e-3, 1.0)),
+            low_noise_sigma=self.param('low_noise_sigma', c.low_noise_sigma,
+                                       'classical: image noise (grey std 0-1) below which the low_noise_* values '
+                                       'apply to that image (0: never)', (0.0, 1.0)),
+            low_noise_min_confidence=self.param('low_noise_min_confidence', c.low_noise_min_confidence,
+                                                'classical, low-noise image: min_confidence', (0.0, 0.99)),
+            low_noise_aggregation_radius_px=self.param('low_noise_aggregation_radius_px',
+                                                       c.low_noise_aggregation_radius_px,
+                                                       'classical, low-noise image: aggregation_radius_px', (0, 64)),
+            low_noise_aggregation_eps=self.param('low_noise_aggregation_eps', c.low_noise_aggregation_eps,
+                                                 'classical, low-noise image: aggregation_eps', (1e-4, 10.0)),
+            low_noise_texture_std_full=self.param('low_noise_texture_std_full', c.low_noise_texture_std_full,
+                                                  'classical, low-noise image: texture_std_full', (1e-3, 1.0)))
         self.estimate_depth = None      # set by configure_resources
         self.param('mvs_method', 'classical', 'classical (no weights) or network (the MVDepthNet of models/; '
                    'read on configure)', choices=('classical', 'network'))
@@ -185,6 +199,9 @@ class MvsDepthNode(GraphNode):
         try:
             with self.timed('depth'):
                 estimate = self.estimate_depth(frame, neighbours)
+                if estimate.image_noise_sigma is not None:
+                    self.diagnostic_values['classical_thresholds'] = (
+                        f'{"low-noise" if estimate.low_noise else "noisy"} (image noise {estimate.image_noise_sigma:.4f})')
                 self.scene_depth_m = scene_depth_m(estimate.depth_hw, self.scene_depth_m)
                 confirmed_hw = self.consistency.filter(estimate.depth_hw, estimate.intrinsics.K_33, world_T_cam)
                 depth_hw = cv2.resize(confirmed_hw, (intr.width, intr.height), interpolation=cv2.INTER_NEAREST)

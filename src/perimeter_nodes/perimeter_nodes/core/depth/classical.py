@@ -6,11 +6,16 @@ sub-plane refinement in inverse depth -> confidence (cost distinctiveness x text
 pixels and pixels unseen at a plane from min_judged_depth_m out rejected) -> confidence- and
 colour-weighted median filtering of the depth, which also drops pixels that disagree with their
 neighbourhood. Pixels below the confidence threshold stay 0.
+
+The thresholds follow the camera's image noise (`image_noise_sigma` of each reference image): a
+low-noise image (a real camera, grey noise about 0.002) counts weaker texture and less distinct
+costs as evidence than a noisy one (the synthetic renderer, about 0.011), where such texture is
+the noise itself.
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -42,6 +47,9 @@ class ClassicalConfig:
     min_judged_depth_m: a pixel is judged only where a neighbour sees it at every plane from this depth
         out (nearer planes may leave the neighbours' images): near an image border, a winner among the
         far planes alone is a guess, often a false wall far behind the true one.
+    low_noise_sigma: image noise (grey std in [0, 1], `image_noise_sigma`) below which the
+        low_noise_* values replace min_confidence, aggregation_radius_px, aggregation_eps and
+        texture_std_full for that image; 0 never replaces them.
     """
 
     working_width: int = 320
@@ -59,6 +67,11 @@ class ClassicalConfig:
     median_sigma_gray: float = 0.1
     max_median_deviation: float = 0.05
     min_judged_depth_m: float = 1.0
+    low_noise_sigma: float = 0.008
+    low_noise_min_confidence: float = 0.04
+    low_noise_aggregation_radius_px: int = 20
+    low_noise_aggregation_eps: float = 0.3
+    low_noise_texture_std_full: float = 0.015
 
     def __post_init__(self) -> None:
         if int(self.working_width) < 16:
@@ -69,14 +82,47 @@ class ClassicalConfig:
             raise ConfigError(f'n_planes={self.n_planes} is too few for distinctiveness_exclusion_planes='
                               f'{self.distinctiveness_exclusion_planes}')
         for name in ('aggregation_radius_px', 'texture_radius_px', 'median_radius_px',
-                     'distinctiveness_exclusion_planes'):
+                     'distinctiveness_exclusion_planes', 'low_noise_aggregation_radius_px'):
             if int(getattr(self, name)) < 0:
                 raise ConfigError(f'{name} must be >= 0, got {getattr(self, name)}')
-        for name in ('aggregation_eps', 'texture_std_full', 'median_sigma_gray', 'max_median_deviation'):
+        for name in ('aggregation_eps', 'texture_std_full', 'median_sigma_gray', 'max_median_deviation',
+                     'low_noise_aggregation_eps', 'low_noise_texture_std_full'):
             if not getattr(self, name) > 0:
                 raise ConfigError(f'{name} must be > 0, got {getattr(self, name)}')
-        if not 0.0 <= self.min_confidence < 1.0:
-            raise ConfigError(f'min_confidence must be in [0, 1), got {self.min_confidence}')
+        for name in ('min_confidence', 'low_noise_min_confidence'):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ConfigError(f'{name} must be in [0, 1), got {getattr(self, name)}')
+        if not self.low_noise_sigma >= 0.0:
+            raise ConfigError(f'low_noise_sigma must be >= 0 (0: never), got {self.low_noise_sigma}')
+
+    def is_low_noise(self, noise_sigma: float) -> bool:
+        """Whether an image of noise noise_sigma (grey std in [0, 1]) gets the low_noise_* values."""
+        return noise_sigma < self.low_noise_sigma
+
+    def for_image_noise(self, noise_sigma: float) -> 'ClassicalConfig':
+        """This config, with its low_noise_* values in place where noise_sigma (grey std in [0, 1])
+        is below low_noise_sigma."""
+        if not self.is_low_noise(noise_sigma):
+            return self
+        return replace(self, min_confidence=self.low_noise_min_confidence,
+                       aggregation_radius_px=self.low_noise_aggregation_radius_px,
+                       aggregation_eps=self.low_noise_aggregation_eps,
+                       texture_std_full=self.low_noise_texture_std_full)
+
+
+# The Laplacian-difference mask of Immerkaer's noise estimate ("Fast noise variance estimation",
+# 1996): it cancels any locally planar intensity, and i.i.d. noise of std sigma gives it std 6 sigma.
+_NOISE_MASK_33 = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
+_MAD_TO_STD = 0.6745    # median absolute value of a zero-mean unit Gaussian
+
+
+def image_noise_sigma(gray_hw: np.ndarray) -> float:
+    """Std of the i.i.d. noise of a float32 (H, W) grey image in [0, 1], from the median absolute
+    response of Immerkaer's mask (the median keeps edges and texture out of it)."""
+    response_hw = cv2.filter2D(np.asarray(gray_hw, np.float32), -1, _NOISE_MASK_33)[1:-1, 1:-1]
+    if response_hw.size == 0:
+        raise InputError(f'image_noise_sigma needs an image of at least 3x3 pixels, got {np.shape(gray_hw)}')
+    return float(np.median(np.abs(response_hw))) / (6.0 * _MAD_TO_STD)
 
 
 @dataclass(frozen=True)
@@ -86,11 +132,15 @@ class DepthEstimate:
     depth_hw: float32 (H, W) metres along the optical axis, 0 where no depth is given.
     confidence_hw: float32 (H, W) in [0, 1], 0 where depth_hw is 0.
     intrinsics: pinhole intrinsics of the (H, W) grid.
+    image_noise_sigma: the reference image's noise (grey std in [0, 1]) where the method measured it.
+    low_noise: whether the classical low-noise thresholds were used.
     """
 
     depth_hw: np.ndarray
     confidence_hw: np.ndarray
     intrinsics: Intrinsics
+    image_noise_sigma: float | None = None
+    low_noise: bool = False
 
 
 def working_intrinsics(intrinsics: Intrinsics, working_width: int) -> Intrinsics:
@@ -247,7 +297,8 @@ def estimate_depth_classical(ref: PosedFrame, neighbours: Sequence[PosedFrame],
         ref: reference frame (rgb_hw3 uint8, world_T_cam 4x4 camera -> world, metres).
         neighbours: >= 1 frames of the same camera (e.g. `FrameBuffer.neighbours(ref)`).
         intrinsics: intrinsics of the frames' images; `ref.intrinsics` when None.
-        config: parameters (`ClassicalConfig`).
+        config: parameters (`ClassicalConfig`; its low-noise values apply where the reference image's
+            `image_noise_sigma` is below `low_noise_sigma`).
 
     Returns:
         DepthEstimate at the working resolution: depth_hw float32 metres (0 = empty: textureless,
@@ -259,13 +310,16 @@ def estimate_depth_classical(ref: PosedFrame, neighbours: Sequence[PosedFrame],
     intrinsics = checked_intrinsics(ref, neighbours, intrinsics, 'estimate_depth_classical')
     working = working_intrinsics(intrinsics, config.working_width)
     ref_gray_hw = gray_at(ref, working)
+    noise_sigma = image_noise_sigma(ref_gray_hw)
+    config = config.for_image_noise(noise_sigma)
     nbr_gray_nhw = neighbour_grays(ref_gray_hw, neighbours, working, config.match_brightness)
     depths_d = inverse_depth_planes(config.z_min_m, config.z_max_m, config.n_planes)
     volume = build_cost_volume(ref_gray_hw, np.asarray(ref.world_T_cam, dtype=np.float64), nbr_gray_nhw,
                                np.stack([np.asarray(frame.world_T_cam, dtype=np.float64) for frame in neighbours]),
                                working.K_33, depths_d)
     depth_hw, confidence_hw = depth_from_cost_volume(volume, ref_gray_hw, config)
-    return DepthEstimate(depth_hw=depth_hw, confidence_hw=confidence_hw, intrinsics=working)
+    return DepthEstimate(depth_hw=depth_hw, confidence_hw=confidence_hw, intrinsics=working,
+                         image_noise_sigma=noise_sigma, low_noise=config.is_low_noise(noise_sigma))
 
 
 def depth_from_cost_volume(volume: CostVolume, ref_gray_hw: np.ndarray,
