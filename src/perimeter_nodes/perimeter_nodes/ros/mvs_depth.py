@@ -200,8 +200,9 @@ class MvsDepthNode(GraphNode):
             with self.timed('depth'):
                 estimate = self.estimate_depth(frame, neighbours)
                 if estimate.image_noise_sigma is not None:
-                    self.diagnostic_values['classical_thresholds'] = (
-                        f'{"low-noise" if estimate.low_noise else "noisy"} (image noise {estimate.image_noise_sigma:.4f})')
+                    kind = 'low-noise' if estimate.low_noise else 'noisy'
+                    self.diagnostic_values['classical_thresholds'] = \
+                        f'{kind} (image noise {estimate.image_noise_sigma:.4f})'
                 self.scene_depth_m = scene_depth_m(estimate.depth_hw, self.scene_depth_m)
                 confirmed_hw = self.consistency.filter(estimate.depth_hw, estimate.intrinsics.K_33, world_T_cam)
                 depth_hw = cv2.resize(confirmed_hw, (intr.width, intr.height), interpolation=cv2.INTER_NEAREST)
