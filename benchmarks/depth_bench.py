@@ -152,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f'load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n')
         print('| torch threads | neighbours per call | wall ms per neighbour pair | CPU ms per neighbour pair |')
         print('|---|---|---|---|')
-        for threads, neighbour_counts in ((2, (1, 2, 4)), (1, (1, 4))):
+        for threads, neighbour_counts in ((2, (1, 2, 4, 8)), (1, (1, 4, 8))):
             torch.set_num_threads(threads)
             for n_neighbours in neighbour_counts:
                 wall_ms, cpu_ms = cost_volume_speed_ms(n_neighbours)

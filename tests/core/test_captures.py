@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from perimeter_nodes.core.errors import InputError
-from perimeter_nodes.core.io.captures import iter_capture, zup_R_world_from_gravity
+from perimeter_nodes.core.io.captures import SEVEN_SCENES_COLOUR_K_33, SEVEN_SCENES_COLOUR_T_DEPTH_44, \
+    depth_in_other_camera, iter_capture, zup_R_world_from_gravity
 
 SHARED_DATA = Path(os.environ.get('PERIMETER_SHARED_DATA',
                                   Path(__file__).resolve().parents[2].parent / 'shared' / 'data'))
@@ -69,21 +70,51 @@ def test_hololens_reader_rotates_y_up_world_to_z_up(tmp_path: Path):
     assert frames[0].depth_hw[0, 0] == pytest.approx(2.0)
 
 
-def test_7scenes_reader_uses_gravity_and_marks_invalid_depth(tmp_path: Path):
+def test_7scenes_reader_uses_gravity_and_puts_depth_in_the_colour_camera(tmp_path: Path):
     np.savetxt(tmp_path / 'camera-intrinsics.txt', np.array([[585.0, 0, 320], [0, 585.0, 240], [0, 0, 1]]))
     np.savetxt(tmp_path / 'gravity-direction.txt', np.array([0.0, 1.0, 0.0]))  # y-down world
     depth_mm_hw = np.full((480, 640), 1200)
-    depth_mm_hw[0, :2] = [0, 65535]
+    depth_mm_hw[220:260, 280:320] = 0
+    depth_mm_hw[220:260, 320:360] = 65535
     for number in (0, 3):
         _write_rgb(tmp_path / f'frame-{number:06d}.color.jpg', 640, 480, 80)
         _write_depth_mm(tmp_path / f'frame-{number:06d}.depth.png', depth_mm_hw)
         np.savetxt(tmp_path / f'frame-{number:06d}.pose.txt', np.eye(4))
     frames = list(iter_capture('7scenes', tmp_path))
     assert [f.stamp_ns for f in frames] == [0, 100_000_000]
-    assert np.allclose(frames[0].world_T_cam[:3, 1], [0.0, 0.0, -1.0])  # camera y (down, = gravity) -> -z
-    assert frames[0].depth_hw[0, 0] == 0.0 and frames[0].depth_hw[0, 1] == 0.0
-    assert frames[0].depth_hw[5, 5] == pytest.approx(1.2)
-    assert frames[0].rgb_hw3.shape == (480, 640, 3)
+    frame = frames[0]
+    assert frame.rgb_hw3.shape == (480, 640, 3) and frame.depth_hw.shape == (480, 640)
+    assert np.allclose(frame.intrinsics.K_33, SEVEN_SCENES_COLOUR_K_33)
+    assert np.allclose(frame.world_T_cam[:3, 1], [0.0, 0.0, -1.0], atol=0.02)  # camera y (down, = gravity) -> -z
+    # The colour camera is the depth camera's pose composed with the calibration: 2.6 cm along its x.
+    depth_T_colour_44 = np.linalg.inv(SEVEN_SCENES_COLOUR_T_DEPTH_44)
+    assert np.allclose(frame.world_T_cam[:3, 3], zup_R_world_from_gravity(np.array([0.0, 1.0, 0.0]))
+                       @ depth_T_colour_44[:3, 3])
+    assert abs(np.linalg.norm(frame.world_T_cam[:3, 3]) - 0.0256) < 1e-3
+    # Depth of the fronto-parallel plane at 1.2 m, re-projected: about 1.2 m where the depth camera saw it,
+    # empty where it saw nothing (0 and 65535), and empty beyond its narrower field of view.
+    valid_m = frame.depth_hw[frame.depth_hw > 0]
+    assert np.allclose(valid_m, 1.2, atol=0.015)  # the colour camera is tilted 0.65 deg
+    assert 0.6 < valid_m.size / frame.depth_hw.size < 0.85
+    assert np.all(frame.depth_hw[232:248, 300:340] == 0.0)
+    assert frame.depth_hw[240, 200] > 0 and frame.depth_hw[5, 5] == 0.0
+
+
+def test_depth_in_other_camera_keeps_the_nearest_surface():
+    K_33 = np.array([[100.0, 0.0, 31.5], [0.0, 100.0, 23.5], [0.0, 0.0, 1.0]])
+    depth_hw = np.full((48, 64), 2.0, np.float32)
+    depth_hw[:, :8] = 0.0
+    same = depth_in_other_camera(depth_hw, K_33, np.eye(4), K_33, 64, 48)
+    assert np.allclose(same, depth_hw)
+    # A camera 0.1 m to the left (other_T_depth moves points +0.1 m along x) sees the 2 m plane shifted
+    # right by 100 * 0.1 / 2 = 5 pixels and a 1 m box by 10: where both land, the nearer box wins.
+    depth_hw[20:28, 30:34] = 1.0
+    other_T_depth_44 = np.eye(4)
+    other_T_depth_44[0, 3] = 0.1
+    moved = depth_in_other_camera(depth_hw, K_33, other_T_depth_44, K_33, 64, 48)
+    assert moved[10, 8 + 5 + 1] == pytest.approx(2.0) and moved[10, 8 + 5 - 2] == 0.0
+    assert np.all(moved[21:27, 41:43] == pytest.approx(1.0))
+    assert not np.any(depth_in_other_camera(np.zeros((48, 64), np.float32), K_33, np.eye(4), K_33, 64, 48))
 
 
 def test_gravity_rotation_and_reader_errors(tmp_path: Path):

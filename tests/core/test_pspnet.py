@@ -12,7 +12,8 @@ from perimeter_nodes.commands import seg_eval
 from perimeter_nodes.core.errors import ConfigError, InputError, ModelError
 from perimeter_nodes.core.io import messages
 from perimeter_nodes.core.io.bag import BagWriter
-from perimeter_nodes.core.segmentation.data import IGNORE_LABEL, AugmentConfig, augment, synthetic_frames
+from perimeter_nodes.core.segmentation import data as seg_data
+from perimeter_nodes.core.segmentation.data import IGNORE_LABEL, AugmentConfig, LabelledFrame, augment, synthetic_frames
 from perimeter_nodes.core.segmentation.evaluation import WallScorer
 from perimeter_nodes.core.segmentation.network import NetworkSegmenter
 from perimeter_nodes.core.segmentation.pspnet import PRESETS, PSPNet, PSPNetConfig, PyramidPooling, normalize_rgb
@@ -212,3 +213,22 @@ def test_training_starts_from_shipped_weights_with_init_from(tmp_path):
                             training={})
     with pytest.raises(ConfigError, match='--model'):
         trained(tmp_path / 'start' / 'tiny.pt', 'other_architecture')
+
+
+def test_pseudo_label_cache_is_rebuilt_when_the_capture_readers_change(tmp_path, monkeypatch):
+    calls = []
+
+    def labelled(fmt, folder, width, height):
+        calls.append(fmt)
+        frame = LabelledFrame(np.full((height, width, 3), len(calls), np.uint8), np.zeros((height, width), np.uint8),
+                              np.ones((height, width), np.float32), np.eye(3), np.eye(4))
+        return {split: [frame] for split in ('train', 'val', 'test')}
+
+    monkeypatch.setattr(seg_data, 'pseudo_labelled_capture', labelled)
+    cache = tmp_path / 'pseudo.npz'
+    first = seg_data.cached_pseudo_labels(cache, '7scenes', tmp_path, 8, 6)
+    again = seg_data.cached_pseudo_labels(cache, '7scenes', tmp_path, 8, 6)
+    assert len(calls) == 1 and again.keys() == first.keys() and np.array_equal(again['test_rgb_nhw3'], first['test_rgb_nhw3'])
+    monkeypatch.setattr(seg_data, 'READER_VERSION', seg_data.READER_VERSION + 1)
+    rebuilt = seg_data.cached_pseudo_labels(cache, '7scenes', tmp_path, 8, 6)
+    assert len(calls) == 2 and rebuilt['test_rgb_nhw3'][0, 0, 0, 0] == 2

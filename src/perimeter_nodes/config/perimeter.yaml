@@ -12,7 +12,7 @@ mvs_depth:
     texture_std_full: 0.02
     # and for an image whose noise (grey std 0-1) is below low_noise_sigma (0: never):
     low_noise_sigma: 0.008
-    low_noise_min_confidence: 0.04
+    low_noise_min_confidence: 0.055
     low_noise_aggregation_radius_px: 20
     low_noise_aggregation_eps: 0.3
     low_noise_texture_std_full: 0.015

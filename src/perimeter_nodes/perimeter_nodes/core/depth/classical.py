@@ -68,7 +68,7 @@ class ClassicalConfig:
     max_median_deviation: float = 0.05
     min_judged_depth_m: float = 1.0
     low_noise_sigma: float = 0.008
-    low_noise_min_confidence: float = 0.04
+    low_noise_min_confidence: float = 0.055
     low_noise_aggregation_radius_px: int = 20
     low_noise_aggregation_eps: float = 0.3
     low_noise_texture_std_full: float = 0.015

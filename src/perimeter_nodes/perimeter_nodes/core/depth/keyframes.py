@@ -46,7 +46,10 @@ class NeighbourConfig:
         parallax test, against pose noise).
     min_parallax: smallest baseline / scene depth (radians of parallax at the scene depth); a neighbour
         below it gives depth errors too large to fuse.
-    max_neighbours: how many neighbours `neighbours` returns at most (largest parallax first).
+    max_neighbours: how many neighbours `neighbours` returns at most (largest parallax first). 8
+        rather than 4: on the 7-Scenes kitchen the classical path keeps 0.60 of the pixels at Rel
+        0.151 with 8 against 0.53 at 0.161 with 4 (README "Multi-view-stereo depth"); a capture
+        that offers fewer candidates (the HoloLens office: ~3.2 per reference) costs nothing more.
     store_min_translation_m, store_min_rotation_deg: `KeyframeStore.add` keeps a frame when its camera
         moved at least this far (metres) or turned at least this much (degrees) since the last kept one.
     buffer_size: frames kept in the store (oldest dropped first); bounds memory.
@@ -58,7 +61,7 @@ class NeighbourConfig:
     fallback_scene_depth_m: float = DEFAULT_SCENE_DEPTH_M
     min_baseline_m: float = 0.02
     min_parallax: float = 0.012
-    max_neighbours: int = 4
+    max_neighbours: int = 8
     store_min_translation_m: float = 0.01
     store_min_rotation_deg: float = 2.0
     buffer_size: int = 120

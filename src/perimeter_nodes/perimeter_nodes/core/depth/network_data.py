@@ -34,13 +34,14 @@ _ARRAYS = ('rgb_nhw3', 'gray_nmhw', 'poses_nm44', 'K_n33', 'depth_nhw', 'n_neigh
 
 @dataclass(frozen=True)
 class SampleConfig:
-    """How samples are drawn from a room sequence (defaults: the mvs_depth node's)."""
+    """How samples are drawn from a room sequence (defaults: the mvs_depth node's, except at most 4
+    neighbours per sample, as the shipped network was trained)."""
 
     n_frames: int = 240
     working_width: int = 160
     keyframe_min_translation_m: float = 0.05
     keyframe_min_rotation_deg: float = 3.0
-    neighbours: NeighbourConfig = field(default_factory=NeighbourConfig)
+    neighbours: NeighbourConfig = field(default_factory=lambda: NeighbourConfig(max_neighbours=4))
 
 
 def room_samples(seed: int, config: SampleConfig = SampleConfig()) -> dict[str, np.ndarray]:

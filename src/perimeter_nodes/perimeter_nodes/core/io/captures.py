@@ -8,11 +8,12 @@ Supported layouts (`fmt`):
 - ``'7scenes'``: Microsoft 7-Scenes: ``frame-NNNNNN.color.jpg``, ``frame-NNNNNN.depth.png`` (uint16 mm,
   0 and 65535 = invalid), ``frame-NNNNNN.pose.txt`` (4x4 camera-to-world), ``camera-intrinsics.txt``
   (3x3, the depth camera's) and ``gravity-direction.txt`` (gravity in the world frame); the world is
-  rotated so that gravity points along -z (smallest rotation that does so). The Kinect v1 colour
-  camera has a wider field of view than the depth camera (focal ~525 px against 585 px; the colour
-  edges line up with the depth edges only after scaling the colour by ~0.9 about the centre), so the
-  colour is resampled into the depth camera's pinhole (`SEVEN_SCENES_COLOUR_FOCAL_PX`, the small
-  colour-depth baseline is ignored) and the frame carries the depth intrinsics for both images.
+  rotated so that gravity points along -z (smallest rotation that does so). 7-Scenes ships no colour
+  calibration: its poses and intrinsics are the depth camera's, and the Kinect v1 colour camera sits
+  2.6 cm beside it with a wider field of view. The reader uses the values the 7-Scenes literature
+  uses (colour focal 525 px, the LIRIS Kinect depth-to-colour extrinsics, `SEVEN_SCENES_COLOUR_K_33`,
+  `SEVEN_SCENES_COLOUR_T_DEPTH_44`): the colour image is kept as captured, the depth is re-projected
+  into the colour camera (nearest surface wins) and the pose is the colour camera's.
 - ``'scannet'``: ScanNet export: ``color/N.jpg``, ``depth/N.png`` (uint16 mm), ``pose/N.txt`` (4x4
   camera-to-world, frames whose pose is not finite are skipped), ``intrinsic/intrinsic_color.txt`` and
   ``intrinsic/intrinsic_depth.txt`` (4x4). Colour is resized to the depth resolution and the frame
@@ -34,10 +35,20 @@ from ..errors import InputError
 from ..types import Intrinsics, PosedFrame
 
 FORMATS = ('hololens', '7scenes', 'scannet')
+# Bumped whenever a reader yields different images, depth or poses for the same folder, so that caches
+# derived from the frames (pseudo-labels) are rebuilt. 2: 7-Scenes depth re-projected into the colour camera.
+READER_VERSION = 2
 SYNTHETIC_RATE_HZ = 30.0
 
-# Nominal focal length (pixels, 640x480) of the Kinect v1 colour camera of 7-Scenes.
-SEVEN_SCENES_COLOUR_FOCAL_PX = 525.0
+# The Kinect v1 colour camera of 7-Scenes at 640x480: intrinsics, and the rigid transform taking depth-camera
+# points (metres, optical frame) to colour-camera points, from the LIRIS Kinect calibration
+# (projet.liris.cnrs.fr/voir/activities-dataset/kinect-calibration.html), as the 7-Scenes literature uses them.
+SEVEN_SCENES_COLOUR_K_33 = np.array([[525.0, 0.0, 320.0], [0.0, 525.0, 240.0], [0.0, 0.0, 1.0]])
+SEVEN_SCENES_COLOUR_T_DEPTH_44 = np.array([
+    [9.9996518012567637e-01, 2.6765126468950343e-03, -7.9041012313000904e-03, -2.5558943178152542e-02],
+    [-2.7409311281316700e-03, 9.9996302803027592e-01, -8.1504520778013286e-03, 1.0109636268061706e-04],
+    [7.8819942130445332e-03, 8.1718328771890631e-03, 9.9993554558014031e-01, 2.0318321729487039e-03],
+    [0.0, 0.0, 0.0, 1.0]])
 
 # Rotation taking the HoloLens y-up world to the z-up `map`: (x, y, z) -> (x, -z, y).
 ZUP_R_YUP_33 = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -170,17 +181,30 @@ def zup_R_world_from_gravity(gravity_world_3: np.ndarray) -> np.ndarray:
     return cv2.Rodrigues(rotvec)[0]
 
 
-def _colour_in_depth_camera(rgb_hw3: np.ndarray, K_depth_33: np.ndarray) -> np.ndarray:
-    """Resample a 7-Scenes colour image (focal SEVEN_SCENES_COLOUR_FOCAL_PX, same principal point)
-    into the pinhole of the depth camera (K_depth_33), keeping its size."""
-    height, width = rgb_hw3.shape[:2]
-    colour_scale = SEVEN_SCENES_COLOUR_FOCAL_PX * width / 640.0 / K_depth_33[0, 0]
-    cx, cy = K_depth_33[0, 2], K_depth_33[1, 2]
-    # depth-camera pixel p -> colour pixel c + s (p - c)
-    depth_to_colour_23 = np.array([[colour_scale, 0.0, cx * (1 - colour_scale)],
-                                   [0.0, colour_scale, cy * (1 - colour_scale)]])
-    return cv2.warpAffine(rgb_hw3, depth_to_colour_23, (width, height),
-                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+def depth_in_other_camera(depth_hw: np.ndarray, K_depth_33: np.ndarray, other_T_depth_44: np.ndarray,
+                          K_other_33: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Re-project a depth image into another pinhole camera (the nearest surface wins per pixel).
+
+    Args:
+        depth_hw: float32 (H, W) depth of the depth camera, metres, 0 = invalid.
+        K_depth_33: intrinsics of depth_hw.
+        other_T_depth_44: rigid transform taking depth-camera points to the other camera (optical frames).
+        K_other_33: intrinsics of the other camera; width, height: its image size, pixels.
+
+    Returns:
+        float32 (height, width) depth along the other camera's z, metres, 0 where no point lands.
+    """
+    import open3d as o3d
+
+    if not np.any(depth_hw > 0):
+        return np.zeros((height, width), np.float32)
+    cloud = o3d.t.geometry.PointCloud.create_from_depth_image(
+        o3d.t.geometry.Image(np.ascontiguousarray(depth_hw, dtype=np.float32)), o3d.core.Tensor(K_depth_33),
+        depth_scale=1.0, depth_max=float(depth_hw.max()) + 1.0)
+    image = cloud.project_to_depth_image(width, height, o3d.core.Tensor(K_other_33),
+                                         o3d.core.Tensor(other_T_depth_44), depth_scale=1.0,
+                                         depth_max=float(depth_hw.max()) + 1.0)
+    return np.asarray(image.to_legacy(), dtype=np.float32).reshape(height, width)
 
 
 def _iter_7scenes(root: Path, stride: int) -> Iterator[PosedFrame]:
@@ -189,17 +213,20 @@ def _iter_7scenes(root: Path, stride: int) -> Iterator[PosedFrame]:
         raise InputError(f'no frame-*.color.jpg in {root}: is this a 7-Scenes sequence folder?')
     K_33 = _read_matrix(root / 'camera-intrinsics.txt', (3, 3))
     zup_R_world_33 = zup_R_world_from_gravity(_read_matrix(root / 'gravity-direction.txt', (3, 1)))
+    depth_T_colour_44 = np.linalg.inv(SEVEN_SCENES_COLOUR_T_DEPTH_44)
     for colour_path in colour_paths[::stride]:
         prefix = colour_path.name.split('.')[0]
-        rgb_hw3 = _colour_in_depth_camera(_read_rgb(colour_path), K_33)
-        depth_hw = _read_depth_mm(root / f'{prefix}.depth.png', invalid_mm=(0, 65535))
-        pose_path = root / f'{prefix}.pose.txt'
-        world_T_cam_44 = _read_matrix(pose_path, (4, 4))
-        _check_rigid(world_T_cam_44, str(pose_path))
+        rgb_hw3 = _read_rgb(colour_path)
         height, width = rgb_hw3.shape[:2]
-        yield PosedFrame(stamp_ns=_stamp_ns(_frame_number(colour_path)), rgb_hw3=rgb_hw3,
-                         intrinsics=Intrinsics.from_K(K_33, width, height),
-                         world_T_cam=_rotated_world(zup_R_world_33, world_T_cam_44), depth_hw=depth_hw)
+        colour = Intrinsics.from_K(SEVEN_SCENES_COLOUR_K_33, 640, 480).scaled(width, height)
+        depth_hw = depth_in_other_camera(_read_depth_mm(root / f'{prefix}.depth.png', invalid_mm=(0, 65535)),
+                                         K_33, SEVEN_SCENES_COLOUR_T_DEPTH_44, colour.K_33, width, height)
+        pose_path = root / f'{prefix}.pose.txt'
+        world_T_depth_44 = _read_matrix(pose_path, (4, 4))
+        _check_rigid(world_T_depth_44, str(pose_path))
+        yield PosedFrame(stamp_ns=_stamp_ns(_frame_number(colour_path)), rgb_hw3=rgb_hw3, intrinsics=colour,
+                         world_T_cam=_rotated_world(zup_R_world_33, world_T_depth_44 @ depth_T_colour_44),
+                         depth_hw=depth_hw)
 
 
 def _iter_scannet(root: Path, stride: int) -> Iterator[PosedFrame]:

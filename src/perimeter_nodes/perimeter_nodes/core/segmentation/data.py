@@ -22,7 +22,7 @@ import numpy as np
 import shapely
 
 from ..errors import InputError
-from ..io.captures import iter_capture
+from ..io.captures import READER_VERSION, iter_capture
 from ..synthetic.freespace import free_space_parts
 from ..synthetic.render import SensorModel, render
 from ..synthetic.rooms import sample_floorplan
@@ -189,11 +189,14 @@ def cached_pseudo_labels(cache_path: Path, fmt: str, folder: Path, width: int, h
 
     Returns, for every split s: 's_rgb_nhw3' uint8, 's_labels_nhw' uint8 (IGNORE_LABEL = unscored),
     's_depth_mm_nhw' uint16 millimetres (0 = none), 's_K_n33' float64, 's_world_T_cam_n44' float64.
+    A cache written by another version of the capture readers (`READER_VERSION`) is rebuilt.
     """
     cache_path = Path(cache_path)
     if cache_path.is_file():
         with np.load(cache_path) as cached:
-            return dict(cached)
+            arrays = dict(cached)
+        if int(arrays.pop('reader_version', -1)) == READER_VERSION:
+            return arrays
     arrays = {}
     for split, frames in pseudo_labelled_capture(fmt, folder, width, height).items():
         arrays[f'{split}_rgb_nhw3'] = np.stack([f.rgb_hw3 for f in frames]).reshape(-1, height, width, 3)
@@ -203,7 +206,7 @@ def cached_pseudo_labels(cache_path: Path, fmt: str, folder: Path, width: int, h
         arrays[f'{split}_K_n33'] = np.stack([f.K_33 for f in frames]).reshape(-1, 3, 3)
         arrays[f'{split}_world_T_cam_n44'] = np.stack([f.world_T_cam for f in frames]).reshape(-1, 4, 4)
     cache_path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(cache_path, **arrays)
+    np.savez(cache_path, reader_version=np.int64(READER_VERSION), **arrays)
     return arrays
 
 
