@@ -228,7 +228,8 @@ def test_pseudo_label_cache_is_rebuilt_when_the_capture_readers_change(tmp_path,
     cache = tmp_path / 'pseudo.npz'
     first = seg_data.cached_pseudo_labels(cache, '7scenes', tmp_path, 8, 6)
     again = seg_data.cached_pseudo_labels(cache, '7scenes', tmp_path, 8, 6)
-    assert len(calls) == 1 and again.keys() == first.keys() and np.array_equal(again['test_rgb_nhw3'], first['test_rgb_nhw3'])
+    assert len(calls) == 1 and again.keys() == first.keys()
+    assert np.array_equal(again['test_rgb_nhw3'], first['test_rgb_nhw3'])
     monkeypatch.setattr(seg_data, 'READER_VERSION', seg_data.READER_VERSION + 1)
     rebuilt = seg_data.cached_pseudo_labels(cache, '7scenes', tmp_path, 8, 6)
     assert len(calls) == 2 and rebuilt['test_rgb_nhw3'][0, 0, 0, 0] == 2
