@@ -196,14 +196,15 @@ def depth_in_other_camera(depth_hw: np.ndarray, K_depth_33: np.ndarray, other_T_
     """
     import open3d as o3d
 
-    if not np.any(depth_hw > 0):
+    depth_max_m = float(np.max(depth_hw, initial=0.0))
+    if depth_max_m <= 0.0:
         return np.zeros((height, width), np.float32)
     cloud = o3d.t.geometry.PointCloud.create_from_depth_image(
         o3d.t.geometry.Image(np.ascontiguousarray(depth_hw, dtype=np.float32)), o3d.core.Tensor(K_depth_33),
-        depth_scale=1.0, depth_max=float(depth_hw.max()) + 1.0)
+        depth_scale=1.0, depth_max=depth_max_m + 1.0)
     image = cloud.project_to_depth_image(width, height, o3d.core.Tensor(K_other_33),
                                          o3d.core.Tensor(other_T_depth_44), depth_scale=1.0,
-                                         depth_max=float(depth_hw.max()) + 1.0)
+                                         depth_max=depth_max_m + 1.0)
     return np.asarray(image.to_legacy(), dtype=np.float32).reshape(height, width)
 
 
