@@ -4,6 +4,10 @@ For each room kind and seed: `perimeter synth` a bag, `perimeter replay` it thro
 DDS graph (one process per node), and score perimeter.json against <name>.gt.json.
 
     python benchmarks/replay_bench.py [--kinds rectangle L T U] [--seeds 5001 5002] [--no-depth] [--params FILE]
+        [--path fast --drop-frames 0.1] [--relocalise 0.8 0.3 20]
+
+--path fast (1.5-2 m/s, snap head turns of several hundred deg/s), --drop-frames and --relocalise
+(the first half of the poses in a map frame off by DX DY YAW) are passed to `perimeter synth`.
 """
 from __future__ import annotations
 
@@ -37,24 +41,33 @@ def main() -> int:
                     help='parameters file for the graph (e.g. a copy with mvs_method: network)')
     ap.add_argument('--tag', default='', help='suffix of the output folders (keeps runs with other params apart)')
     ap.add_argument('--workdir', type=Path, default=None)
+    ap.add_argument('--path', choices=('walk', 'robot', 'fast'), default=None, help='camera path of the bags')
+    ap.add_argument('--drop-frames', type=float, default=0.0)
+    ap.add_argument('--relocalise', type=float, nargs=3, default=None, metavar=('DX_M', 'DY_M', 'YAW_DEG'))
     args = ap.parse_args()
+    synth_args = ((['--path', args.path] if args.path else []) + ['--drop-frames', str(args.drop_frames)]
+                  + (['--relocalise', *map(str, args.relocalise)] if args.relocalise else []))
+    bag_tag = (f'_{args.path}' if args.path else '') + (f'_drop{args.drop_frames}' if args.drop_frames else '') \
+        + ('_reloc' + '_'.join(map(str, args.relocalise)) if args.relocalise else '')
     work = args.workdir or Path(tempfile.mkdtemp(prefix='replay_bench_'))
     rows = []
     for kind in args.kinds:
         for seed in args.seeds:
-            bag = work / f'{kind}_{seed}.mcap'
+            name = f'{kind}_{seed}{bag_tag}'
+            bag = work / f'{name}.mcap'
             if not bag.exists():
-                r = perimeter('synth', str(bag), '--kind', kind, '--seed', str(seed), '--frames', str(args.frames))
+                r = perimeter('synth', str(bag), '--kind', kind, '--seed', str(seed), '--frames', str(args.frames),
+                              *synth_args)
                 if r.returncode:
                     print(r.stdout, r.stderr, file=sys.stderr)
                     return 1
-            out = work / f'{kind}_{seed}{"_rgb" if args.no_depth else ""}{args.tag}'
+            out = work / f'{name}{"_rgb" if args.no_depth else ""}{args.tag}'
             start = time.perf_counter()
             extra = (['--no-depth'] if args.no_depth else []) + (['--single-process'] if args.single_process else []) \
                 + (['--params', str(args.params)] if args.params else [])
             r = perimeter('replay', str(bag), '--out', str(out), '--no-progress', *extra)
             wall_s = time.perf_counter() - start
-            gt = read_polygon_json(work / f'{kind}_{seed}.gt.json')
+            gt = read_polygon_json(work / f'{name}.gt.json')
             if r.returncode:
                 print(f'{kind} {seed}: replay exited with {r.returncode}\n{r.stderr[-1500:]}', file=sys.stderr)
             if not (out / 'perimeter.json').exists():
@@ -69,7 +82,9 @@ def main() -> int:
                   f'{wall_s:.0f} s', file=sys.stderr)
     mode = 'RGB-only (MVS depth)' if args.no_depth else 'RGB-D (sensor depth)'
     params = f', params {args.params}' if args.params else ''
-    print(f'\n{mode}, {args.frames} frames per bag, 320x240, seeds {args.seeds}{params}\n')
+    path = f', path {args.path or "random"}, {args.drop_frames:.0%} frames dropped' + \
+        (f', relocalised by {args.relocalise}' if args.relocalise else '')
+    print(f'\n{mode}, {args.frames} frames per bag, 320x240, seeds {args.seeds}{path}{params}\n')
     print('| room | seed | 2D IoU | corner error (m) | spurious corners | frames | replay wall time (s) |')
     print('|---|---|---|---|---|---|---|')
     for kind, seed, iou, ce, sp, wall_s, n in rows:

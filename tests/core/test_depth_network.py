@@ -135,3 +135,32 @@ def test_training_resumes_to_the_same_weights(tmp_path):
         assert torch.allclose(tensor, b.state_dict()[name])
     manifest = json.loads((tmp_path / 'models_a' / 'mvdepthnet.manifest.json').read_text())
     assert manifest['command'] == 'test' and manifest['seed'] == 0 and 'validation' in manifest['metrics']
+
+
+class _Planted:
+    """A pickle payload: unpickling it would create the file `path` (a stand-in for running code)."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __reduce__(self):
+        return (type(self.path).touch, (self.path,))
+
+
+def test_a_planted_checkpoint_is_refused_and_never_run(tmp_path):
+    """A checkpoint in the run directory that holds an arbitrary object is refused with a message
+    that says what to do, and the object's code does not run (the three trainers resume through
+    core.weights.load_checkpoint)."""
+    from perimeter_nodes.core.weights import load_checkpoint
+    ran = tmp_path / 'payload_ran'
+    planted = tmp_path / 'run' / 'checkpoint.pt'
+    planted.parent.mkdir()
+    torch.save({'model': {}, 'step': 1, 'payload': _Planted(ran)}, planted)
+    with pytest.raises(ModelError, match='delete it'):
+        load_checkpoint(planted)
+    config = DepthTrainConfig(run_dir=str(planted.parent), n_train_rooms=1, n_val_rooms=1, frames_per_room=40,
+                              steps=2, batch_size=2, val_every=2, val_samples=2, warmup_steps=1,
+                              base_channels=4, working_width=40, bf16=False, device='cpu')
+    with pytest.raises(ModelError, match='not a plain checkpoint'):
+        train(config, 'test', None)
+    assert not ran.exists()

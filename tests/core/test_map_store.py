@@ -4,8 +4,8 @@ import pytest
 from room_views import INTR, room_views
 from shapely.geometry import LineString, Point
 
-from perimeter_nodes.core.fusion.map_store import (Keyframe, KeyframeStore, KeyframeStoreConfig, PoseJumpConfig,
-                                                   WallMap, pose_jump)
+from perimeter_nodes.core.fusion.map_store import Keyframe, KeyframeStore, KeyframeStoreConfig, WallMap
+from perimeter_nodes.core.fusion.relocalisation import PoseJumpConfig, suspected_jump
 from perimeter_nodes.core.perimeter.estimator import estimate_perimeter
 from perimeter_nodes.core.evaluation.metrics import evaluate_polygon
 from perimeter_nodes.core.state import StateError
@@ -115,8 +115,9 @@ def test_a_slowly_moving_camera_does_not_drag_one_keyframe_along():
     assert store.add(_keyframe(999, yaw_about_z(90, [1, 0.5, 0]))) == 'replaced'
 
 
-def test_pose_jump_needs_a_large_motion_within_the_window():
-    config = PoseJumpConfig(translation_m=0.5, rotation_deg=20.0, window_s=0.5)
+def test_a_correction_is_suspected_only_on_a_large_motion_within_the_window():
+    config = PoseJumpConfig(translation_m=0.5, rotation_deg=20.0, window_s=0.5, speed_factor=3.0)
+    pose_jump = suspected_jump
     a = yaw_about_z(0, [1, 2, 1.5])
     assert pose_jump(0, a, FRAME_NS, yaw_about_z(15, [1.3, 2, 1.5]), config) is None  # a fast but real motion
     assert pose_jump(0, a, 2_000_000_000, yaw_about_z(0, [3, 2, 1.5]), config) is None  # a gap in the stream
@@ -165,10 +166,10 @@ def test_a_pose_jump_rebuilds_the_map_in_the_corrected_frame_instead_of_doubling
         fill(wall_map, after, first=len(before))
         points = wall_map.wall_points()
         results[name] = (wall_map.pose_jumps, boundary_distance_m(points, corrected_n2), points)
-        if name == 'rebuild':   # the camera centres moved with the keyframes into the corrected frame
+        if name == 'rebuild':   # the camera centres moved with the keyframes into the corrected frame (ICP-refined)
             centre_3 = views[0][0][:3, 3]
             np.testing.assert_allclose(wall_map.viewpoints(), np.tile(correction[:3, :3] @ centre_3 + correction[:3, 3],
-                                                                      (len(wall_map.store), 1)), atol=1e-9)
+                                                                      (len(wall_map.store), 1)), atol=0.01)
     jumps, dist, points = results['rebuild']
     assert jumps == 1
     assert np.percentile(dist, 95) < 0.06, np.percentile(dist, 95)  # one consistent frame: walls on the walls

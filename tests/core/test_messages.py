@@ -139,3 +139,33 @@ def test_fuzz_image_layouts(h, w, pad, encoding, data_len):
         assert out.shape[:2] == (h, w)
     except InputError:
         pass
+
+
+def test_compressed_images_are_sized_from_their_header_and_bombs_refused_before_decoding():
+    import cv2
+    for fmt in ('jpeg', 'png'):
+        msg = m.rgb_to_compressed(np.zeros((37, 53, 3), np.uint8), 0, 'cam', fmt)
+        assert m.compressed_image_size(np.asarray(msg.data)) == (fmt, 53, 37)
+        assert m.compressed_to_rgb(msg).shape == (37, 53, 3)
+    # a JPEG with a large APP segment before its frame header, and a progressive one
+    ok, exif = cv2.imencode('.jpg', np.zeros((20, 30, 3), np.uint8))
+    app1 = b'\xff\xe1' + (40002).to_bytes(2, 'big') + bytes(40000)
+    padded = exif.tobytes()[:2] + app1 + exif.tobytes()[2:]
+    assert m.compressed_image_size(padded) == ('jpeg', 30, 20)
+    ok, progressive = cv2.imencode('.jpg', np.zeros((21, 31, 3), np.uint8), [cv2.IMWRITE_JPEG_PROGRESSIVE, 1])
+    assert m.compressed_image_size(progressive.tobytes()) == ('jpeg', 31, 21)
+
+    ok, bomb = cv2.imencode('.png', np.zeros((12000, 12000), np.uint8))   # ~0.4 MB, 144 Mpixel decoded
+    bomb_msg = m.T[m.COMPRESSED_IMAGE](header=m.make_header(0, 'cam'), format='png', data=bomb.reshape(-1))
+    with pytest.raises(InputError, match='12000x12000.*refused before decoding'):
+        m.compressed_to_rgb(bomb_msg)
+    ok, tiff = cv2.imencode('.tiff', np.zeros((8, 8, 3), np.uint8))
+    tiff_msg = m.T[m.COMPRESSED_IMAGE](header=m.make_header(0, 'cam'), format='tiff', data=tiff.reshape(-1))
+    with pytest.raises(InputError, match='neither JPEG nor PNG'):
+        m.compressed_to_rgb(tiff_msg)
+    png = m.rgb_to_compressed(np.zeros((8, 8, 3), np.uint8), 0, 'cam', 'png')
+    mislabelled = m.T[m.COMPRESSED_IMAGE](header=png.header, format='jpeg', data=png.data)
+    with pytest.raises(InputError, match="says format 'jpeg' but holds png"):
+        m.compressed_to_rgb(mislabelled)
+    with pytest.raises(InputError, match='no frame size'):
+        m.compressed_image_size(b'\xff\xd8\xff\xe0\x00\x10JFIF')

@@ -110,6 +110,32 @@ def test_robot_path_is_steady():
     assert np.allclose(seq.poses_n44[:, 2, 0], 0.0, atol=1e-9)       # no roll: camera x stays level
 
 
+@pytest.mark.parametrize('seed', [21, 22])
+def test_fast_path_walks_at_two_metres_a_second_with_snap_turns_and_drops_frames(seed):
+    seq = generate(SynthConfig(seed=seed, kind='L', n_frames=240, width=32, height=24, path_kind='fast',
+                               dropped_frames=0.1))
+    gap_s = np.diff(seq.stamps_ns) * 1e-9
+    assert 0.08 <= 1 - len(seq) / 240 <= 0.15 and gap_s.max() <= 5 / 15 + 1e-6 and (gap_s > 1.5 / 15).sum() >= 5
+    speed_mps = np.linalg.norm(np.diff(seq.poses_n44[:, :3, 3], axis=0), axis=1) / gap_s
+    forward_n3 = seq.poses_n44[:, :3, 2]
+    yaw_rate_deg_s = np.degrees(np.abs(np.diff(np.unwrap(np.arctan2(forward_n3[:, 1], forward_n3[:, 0]))))) / gap_s
+    assert 1.5 <= np.percentile(speed_mps, 95) <= 2.1
+    assert yaw_rate_deg_s.max() >= 400 and (yaw_rate_deg_s > 200).sum() >= 5
+    plan = Polygon(seq.plan.polygon_n2)
+    assert all(plan.contains(Point(*xy)) for xy in seq.poses_n44[:, :2, 3])
+    np.testing.assert_array_equal(seq.published_poses_n44, seq.poses_n44)
+
+
+def test_relocalisation_publishes_the_first_half_in_another_map_frame():
+    seq = generate(SynthConfig(seed=23, kind='rectangle', n_frames=40, width=32, height=24,
+                               relocalisation=(0.8, 0.3, 20.0)))
+    old_T_true = seq.published_poses_n44[0] @ np.linalg.inv(seq.poses_n44[0])
+    np.testing.assert_allclose(old_T_true[:3, 3], [0.8, 0.3, 0.0], atol=1e-9)
+    assert np.degrees(np.arctan2(old_T_true[1, 0], old_T_true[0, 0])) == pytest.approx(20.0)
+    np.testing.assert_allclose(seq.published_poses_n44[:20], old_T_true @ seq.poses_n44[:20], atol=1e-9)
+    np.testing.assert_array_equal(seq.published_poses_n44[20:], seq.poses_n44[20:])
+
+
 def test_bad_requests_name_the_fix():
     with pytest.raises(ConfigError, match='rectangle'):
         SynthConfig(kind='hexagon')
@@ -117,6 +143,8 @@ def test_bad_requests_name_the_fix():
         SynthConfig(path_kind='fly')
     with pytest.raises(ConfigError, match='n_frames'):
         SynthConfig(n_frames=0)
+    with pytest.raises(ConfigError, match='dropped_frames'):
+        SynthConfig(dropped_frames=0.9)
     seq = generate_sequence(seed=0, kind='rectangle', n_frames=2, width=16, height=16, rate_hz=15.0)
     with pytest.raises(InputError, match='walk'):
         camera_path(seq.plan, np.random.default_rng(0), 10, kind='crawl')

@@ -75,3 +75,18 @@ def test_replay_rejects_empty_bags_and_wrong_types(tmp_path, capsys):
         w.write_msg('/camera/image_raw', 0, m.matrix_to_pose(np.eye(4), 0))
     assert cli(['replay', str(wrong), '--out', str(tmp_path / 'o')]) == 2
     assert 'unexpected types' in capsys.readouterr().err
+
+
+def test_fast_head_turns_and_dropped_frames_keep_the_map(tmp_path):
+    """A headset at 1.5-2 m/s whose head snaps round at several hundred deg/s, a tenth of the frames
+    lost: every pose jump it shows is motion, so the map is never moved (it once was, to IoU 0.3)."""
+    bag = tmp_path / 'fast.mcap'
+    assert cli(['synth', str(bag), '--kind', 'U', '--seed', '17', '--frames', '200', '--width', '160',
+                '--height', '120', '--path', 'fast', '--drop-frames', '0.1']) == 0
+    out = tmp_path / 'out'
+    assert cli(['replay', str(bag), '--out', str(out), '--no-progress']) == 0
+    result = json.loads((out / 'perimeter.json').read_text())
+    metrics = evaluate_polygon(np.asarray(result['polygon']), read_polygon_json(tmp_path / 'fast.gt.json'))
+    assert metrics.iou >= 0.95, metrics
+    fuser_log = (out / 'logs' / 'tsdf_fuser.log').read_text()
+    assert 'map frame correction verified' not in fuser_log

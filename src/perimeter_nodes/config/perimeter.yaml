@@ -72,11 +72,12 @@ tsdf_fuser:
     max_keyframes: 400                    # keyframes kept for rebuilds and saves (oldest dropped beyond)
     keyframe_replace_translation_m: 0.05  # a keyframe within 5 cm and 5 deg of a stored one replaces it
     keyframe_replace_rotation_deg: 5.0
-    pose_jump_rebuild: true               # a pose jump re-expresses the keyframes and rebuilds the TSDF
-    pose_jump_translation_m: 0.5
-    pose_jump_rotation_deg: 20.0
+    pose_jump_rebuild: true               # a verified map-frame correction moves the keyframes, rebuilds the TSDF
+    pose_jump_translation_m: 0.25         # a pose step beyond these raises a suspicion; the depth decides
+    pose_jump_rotation_deg: 10.0
     pose_jump_window_s: 0.5
-    pose_jump_speed_factor: 3.0           # thresholds >= 3 x the motion the recent speed predicts
+    pose_jump_speed_factor: 1.0           # thresholds >= the motion the recent speed predicts
+    pose_jump_verify_window_s: 2.0
     state_dir: ~/.perimeter/state         # ~/save, ~/load, autosave write and read <state_dir>/tsdf_fuser.npz
     load_on_start: false                  # true: a restarted node continues from the saved map
     autosave_period_s: 0.0                # > 0: save the map this often when it changed

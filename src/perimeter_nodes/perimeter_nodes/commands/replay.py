@@ -20,7 +20,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--single-process', action='store_true', help='run the four nodes in this process')
     p.add_argument('--params', type=Path, default=None, help='params file (default: config/perimeter.yaml)')
     p.add_argument('--domain-id', type=int, default=None,
-                   help='ROS_DOMAIN_ID to run on (default: a random one, so other graphs do not interfere)')
+                   help='ROS_DOMAIN_ID to run on, with the discovery settings of the environment (default: a random '
+                        'one on localhost only, so that neither other graphs nor a robot network see the replay)')
     p.add_argument('--clusterer', default=None,
                    help='wall clusterer of perimeter_estimator: ransac (= classic) or clusternet '
                         '(default: the params file)')

@@ -7,6 +7,7 @@ from pathlib import Path
 
 def register(sub: argparse._SubParsersAction) -> None:
     from ..core.synthetic.rooms import FLOORPLAN_KINDS
+    from ..core.synthetic.trajectory import PATH_KINDS
     p = sub.add_parser('synth', help='render a synthetic posed room into a bag',
                        description='Renders RGB, depth and labels of a synthetic room along a scanning camera path '
                                    'with Open3D raycasting, and writes them on the contract topics.')
@@ -22,6 +23,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--jpeg-quality', type=int, default=90)
     p.add_argument('--depth', choices=('32FC1', '16UC1', 'none'), default='32FC1', help='depth topic encoding')
     p.add_argument('--no-clutter', action='store_true', help='no furniture')
+    p.add_argument('--path', choices=PATH_KINDS, default=None,
+                   help='camera path: walk, robot, or fast (1.5-2 m/s with snap head turns); default: random')
+    p.add_argument('--drop-frames', type=float, default=0.0, metavar='FRACTION',
+                   help='the stream loses this fraction of the frames, in bursts of 1-4 (0-0.5)')
+    p.add_argument('--relocalise', type=float, nargs=3, default=None, metavar=('DX_M', 'DY_M', 'YAW_DEG'),
+                   help='the poses of the first half are given in a map frame off by this, the rest in the true '
+                        'frame (a localiser correcting its map half-way)')
     p.set_defaults(func=run)
 
 
@@ -30,12 +38,14 @@ def run(args: argparse.Namespace) -> int:
 
     from ..core.errors import ConfigError
     from ..core.synthetic.recording import write_sequence_bag
-    from ..core.synthetic.sequence import generate_sequence
+    from ..core.synthetic.sequence import SynthConfig, generate
     if args.frames < 1 or args.width < 16 or args.height < 16 or args.rate <= 0:
         raise ConfigError('need --frames >= 1, --width/--height >= 16 and --rate > 0')
-    seq = generate_sequence(seed=args.seed, kind=args.kind, n_frames=args.frames, width=args.width,
-                            height=args.height, rate_hz=args.rate, clutter=not args.no_clutter)
-    with tqdm(total=args.frames, unit='frame', desc='synth') as bar:
+    seq = generate(SynthConfig(seed=args.seed, kind=args.kind, n_frames=args.frames, width=args.width,
+                               height=args.height, rate_hz=args.rate, clutter=not args.no_clutter,
+                               path_kind=args.path, dropped_frames=args.drop_frames,
+                               relocalisation=tuple(args.relocalise) if args.relocalise else None))
+    with tqdm(total=len(seq), unit='frame', desc='synth') as bar:
         gt = write_sequence_bag(seq, args.out, storage=args.storage, compressed=args.compressed,
                                 jpeg_quality=args.jpeg_quality, depth_encoding=None if args.depth == 'none'
                                 else args.depth, progress=bar)

@@ -80,6 +80,33 @@ def load_state(name: str, models_dir: Path | None, retrain: str) -> tuple[dict, 
     return manifest, state
 
 
+def load_checkpoint(path: Path, device: str | torch.device = 'cpu') -> dict:
+    """A training checkpoint (plain tensors, numbers, strings, lists and dicts) read with
+    `weights_only=True`: a file that holds anything else (a planted pickle) is refused, never run.
+
+    Raises:
+        ModelError: unreadable, or not a plain checkpoint.
+    """
+    try:
+        return torch.load(path, map_location=device, weights_only=True)
+    except Exception as err:  # pickle.UnpicklingError for a non-plain object, zip / EOF errors for a torn file
+        raise ModelError(f'refusing the checkpoint {path}: it is not a plain checkpoint of tensors and numbers '
+                         f'({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ""}); delete it to '
+                         'start over, or train into another run directory') from err
+
+
+def save_checkpoint(state: dict, path: Path) -> None:
+    """Write a training checkpoint atomically (a temporary file beside it, then renamed)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f'.{path.name}.tmp')
+    try:
+        torch.save(state, tmp)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def save_model(model: torch.nn.Module, name: str, models_dir: Path, architecture: dict, **fields) -> Path:
     """Write `<models_dir>/<name>.pt` (state dict only) and its manifest (architecture, sha256, size,
     torch version, time and the given fields, e.g. command, seed, metrics); returns the .pt path."""

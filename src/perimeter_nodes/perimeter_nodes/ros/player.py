@@ -23,7 +23,7 @@ from visualization_msgs.msg import MarkerArray
 from ..core.io import messages
 from ..core.errors import InputError
 from ..core.io.bag import BagReader, BagWriter
-from ..core.io.contract import (CAMERA_INFO_TOPIC, COMPRESSED_TOPIC, DEPTH_TOPIC, IMAGE_TOPIC,
+from ..core.io.contract import (CAMERA_INFO_TOPIC, COMPRESSED_TOPIC, CONTRACT_MSGTYPES, DEPTH_TOPIC, IMAGE_TOPIC,
                                 POSE_TOPIC)
 from .base import FRAME_DONE_HISTORY, FRAME_DONE_TOPIC
 from .qos import latched_qos, sensor_qos, stream_qos
@@ -200,7 +200,7 @@ def bag_frames(reader: BagReader, topics: list[str], skipped: list | None = None
     message of a frame at its stamp). Undecodable messages are left out and counted in
     `skipped[0]` when a one-element list is given."""
     stamp, group = None, []
-    for msg in reader.messages(topics):
+    for msg in reader.messages(topics, CONTRACT_MSGTYPES):
         try:
             messages.deserialize(msg.raw, msg.msgtype)
         except InputError:

@@ -14,7 +14,8 @@ import numpy as np
 from ..core.errors import BagError, PerimeterError
 from ..core.io import messages
 from ..core.io.bag import BagReader
-from ..core.io.contract import CAMERA_INFO_TOPIC, DEPTH_TOPIC, IMAGE_TOPICS, POSE_TOPIC
+from ..core.io.contract import (CAMERA_INFO_TOPIC, CONTRACT_MSGTYPES, DEPTH_TOPIC, GROUNDTRUTH_LABELS_TOPIC,
+                                IMAGE_TOPICS, POSE_TOPIC)
 from ..core.types import PerimeterEstimate
 from ..params import load_params, write_params
 from ..supervisor import NODES, NodeProcess, Supervisor, node_argv
@@ -54,22 +55,29 @@ class ReplayResult:
     mcap_path: Path
 
 
-def plan_topics(reader: BagReader, use_depth: bool) -> tuple[str, list[str]]:
-    """The image topic and the input topics to play; BagError naming what is missing."""
-    from .player import INPUT_TOPICS
-    have = reader.topics
-    listing = ', '.join(f'{t} ({m}, {n} msgs)' for t, (m, n) in sorted(have.items())) or 'no topics'
-    wrong = [t for t, (m, _) in have.items() if t in INPUT_TOPICS and m != INPUT_TOPICS[t][1]]
+def plan_topics(reader: BagReader, use_depth: bool, log=None) -> tuple[str, list[str]]:
+    """The image topic and the input topics to play (their messages of the contract's types,
+    `CONTRACT_MSGTYPES`); BagError naming what is missing. Connections of another type on an input
+    topic are left out, and `log` (when given) says how many messages that skips."""
+    listing = ', '.join(f'{t} ({m}, {n} msgs)' for t, counts in sorted(reader.type_counts.items())
+                        for m, n in sorted(counts.items())) or 'no topics'
+    inputs = [t for t in CONTRACT_MSGTYPES if t != GROUNDTRUTH_LABELS_TOPIC and t in reader.type_counts]
+    wrong = [t for t in inputs if reader.count(t, CONTRACT_MSGTYPES[t]) == 0]
     if wrong:
         raise BagError(f'bag topics with unexpected types: {wrong}; expected '
-                       f'{[(t, INPUT_TOPICS[t][1]) for t in wrong]}. The bag has: {listing}')
-    images = [t for t in IMAGE_TOPICS if have.get(t, ('', 0))[1] > 0]
+                       f'{[(t, CONTRACT_MSGTYPES[t]) for t in wrong]}. The bag has: {listing}')
+    for t in inputs:
+        others = reader.count(t) - reader.count(t, CONTRACT_MSGTYPES[t])
+        if others and log is not None:
+            log(f'[replay] {t}: playing its {reader.count(t, CONTRACT_MSGTYPES[t])} {CONTRACT_MSGTYPES[t]} '
+                f'messages, skipping {others} of other types ({listing})')
+    images = [t for t in IMAGE_TOPICS if reader.count(t, CONTRACT_MSGTYPES[t]) > 0]
     missing = [] if images else [' or '.join(IMAGE_TOPICS)]
-    missing += [t for t in (CAMERA_INFO_TOPIC, POSE_TOPIC) if have.get(t, ('', 0))[1] == 0]
+    missing += [t for t in (CAMERA_INFO_TOPIC, POSE_TOPIC) if reader.count(t, CONTRACT_MSGTYPES[t]) == 0]
     if missing:
         raise BagError(f'bag {reader.path} lacks {", ".join(missing)}. It has: {listing}')
     topics = [images[0], CAMERA_INFO_TOPIC, POSE_TOPIC]
-    if use_depth and have.get(DEPTH_TOPIC, ('', 0))[1] > 0:
+    if use_depth and reader.count(DEPTH_TOPIC, CONTRACT_MSGTYPES[DEPTH_TOPIC]) > 0:
         topics.append(DEPTH_TOPIC)
     return images[0], topics
 
@@ -83,14 +91,22 @@ def graph_requirements(topics: list[str]) -> tuple[dict[str, int], dict[str, int
 
 
 def _set_ros_env(domain_id: int | None) -> None:
-    os.environ['ROS_DOMAIN_ID'] = str(domain_id if domain_id is not None else random.randint(1, 100))
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    """A replay runs on a random private domain that never leaves this machine (whatever the
+    environment says: a replay must not publish onto a robot's network); with an explicit domain
+    id the environment's discovery settings are the user's."""
+    if domain_id is None:
+        os.environ['ROS_DOMAIN_ID'] = str(random.randint(1, 100))
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        os.environ.pop('ROS_STATIC_PEERS', None)
+    else:
+        os.environ['ROS_DOMAIN_ID'] = str(domain_id)
+        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 
 def replay(opts: ReplayOptions, log=print) -> ReplayResult:
     reader = BagReader(opts.bag)
-    image_topic, topics = plan_topics(reader, opts.use_depth)
-    n_images = reader.topics[image_topic][1]
+    image_topic, topics = plan_topics(reader, opts.use_depth, log)
+    n_images = reader.count(image_topic, CONTRACT_MSGTYPES[image_topic])
     opts.out_dir.mkdir(parents=True, exist_ok=True)
     mcap_path = opts.out_dir / 'output.mcap'
     if mcap_path.exists():
@@ -168,7 +184,7 @@ def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list
     camera_xyz, frames_in, lost, skipped = [], 0, 0, 0
     t0_wall = t0_log = None
     last_poll = time.monotonic()
-    for msg in reader.messages(topics):
+    for msg in reader.messages(topics, CONTRACT_MSGTYPES):
         if opts.rate > 0:
             if t0_wall is None:
                 t0_wall, t0_log = time.monotonic(), msg.log_time_ns

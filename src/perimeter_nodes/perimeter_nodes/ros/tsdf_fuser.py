@@ -5,9 +5,10 @@ keyframes on /perimeter/viewpoints (PointCloud2 in map, the same stamp), which t
 where the room is free.
 
 The fused frames are kept in a bounded keyframe store (core/fusion/map_store.py), so the map can be
-saved (`~/save`, autosave), loaded (`~/load`, `load_on_start`) and rebuilt: on a pose jump (a
-relocalisation or loop-closure correction of the map frame) the stored keyframes are moved by the
-correction and re-fused. `~/reset` starts over and publishes an empty cloud, which the estimator
+saved (`~/save`, autosave), loaded (`~/load`, `load_on_start`) and rebuilt: on a correction of the
+map frame (a relocalisation or loop closure: the pose jumps while the view stays, checked against
+the depth and the map, core/fusion/relocalisation.py) the keyframes stored before it are moved by
+the correction and re-fused. Fast camera motion never moves the map. `~/reset` starts over and publishes an empty cloud, which the estimator
 takes as "no perimeter".
 
 `wall_completion: auto` (default) fills wall pixels from where the walls meet the floor and the
@@ -24,7 +25,8 @@ from std_srvs.srv import Trigger
 
 from ..core.errors import InputError
 from ..core.fusion.completion import WallCompleter
-from ..core.fusion.map_store import KeyframeStoreConfig, PoseJumpConfig, WallMap
+from ..core.fusion.map_store import KeyframeStoreConfig, WallMap
+from ..core.fusion.relocalisation import PoseJumpConfig
 from ..core.fusion.tsdf import TsdfConfig
 from ..core.io import messages
 from ..core.sync import StampMatcher
@@ -57,16 +59,20 @@ class TsdfFuserNode(GraphNode):
                                                 '... and turned at most this much (deg)', (0.0, 180.0))),
             PoseJumpConfig(
                 translation_m=self.param('pose_jump_translation_m', j.translation_m,
-                                         'a pose moving more than this between two frames is a map correction (m)',
-                                         (0.01, 100.0)),
+                                         'a pose moving more than this between two frames is checked for a map '
+                                         'correction (m)', (0.01, 100.0)),
                 rotation_deg=self.param('pose_jump_rotation_deg', j.rotation_deg,
                                         '... or turning more than this (deg)', (0.1, 180.0)),
                 window_s=self.param('pose_jump_window_s', j.window_s,
                                     '... within this much stream time (s)', (0.001, 10.0)),
                 speed_factor=self.param('pose_jump_speed_factor', j.speed_factor,
                                         'the thresholds grow to this times the motion the recent camera speed '
-                                        'predicts over the gap (fast pans over dropped frames)', (0.0, 100.0)),
-                enabled=self.param('pose_jump_rebuild', j.enabled, 'rebuild the map on pose jumps')))
+                                        'predicts over the gap', (0.0, 100.0)),
+                verify_window_s=self.param('pose_jump_verify_window_s', j.verify_window_s,
+                                           'a suspected correction the map cannot confirm within this much stream '
+                                           'time is dropped (s)', (0.0, 60.0)),
+                enabled=self.param('pose_jump_rebuild', j.enabled,
+                                   'apply verified map-frame corrections (move the keyframes, rebuild the TSDF)')))
         self.wall_label = messages.LABEL_WALL
         self.completion = self.param('wall_completion', 'auto', 'fill wall pixels from the floor and ceiling '
                                      'contacts: auto (while the camera publishes no depth), on, off',
@@ -135,7 +141,7 @@ class TsdfFuserNode(GraphNode):
             raise FrameRejected('fusion_rejected', str(err)) from err
         if result.new_T_old is not None:
             t, yaw = result.new_T_old[:3, 3], np.degrees(np.arctan2(result.new_T_old[1, 0], result.new_T_old[0, 0]))
-            self.warn('pose_jumps', f'pose jump at {m.stamp_ns} ns: map frame corrected by {np.linalg.norm(t):.2f} m, '
+            self.warn('pose_jumps', f'map frame correction verified at {m.stamp_ns} ns: {np.linalg.norm(t):.2f} m, '
                                     f'{yaw:.1f} deg yaw; rebuilt the TSDF from {len(self.map.store)} keyframes')
         self._latest_stamp_ns = max(self._latest_stamp_ns, m.stamp_ns)
         self.counters['frames_fused'] += 1
@@ -153,6 +159,8 @@ class TsdfFuserNode(GraphNode):
         floor_z, ceiling_z = self.completer.floor_z_m, self.completer.ceiling_z_m
         self.diagnostic_values['floor_z_m'] = 'unknown' if floor_z is None else f'{floor_z:.2f}'
         self.diagnostic_values['ceiling_z_m'] = 'unknown' if ceiling_z is None else f'{ceiling_z:.2f}'
+        for name, count in self.map.jumps.counts.items():
+            self.counters[f'jumps_{name}'] = count
         self.counters['keyframes_replaced'] = store.replaced
         self.counters['keyframes_evicted'] = store.evicted
         self.diagnostic_values['keyframes'] = str(len(store))

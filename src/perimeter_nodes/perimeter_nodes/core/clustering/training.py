@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from ..errors import ConfigError, InputError
+from ..weights import load_checkpoint, save_checkpoint
 from .clusterer import split_contiguous
 from .clusternet import ClusterNet, labels_from_logits, normalise_points
 from .data import (EXTRA_SEED_START, EXTRA_VAL_SEED_START, VAL_SEED_START, TRAIN_SEEDS_END, ClusterDataset,
@@ -187,7 +188,7 @@ def train(config: TrainConfig, run_dir: Path, command: str, device: str,
     step, best_loss, history = 0, math.inf, []
     last_path = run_dir / 'last.ckpt'
     if last_path.exists():
-        state = torch.load(last_path, map_location=device, weights_only=False)
+        state = load_checkpoint(last_path, device)
         if state['config'] != asdict(config):
             raise ConfigError(f'{last_path} was trained with {state["config"]}, not {asdict(config)}: '
                               'resume with the same options or use another --run-dir')
@@ -233,8 +234,8 @@ def train(config: TrainConfig, run_dir: Path, command: str, device: str,
                      'command': command, 'init_record': init_record}
             if validation.loss < best_loss:
                 best_loss = validation.loss
-                torch.save(state, run_dir / 'best.ckpt')
-            torch.save(state, last_path)
+                save_checkpoint(state, run_dir / 'best.ckpt')
+            save_checkpoint(state, last_path)
     bar.close()
     return validation
 
@@ -284,7 +285,7 @@ def export_best(run_dir: Path, models_dir: Path, device: str, log: Callable[[str
     best_path = run_dir / 'best.ckpt'
     if not best_path.exists():
         raise InputError(f'{best_path} does not exist: train first (perimeter train-clusternet --run-dir {run_dir})')
-    state = torch.load(best_path, map_location=device, weights_only=False)
+    state = load_checkpoint(best_path, device)
     config = TrainConfig(**state['config'])
     model = ClusterNet(config.n_clusters).to(device)
     model.load_state_dict(state['model'])

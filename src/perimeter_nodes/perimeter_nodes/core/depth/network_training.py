@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 
 from ..errors import ConfigError
-from ..weights import save_model
+from ..weights import load_checkpoint, save_checkpoint, save_model
 from .cost_volume import build_cost_volume, inverse_depth_planes
 from .evaluation import EVAL_MAX_DEPTH_M, EVAL_MIN_DEPTH_M
 from .network import MVDepthNet, MVDepthNetConfig, NetworkDepthConfig, network_inputs, normalize_rgb
@@ -175,7 +175,7 @@ def train(config: DepthTrainConfig, command: str, models_dir: Path | None, name:
     checkpoint_path = run_dir / 'checkpoint.pt'
     step, history, best = 0, [], None
     if checkpoint_path.is_file():
-        state = torch.load(checkpoint_path, map_location=device, weights_only=False)
+        state = load_checkpoint(checkpoint_path, device)
         model.load_state_dict(state['model'])
         optimizer.load_state_dict(state['optimizer'])
         step, history, best = state['step'], state['history'], state['best']
@@ -211,11 +211,8 @@ def train(config: DepthTrainConfig, command: str, models_dir: Path | None, name:
             if best is None or scores['dense']['rel'] < best['validation']['dense']['rel']:
                 best = {'step': step, 'validation': scores,
                         'model': {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}}
-            run_dir.mkdir(parents=True, exist_ok=True)
-            tmp = checkpoint_path.with_suffix('.tmp')
-            torch.save({'model': model.state_dict(), 'optimizer': optimizer.state_dict(), 'step': step,
-                        'history': history, 'best': best, 'config': asdict(config)}, tmp)
-            tmp.replace(checkpoint_path)
+            save_checkpoint({'model': model.state_dict(), 'optimizer': optimizer.state_dict(), 'step': step,
+                             'history': history, 'best': best, 'config': asdict(config)}, checkpoint_path)
     if bar is not None:
         bar.close()
     summary = {'best_step': best['step'], 'validation': best['validation'], 'history': history}

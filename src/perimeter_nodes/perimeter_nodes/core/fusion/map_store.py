@@ -10,11 +10,10 @@ is nearly the same (within `replace_translation_m` and `replace_rotation_deg` of
 the pose of the first keyframe stored in it, so that a slowly moving camera does not drag one slot
 along its path), and beyond `max_keyframes` the oldest is dropped.
 
-A pose jump (the camera pose moving more than `translation_m` or `rotation_deg` between two frames
-at most `window_s` apart in stream time) is taken as a relocalisation / loop-closure correction of
-the map frame: the camera barely moved in one frame period, so the correction is
-new_T_old = world_T_cam(new) @ inv(world_T_cam(previous)); it is applied to every stored keyframe
-and the TSDF re-integrated from them, instead of smearing the walls over two frames.
+A correction of the map frame (a relocalisation or loop closure: the reported pose jumps while the
+view stays) is told from fast camera motion by the depth (core/fusion/relocalisation.py); a
+verified correction new_T_old is applied to every keyframe stored before it and the TSDF
+re-integrated from them, instead of smearing the walls over two frames.
 """
 from __future__ import annotations
 
@@ -29,6 +28,7 @@ import numpy as np
 from ..errors import ConfigError, InputError
 from ..state import StateError, atomic_write_bytes, read_state_bytes
 from ..types import Intrinsics
+from .relocalisation import JumpDecision, PoseJumpConfig, View, frame_points, pose_distances
 from .tsdf import TsdfConfig, TsdfFuser
 
 STATE_FORMAT = 'perimeter-wall-map-1'
@@ -50,27 +50,6 @@ class KeyframeStoreConfig:
         if self.replace_translation_m < 0 or self.replace_rotation_deg < 0:
             raise ConfigError(f'replace_translation_m ({self.replace_translation_m}) and replace_rotation_deg '
                               f'({self.replace_rotation_deg}) must be >= 0')
-
-
-@dataclass(frozen=True)
-class PoseJumpConfig:
-    """A pose moving more than translation_m (metres) or rotation_deg (degrees) between two
-    frames at most window_s (seconds of stream time) apart is a correction of the map frame,
-    unless the camera's recent speed explains it: the thresholds grow to speed_factor times the
-    motion the last speeds (m/s, deg/s, between the previous frames) predict over the gap, so a fast
-    pan across a few dropped frames is not taken for a relocalisation."""
-
-    translation_m: float = 0.5
-    rotation_deg: float = 20.0
-    window_s: float = 0.5
-    speed_factor: float = 3.0
-    enabled: bool = True
-
-    def __post_init__(self) -> None:
-        if not (self.translation_m > 0 and self.rotation_deg > 0 and self.window_s > 0 and self.speed_factor >= 0):
-            raise ConfigError(f'pose jump thresholds must be positive: translation_m={self.translation_m}, '
-                              f'rotation_deg={self.rotation_deg}, window_s={self.window_s}, '
-                              f'speed_factor={self.speed_factor} (>= 0)')
 
 
 @dataclass(frozen=True)
@@ -96,13 +75,6 @@ class Keyframe:
         if mm is None or mm.dtype != np.uint16 or mm.shape != (self.intrinsics.height, self.intrinsics.width):
             raise InputError(f'keyframe at {self.stamp_ns} ns has a corrupt depth image')
         return mm.astype(np.float32) * np.float32(0.001)
-
-
-def _pose_distances(poses_k44: np.ndarray, world_T_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Camera-centre distances (metres) and rotation angles (degrees) from each of k poses."""
-    translation_k = np.linalg.norm(poses_k44[:, :3, 3] - world_T_cam[:3, 3], axis=1)
-    trace_k = np.einsum('kij,ij->k', poses_k44[:, :3, :3], world_T_cam[:3, :3])
-    return translation_k, np.degrees(np.arccos(np.clip((trace_k - 1.0) / 2.0, -1.0, 1.0)))
 
 
 class KeyframeStore:
@@ -136,7 +108,7 @@ class KeyframeStore:
         c = self.config
         anchor_44 = keyframe.world_T_cam
         if self.keyframes and (c.replace_translation_m > 0 or c.replace_rotation_deg > 0):
-            translation_k, rotation_k = _pose_distances(self.anchors_k44, keyframe.world_T_cam)
+            translation_k, rotation_k = pose_distances(self.anchors_k44, keyframe.world_T_cam)
             near_k = np.flatnonzero((translation_k <= c.replace_translation_m) & (rotation_k <= c.replace_rotation_deg))
             if near_k.size:
                 slot = int(near_k[np.argmin(translation_k[near_k])])
@@ -159,36 +131,22 @@ class KeyframeStore:
         del self.keyframes[i]
         self.anchors_k44 = np.delete(self.anchors_k44, i, axis=0)
 
-    def correct(self, new_T_old: np.ndarray) -> None:
-        """Re-express every keyframe pose in a corrected map frame: pose <- new_T_old @ pose."""
-        self.keyframes = [Keyframe(k.stamp_ns, new_T_old @ k.world_T_cam, k.intrinsics, k.depth_png)
-                          for k in self.keyframes]
-        self.anchors_k44 = new_T_old @ self.anchors_k44
+    def correct(self, new_T_old: np.ndarray, before_stamp_ns: int | None = None) -> None:
+        """Re-express keyframe poses in a corrected map frame: pose <- new_T_old @ pose, for every
+        keyframe (before_stamp_ns None) or those stamped before before_stamp_ns."""
+        moved_k = np.array([before_stamp_ns is None or k.stamp_ns < before_stamp_ns for k in self.keyframes], bool)
+        self.keyframes = [Keyframe(k.stamp_ns, new_T_old @ k.world_T_cam, k.intrinsics, k.depth_png) if moved
+                          else k for k, moved in zip(self.keyframes, moved_k)]
+        self.anchors_k44[moved_k] = new_T_old @ self.anchors_k44[moved_k]
 
     def clear(self) -> None:
         self.set([])
 
 
-def pose_jump(prev_stamp_ns: int, prev_world_T_cam: np.ndarray, stamp_ns: int, world_T_cam: np.ndarray,
-              config: PoseJumpConfig, recent_speed: tuple[float, float] = (0.0, 0.0)) -> np.ndarray | None:
-    """The map-frame correction new_T_old (4x4) when the pose jumped between two frames, else None.
-
-    recent_speed: the camera's recent (m/s, deg/s), see PoseJumpConfig. Frames further apart than
-    config.window_s (or out of order) are never a jump: the camera may have moved that much."""
-    gap_s = (stamp_ns - prev_stamp_ns) * 1e-9
-    if not config.enabled or not 0 < gap_s <= config.window_s:
-        return None
-    translation_k, rotation_k = _pose_distances(prev_world_T_cam[None], world_T_cam)
-    if translation_k[0] <= max(config.translation_m, config.speed_factor * recent_speed[0] * gap_s) and \
-            rotation_k[0] <= max(config.rotation_deg, config.speed_factor * recent_speed[1] * gap_s):
-        return None
-    return world_T_cam @ np.linalg.inv(prev_world_T_cam)
-
-
 @dataclass(frozen=True)
 class FuseResult:
     """pixels: wall pixels fused; stored: 'added', 'replaced' or 'none' (no wall pixel);
-    new_T_old: the map correction applied (and the TSDF rebuilt) before fusing, on a pose jump."""
+    new_T_old: the map correction applied (and the TSDF rebuilt) before fusing, when one was verified."""
 
     pixels: int
     stored: str
@@ -196,7 +154,8 @@ class FuseResult:
 
 
 class WallMap:
-    """TSDF of the wall pixels plus its keyframe store, with pose-jump rebuilds and save/load.
+    """TSDF of the wall pixels plus its keyframe store, with verified map-frame corrections
+    (rebuilds) and save/load.
 
     `revision` increases whenever the fused surface changes (a fused frame, a rebuild, a reset,
     a load): publish the wall points when it moved."""
@@ -206,22 +165,13 @@ class WallMap:
                  jump_config: PoseJumpConfig = PoseJumpConfig()):
         self.fuser = TsdfFuser(tsdf_config)
         self.store = KeyframeStore(store_config)
-        self.jump_config = jump_config
-        self.pose_jumps = 0
+        self.jumps = JumpDecision(jump_config, voxel_m=tsdf_config.voxel_size_m)
         self.revision = 0
-        self._last_pose: tuple[int, np.ndarray] | None = None
-        self._speed = (0.0, 0.0)    # recent camera speed (m/s, deg/s), for the pose-jump test
 
-    def _update_speed(self, prev_stamp_ns: int, prev_world_T_cam: np.ndarray, stamp_ns: int,
-                      world_T_cam: np.ndarray, jumped: bool) -> None:
-        """A slowly decaying maximum of the speeds between consecutive frames (a jump is no speed)."""
-        gap_s = (stamp_ns - prev_stamp_ns) * 1e-9
-        if jumped or not 0 < gap_s <= self.jump_config.window_s:
-            return
-        translation_k, rotation_k = _pose_distances(prev_world_T_cam[None], world_T_cam)
-        decay = 0.5 ** gap_s                # halves per second of stream time
-        self._speed = (max(decay * self._speed[0], float(translation_k[0]) / gap_s),
-                       max(decay * self._speed[1], float(rotation_k[0]) / gap_s))
+    @property
+    def pose_jumps(self) -> int:
+        """Map-frame corrections applied so far."""
+        return self.jumps.counts['accepted']
 
     @property
     def frames_integrated(self) -> int:
@@ -229,21 +179,21 @@ class WallMap:
 
     def integrate(self, stamp_ns: int, depth_hw: np.ndarray, intrinsics: Intrinsics, world_T_cam: np.ndarray,
                   mask_hw: np.ndarray | None = None) -> FuseResult:
-        """Check for a pose jump (correct and rebuild on one), then fuse the depth (metres) of the
-        pixels where mask_hw is true and store the frame as a keyframe."""
+        """Check for a map-frame correction (apply it and rebuild on a verified one), then fuse the
+        depth (metres) of the pixels where mask_hw is true and store the frame as a keyframe."""
         if depth_hw.shape != (intrinsics.height, intrinsics.width):
             raise InputError(f'depth is {depth_hw.shape[1]}x{depth_hw.shape[0]} but camera_info says '
                              f'{intrinsics.width}x{intrinsics.height}')
         world_T_cam = np.asarray(world_T_cam, dtype=np.float64)
+        wall_depth_hw = self.fuser.masked_depth(depth_hw, mask_hw)
         new_T_old = None
-        if self._last_pose is not None:
-            new_T_old = pose_jump(*self._last_pose, stamp_ns, world_T_cam, self.jump_config, self._speed)
-            self._update_speed(*self._last_pose, stamp_ns, world_T_cam, jumped=new_T_old is not None)
-        self._last_pose = (int(stamp_ns), world_T_cam)
-        if new_T_old is not None:
-            self.pose_jumps += 1
-            self.correct(new_T_old)
-        depth_mm_hw = np.round(self.fuser.masked_depth(depth_hw, mask_hw) * 1000.0).astype(np.uint16)
+        if self.jumps.config.enabled:
+            decision = self.jumps.observe(View.of(stamp_ns, self.fuser.masked_depth(depth_hw), intrinsics, world_T_cam),
+                                          lambda: frame_points(wall_depth_hw, intrinsics), self.wall_points)
+            if decision is not None:
+                new_T_old, since_ns = decision
+                self.correct(new_T_old, since_ns)
+        depth_mm_hw = np.round(wall_depth_hw * 1000.0).astype(np.uint16)
         pixels = self.fuser.integrate(depth_mm_hw.astype(np.float32) * np.float32(0.001), intrinsics, world_T_cam)
         if pixels == 0:
             return FuseResult(0, 'none', new_T_old)
@@ -252,9 +202,10 @@ class WallMap:
                                          Keyframe.encode_depth_mm(depth_mm_hw)))
         return FuseResult(pixels, stored, new_T_old)
 
-    def correct(self, new_T_old: np.ndarray) -> None:
-        """Move every keyframe into the corrected map frame and rebuild the TSDF from them."""
-        self.store.correct(np.asarray(new_T_old, dtype=np.float64))
+    def correct(self, new_T_old: np.ndarray, before_stamp_ns: int | None = None) -> None:
+        """Move the keyframes (all, or those stamped before before_stamp_ns) into the corrected map
+        frame and rebuild the TSDF from them."""
+        self.store.correct(np.asarray(new_T_old, dtype=np.float64), before_stamp_ns)
         self.rebuild()
 
     def rebuild(self) -> None:
@@ -265,11 +216,10 @@ class WallMap:
         self.revision += 1
 
     def reset(self) -> None:
-        """Start over: empty TSDF, empty store, no previous pose."""
+        """Start over: empty TSDF, empty store, no previous frame."""
         self.fuser.reset()
         self.store.clear()
-        self._last_pose = None
-        self._speed = (0.0, 0.0)
+        self.jumps.reset()
         self.revision += 1
 
     def wall_points(self) -> np.ndarray:
@@ -282,10 +232,9 @@ class WallMap:
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | Path) -> Path:
-        """Write the keyframes (and the last pose) to `path` atomically (.npz, no pickle)."""
+        """Write the keyframes to `path` atomically (.npz, no pickle)."""
         kfs = self.store.keyframes
         blobs = [k.depth_png for k in kfs]
-        last_stamp, last_pose = self._last_pose if self._last_pose is not None else (-1, np.eye(4))
         buf = io.BytesIO()
         np.savez(buf, format=np.array(STATE_FORMAT),
                  stamps_ns=np.array([k.stamp_ns for k in kfs], np.int64),
@@ -294,22 +243,21 @@ class WallMap:
                                           k.intrinsics.width, k.intrinsics.height] for k in kfs],
                                         np.float64).reshape(-1, 6),
                  depth_png=np.frombuffer(b''.join(blobs), np.uint8),
-                 depth_png_offsets=np.cumsum([0] + [len(b) for b in blobs]).astype(np.int64),
-                 last_stamp_ns=np.array(last_stamp, np.int64), last_pose_44=np.asarray(last_pose, np.float64))
+                 depth_png_offsets=np.cumsum([0] + [len(b) for b in blobs]).astype(np.int64))
         return atomic_write_bytes(path, buf.getvalue())
 
     def load(self, path: str | Path) -> int:
         """Replace the map by the one saved at `path` (TSDF rebuilt from its keyframes); returns the
         keyframes loaded. StateError (the map unchanged) when the file is missing or corrupt."""
         path = Path(path).expanduser()
-        keyframes, last_pose = _read_keyframes(path, read_state_bytes(path))
+        keyframes = _read_keyframes(path, read_state_bytes(path))
         self.store.set(keyframes)
-        self._last_pose = last_pose
+        self.jumps.reset()
         self.rebuild()
         return len(keyframes)
 
 
-def _read_keyframes(path: Path, data: bytes) -> tuple[list[Keyframe], tuple[int, np.ndarray] | None]:
+def _read_keyframes(path: Path, data: bytes) -> list[Keyframe]:
     corrupt = f'the state file {path} is corrupt'
     fix = 'delete it (the node then starts empty) or save again'
     try:
@@ -335,8 +283,6 @@ def _read_keyframes(path: Path, data: bytes) -> tuple[list[Keyframe], tuple[int,
                           blob[offsets[i]:offsets[i + 1]])
             kf.depth_hw()  # decodes, or raises InputError
             keyframes.append(kf)
-        last_stamp = int(arrays['last_stamp_ns'])
-        last_pose = None if last_stamp < 0 else (last_stamp, arrays['last_pose_44'].reshape(4, 4).copy())
     except (KeyError, ValueError, IndexError, TypeError) as err:  # InputError is a ValueError
         raise StateError(f'{corrupt} ({err}); {fix}') from err
-    return keyframes, last_pose
+    return keyframes

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Iterator, Mapping
 
 from ..errors import BagError
 from . import messages
@@ -32,7 +32,10 @@ def _is_mcap_file(path: Path) -> bool:
 
 class BagReader:
     """Iterate the messages of a bag in log-time order. `skipped` counts unreadable records (the
-    messages of damaged MCAP chunks included); `damaged_chunks` counts those chunks."""
+    messages of damaged MCAP chunks included); `damaged_chunks` counts those chunks.
+
+    `type_counts` is topic -> {msgtype: messages}: a topic may have connections of several types.
+    `topics` is topic -> (msgtype, messages) of its most common type."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
@@ -45,26 +48,33 @@ class BagReader:
             self.path = self.path.parent
         if not (_is_mcap_file(self.path) or (self.path / 'metadata.yaml').is_file()):
             raise BagError(f'{self.path} is neither a bare .mcap file nor a rosbag2 directory with metadata.yaml')
-        self.topics = self._scan_topics()
+        self.type_counts = self._scan_topics()
+        self.topics = {t: max(counts.items(), key=lambda kv: kv[1]) for t, counts in self.type_counts.items()}
 
-    def _scan_topics(self) -> dict[str, tuple[str, int]]:
-        """topic -> (msgtype, message count)."""
+    def _scan_topics(self) -> dict[str, dict[str, int]]:
+        """topic -> {msgtype: message count}."""
+        counts: dict[str, Counter] = {}
         if _is_mcap_file(self.path):
-            counts: Counter = Counter()
-            types: dict[str, str] = {}
             for msg in self._iter_mcap(count_only=True):
-                counts[msg.topic] += 1
-                types[msg.topic] = msg.msgtype
+                counts.setdefault(msg.topic, Counter())[msg.msgtype] += 1
             self.skipped = 0
-            return {t: (types[t], counts[t]) for t in types}
+            return {t: dict(c) for t, c in counts.items()}
         from rosbags.rosbag2 import Reader
         try:
             with Reader(self.path) as reader:
-                return {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
+                for c in reader.connections:
+                    counts.setdefault(c.topic, Counter())[c.msgtype] += c.msgcount
         except Exception as err:
             raise BagError(f'cannot open rosbag2 {self.path}: {err}') from err
+        return {t: dict(c) for t, c in counts.items()}
 
-    def _iter_mcap(self, topics: set | None = None, count_only: bool = False) -> Iterator[BagMessage]:
+    def count(self, topic: str, msgtype: str | None = None) -> int:
+        """Messages on `topic` (of `msgtype` only, when given)."""
+        counts = self.type_counts.get(topic, {})
+        return sum(counts.values()) if msgtype is None else counts.get(msgtype, 0)
+
+    def _iter_mcap(self, topics: set | None = None, count_only: bool = False,
+                   msgtypes: Mapping[str, str] | None = None) -> Iterator[BagMessage]:
         """Stream the file record by record. A chunk that fails its CRC or does not decompress is
         skipped: its messages (counted from the chunk's message indexes) are added to `skipped`."""
         from mcap.exceptions import McapError
@@ -109,7 +119,8 @@ class BagReader:
                         if schema is None or channel.message_encoding != 'cdr':
                             self.skipped += 1
                             continue
-                        if topics is None or channel.topic in topics:
+                        if (topics is None or channel.topic in topics) and \
+                                (msgtypes is None or msgtypes.get(channel.topic, schema.name) == schema.name):
                             yield BagMessage(channel.topic, schema.name, record.log_time,
                                              b'' if count_only else bytes(record.data))
             except (McapError, EOFError, ValueError, OSError) as err:
@@ -121,15 +132,19 @@ class BagReader:
                 if not count_only:
                     raise BagError(f'{self.path} is corrupt: {err}') from err
 
-    def messages(self, topics: list[str] | None = None) -> Iterator[BagMessage]:
+    def messages(self, topics: list[str] | None = None,
+                 msgtypes: Mapping[str, str] | None = None) -> Iterator[BagMessage]:
+        """The messages on `topics` (all when None); with msgtypes (topic -> msgtype), only those of
+        that type on the topics it names (other connections on them are left out)."""
         wanted = set(topics) if topics else None
         if _is_mcap_file(self.path):
-            yield from self._iter_mcap(wanted)
+            yield from self._iter_mcap(wanted, msgtypes=msgtypes)
             return
         from rosbags.rosbag2 import Reader
         try:
             with Reader(self.path) as reader:
-                conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+                conns = [c for c in reader.connections if (wanted is None or c.topic in wanted)
+                         and (msgtypes is None or msgtypes.get(c.topic, c.msgtype) == c.msgtype)]
                 for conn, stamp, raw in reader.messages(connections=conns):
                     yield BagMessage(conn.topic, conn.msgtype, int(stamp), bytes(raw))
         except Exception as err:
@@ -156,7 +171,7 @@ class BagWriter:
         self._bare = self.path.suffix == '.mcap'
         if self._bare and storage != 'mcap':
             raise BagError('a path ending in .mcap is a bare MCAP file: use storage mcap, or a directory path')
-        self._channels: dict[str, object] = {}
+        self._channels: dict[tuple[str, str], object] = {}     # (topic, msgtype) -> channel / connection
         if self._bare:
             from mcap.writer import CompressionType, Writer
             self._stream = self.path.open('wb')
@@ -173,13 +188,14 @@ class BagWriter:
         if self._bare:
             if msgtype not in self._schemas:
                 self._schemas[msgtype] = self._mcap.register_schema(msgtype, 'ros2msg', messages.msgdef(msgtype).encode())
-            if topic not in self._channels:
-                self._channels[topic] = self._mcap.register_channel(topic, 'cdr', self._schemas[msgtype])
-            self._mcap.add_message(self._channels[topic], int(log_time_ns), raw, int(log_time_ns))
+            if (topic, msgtype) not in self._channels:
+                self._channels[topic, msgtype] = self._mcap.register_channel(topic, 'cdr', self._schemas[msgtype])
+            self._mcap.add_message(self._channels[topic, msgtype], int(log_time_ns), raw, int(log_time_ns))
         else:
-            if topic not in self._channels:
-                self._channels[topic] = self._rosbag.add_connection(topic, msgtype, typestore=messages.TYPESTORE)
-            self._rosbag.write(self._channels[topic], int(log_time_ns), raw)
+            if (topic, msgtype) not in self._channels:
+                self._channels[topic, msgtype] = self._rosbag.add_connection(topic, msgtype,
+                                                                             typestore=messages.TYPESTORE)
+            self._rosbag.write(self._channels[topic, msgtype], int(log_time_ns), raw)
 
     def write_msg(self, topic: str, log_time_ns: int, msg: object) -> None:
         """Serialize a rosbags message object and write it."""

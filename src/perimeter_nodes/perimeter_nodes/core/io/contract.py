@@ -22,6 +22,11 @@ CAMERA_INFO_TOPIC = '/camera/camera_info'
 POSE_TOPIC = '/camera/pose'
 DEPTH_TOPIC = '/camera/depth/image_raw'
 GROUNDTRUTH_LABELS_TOPIC = '/groundtruth/labels'
+# the message type each contract topic carries; a bag's connections of another type on these
+# topics (a merged or mis-recorded bag) are skipped and counted, not played
+CONTRACT_MSGTYPES = {IMAGE_TOPIC: messages.IMAGE, COMPRESSED_TOPIC: messages.COMPRESSED_IMAGE,
+                     CAMERA_INFO_TOPIC: messages.CAMERA_INFO, POSE_TOPIC: messages.POSE_STAMPED,
+                     DEPTH_TOPIC: messages.IMAGE, GROUNDTRUTH_LABELS_TOPIC: messages.IMAGE}
 
 
 def write_frames(frames: Iterable[PosedFrame], path: str | Path, *, storage: str = 'mcap',
@@ -72,7 +77,7 @@ def read_frames(path: str | Path, use_depth: bool = True, tolerance_ns: int = 20
               'image': messages.compressed_to_rgb if image_topic == COMPRESSED_TOPIC else messages.image_to_rgb}
     matcher = StampMatcher(tuple(streams), tolerance_ns)
     intrinsics = None
-    for msg in reader.messages([t for t, s in stream_of.items() if s in streams or s == 'info']):
+    for msg in reader.messages([t for t, s in stream_of.items() if s in streams or s == 'info'], CONTRACT_MSGTYPES):
         stream = stream_of[msg.topic]
         try:
             decoded = messages.deserialize(msg.raw, msg.msgtype)

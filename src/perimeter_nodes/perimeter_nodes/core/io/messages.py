@@ -178,11 +178,48 @@ def rgb_to_compressed(rgb_hw3: np.ndarray, stamp_ns: int, frame_id: str, fmt: st
     return T[COMPRESSED_IMAGE](header=make_header(stamp_ns, frame_id), format=fmt, data=buf.reshape(-1))
 
 
-def compressed_to_rgb(msg: Any) -> np.ndarray:
-    """sensor_msgs/CompressedImage (jpeg/png) -> (H, W, 3) uint8 RGB."""
+MAX_COMPRESSED_PIXELS = 25_000_000     # larger than any camera's frame: a decompression bomb
+_JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+
+
+def compressed_image_size(data: bytes | np.ndarray) -> tuple[str, int, int]:
+    """(format 'jpeg' | 'png', width, height) read from the file header, without decoding.
+    InputError for any other format or a header that does not parse."""
+    head = data.tobytes() if isinstance(data, np.ndarray) else bytes(data)
+    if head.startswith(b'\x89PNG\r\n\x1a\n') and len(head) >= 24 and head[12:16] == b'IHDR':
+        return 'png', int.from_bytes(head[16:20], 'big'), int.from_bytes(head[20:24], 'big')
+    if head.startswith(b'\xff\xd8'):
+        i = 2
+        while i + 9 <= len(head):
+            if head[i] != 0xFF:
+                break
+            marker = head[i + 1]
+            if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+                i += 2
+                continue
+            length = int.from_bytes(head[i + 2:i + 4], 'big')
+            if marker in _JPEG_SOF:
+                return 'jpeg', int.from_bytes(head[i + 7:i + 9], 'big'), int.from_bytes(head[i + 5:i + 7], 'big')
+            i += 2 + length
+        raise InputError('compressed image is a JPEG whose header gives no frame size (corrupt or truncated)')
+    raise InputError(f'compressed image is corrupt or neither JPEG nor PNG (starts with {head[:8].hex()}): only jpeg and '
+                     'png are decoded')
+
+
+def compressed_to_rgb(msg: Any, max_pixels: int = MAX_COMPRESSED_PIXELS) -> np.ndarray:
+    """sensor_msgs/CompressedImage (jpeg/png) -> (H, W, 3) uint8 RGB. The size is read from the
+    header first: an image over max_pixels (a decompression bomb) or of another format than the
+    message's `format` names is refused before anything is decoded."""
     data = np.asarray(msg.data, dtype=np.uint8)
     if data.size == 0:
         raise InputError('compressed image has no data')
+    kind, width, height = compressed_image_size(data)
+    named = str(msg.format).lower()
+    if named and not (kind in named or (kind == 'jpeg' and 'jpg' in named)):
+        raise InputError(f"compressed image says format '{msg.format}' but holds {kind}: refused")
+    if width * height > max_pixels or width <= 0 or height <= 0:
+        raise InputError(f'compressed image is {width}x{height} ({width * height / 1e6:.0f} Mpixel) in '
+                         f'{data.size} bytes: refused before decoding (limit {max_pixels / 1e6:.0f} Mpixel)')
     bgr = cv2.imdecode(data, cv2.IMREAD_COLOR)
     if bgr is None:
         raise InputError(f"compressed image ({data.size} bytes, format '{msg.format}') is corrupt or not jpeg/png")

@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 
 from ..errors import ConfigError, ModelError
-from ..weights import sha256_of
+from ..weights import load_checkpoint, save_checkpoint, sha256_of
 from .data import (IGNORE_LABEL, AugmentConfig, augment, cached_pseudo_labels, read_synthetic_cache,
                    write_synthetic_cache)
 from .evaluation import WallScorer, WallScores
@@ -172,7 +172,7 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
     last_path, best_path = run_dir / f'{config.model}_last.pt', run_dir / f'{config.model}_best.pt'
     iteration, best = 0, {'iteration': -1, 'score': -1.0, 'val': {}}
     if last_path.is_file():
-        checkpoint = torch.load(last_path, map_location=device, weights_only=True)
+        checkpoint = load_checkpoint(last_path, device)
         if checkpoint['config'] != _config_key(config):
             raise ConfigError(f'{last_path} was written by a different training configuration: '
                               'use another --run-dir, or delete it to start over')
@@ -208,15 +208,15 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
                                                                   for k, v in val.items()))
                 if score > best['score']:
                     best = {'iteration': iteration, 'score': score, 'val': val}
-                    _atomic_save({'model': model.state_dict(), 'best': best}, best_path)
+                    save_checkpoint({'model': model.state_dict(), 'best': best}, best_path)
             if iteration % config.checkpoint_every == 0 or iteration == config.iterations:
-                _atomic_save({'model': model.state_dict(), 'optimizer': optimizer.state_dict(),
+                save_checkpoint({'model': model.state_dict(), 'optimizer': optimizer.state_dict(),
                               'iteration': iteration, 'best': best, 'config': _config_key(config)}, last_path)
 
     weights_path = None
     if models_dir is not None:
         export = PSPNet(PRESETS[config.model])
-        export.load_state_dict(torch.load(best_path, map_location='cpu', weights_only=True)['model'])
+        export.load_state_dict(load_checkpoint(best_path)['model'])
         training = {key: (str(value) if isinstance(value, Path) else value)
                     for key, value in asdict(config).items() if key != 'augment'}
         training.update(augment=asdict(config.augment), best_iteration=best['iteration'],
@@ -250,8 +250,3 @@ def _config_key(config: TrainConfig) -> str:
     keys.pop('threads')
     return repr(sorted((k, str(v)) for k, v in keys.items()))
 
-
-def _atomic_save(state: dict, path: Path) -> None:
-    tmp = path.with_suffix('.tmp')
-    torch.save(state, tmp)
-    tmp.replace(path)

@@ -16,8 +16,9 @@ def gt_path_for(bag_path: Path) -> Path:
 
 
 def sequence_frames(sequence) -> Iterator[PosedFrame]:
-    """The rendered frames of a SynthSequence as posed frames, ground-truth labels attached."""
-    for (stamp_ns, view), world_T_cam in zip(sequence.frames(), sequence.poses_n44):
+    """The rendered frames of a SynthSequence as posed frames (the poses the stream reports),
+    ground-truth labels attached."""
+    for (stamp_ns, view), world_T_cam in zip(sequence.frames(), sequence.published_poses_n44):
         yield PosedFrame(stamp_ns, view.rgb_hw3, sequence.intrinsics, world_T_cam, view.depth_hw, view.labels_hw)
 
 

@@ -20,14 +20,18 @@ from .trajectory import PATH_KINDS, camera_path
 FIRST_STAMP_NS = 1_700_000_000 * 10**9      # stamp of frame 0
 HFOV_RANGE_DEG = (60.0, 70.0)
 OCCLUDER_HEIGHT_M = 1.2                     # furniture taller than this hides the wall behind it
-_PLAN, _SCENE, _PATH, _CAMERA, _NOISE = range(5)     # random stream ids
+_PLAN, _SCENE, _PATH, _CAMERA, _NOISE, _DROPS = range(6)     # random stream ids
 
 
 @dataclass(frozen=True)
 class SynthConfig:
     """What to generate. kind: floor plan kind (None: random); path_kind: 'walk' | 'robot' (None:
     random, mostly walk); hfov_deg: horizontal field of view (None: random in 60-70 degrees);
-    rate_hz: frame rate; noise: add sensor noise to the images."""
+    rate_hz: frame rate; noise: add sensor noise to the images; dropped_frames: the fraction of the
+    n_frames lost by the stream, in bursts of 1-4 frames (the stamps skip them); relocalisation:
+    (dx_m, dy_m, yaw_deg) of a map frame that the poses of the first half of the stream are given in
+    (a localiser that corrects its map frame half-way; the images and the ground truth are in the
+    true frame), or None."""
 
     seed: int = 0
     kind: str | None = None
@@ -39,6 +43,8 @@ class SynthConfig:
     path_kind: str | None = None
     hfov_deg: float | None = None
     noise: bool = True
+    dropped_frames: float = 0.0
+    relocalisation: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.kind is not None and self.kind not in FLOORPLAN_KINDS:
@@ -49,6 +55,10 @@ class SynthConfig:
             raise ConfigError(f'need n_frames >= 1, an image of at least 8 x 8 and rate_hz > 0, got {self}')
         if self.hfov_deg is not None and not 10.0 <= self.hfov_deg <= 150.0:
             raise ConfigError(f'hfov_deg={self.hfov_deg} is outside 10-150 degrees')
+        if not 0.0 <= self.dropped_frames <= 0.5:
+            raise ConfigError(f'dropped_frames={self.dropped_frames} is outside 0-0.5')
+        if self.relocalisation is not None and len(self.relocalisation) != 3:
+            raise ConfigError(f'relocalisation must be (dx_m, dy_m, yaw_deg), got {self.relocalisation}')
 
 
 def _stream(seed: int, stream: int, *index: int) -> np.random.Generator:
@@ -57,8 +67,10 @@ def _stream(seed: int, stream: int, *index: int) -> np.random.Generator:
 
 @dataclass(frozen=True, eq=False)
 class SynthSequence:
-    """n frames of a room: poses_n44 are `world_T_cam` (optical frame -> `map`), stamps_ns their
-    header stamps, exposure_n the per-frame exposure drift; frames are rendered on demand."""
+    """n frames of a room: poses_n44 are the true `world_T_cam` (optical frame -> `map`) the frames
+    are rendered from, published_poses_n44 the poses the stream reports (the same unless
+    `config.relocalisation`), stamps_ns their header stamps, exposure_n the per-frame exposure
+    drift; frames are rendered on demand."""
 
     config: SynthConfig
     plan: FloorPlan
@@ -68,6 +80,7 @@ class SynthSequence:
     poses_n44: np.ndarray
     stamps_ns: np.ndarray
     exposure_n: np.ndarray
+    published_poses_n44: np.ndarray
 
     def __len__(self) -> int:
         return len(self.poses_n44)
@@ -110,7 +123,26 @@ def generate(config: SynthConfig) -> SynthSequence:
     t_s = np.arange(config.n_frames) / config.rate_hz
     stamps_ns = FIRST_STAMP_NS + np.round(t_s * 1e9).astype(np.int64)
     exposure_n = 1.0 + 0.08 * np.sin(2 * np.pi * camera_rng.uniform(0.03, 0.1) * t_s + camera_rng.uniform(0, 6.3))
-    return SynthSequence(config, plan, scene, intrinsics, sensor, poses_n44, stamps_ns, exposure_n)
+    keep_n = _kept_frames(_stream(seed, _DROPS), config.n_frames, config.dropped_frames)
+    poses_n44, stamps_ns, exposure_n = poses_n44[keep_n], stamps_ns[keep_n], exposure_n[keep_n]
+    published_n44 = poses_n44.copy()
+    if config.relocalisation is not None:
+        dx_m, dy_m, yaw_deg = config.relocalisation
+        c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+        old_T_true = np.array([[c, -s, 0, dx_m], [s, c, 0, dy_m], [0, 0, 1, 0], [0, 0, 0, 1]], np.float64)
+        half = len(poses_n44) // 2
+        published_n44[:half] = old_T_true @ poses_n44[:half]
+    return SynthSequence(config, plan, scene, intrinsics, sensor, poses_n44, stamps_ns, exposure_n, published_n44)
+
+
+def _kept_frames(rng: np.random.Generator, n_frames: int, fraction: float) -> np.ndarray:
+    """(n,) bool: the frames a stream that loses `fraction` of them in bursts of 1-4 keeps (the
+    first and last always kept)."""
+    keep_n = np.ones(n_frames, bool)
+    while n_frames > 2 and (~keep_n).mean() < fraction:
+        start = int(rng.integers(1, n_frames - 1))
+        keep_n[start:min(start + int(rng.integers(1, 5)), n_frames - 1)] = False
+    return keep_n
 
 
 def generate_sequence(seed: int, kind: str | None, n_frames: int, width: int, height: int, rate_hz: float,

@@ -19,20 +19,19 @@ import numpy as np
 import shapely
 from scipy import ndimage, sparse
 from scipy.sparse import csgraph
-from shapely.geometry import Polygon
+from shapely.geometry import LineString, Polygon
 
 from ..errors import InputError
 from .freespace import WALL_CLEARANCE_M, free_space_parts, line_of_sight_region, segment_blocked_by, segments_within
 from .rooms import FloorPlan
 
-PATH_KINDS = ('walk', 'robot')
+PATH_KINDS = ('walk', 'robot', 'fast')
 GRID_STEP_M = 0.1                # path planning grid
 CANDIDATE_STEP_M = 0.3           # viewpoint candidates
 SAMPLES_PER_EDGE = 8            # points per exterior edge that the viewpoints must see between them
 MIN_NEW_SAMPLES = 2              # a viewpoint is added only if it sees this many samples not yet seen
 MIN_VIEW_COSINE = 0.2            # a point is seen when in sight at no more than ~78 degrees from the wall normal
 MAX_VIEW_DISTANCE_M = 9.0
-SMOOTHING_S = 0.35               # Gaussian sigma of the position and yaw smoothing
 
 
 @dataclass(frozen=True)
@@ -47,12 +46,19 @@ class MotionStyle:
     roll_swing_deg: float
     bob_m: float
     drift_m: float
+    smoothing_s: float = 0.35                 # Gaussian sigma of the position and yaw smoothing
+    snap_turns: bool = False                  # face the way of travel, turning at once at route corners
 
 
 MOTION_STYLES = {
     'walk': MotionStyle((0.4, 0.75), (30.0, 42.0), (1.45, 1.7), (-12.0, -3.0), 8.0, 1.5, 0.012, 0.8),
     'robot': MotionStyle((0.3, 0.6), (25.0, 40.0), (1.2, 1.35), (-8.0, 0.0), 2.0, 0.0, 0.0, 0.5),
+    # a headset on a hurried walker: 1.5-2 m/s, quick head turns at corners (several hundred deg/s
+    # for a frame or two), fast look-around sweeps
+    'fast': MotionStyle((1.5, 2.0), (120.0, 200.0), (1.5, 1.75), (-12.0, -3.0), 10.0, 3.0, 0.025, 0.8,
+                        smoothing_s=0.03, snap_turns=True),
 }
+SNAP_TURN_S = 0.12                            # a snap turn of up to 90 degrees takes this long
 
 
 def camera_path(plan: FloorPlan, rng: np.random.Generator, n_frames: int, rate_hz: float = 15.0,
@@ -60,7 +66,8 @@ def camera_path(plan: FloorPlan, rng: np.random.Generator, n_frames: int, rate_h
                 occluders_m2: Sequence[np.ndarray] = ()) -> np.ndarray:
     """(n_frames, 4, 4) float64 `world_T_cam` poses (camera optical frame -> `map`) at `rate_hz`.
 
-    kind: 'walk' (hand-held at head height, with bob and roll) or 'robot' (steady, lower).
+    kind: 'walk' (hand-held at head height, with bob and roll), 'robot' (steady, lower) or 'fast'
+    (1.5-2 m/s, facing the way of travel with snap turns of several hundred deg/s at corners).
     obstacles_m2: furniture footprints ((m, 2) polygons) to stay out of; hfov_deg: horizontal field
     of view of the camera, used to aim the sweeps; occluders_m2: footprints of furniture tall enough
     to hide the wall behind it from eye height. The camera keeps >= 0.5 m from walls and
@@ -92,8 +99,8 @@ def camera_path(plan: FloorPlan, rng: np.random.Generator, n_frames: int, rate_h
 
     # A tour longer than the sequence is played faster, so that it still sees every wall (and
     # finishes 2 sigma before the end, where smoothing would hold back the last sweep).
-    t_n = np.arange(n_frames) / rate_hz * max((tour_s + 2 * SMOOTHING_S) / duration_s, 1.0)
-    sigma_frames = SMOOTHING_S * rate_hz
+    t_n = np.arange(n_frames) / rate_hz * max((tour_s + 2 * style.smoothing_s) / duration_s, 1.0)
+    sigma_frames = style.smoothing_s * rate_hz
     xy_n2 = np.stack([np.interp(t_n, keys_k4[:, 0], keys_k4[:, i]) for i in (1, 2)], axis=1)
     yaw_n = np.interp(t_n, keys_k4[:, 0], keys_k4[:, 3])
     xy_n2 = ndimage.gaussian_filter1d(xy_n2, sigma_frames, axis=0, mode='nearest')
@@ -286,7 +293,10 @@ def _keyframes(plan: FloorPlan, rng: np.random.Generator, region: Polygon, grid:
                 start_rad, end_rad = end_rad, start_rad
             if keys:
                 route_m2 = _route(grid, np.array(keys[-1][1:3]), viewpoint_2)
-                _walk(keys, route_m2, start_rad, speed_mps, scan_rate_rad_s)
+                if style.snap_turns:
+                    _walk_facing_ahead(keys, route_m2, start_rad, speed_mps)
+                else:
+                    _walk(keys, route_m2, start_rad, speed_mps, scan_rate_rad_s)
             else:
                 keys.append([0.0, *viewpoint_2, start_rad])
             drift_a2, drift_b2 = _drift(rng, region, viewpoint_2, style.drift_m)
@@ -331,6 +341,27 @@ def _walk(keys: list[list[float]], route_m2: np.ndarray, yaw_target_rad: float, 
         keys.append([t0 + fraction * duration_s, *point_2, yaw0 + fraction * (yaw1 - yaw0)])
     if length_m < 1e-9:
         keys.append([t0 + duration_s, *route_m2[-1], yaw1])
+
+
+def _walk_facing_ahead(keys: list[list[float]], route_m2: np.ndarray, yaw_target_rad: float,
+                       speed_mps: float) -> None:
+    """Append keyframes walking the (simplified) route facing the way of travel: a snap turn
+    (SNAP_TURN_S per 90 degrees) at its start and at each corner, and one to the target yaw at its end."""
+    route_m2 = np.asarray(LineString(route_m2).simplify(0.15).coords) if len(route_m2) > 1 else route_m2
+    for a_2, b_2 in zip(route_m2[:-1], route_m2[1:]):
+        length_m = float(np.linalg.norm(b_2 - a_2))
+        if length_m < 1e-6:
+            continue
+        _snap_turn(keys, float(np.arctan2(*(b_2 - a_2)[::-1])))
+        keys.append([keys[-1][0] + length_m / speed_mps, *b_2, keys[-1][3]])
+    _snap_turn(keys, yaw_target_rad)
+
+
+def _snap_turn(keys: list[list[float]], yaw_target_rad: float) -> None:
+    t0, yaw0 = keys[-1][0], keys[-1][3]
+    yaw1 = _nearest_turn(yaw0, yaw_target_rad)
+    if abs(yaw1 - yaw0) > 1e-6:
+        keys.append([t0 + SNAP_TURN_S * max(abs(yaw1 - yaw0) / (np.pi / 2), 0.5), *keys[-1][1:3], yaw1])
 
 
 def _drift(rng: np.random.Generator, region: Polygon, centre_2: np.ndarray, drift_m: float) -> tuple[np.ndarray, ...]:
