@@ -86,3 +86,31 @@ def test_bad_messages_are_counted_and_skipped(ros_graph, wait_for):
     last = m.image_to_depth(m.deserialize(feed.depth_out[-1], m.IMAGE))
     assert last.shape == (60, 80) and np.all(np.isfinite(last)) and last.max() == pytest.approx(2.0)
     assert mvs.counters['depth_resized'] >= 1
+
+
+def test_a_depth_topic_that_stops_falls_back_to_stereo_and_back(ros_graph, wait_for):
+    """auto depth: once sensor depth has come, a depth topic that goes silent for more than
+    depth_timeout_s (2 s of stream time) must not leave the graph blind: mvs_depth falls back to
+    multi-view stereo, says so, and passes sensor depth through again when it returns."""
+    nodes, tester = ros_graph
+    feed = Feeder(tester)
+    mvs = nodes['MvsDepthNode']
+    assert wait_for(lambda: all(p.get_subscription_count() >= 1 for p in feed.pubs.values()))
+    for i in range(3):
+        feed.good_frame(1_000_000_000 + i * 100_000_000)
+    assert wait_for(lambda: len(feed.depth_out) == 3)
+    assert mvs.diagnostic_values['depth_source_in_use'] == 'sensor'
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R_LOOK_X, [0, 0, 1.5]
+    for i in range(40):                     # 4 s of frames without depth
+        stamp = 1_300_000_000 + i * 100_000_000
+        feed.send('info', m.intrinsics_to_camera_info(INTR, stamp, 'cam'))
+        feed.send('pose', m.matrix_to_pose(T, stamp))
+        feed.send('image', m.rgb_to_image(np.full((60, 80, 3), 128, np.uint8), stamp, 'cam'))
+    assert wait_for(lambda: mvs.counters['depth_fallback'] == 1), dict(mvs.counters)
+    assert wait_for(lambda: mvs.diagnostic_values['depth_source_in_use'] == 'mvs')
+    assert wait_for(lambda: mvs.counters['frame_unmatched'] >= 10), dict(mvs.counters)  # waited for depth, then not
+    n_out = len(feed.depth_out)
+    feed.good_frame(6_000_000_000)
+    assert wait_for(lambda: len(feed.depth_out) == n_out + 1)
+    assert mvs.diagnostic_values['depth_source_in_use'] == 'sensor'

@@ -2,6 +2,7 @@
 mvs_depth:
   ros__parameters:
     depth_source: auto            # auto | sensor | mvs
+    depth_timeout_s: 2.0          # auto: sensor depth silent this long (stream time): multi-view stereo until it returns
     mvs_method: classical         # classical | network (models/<model_name>.pt; falls back to classical)
     model_name: mvdepthnet
     max_log_error: 0.2            # network: pixels predicted worse than this log-depth error stay empty

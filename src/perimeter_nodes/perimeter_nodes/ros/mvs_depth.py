@@ -47,7 +47,11 @@ class MvsDepthNode(GraphNode):
             'depth_grace_s', 1.0, 'auto mode: stream time to wait for a first depth image before using MVS, '
             'while the depth topic has a publisher (s)',
             (0.0, 30.0)))
-        self.sensor_depth_seen = False
+        self.depth_timeout_ns = int(1e9 * self.param(
+            'depth_timeout_s', 2.0, 'auto mode: stream time without a sensor depth image after which the node '
+            'falls back to multi-view stereo (until depth comes back) (s)', (0.1, 600.0)))
+        self._last_depth_ns: int | None = None      # stamp of the last sensor depth image
+        self._using_mvs: bool | None = None
         self._first_image_ns: int | None = None
         n = NeighbourConfig()
         self.store = KeyframeStore(NeighbourConfig(
@@ -151,11 +155,11 @@ class MvsDepthNode(GraphNode):
         self.diagnostic_values['depth_method'] = 'none (unconfigured)'
 
     def _on_depth(self, stamp_ns: int, depth_hw: np.ndarray) -> None:
-        self.sensor_depth_seen = True
+        self._last_depth_ns = stamp_ns if self._last_depth_ns is None else max(self._last_depth_ns, stamp_ns)
         self._handle(*self.rgbd.add('depth', stamp_ns, depth_hw), passthrough=True)
 
     def _on_pose(self, stamp_ns: int, world_T_cam: np.ndarray) -> None:
-        if self._uses_mvs():
+        if self._uses_mvs(stamp_ns):
             self._handle(*self.mvs.add('pose', stamp_ns, world_T_cam), passthrough=False)
 
     def _on_image(self, stamp_ns: int, rgb_hw3: np.ndarray) -> None:
@@ -163,16 +167,28 @@ class MvsDepthNode(GraphNode):
             self._first_image_ns = stamp_ns
         in_grace = (self.mode == 'auto' and stamp_ns - self._first_image_ns < self.depth_grace_ns
                     and self.count_publishers(self.inputs.depth_topic) > 0)
-        if self._uses_mvs() and not in_grace:
+        if self._uses_mvs(stamp_ns) and not in_grace:
             if self.rgbd.pending():
                 self._handle([], self.rgbd.drain('no depth image arrived for it'), passthrough=True)
             self._handle(*self.mvs.add('image', stamp_ns, rgb_hw3), passthrough=False)
         else:
             self._handle(*self.rgbd.add('image', stamp_ns, rgb_hw3), passthrough=True)
 
-    def _uses_mvs(self) -> bool:
-        """auto: MVS until a sensor depth image has been seen (after the grace period)."""
-        return self.mode == 'mvs' or (self.mode == 'auto' and not self.sensor_depth_seen)
+    def _uses_mvs(self, stamp_ns: int) -> bool:
+        """auto: MVS while no sensor depth image has come within depth_timeout_s of stream time
+        (none yet, or the depth topic stopped); the switches are logged and shown in /diagnostics."""
+        if self.mode != 'auto':
+            return self.mode == 'mvs'
+        uses = self._last_depth_ns is None or stamp_ns - self._last_depth_ns > self.depth_timeout_ns
+        if uses != self._using_mvs:
+            if uses and self._last_depth_ns is not None:
+                self.warn('depth_fallback', f'no sensor depth image for {(stamp_ns - self._last_depth_ns) * 1e-9:.1f} s '
+                                            'of stream time: falling back to multi-view stereo')
+            elif not uses and self._using_mvs:
+                self.get_logger().info('sensor depth is back: passing it through')
+            self._using_mvs = uses
+            self.diagnostic_values['depth_source_in_use'] = 'mvs' if uses else 'sensor'
+        return uses
 
     def _handle(self, matched: list, dropped: list, passthrough: bool) -> None:
         self.handle_frames(matched, dropped, self._publish_sensor_depth if passthrough else self._mvs_frame)
