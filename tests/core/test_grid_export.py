@@ -24,6 +24,15 @@ def test_grid_walls_interior_outside():
         polygon_to_grid(L_ROOM[:2])
 
 
+def test_a_grid_too_large_at_its_resolution_is_made_coarser_not_refused():
+    hall = np.array([[0, 0], [70, 0], [70, 70], [0, 70]], float)     # 72 m x 72 m at 1 cm: 52 M cells
+    grid = polygon_to_grid(hall, resolution_m=0.01, margin_m=1.0, wall_thickness_m=0.1)
+    assert grid.cells_hw.size <= 20_000_000 and 0.016 <= grid.resolution_m <= 0.03
+    cell = lambda x, y: grid.cells_hw[tuple(grid.world_to_cell(np.array([[x, y]]))[0])]
+    assert cell(35.0, 35.0) == FREE and cell(70.0, 20.0) == OCCUPIED and cell(-0.5, 3.0) == UNKNOWN
+    assert polygon_to_grid(L_ROOM, resolution_m=0.05).resolution_m == 0.05     # unchanged when it fits
+
+
 def test_exports_parse(tmp_path):
     gj = json.loads(export(L_ROOM, 'geojson', {'area_m2': 24.0}))
     ring = gj['features'][0]['geometry']['coordinates'][0]

@@ -114,3 +114,37 @@ def test_a_depth_topic_that_stops_falls_back_to_stereo_and_back(ros_graph, wait_
     feed.good_frame(6_000_000_000)
     assert wait_for(lambda: len(feed.depth_out) == n_out + 1)
     assert mvs.diagnostic_values['depth_source_in_use'] == 'sensor'
+
+
+def test_the_estimator_publishes_polygon_markers_and_grid_all_or_none(ros_graph, monkeypatch, tmp_path):
+    """An output that cannot be made (here the grid) publishes none of the three, and the node
+    keeps the perimeter it had; a ~/load of such a perimeter is refused and replaces nothing."""
+    import json
+
+    from perimeter_nodes.core.errors import InputError
+    from perimeter_nodes.core.perimeter.tracking import TrackedPerimeter
+    from perimeter_nodes.core.state import StateError
+    from perimeter_nodes.ros import perimeter_estimator
+    nodes, _ = ros_graph
+    estimator = nodes['PerimeterEstimatorNode']
+    square = {'polygon': [[0, 0], [4, 0], [4, 3], [0, 3]], 'stamp_ns': 5,
+              'walls': [{'n_points': 10, 'observed_length_m': 3.0, 'measured': True, 'last_update_ns': 5,
+                         'fit_length_m': 3.0}] * 4,
+              'corners': [{'n_points': 3, 'measured': True, 'last_update_ns': 5}] * 4}
+    tracked = TrackedPerimeter.from_json(square)
+    published = []
+    for pub in (estimator.polygon_pub, estimator.marker_pub, estimator.grid_pub):
+        monkeypatch.setattr(pub, 'publish', lambda raw, pub=pub: published.append(pub.topic_name))
+
+    def no_grid(*args, **kwargs):
+        raise InputError('grid refused')
+    monkeypatch.setattr(perimeter_estimator, 'polygon_to_grid', no_grid)
+    with pytest.raises(InputError, match='grid refused'):
+        estimator._publish(tracked, None, 5)
+    assert published == [] and estimator.counters['polygons_out'] == 0
+    path = tmp_path / 'perimeter.json'
+    path.write_text(json.dumps({'format': perimeter_estimator.STATE_FORMAT, **square}))
+    before = estimator.tracked
+    with pytest.raises(StateError, match='cannot be published'):
+        estimator._load(path)
+    assert estimator.tracked is before and published == []

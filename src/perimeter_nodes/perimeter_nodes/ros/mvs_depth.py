@@ -51,6 +51,7 @@ class MvsDepthNode(GraphNode):
             'depth_timeout_s', 2.0, 'auto mode: stream time without a sensor depth image after which the node '
             'falls back to multi-view stereo (until depth comes back) (s)', (0.1, 600.0)))
         self._last_depth_ns: int | None = None      # stamp of the last sensor depth image
+        self._stream_ns = 0                          # the latest image or pose stamp: stream time
         self._using_mvs: bool | None = None
         self._first_image_ns: int | None = None
         n = NeighbourConfig()
@@ -179,11 +180,13 @@ class MvsDepthNode(GraphNode):
         (none yet, or the depth topic stopped); the switches are logged and shown in /diagnostics."""
         if self.mode != 'auto':
             return self.mode == 'mvs'
-        uses = self._last_depth_ns is None or stamp_ns - self._last_depth_ns > self.depth_timeout_ns
+        self._stream_ns = max(self._stream_ns, stamp_ns)    # topics arrive out of step: never decide backwards
+        silent_ns = None if self._last_depth_ns is None else self._stream_ns - self._last_depth_ns
+        uses = silent_ns is None or silent_ns > self.depth_timeout_ns
         if uses != self._using_mvs:
-            if uses and self._last_depth_ns is not None:
-                self.warn('depth_fallback', f'no sensor depth image for {(stamp_ns - self._last_depth_ns) * 1e-9:.1f} s '
-                                            'of stream time: falling back to multi-view stereo')
+            if uses and silent_ns is not None:
+                self.warn('depth_fallback', f'no sensor depth image for {silent_ns * 1e-9:.1f} s of stream time: '
+                                            'falling back to multi-view stereo')
             elif not uses and self._using_mvs:
                 self.get_logger().info('sensor depth is back: passing it through')
             self._using_mvs = uses

@@ -189,26 +189,43 @@ class PerimeterEstimatorNode(GraphNode):
         for stage, ms in estimate.timings_ms.items():
             self.record_timing(stage, ms)
         self.status_message = 'ok'
-        self.tracked = track(self.tracked, estimate, points[:, :2], stamp_ns, self.hold)
+        tracked = track(self.tracked, estimate, points[:, :2], stamp_ns, self.hold)
+        changed = _polygon_change_m(self.polygon_n2, tracked.polygon_n2) > self.change_tolerance_m
+        if changed:
+            try:
+                self._publish(tracked, points, stamp_ns)
+            except InputError as err:
+                self.warn('publish_failed', f'nothing published for the cloud at {stamp_ns} ns: {err}')
+                self.frame_done(stamp_ns, 'failed')
+                return
+        self.tracked = tracked          # the state follows what was published (or changed too little to be)
         self._revision += 1
-        self.diagnostic_values['walls_held'] = f'{self.tracked.held}/{len(self.tracked.walls)}'
-        if _polygon_change_m(self.polygon_n2, self.tracked.polygon_n2) <= self.change_tolerance_m:
-            self.frame_done(stamp_ns, 'unchanged')
-            return
-        self._publish(self.tracked, points, stamp_ns)
-        self.frame_done(stamp_ns, 'published')
+        self.diagnostic_values['walls_held'] = f'{tracked.held}/{len(tracked.walls)}'
+        self.frame_done(stamp_ns, 'published' if changed else 'unchanged')
 
-    def _publish(self, tracked: TrackedPerimeter, points_n3: np.ndarray | None, stamp_ns: int) -> None:
-        self.polygon_n2 = tracked.polygon_n2
-        self.polygon_pub.publish(messages.serialize(
-            messages.polygon_to_msg(tracked.polygon_n2, stamp_ns, self.world_frame)))
-        self.marker_pub.publish(messages.serialize(messages.support_markers(
+    def _outputs(self, tracked: TrackedPerimeter, points_n3: np.ndarray | None, stamp_ns: int) -> tuple[bytes, ...]:
+        """The serialized polygon, markers and grid of a perimeter: all made before any is published,
+        so that a failure publishes none of them (InputError)."""
+        polygon_raw = messages.serialize(messages.polygon_to_msg(tracked.polygon_n2, stamp_ns, self.world_frame))
+        markers_raw = messages.serialize(messages.support_markers(
             tracked.polygon_n2, np.array([w.measured for w in tracked.walls]), [w.describe() for w in tracked.walls],
             np.array([c.measured for c in tracked.corners]), points_n3, stamp_ns, self.world_frame,
-            viewpoints_n2=self.viewpoints_n2)))
+            viewpoints_n2=self.viewpoints_n2))
         grid = polygon_to_grid(tracked.polygon_n2, self.grid_resolution_m, wall_thickness_m=self.grid_wall_thickness_m)
-        self.grid_pub.publish(messages.serialize(messages.grid_to_msg(
-            grid.cells_hw, grid.resolution_m, grid.origin_xy_m, stamp_ns, self.world_frame)))
+        if grid.resolution_m != self.grid_resolution_m:
+            self.warn('grid_coarsened', f'the grid at {self.grid_resolution_m} m would be too large: published at '
+                                        f'{grid.resolution_m:.3f} m')
+        grid_raw = messages.serialize(messages.grid_to_msg(grid.cells_hw, grid.resolution_m, grid.origin_xy_m,
+                                                           stamp_ns, self.world_frame))
+        return polygon_raw, markers_raw, grid_raw
+
+    def _publish(self, tracked: TrackedPerimeter, points_n3: np.ndarray | None, stamp_ns: int) -> None:
+        """Publish a perimeter's polygon, markers and grid, all or (InputError) none."""
+        polygon_raw, markers_raw, grid_raw = self._outputs(tracked, points_n3, stamp_ns)
+        self.polygon_n2 = tracked.polygon_n2
+        self.polygon_pub.publish(polygon_raw)
+        self.marker_pub.publish(markers_raw)
+        self.grid_pub.publish(grid_raw)
         self.counters['polygons_out'] += 1
 
     def _clear(self, stamp_ns: int) -> None:
@@ -235,9 +252,13 @@ class PerimeterEstimatorNode(GraphNode):
         if not isinstance(doc, dict) or doc.get('format') != STATE_FORMAT:
             raise StateError(f'the state file {path} is not a saved perimeter (format {STATE_FORMAT!r} expected); '
                              'delete it or save again')
-        self.tracked = TrackedPerimeter.from_json(doc, str(path))
+        tracked = TrackedPerimeter.from_json(doc, str(path))
+        try:
+            self._publish(tracked, None, tracked.stamp_ns)
+        except InputError as err:
+            raise StateError(f'the perimeter in {path} cannot be published ({err}); the node keeps its own') from err
+        self.tracked = tracked
         self._revision += 1
-        self._publish(self.tracked, None, self.tracked.stamp_ns)
         return f'loaded a {len(self.tracked.polygon_n2)}-corner perimeter from {path} and published it'
 
     def _reset(self) -> str:

@@ -11,6 +11,7 @@ import numpy as np
 from ..errors import InputError
 
 OCCUPIED, FREE, UNKNOWN = 100, 0, -1
+MAX_GRID_CELLS = 20_000_000          # 20 MB of int8; a larger grid is made coarser
 
 
 @dataclass(frozen=True, eq=False)
@@ -28,18 +29,22 @@ class GridMap:
 
 
 def polygon_to_grid(polygon_n2: np.ndarray, resolution_m: float = 0.05, margin_m: float = 1.0,
-                    wall_thickness_m: float = 0.1) -> GridMap:
+                    wall_thickness_m: float = 0.1, max_cells: int = MAX_GRID_CELLS) -> GridMap:
     """Rasterise a closed polygon (metres, map): walls `wall_thickness_m` thick occupied,
-    interior free, the rest (a `margin_m` border around the room included) unknown."""
+    interior free, the rest (a `margin_m` border around the room included) unknown. A grid that
+    would have more than max_cells cells at resolution_m is made coarser until it fits (the
+    returned GridMap.resolution_m says which was used)."""
     poly = np.asarray(polygon_n2, dtype=np.float64)
     if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 3 or not np.all(np.isfinite(poly)):
         raise InputError(f'grid needs a polygon of >= 3 finite (x, y) vertices, got shape {poly.shape}')
     if not (0.005 <= resolution_m <= 5.0):
         raise InputError(f'grid resolution {resolution_m} m is out of range [0.005, 5]')
     lo = poly.min(axis=0) - margin_m
-    size = np.ceil((poly.max(axis=0) + margin_m - lo) / resolution_m).astype(int) + 1
-    if size.prod() > 50_000_000:
-        raise InputError(f'grid of {size[0]}x{size[1]} cells is too large: raise the resolution')
+    extent_2 = poly.max(axis=0) + margin_m - lo
+    size = np.ceil(extent_2 / resolution_m).astype(int) + 1
+    while int(size[0]) * int(size[1]) > max_cells:
+        resolution_m *= max(1.05, float(np.sqrt(size.prod() / max_cells)))
+        size = np.ceil(extent_2 / resolution_m).astype(int) + 1
     cells = np.full((size[1], size[0]), UNKNOWN, np.int8)
     # cv2 works in pixel (x=col, y=row) coordinates with 4 fractional bits
     px = np.round((poly - lo) / resolution_m * 16.0 - 8.0).astype(np.int32).reshape(-1, 1, 2)
