@@ -236,3 +236,21 @@ def test_autosave_then_a_restarted_fuser_continues_from_it(room, graph_factory, 
     _fused(g, wait_for, len(views) - half)
     assert len(fuser.map.store) == len(views)
     assert evaluate_polygon(g.last_polygon(), plan.polygon_n2).iou > 0.95
+
+
+def test_a_failing_autosave_is_an_error_in_diagnostics_until_it_works_again(room, graph_factory, wait_for, tmp_path):
+    _, views = room
+    blocker = tmp_path / 'not_a_folder'
+    blocker.write_text('a file where the state folder should be')
+    g = graph_factory(autosave_period_s=0.2, state_dir=str(blocker / 'state'))
+    published = []
+    real_publish = g.fuser._diag_pub.publish
+    g.fuser._diag_pub.publish = lambda raw: (published.append(m.deserialize(raw, m.DIAGNOSTIC_ARRAY)), real_publish(raw))
+    assert wait_for(lambda: all(p.get_subscription_count() >= 1 for p in g.pubs.values()))
+    g.send(views[:3], wait_for)
+    assert wait_for(lambda: g.fuser.counters['autosave_failed'] >= 1, 10.0), dict(g.fuser.counters)
+    assert wait_for(lambda: published and published[-1].status[0].level == 2, 10.0)
+    assert 'autosave' in published[-1].status[0].message and 'not_a_folder' in published[-1].status[0].message
+    blocker.unlink()                             # the folder can be made now: the next autosave works
+    assert wait_for(lambda: g.fuser.counters['autosaves'] >= 1, 10.0)
+    assert wait_for(lambda: published[-1].status[0].level == 0, 10.0), published[-1].status[0].message

@@ -1,5 +1,5 @@
-"""Saved node state on disk: atomic writes (temporary file, fsync, rename) and the one error a
-missing, unreadable or corrupt state file raises."""
+"""Saved node state on disk: atomic writes (temporary file, fsync, rename, fsync of the folder)
+and the one error a missing, unreadable or corrupt state file raises."""
 from __future__ import annotations
 
 import os
@@ -12,20 +12,47 @@ class StateError(PerimeterError):
     """A saved state is missing, unreadable or corrupt; the message names the file and what to do."""
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:                 # alive, another user's
+        return True
+    return True
+
+
+def _remove_stale_temporaries(path: Path) -> None:
+    """Temporary files of `path` left by processes that died mid-write."""
+    for tmp in path.parent.glob(f'.{path.name}.*.tmp'):
+        pid = tmp.name[len(path.name) + 2:-len('.tmp')]
+        if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+            tmp.unlink(missing_ok=True)
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write `data` to `path` so that a reader (or a restart after a crash mid-write) sees either
-    the old file or the new one, never a partial file. Parent folders are created."""
+    """Write `data` to `path` so that a reader (or a restart after a crash mid-write, or a power
+    loss after it) sees either the old file or the new one, never a partial file. Parent folders
+    are created; a failed write leaves no temporary file behind."""
     path = Path(path).expanduser()
+    tmp = path.with_name(f'.{path.name}.{os.getpid()}.tmp')
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f'.{path.name}.{os.getpid()}.tmp')
+        _remove_stale_temporaries(path)
         with open(tmp, 'wb') as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
+        folder = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(folder)        # the rename itself survives a power loss
+        finally:
+            os.close(folder)
     except OSError as err:
-        raise StateError(f'cannot write the state file {path}: {err}; check that state_dir is writable') from err
+        tmp.unlink(missing_ok=True)
+        raise StateError(f'cannot write the state file {path}: {err}; check that state_dir is writable and '
+                         'has space') from err
     return path
 
 

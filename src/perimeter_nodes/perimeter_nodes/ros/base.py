@@ -82,6 +82,7 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
         self._frame_done_pub = self.create_publisher(Header, FRAME_DONE_TOPIC, latched_qos(FRAME_DONE_HISTORY))
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.status_message = 'ok'
+        self.faults: dict[str, str] = {}    # what is failing now (e.g. autosave): /diagnostics ERROR with the cause
         self.diagnostic_values: dict[str, str] = {}  # extra key/values of /diagnostics (e.g. the model in use)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         period = float(self.param('diagnostics_period_s', 1.0, 'period of /diagnostics messages (s)', (0.1, 60.0)))
@@ -314,7 +315,9 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
         values.update({f'{k}_ms_median': f'{v:.2f}' for k, v in self.timing_medians_ms().items()})
         values.update({f'count_{k}': v for k, v in sorted(self.counters.items())})
         level, status = (0 if self.status_message == 'ok' else 1), self.status_message
-        if self.transition_error:
+        if self.faults:
+            level, status = 2, '; '.join(self.faults.values())
+        elif self.transition_error:
             level, status = 2, self.transition_error
         elif not self._active and status == 'ok':
             level, status = 1, f'{state}: not processing messages'

@@ -81,5 +81,7 @@ class StateServices:
             with self.node.timed('autosave'):
                 self.save()
             self.node.counters['autosaves'] += 1
+            self.node.faults.pop('autosave', None)
         except Exception as err:  # noqa: BLE001 -- keep fusing; the next period tries again
-            self.node.warn('autosave_failed', f'autosave to {self.path} failed: {err}')
+            self.node.faults['autosave'] = f'autosave to {self.path} failed: {err}'
+            self.node.warn('autosave_failed', self.node.faults['autosave'])
