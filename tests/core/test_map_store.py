@@ -178,3 +178,76 @@ def test_a_pose_jump_rebuilds_the_map_in_the_corrected_frame_instead_of_doubling
     jumps, dist, _ = results['no rebuild']
     assert jumps == 0
     assert (dist > 0.2).mean() > 0.3  # without the rebuild, the walls of the first half are doubled
+
+
+def test_walls_of_dropped_keyframes_survive_rebuilds_and_saves_and_the_tsdf_follows_the_store(room, tmp_path):
+    """max_keyframes 10 over 21 views: the walls of the 11 dropped keyframes are kept as points, so
+    a rebuild (here also the one the map makes itself once 10 were dropped), a save and a load
+    give back every wall; the TSDF holds only the stored keyframes' frames after it."""
+    plan, views = room
+    full = WallMap()
+    fill(full, views)
+    reference = full.wall_points()
+    capped = WallMap(store_config=KeyframeStoreConfig(max_keyframes=10, replace_translation_m=0.0,
+                                                      replace_rotation_deg=0.0))
+    fill(capped, views)
+    assert len(capped.store) == 10 and capped.store.evicted == len(views) - 10 and capped.rebuilds >= 1
+    assert capped.fuser.frames_integrated < len(views)          # bounded by the store, not the stream
+    for points in (capped.wall_points(), _after_rebuild(capped), _after_load(capped, tmp_path)):
+        assert np.percentile(boundary_distance_m(points, plan.polygon_n2), 95) < 0.06
+        covered = np.percentile(_nearest_m(reference, points), 95)
+        assert covered < 0.08, covered           # every wall of the uncapped map is still there
+
+
+def _after_rebuild(wall_map):
+    wall_map.rebuild()
+    return wall_map.wall_points()
+
+
+def _after_load(wall_map, tmp_path):
+    path = wall_map.save(tmp_path / 'capped.npz')
+    fresh = WallMap(store_config=wall_map.store.config)
+    fresh.load(path)
+    assert len(fresh.retired.points_n3) == len(wall_map.retired.points_n3)
+    return fresh.wall_points()
+
+
+def _nearest_m(points_n3, other_n3):
+    from scipy.spatial import cKDTree
+    return cKDTree(other_n3).query(points_n3[::5])[0]
+
+
+def test_retired_walls_stay_within_their_bound_by_coarsening():
+    from perimeter_nodes.core.fusion.map_store import RetiredWalls
+    rng = np.random.default_rng(0)
+    retired = RetiredWalls(voxel_m=0.04, max_points=2000)
+    for _ in range(5):
+        retired.add(rng.uniform(0, 10, size=(20000, 3)))
+    assert len(retired.points_n3) <= 2000 and retired.voxel_m > 0.04
+
+
+def test_a_background_rebuild_does_not_block_and_keeps_the_frames_fused_meanwhile(room):
+    _, views = room
+    sync_map = WallMap()
+    fill(sync_map, views)
+    background = WallMap(background=True)
+    fill(background, views[:15])
+    background.rebuild()
+    assert background.rebuilding                       # returned at once
+    fill(background, views[15:], first=15)             # fused meanwhile
+    background.wait_for_rebuild()
+    assert not background.rebuilding and background.rebuilds == 1
+    np.testing.assert_allclose(np.sort(background.wall_points(), axis=0), np.sort(sync_map.wall_points(), axis=0),
+                               atol=0.02)
+
+
+def test_a_load_of_more_keyframes_than_the_cap_keeps_their_walls(room, tmp_path):
+    plan, views = room
+    wall_map = WallMap()
+    fill(wall_map, views)
+    path = wall_map.save(tmp_path / 'all.npz')
+    small = WallMap(store_config=KeyframeStoreConfig(max_keyframes=5))
+    assert small.load(path) == len(views)
+    assert len(small.store) == 5 and len(small.retired.points_n3) > 1000
+    covered = np.percentile(_nearest_m(wall_map.wall_points(), small.wall_points()), 95)
+    assert covered < 0.08, covered

@@ -72,7 +72,8 @@ class TsdfFuserNode(GraphNode):
                                            'a suspected correction the map cannot confirm within this much stream '
                                            'time is dropped (s)', (0.0, 60.0)),
                 enabled=self.param('pose_jump_rebuild', j.enabled,
-                                   'apply verified map-frame corrections (move the keyframes, rebuild the TSDF)')))
+                                   'apply verified map-frame corrections (move the keyframes, rebuild the TSDF)')),
+            background=True)
         self.wall_label = messages.LABEL_WALL
         self.completion = self.param('wall_completion', 'auto', 'fill wall pixels from the floor and ceiling '
                                      'contacts: auto (while the camera publishes no depth), on, off',
@@ -163,12 +164,21 @@ class TsdfFuserNode(GraphNode):
             self.counters[f'jumps_{name}'] = count
         self.counters['keyframes_replaced'] = store.replaced
         self.counters['keyframes_evicted'] = store.evicted
+        self.counters['rebuilds'] = self.map.rebuilds
+        self.diagnostic_values['retired_wall_points'] = str(len(self.map.retired.points_n3))
         self.diagnostic_values['keyframes'] = str(len(store))
         self.diagnostic_values['keyframe_store_mb'] = f'{store.nbytes / 1e6:.1f}'
 
     # ---------------------------------------------------------------- output
     def _publish_if_new(self) -> None:
-        if self.map.revision != self._published_revision:
+        """Publish when the map moved, not while a rebuild runs (after a load the live TSDF is
+        still empty; after a correction it is still in the old frame): its swap moves the map."""
+        try:
+            self.map.poll()
+        except InputError as err:
+            self.warn('rebuild_failed', str(err))
+        self.diagnostic_values['rebuilding'] = str(self.map.rebuilding).lower()
+        if self.map.revision != self._published_revision and not self.map.rebuilding:
             self.publish_wall_points()
 
     def publish_wall_points(self) -> int:
@@ -183,8 +193,12 @@ class TsdfFuserNode(GraphNode):
         return len(points)
 
     def _on_flush(self, request, response):
-        n = self.publish_wall_points()
+        self.map.poll()
         response.success = True
+        if self.map.rebuilding:
+            response.message = 'the TSDF is being rebuilt: its wall points are published when it is done'
+            return response
+        n = self.publish_wall_points()
         response.message = f'published {n} wall points from {self.map.frames_integrated} fused frames'
         return response
 
@@ -196,12 +210,12 @@ class TsdfFuserNode(GraphNode):
 
     def _load(self, path: Path) -> str:
         with self.timed('load'):
-            n = self.map.load(path)
+            n = self.map.load(path)     # the TSDF is rebuilt in the background; its swap publishes it
         if self.map.store.keyframes:
             self._latest_stamp_ns = max(k.stamp_ns for k in self.map.store.keyframes)
         self._update_diagnostics()
-        n_points = self.publish_wall_points()
-        return f'loaded {n} keyframes from {path}: {n_points} wall points'
+        return (f'loaded {n} keyframes from {path} ({len(self.map.store)} kept, max_keyframes); the TSDF is being '
+                'rebuilt in the background and published when done')
 
     def _reset(self) -> str:
         self.map.reset()

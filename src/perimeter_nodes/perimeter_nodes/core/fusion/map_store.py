@@ -18,12 +18,14 @@ re-integrated from them, instead of smearing the walls over two frames.
 from __future__ import annotations
 
 import io
+import threading
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
+import open3d as o3d
 
 from ..errors import ConfigError, InputError
 from ..state import StateError, atomic_write_bytes, read_state_bytes
@@ -36,17 +38,21 @@ STATE_FORMAT = 'perimeter-wall-map-1'
 
 @dataclass(frozen=True)
 class KeyframeStoreConfig:
-    """max_keyframes: hard cap (oldest dropped beyond it); replace_translation_m /
-    replace_rotation_deg: a new keyframe within both of a stored one's pose replaces it
-    (0 and 0: never replace)."""
+    """max_keyframes: hard cap (oldest dropped beyond it: its walls are kept as points, and the TSDF
+    is re-fused from the store once as many keyframes as the cap were dropped, so its memory
+    follows the store's); replace_translation_m / replace_rotation_deg: a new keyframe within both
+    of a stored one's pose replaces it (0 and 0: never replace); max_retired_points: the most
+    points kept of the dropped keyframes' walls (coarser beyond)."""
 
     max_keyframes: int = 400
     replace_translation_m: float = 0.05
     replace_rotation_deg: float = 5.0
+    max_retired_points: int = 300_000
 
     def __post_init__(self) -> None:
-        if int(self.max_keyframes) < 1:
-            raise ConfigError(f'max_keyframes must be >= 1, got {self.max_keyframes}')
+        if int(self.max_keyframes) < 1 or int(self.max_retired_points) < 1000:
+            raise ConfigError(f'max_keyframes must be >= 1 and max_retired_points >= 1000, got '
+                              f'{self.max_keyframes} and {self.max_retired_points}')
         if self.replace_translation_m < 0 or self.replace_rotation_deg < 0:
             raise ConfigError(f'replace_translation_m ({self.replace_translation_m}) and replace_rotation_deg '
                               f'({self.replace_rotation_deg}) must be >= 0')
@@ -88,6 +94,7 @@ class KeyframeStore:
         self.anchors_k44 = np.zeros((0, 4, 4))
         self.replaced = 0
         self.evicted = 0
+        self.evicted_keyframes: list[Keyframe] = []     # dropped beyond the cap, not yet taken by the map
 
     def set(self, keyframes: list[Keyframe]) -> None:
         """Hold exactly these keyframes (oldest first), each anchoring its own slot."""
@@ -119,6 +126,7 @@ class KeyframeStore:
                 return 'replaced'
         self._append(keyframe, anchor_44)
         while len(self.keyframes) > int(c.max_keyframes):
+            self.evicted_keyframes.append(self.keyframes[0])
             self._drop(0)
             self.evicted += 1
         return 'added'
@@ -141,6 +149,69 @@ class KeyframeStore:
 
     def clear(self) -> None:
         self.set([])
+        self.evicted_keyframes = []
+
+    def take_evicted(self) -> list[Keyframe]:
+        """The keyframes dropped beyond the cap since the last call."""
+        evicted, self.evicted_keyframes = self.evicted_keyframes, []
+        return evicted
+
+
+class RetiredWalls:
+    """The walls of keyframes the store gave up (`map` points, float32, voxel-downsampled), so that
+    a rebuild, a save and a load keep every wall the map holds. At most max_points: beyond it the
+    voxel doubles (a coarser but complete record)."""
+
+    def __init__(self, voxel_m: float, max_points: int):
+        self.base_voxel_m = self.voxel_m = float(voxel_m)
+        self.max_points = int(max_points)
+        self.points_n3 = np.zeros((0, 3), np.float32)
+
+    def add(self, points_n3: np.ndarray) -> None:
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(
+            np.vstack([self.points_n3, points_n3]).astype(np.float64)))
+        down = cloud.voxel_down_sample(self.voxel_m)
+        while len(down.points) > self.max_points:
+            self.voxel_m *= 2.0
+            down = cloud.voxel_down_sample(self.voxel_m)
+        self.points_n3 = np.asarray(down.points, np.float32)
+
+    def transform(self, new_T_old: np.ndarray) -> None:
+        self.points_n3 = (self.points_n3 @ new_T_old[:3, :3].T.astype(np.float32)
+                          + new_T_old[:3, 3].astype(np.float32))
+
+    def clear(self) -> None:
+        self.voxel_m = self.base_voxel_m
+        self.points_n3 = np.zeros((0, 3), np.float32)
+
+
+def keyframe_points(keyframe: Keyframe, stride_px: int = 2) -> np.ndarray:
+    """(n, 3) `map` points of a keyframe's fused wall depth, every stride_px-th pixel."""
+    depth_hw = keyframe.depth_hw()[::stride_px, ::stride_px]
+    rows, cols = np.nonzero(depth_hw > 0)
+    z = depth_hw[rows, cols].astype(np.float64)
+    K = keyframe.intrinsics
+    points_n3 = np.column_stack([(cols * stride_px - K.cx) / K.fx * z, (rows * stride_px - K.cy) / K.fy * z, z])
+    return points_n3 @ keyframe.world_T_cam[:3, :3].T + keyframe.world_T_cam[:3, 3]
+
+
+class _Rebuild:
+    """A TSDF being re-integrated from a snapshot of the keyframes in a thread of its own; the
+    frames fused meanwhile are kept to be fused into it before it replaces the live one."""
+
+    def __init__(self, config: TsdfConfig, keyframes: list[Keyframe]):
+        self.fuser = TsdfFuser(config)
+        self.fused_since: list[tuple[np.ndarray, Intrinsics, np.ndarray]] = []
+        self.error: Exception | None = None
+        self.thread = threading.Thread(target=self._run, args=(keyframes,), name='tsdf-rebuild', daemon=True)
+        self.thread.start()
+
+    def _run(self, keyframes: list[Keyframe]) -> None:
+        try:
+            for k in keyframes:
+                self.fuser.integrate(k.depth_hw(), k.intrinsics, k.world_T_cam)
+        except Exception as err:  # noqa: BLE001 -- reported by the map when it swaps
+            self.error = err
 
 
 @dataclass(frozen=True)
@@ -154,19 +225,27 @@ class FuseResult:
 
 
 class WallMap:
-    """TSDF of the wall pixels plus its keyframe store, with verified map-frame corrections
-    (rebuilds) and save/load.
+    """TSDF of the wall pixels plus its keyframe store and the retired walls of the keyframes the
+    store gave up, with verified map-frame corrections (rebuilds) and save/load.
 
+    background: rebuilds (after a correction, or to bound the TSDF) run in a thread of their own
+    and replace the live TSDF when done, so the caller (a node's executor) is never blocked for the
+    seconds a rebuild of hundreds of keyframes takes; False (offline use): at once.
     `revision` increases whenever the fused surface changes (a fused frame, a rebuild, a reset,
     a load): publish the wall points when it moved."""
 
     def __init__(self, tsdf_config: TsdfConfig = TsdfConfig(),
                  store_config: KeyframeStoreConfig = KeyframeStoreConfig(),
-                 jump_config: PoseJumpConfig = PoseJumpConfig()):
+                 jump_config: PoseJumpConfig = PoseJumpConfig(), background: bool = False):
         self.fuser = TsdfFuser(tsdf_config)
         self.store = KeyframeStore(store_config)
+        self.retired = RetiredWalls(tsdf_config.voxel_size_m, store_config.max_retired_points)
         self.jumps = JumpDecision(jump_config, voxel_m=tsdf_config.voxel_size_m)
+        self.background = background
         self.revision = 0
+        self.rebuilds = 0
+        self._rebuild: _Rebuild | None = None
+        self._evicted_since_rebuild = 0
 
     @property
     def pose_jumps(self) -> int:
@@ -193,38 +272,86 @@ class WallMap:
             if decision is not None:
                 new_T_old, since_ns = decision
                 self.correct(new_T_old, since_ns)
+        self.poll()
         depth_mm_hw = np.round(wall_depth_hw * 1000.0).astype(np.uint16)
-        pixels = self.fuser.integrate(depth_mm_hw.astype(np.float32) * np.float32(0.001), intrinsics, world_T_cam)
+        fused_depth_hw = depth_mm_hw.astype(np.float32) * np.float32(0.001)
+        pixels = self.fuser.integrate(fused_depth_hw, intrinsics, world_T_cam)
         if pixels == 0:
             return FuseResult(0, 'none', new_T_old)
+        if self._rebuild is not None:
+            self._rebuild.fused_since.append((fused_depth_hw, intrinsics, world_T_cam))
         self.revision += 1
         stored = self.store.add(Keyframe(int(stamp_ns), world_T_cam, intrinsics,
                                          Keyframe.encode_depth_mm(depth_mm_hw)))
+        evicted = self.store.take_evicted()
+        if evicted:
+            self.retired.add(np.vstack([keyframe_points(k) for k in evicted]))
+            self._evicted_since_rebuild += len(evicted)
+            if self._evicted_since_rebuild >= self.store.config.max_keyframes and self._rebuild is None:
+                self.rebuild()          # the TSDF still holds the dropped frames: bound it by the store
         return FuseResult(pixels, stored, new_T_old)
 
     def correct(self, new_T_old: np.ndarray, before_stamp_ns: int | None = None) -> None:
         """Move the keyframes (all, or those stamped before before_stamp_ns) into the corrected map
         frame and rebuild the TSDF from them."""
-        self.store.correct(np.asarray(new_T_old, dtype=np.float64), before_stamp_ns)
+        new_T_old = np.asarray(new_T_old, dtype=np.float64)
+        self.store.correct(new_T_old, before_stamp_ns)
+        self.retired.transform(new_T_old)        # retired keyframes are older than any correction
         self.rebuild()
 
     def rebuild(self) -> None:
-        """A fresh TSDF from the stored keyframes, oldest first."""
-        self.fuser.reset()
-        for k in self.store.keyframes:
-            self.fuser.integrate(k.depth_hw(), k.intrinsics, k.world_T_cam)
+        """A fresh TSDF from the stored keyframes, oldest first: at once, or with `background` in a
+        thread (a rebuild already running is replaced by this one)."""
+        self._evicted_since_rebuild = 0
+        self._rebuild = _Rebuild(self.fuser.config, list(self.store.keyframes))
+        if not self.background:
+            self.wait_for_rebuild()
+
+    @property
+    def rebuilding(self) -> bool:
+        return self._rebuild is not None
+
+    def poll(self) -> bool:
+        """Swap in a finished background rebuild (the frames fused meanwhile fused into it first);
+        True when one was swapped in."""
+        job = self._rebuild
+        if job is None or job.thread.is_alive():
+            return False
+        self._rebuild = None
+        if job.error is not None:
+            raise InputError(f'the TSDF rebuild failed ({job.error}); the map keeps the TSDF it had')
+        for depth_hw, intrinsics, world_T_cam in job.fused_since:
+            job.fuser.integrate(depth_hw, intrinsics, world_T_cam)
+        self.fuser = job.fuser
+        self.rebuilds += 1
         self.revision += 1
+        return True
+
+    def wait_for_rebuild(self) -> None:
+        """Block until a running rebuild is done and swapped in."""
+        if self._rebuild is not None:
+            self._rebuild.thread.join()
+            self.poll()
 
     def reset(self) -> None:
-        """Start over: empty TSDF, empty store, no previous frame."""
+        """Start over: empty TSDF, empty store, no retired walls, no previous frame."""
+        self._rebuild = None          # a running rebuild finishes into nothing
         self.fuser.reset()
         self.store.clear()
+        self.retired.clear()
         self.jumps.reset()
         self.revision += 1
 
     def wall_points(self) -> np.ndarray:
-        """The fused wall surface as (N, 3) float64 points in `map`, metres."""
-        return self.fuser.wall_points()
+        """The fused wall surface as (N, 3) float64 points in `map`, metres: the TSDF's surface and
+        the retired walls (voxel-downsampled together when there are retired walls)."""
+        self.poll()
+        points_n3 = self.fuser.wall_points()
+        if len(self.retired.points_n3) == 0:
+            return points_n3
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(
+            np.vstack([points_n3, self.retired.points_n3.astype(np.float64)])))
+        return np.asarray(cloud.voxel_down_sample(self.fuser.config.voxel_size_m).points, np.float64)
 
     def viewpoints(self) -> np.ndarray:
         """The camera centres (k, 3) of the stored keyframes in `map`, metres (where the camera was)."""
@@ -243,21 +370,29 @@ class WallMap:
                                           k.intrinsics.width, k.intrinsics.height] for k in kfs],
                                         np.float64).reshape(-1, 6),
                  depth_png=np.frombuffer(b''.join(blobs), np.uint8),
-                 depth_png_offsets=np.cumsum([0] + [len(b) for b in blobs]).astype(np.int64))
+                 depth_png_offsets=np.cumsum([0] + [len(b) for b in blobs]).astype(np.int64),
+                 retired_points_n3=self.retired.points_n3, retired_voxel_m=np.array(self.retired.voxel_m))
         return atomic_write_bytes(path, buf.getvalue())
 
     def load(self, path: str | Path) -> int:
-        """Replace the map by the one saved at `path` (TSDF rebuilt from its keyframes); returns the
-        keyframes loaded. StateError (the map unchanged) when the file is missing or corrupt."""
+        """Replace the map by the one saved at `path` (TSDF rebuilt from its keyframes, at once or in
+        the background; beyond max_keyframes the oldest become retired walls); returns the
+        keyframes read. StateError (the map unchanged) when the file is missing or corrupt."""
         path = Path(path).expanduser()
-        keyframes = _read_keyframes(path, read_state_bytes(path))
-        self.store.set(keyframes)
-        self.jumps.reset()
+        keyframes, retired_n3, retired_voxel_m = _read_keyframes(path, read_state_bytes(path))
+        self.reset()
+        cap = int(self.store.config.max_keyframes)
+        self.store.set(keyframes[-cap:])
+        self.retired.points_n3, self.retired.voxel_m = retired_n3, max(retired_voxel_m, self.retired.base_voxel_m)
+        if len(keyframes) > cap:      # saved with a larger max_keyframes: the oldest are retired, not lost
+            self.retired.add(np.vstack([keyframe_points(k) for k in keyframes[:-cap]]))
         self.rebuild()
         return len(keyframes)
 
 
-def _read_keyframes(path: Path, data: bytes) -> list[Keyframe]:
+def _read_keyframes(path: Path, data: bytes) -> tuple[list[Keyframe], np.ndarray, float]:
+    """(keyframes, retired wall points (n, 3) float32, their voxel) of a saved map (a map saved
+    before retired walls were kept has none)."""
     corrupt = f'the state file {path} is corrupt'
     fix = 'delete it (the node then starts empty) or save again'
     try:
@@ -283,6 +418,10 @@ def _read_keyframes(path: Path, data: bytes) -> list[Keyframe]:
                           blob[offsets[i]:offsets[i + 1]])
             kf.depth_hw()  # decodes, or raises InputError
             keyframes.append(kf)
+        retired_n3 = arrays.get('retired_points_n3', np.zeros((0, 3), np.float32)).astype(np.float32)
+        retired_voxel_m = float(arrays.get('retired_voxel_m', 0.0))
+        if retired_n3.ndim != 2 or retired_n3.shape[1] != 3 or not np.isfinite(retired_n3).all():
+            raise InputError(f'retired wall points of shape {retired_n3.shape} (or not finite)')
     except (KeyError, ValueError, IndexError, TypeError) as err:  # InputError is a ValueError
         raise StateError(f'{corrupt} ({err}); {fix}') from err
-    return keyframes
+    return keyframes, retired_n3, retired_voxel_m
