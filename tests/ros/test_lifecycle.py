@@ -179,14 +179,16 @@ def test_parameters_are_checked_against_ranges_and_choices(make_context):
         assert node.lifecycle_state == 'active'  # autostart
         desc = node.describe_parameter('vertical_max_abs_nz')
         assert desc.description and desc.floating_point_range[0].to_value == 1.0
-        [res] = node.set_parameters([Parameter('vertical_max_abs_nz', value=1.5)])
+        [res] = node.set_parameters([Parameter('torch_threads', value=0)])     # read on configure: writable
         assert not res.successful and 'out of range' in res.reason
-        [res] = node.set_parameters([Parameter('torch_threads', value=0)])
-        assert not res.successful and 'out of range' in res.reason
-        [res] = node.set_parameters([Parameter('segmenter', value='magic')])
-        assert not res.successful and "segmenter must be one of ['auto', 'geometric', 'gated']" in res.reason
-        [res] = node.set_parameters([Parameter('vertical_max_abs_nz', value=0.3)])
+        [res] = node.set_parameters([Parameter('torch_threads', value=2)])
         assert res.successful
+        # read when the node is made: a runtime change would be ignored, so it is refused
+        for name, value in (('vertical_max_abs_nz', 0.3), ('segmenter', 'geometric'), ('output_topic', '/x')):
+            [res] = node.set_parameters([Parameter(name, value=value)])
+            assert not res.successful and 'read-only' in res.reason, (name, res.reason)
+            assert node.describe_parameter(name).read_only
+        assert node.get_parameter('vertical_max_abs_nz').value != 0.3
     finally:
         node.destroy_node()
     with pytest.raises(ValueError, match=r'wall_seg: parameter vertical_max_abs_nz .* out of range.*'
@@ -194,6 +196,8 @@ def test_parameters_are_checked_against_ranges_and_choices(make_context):
         WallSegNode(context=ctx, parameter_overrides=[Parameter('vertical_max_abs_nz', value=2.0)])
     with pytest.raises(ValueError, match='wall_min_height_m .*decimal point'):
         WallSegNode(context=ctx, parameter_overrides=[Parameter('wall_min_height_m', value=1)])
+    with pytest.raises(ValueError, match="segmenter must be one of"):
+        WallSegNode(context=ctx, parameter_overrides=[Parameter('segmenter', value='magic')])
 
 
 def _params_with_qos(tmp_path, wall_seg_qos):
@@ -293,3 +297,32 @@ def test_the_qos_example_of_the_params_file_works_when_uncommented(make_context,
                                                           10)
     finally:
         node.destroy_node()
+
+
+def test_timers_publish_nothing_while_inactive(make_context, monkeypatch):
+    """A cloud the estimator queued (publish_period_s > 0) and a fuser map that moved wait while the
+    nodes are inactive: deactivation gates the timers' publishing too, not only the subscriptions."""
+    from perimeter_nodes.ros.perimeter_estimator import PerimeterEstimatorNode
+    from perimeter_nodes.ros.tsdf_fuser import TsdfFuserNode
+    ctx = make_context()
+    estimator = PerimeterEstimatorNode(context=ctx, parameter_overrides=[Parameter('publish_period_s', value=0.5)])
+    fuser = TsdfFuserNode(context=ctx)
+    try:
+        processed, published = [], []
+        monkeypatch.setattr(estimator, '_process', processed.append)
+        monkeypatch.setattr(fuser, 'publish_wall_points', lambda: published.append(1) or 0)
+        for node in (estimator, fuser):
+            assert node.trigger_deactivate().to_label() == SUCCESS_LABEL and not node.is_active
+        estimator._pending = b'a queued cloud'
+        fuser.map.revision += 1
+        estimator._process_pending()
+        fuser._publish_if_new()
+        assert processed == [] and published == [] and estimator._pending == b'a queued cloud'
+        for node in (estimator, fuser):
+            assert node.trigger_activate().to_label() == SUCCESS_LABEL
+        estimator._process_pending()
+        fuser._publish_if_new()
+        assert processed == [b'a queued cloud'] and published == [1]
+    finally:
+        estimator.destroy_node()
+        fuser.destroy_node()

@@ -199,13 +199,18 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
 
     # ---------------------------------------------------------------- parameters
     def param(self, name: str, default: Any, description: str, value_range: tuple | None = None,
-              choices: tuple | None = None) -> Any:
+              choices: tuple | None = None, on_configure: bool = False) -> Any:
         """Declare a parameter with a descriptor (description, range) and return its value.
 
+        Parameters are read when the node is made and are read-only at runtime (a change would be
+        accepted and ignored otherwise); on_configure: the node reads it again on each configure
+        transition, so a runtime change takes effect at the next configure.
         A parameter already declared (shared by two parts of a node) returns its current value."""
         if self.has_parameter(name):
             return self.get_parameter(name).value
-        desc = ParameterDescriptor(description=description)
+        if not on_configure:
+            description = f'{description} [read-only at runtime: set it in the params file]'
+        desc = ParameterDescriptor(description=description, read_only=not on_configure)
         if value_range is not None:
             lo, hi = value_range
             if isinstance(default, bool) or not isinstance(default, (int, float)):

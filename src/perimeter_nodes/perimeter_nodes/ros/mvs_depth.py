@@ -110,12 +110,14 @@ class MvsDepthNode(GraphNode):
                                                   'classical, low-noise image: texture_std_full', (1e-3, 1.0)))
         self.estimate_depth = None      # set by configure_resources
         self.param('mvs_method', 'classical', 'classical (no weights) or network (the MVDepthNet of models/; '
-                   'read on configure)', choices=('classical', 'network'))
-        self.param('model_name', DEFAULT_DEPTH_MODEL, 'network: depth model in models/ (read on configure)')
+                   'read on configure)', choices=('classical', 'network'), on_configure=True)
+        self.param('model_name', DEFAULT_DEPTH_MODEL, 'network: depth model in models/ (read on configure)',
+                   on_configure=True)
         self.network_config = NetworkDepthConfig(max_log_error=self.param(
             'max_log_error', NetworkDepthConfig().max_log_error,
             'network: pixels whose predicted log-depth error exceeds this are left empty', (0.001, 1.0)))
-        self.param('torch_threads', 1, 'CPU threads of the cost volume and network (read on configure)', (1, 64))
+        self.param('torch_threads', 1, 'CPU threads of the cost volume and network (read on configure)', (1, 64),
+                   on_configure=True)
         k = ConsistencyConfig()
         self.consistency = ConsistencyFilter(ConsistencyConfig(
             history=self.param('consistency_history', k.history,

@@ -162,6 +162,8 @@ class PerimeterEstimatorNode(GraphNode):
             return 0
 
     def _process_pending(self) -> None:
+        if not self.is_active:          # deactivated: the cloud waits for the next activation
+            return
         raw, self._pending = self._pending, None
         if raw is not None:
             self._process(raw)

@@ -178,7 +178,7 @@ class TsdfFuserNode(GraphNode):
         except InputError as err:
             self.warn('rebuild_failed', str(err))
         self.diagnostic_values['rebuilding'] = str(self.map.rebuilding).lower()
-        if self.map.revision != self._published_revision and not self.map.rebuilding:
+        if self.map.revision != self._published_revision and not self.map.rebuilding and self.is_active:
             self.publish_wall_points()
 
     def publish_wall_points(self) -> int:

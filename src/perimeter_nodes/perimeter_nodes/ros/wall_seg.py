@@ -40,8 +40,10 @@ class WallSegNode(GraphNode):
                                choices=('auto', 'geometric', 'gated'))
         self.camera_depth_topic = self.param('camera_depth_topic', '/camera/depth/image_raw',
                                              "auto: the camera's own depth topic (no publisher: RGB-only)")
-        self.param('model_name', 'pspnet_r18', 'segmentation model in models/ (read on configure)')
-        self.param('torch_threads', 1, 'CPU threads of the network (read on configure)', (1, 64))
+        self.param('model_name', 'pspnet_r18', 'segmentation model in models/ (read on configure)',
+                   on_configure=True)
+        self.param('torch_threads', 1, 'CPU threads of the network (read on configure)', (1, 64),
+                   on_configure=True)
         self.tolerance_ns = int(1e6 * self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)',
                                                  (0.0, 1000.0)))
         self.matchers = None  # made on configure
