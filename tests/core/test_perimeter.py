@@ -77,12 +77,19 @@ def test_wall_interrupted_by_a_gap_is_one_edge_and_parallel_neighbours_get_an_in
     bottom = int(np.argmin([estimate.polygon_n2[i, 1] + estimate.polygon_n2[(i + 1) % 4, 1] for i in range(4)]))
     assert estimate.walls[bottom].observed_length_m == pytest.approx(6.0, abs=0.3)
 
-    # A room whose right wall was never seen: the two parallel walls are joined by an inferred edge.
+    # A room whose right wall was never seen: the two parallel walls are joined by an inferred edge,
+    # which is open (no wall seen there) where it strays from the points, and the room is not closed.
     unseen = points_n3[:, 0] > 6.8
+    closing = estimate_perimeter(points_n3[~unseen], PerimeterConfig(open_beyond_m=0.0), rng=rng)
+    assert len(closing.polygon_n2) == 4 and closing.closed
+    assert sum(not w.measured for w in closing.walls) == 1
     estimate = estimate_perimeter(points_n3[~unseen], rng=rng)
-    assert len(estimate.polygon_n2) == 4
-    assert sum(not w.measured for w in estimate.walls) == 1
-    assert evaluate_polygon(estimate.polygon_n2, gt_n2).iou > 0.9
+    assert not estimate.closed and sum(w.open for w in estimate.walls) == 1
+    i = next(i for i, w in enumerate(estimate.walls) if w.open)
+    open_edge = estimate.polygon_n2[[i, (i + 1) % len(estimate.polygon_n2)]]
+    assert np.all(open_edge[:, 0] > 6.5) and np.ptp(open_edge[:, 1]) > 3.5    # the unseen right side
+    for evaluation in (closing, estimate):
+        assert evaluate_polygon(evaluation.polygon_n2, gt_n2).iou > 0.9
 
 
 def test_sampled_u_room_with_clutter_and_deletions():

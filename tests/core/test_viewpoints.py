@@ -29,9 +29,22 @@ SEEN = [((0, 0), (3.0, 0)), ((0, 4.0), (3.0, 4.0)), ((0, 0), (0, 4.0))]
 PATH_N2 = np.column_stack([np.linspace(1.0, 5.0, 30), np.full(30, 2.0) + 0.5 * np.sin(np.linspace(0, 6, 30))])
 
 
+def test_a_room_closed_only_by_the_camera_path_is_open_and_still_holds_the_path():
+    """By default the outline stays near the observations: the walls beyond where their points end
+    and the wall placed beyond the path are open where they stray from both."""
+    points_n3 = _wall_points(SEEN, np.random.default_rng(0))
+    estimate = estimate_perimeter(points_n3, PerimeterConfig(n_trials=3), np.random.default_rng(1),
+                                  viewpoints_n2=PATH_N2)
+    room = Polygon(estimate.polygon_n2)
+    assert not estimate.closed and room.is_valid and all(room.contains(Point(p)) for p in PATH_N2)
+    observed_n2 = np.vstack([points_n3[:, :2], PATH_N2])
+    for vertex in estimate.polygon_n2:
+        assert np.linalg.norm(observed_n2 - vertex, axis=1).min() <= 0.45     # no invented corner
+
+
 def test_the_wall_the_points_miss_moves_out_beyond_the_camera_path():
     points_n3 = _wall_points(SEEN, np.random.default_rng(0))
-    config = PerimeterConfig(n_trials=3)
+    config = PerimeterConfig(n_trials=3, open_beyond_m=0.0)      # closed at any cost: see the next test
     without = estimate_perimeter(points_n3, config, np.random.default_rng(1))
     with_path = estimate_perimeter(points_n3, config, np.random.default_rng(1), viewpoints_n2=PATH_N2)
     assert without.polygon_n2[:, 0].max() < 3.3                   # closed where the points end
@@ -43,7 +56,7 @@ def test_the_wall_the_points_miss_moves_out_beyond_the_camera_path():
     assert evaluate_polygon(with_path.polygon_n2, ROOM_N2).iou > evaluate_polygon(without.polygon_n2, ROOM_N2).iou + 0.3
     moved = int(np.argmax(with_path.polygon_n2[:, 0] + np.roll(with_path.polygon_n2[:, 0], -1)))
     assert not with_path.walls[moved].measured                     # still an inferred edge, now longer
-    off = estimate_perimeter(points_n3, PerimeterConfig(n_trials=3, viewpoint_clearance_m=0.0),
+    off = estimate_perimeter(points_n3, PerimeterConfig(n_trials=3, viewpoint_clearance_m=0.0, open_beyond_m=0.0),
                              np.random.default_rng(1), viewpoints_n2=PATH_N2)
     np.testing.assert_allclose(off.polygon_n2, without.polygon_n2)
 

@@ -90,3 +90,31 @@ def test_fast_head_turns_and_dropped_frames_keep_the_map(tmp_path):
     assert metrics.iou >= 0.95, metrics
     fuser_log = (out / 'logs' / 'tsdf_fuser.log').read_text()
     assert 'map frame correction verified' not in fuser_log
+
+
+@pytest.mark.slow
+def test_the_kitchen_corner_is_an_open_result_without_invented_corners(tmp_path):
+    """The real 7-Scenes kitchen (two walls of a corner seen), replayed with its sensor depth: the
+    result says it is open, and no corner lies more than 0.5 m from the wall points or the camera
+    path (it once closed into a 21 m2 triangle with corners metres from any wall)."""
+    import os
+    from pathlib import Path
+
+    from scipy.spatial import cKDTree
+
+    from perimeter_nodes.core.io import messages as m
+    shared = Path(os.environ.get('PERIMETER_SHARED_DATA', Path(__file__).resolve().parents[3] / 'shared' / 'data'))
+    folder = shared / '7scenes_redkitchen'
+    if not folder.is_dir():
+        pytest.skip(f'real capture {folder} is absent: put the shared data at ../shared/data or set '
+                    'PERIMETER_SHARED_DATA')
+    bag = tmp_path / 'kitchen.mcap'
+    assert cli(['import', '7scenes', str(folder), '--out', str(bag)]) == 0
+    assert cli(['replay', str(bag), '--out', str(tmp_path / 'out'), '--no-progress']) == 0
+    result = json.loads((tmp_path / 'out' / 'perimeter.json').read_text())
+    assert result['closed'] is False and any(w['open'] for w in result['walls'])
+    clouds = {}
+    for msg in BagReader(tmp_path / 'out' / 'output.mcap').messages(['/perimeter/wall_points', '/perimeter/viewpoints']):
+        clouds[msg.topic] = m.cloud_to_points(m.deserialize(msg.raw, m.POINT_CLOUD2))[:, :2]
+    observed = cKDTree(np.vstack([clouds['/perimeter/wall_points'], clouds['/perimeter/viewpoints']]))
+    assert observed.query(np.asarray(result['polygon']))[0].max() <= 0.5

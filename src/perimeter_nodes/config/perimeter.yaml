@@ -107,6 +107,8 @@ perimeter_estimator:
     viewpoint_clearance_m: 0.3            # a wall the points miss lies at least this beyond the camera path (0: off)
     weak_edge_cover: 0.5                  # edges covered by points over less than this fraction may move for it
     min_views_beyond_wall: 10             # a measured edge moves too when a metre of the camera path lies beyond it
+    open_beyond_m: 1.0                    # outline farther than this from wall points and camera path: the room is open
+    open_margin_m: 0.4                    # ... and its outline is cut back to this from them (open edges)
     publish_period_s: 0.0                 # at most one estimate per period (0: one per wall-point cloud)
     hold_walls: true                      # walls that barely moved and grew little keep their place
     hold_offset_m: 0.05

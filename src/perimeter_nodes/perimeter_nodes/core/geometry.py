@@ -56,3 +56,11 @@ def pose_matrix(R_33: np.ndarray, t_3: np.ndarray) -> np.ndarray:
     T[:3, :3] = R_33
     T[:3, 3] = np.asarray(t_3, dtype=np.float64).reshape(3)
     return T
+
+
+def pixels_to_camera(u_n: np.ndarray, v_n: np.ndarray, z_n: np.ndarray, intrinsics) -> np.ndarray:
+    """(n, 3) camera-frame points (metres) of pixels (u = column, v = row) at depths z_n (metres)
+    through the pinhole `intrinsics` (core.types.Intrinsics)."""
+    z_n = np.asarray(z_n, dtype=np.float64)
+    return np.column_stack([(u_n - intrinsics.cx) / intrinsics.fx * z_n, (v_n - intrinsics.cy) / intrinsics.fy * z_n,
+                            z_n])

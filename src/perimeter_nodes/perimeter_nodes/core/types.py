@@ -66,11 +66,14 @@ class PosedFrame:
 
 @dataclass(frozen=True)
 class WallSupport:
-    """Evidence behind one polygon edge: edge i runs from vertex i to vertex i+1."""
+    """Evidence behind one polygon edge: edge i runs from vertex i to vertex i+1. measured: it lies
+    on a fitted wall (False: inferred to close the polygon); open: no wall was seen there at all
+    (the edge only closes the outline of a room seen in part)."""
 
     n_points: int
     observed_length_m: float
     measured: bool
+    open: bool = False
 
 
 @dataclass(frozen=True)
@@ -85,6 +88,11 @@ class PerimeterEstimate:
     polygon_n2: np.ndarray
     walls: tuple[WallSupport, ...] = ()
     timings_ms: dict = field(default_factory=dict)
+
+    @property
+    def closed(self) -> bool:
+        """False when the walls seen do not close the room: some edges are open (WallSupport.open)."""
+        return not any(w.open for w in self.walls)
 
     @property
     def area_m2(self) -> float:

@@ -66,6 +66,9 @@ CONFIG_PARAMS = {
                         (0.0, 1.0)),
     'min_views_beyond_wall': ('a measured edge moves too with this many 10 cm viewpoint cells beyond it (0: never)',
                               (0, 100000)),
+    'open_beyond_m': ('an outline part farther than this from every wall point and camera position opens the room '
+                      '(m; 0: always closed)', (0.0, 20.0)),
+    'open_margin_m': ('an open room\'s outline is cut back to this distance from the observations (m)', (0.01, 5.0)),
 }
 
 
@@ -213,7 +216,8 @@ class PerimeterEstimatorNode(GraphNode):
             tracked.polygon_n2, np.array([w.measured for w in tracked.walls]), [w.describe() for w in tracked.walls],
             np.array([c.measured for c in tracked.corners]), points_n3, stamp_ns, self.world_frame,
             viewpoints_n2=self.viewpoints_n2))
-        grid = polygon_to_grid(tracked.polygon_n2, self.grid_resolution_m, wall_thickness_m=self.grid_wall_thickness_m)
+        grid = polygon_to_grid(tracked.polygon_n2, self.grid_resolution_m, wall_thickness_m=self.grid_wall_thickness_m,
+                               open_edges_n=np.array([w.open for w in tracked.walls], bool))
         if grid.resolution_m != self.grid_resolution_m:
             self.warn('grid_coarsened', f'the grid at {self.grid_resolution_m} m would be too large: published at '
                                         f'{grid.resolution_m:.3f} m')
@@ -225,6 +229,9 @@ class PerimeterEstimatorNode(GraphNode):
         """Publish a perimeter's polygon, markers and grid, all or (InputError) none."""
         polygon_raw, markers_raw, grid_raw = self._outputs(tracked, points_n3, stamp_ns)
         self.polygon_n2 = tracked.polygon_n2
+        self.diagnostic_values['closed'] = str(tracked.closed).lower()
+        if not tracked.closed:
+            self.status_message = 'the walls seen do not close the room: open edges mark where no wall was seen'
         self.polygon_pub.publish(polygon_raw)
         self.marker_pub.publish(markers_raw)
         self.grid_pub.publish(grid_raw)

@@ -28,6 +28,7 @@ import numpy as np
 import open3d as o3d
 
 from ..errors import ConfigError, InputError
+from ..geometry import pixels_to_camera
 from ..state import StateError, atomic_write_bytes, read_state_bytes
 from ..types import Intrinsics
 from .relocalisation import JumpDecision, PoseJumpConfig, View, frame_points, pose_distances
@@ -189,9 +190,7 @@ def keyframe_points(keyframe: Keyframe, stride_px: int = 2) -> np.ndarray:
     """(n, 3) `map` points of a keyframe's fused wall depth, every stride_px-th pixel."""
     depth_hw = keyframe.depth_hw()[::stride_px, ::stride_px]
     rows, cols = np.nonzero(depth_hw > 0)
-    z = depth_hw[rows, cols].astype(np.float64)
-    K = keyframe.intrinsics
-    points_n3 = np.column_stack([(cols * stride_px - K.cx) / K.fx * z, (rows * stride_px - K.cy) / K.fy * z, z])
+    points_n3 = pixels_to_camera(cols * stride_px, rows * stride_px, depth_hw[rows, cols], keyframe.intrinsics)
     return points_n3 @ keyframe.world_T_cam[:3, :3].T + keyframe.world_T_cam[:3, 3]
 
 

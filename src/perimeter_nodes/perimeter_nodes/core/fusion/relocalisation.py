@@ -29,6 +29,7 @@ import open3d as o3d
 from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError
+from ..geometry import pixels_to_camera
 from ..types import Intrinsics
 
 VIEW_BLOCK_PX = 16                     # depth is compared in blocks of this many pixels
@@ -128,10 +129,8 @@ def view_agreement(view: View, other: View, other_T_view: np.ndarray, tolerance:
     """The share of `view`'s depth blocks that, moved by other_T_view (4x4) into `other`'s camera,
     land on a block of `other` whose depth agrees within `tolerance` (relative), and how many landed
     on a block with depth."""
-    K = view.intrinsics
     rows, cols = np.nonzero(view.depth_bh_bw > 0)
-    z = view.depth_bh_bw[rows, cols].astype(np.float64)
-    points_n3 = np.column_stack([(cols - K.cx) / K.fx * z, (rows - K.cy) / K.fy * z, z])
+    points_n3 = pixels_to_camera(cols, rows, view.depth_bh_bw[rows, cols], view.intrinsics)
     moved_n3 = points_n3 @ other_T_view[:3, :3].T + other_T_view[:3, 3]
     front = moved_n3[:, 2] > 0.05
     moved_n3 = moved_n3[front]
@@ -155,9 +154,7 @@ def frame_points(depth_hw: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
     rows, cols = np.nonzero(depth_hw > 0)
     step = max(1, len(rows) // MAX_FRAME_POINTS)
     rows, cols = rows[::step], cols[::step]
-    z = depth_hw[rows, cols].astype(np.float64)
-    K = intrinsics
-    return np.column_stack([(cols - K.cx) / K.fx * z, (rows - K.cy) / K.fy * z, z])
+    return pixels_to_camera(cols, rows, depth_hw[rows, cols], intrinsics)
 
 
 class MapCheck:

@@ -38,8 +38,9 @@ def perimeter_json(perimeter: PerimeterEstimate | TrackedPerimeter, *, stamp_ns:
         'frames_in': int(frames_in),
         'keyframes_used': int(keyframes_used),
         'timings_ms': {str(k): float(v) for k, v in timings_ms.items()},
+        'closed': bool(estimate.closed),
         'walls': [{'n_points': int(w.n_points), 'observed_length_m': float(w.observed_length_m),
-                   'measured': bool(w.measured)} for w in estimate.walls],
+                   'measured': bool(w.measured), 'open': bool(w.open)} for w in estimate.walls],
     }
     if timings_ms_by_node is not None:
         doc['timings_ms_by_node'] = {str(n): {str(k): float(v) for k, v in t.items()}

@@ -29,9 +29,11 @@ class GridMap:
 
 
 def polygon_to_grid(polygon_n2: np.ndarray, resolution_m: float = 0.05, margin_m: float = 1.0,
-                    wall_thickness_m: float = 0.1, max_cells: int = MAX_GRID_CELLS) -> GridMap:
+                    wall_thickness_m: float = 0.1, max_cells: int = MAX_GRID_CELLS,
+                    open_edges_n: np.ndarray | None = None) -> GridMap:
     """Rasterise a closed polygon (metres, map): walls `wall_thickness_m` thick occupied,
-    interior free, the rest (a `margin_m` border around the room included) unknown. A grid that
+    interior free, the rest (a `margin_m` border around the room included) unknown; edges marked in
+    open_edges_n (edge i = vertex i -> i+1; no wall seen there) are not drawn as walls. A grid that
     would have more than max_cells cells at resolution_m is made coarser until it fits (the
     returned GridMap.resolution_m says which was used)."""
     poly = np.asarray(polygon_n2, dtype=np.float64)
@@ -50,5 +52,11 @@ def polygon_to_grid(polygon_n2: np.ndarray, resolution_m: float = 0.05, margin_m
     px = np.round((poly - lo) / resolution_m * 16.0 - 8.0).astype(np.int32).reshape(-1, 1, 2)
     cv2.fillPoly(cells, [px], FREE, lineType=cv2.LINE_8, shift=4)
     thickness = max(1, int(round(wall_thickness_m / resolution_m)))
-    cv2.polylines(cells, [px], True, OCCUPIED, thickness=thickness, lineType=cv2.LINE_8, shift=4)
+    if open_edges_n is None or not np.any(open_edges_n):
+        cv2.polylines(cells, [px], True, OCCUPIED, thickness=thickness, lineType=cv2.LINE_8, shift=4)
+    else:
+        ends = px.reshape(-1, 2)
+        walls = [np.array([ends[i], ends[(i + 1) % len(ends)]]).reshape(-1, 1, 2)
+                 for i in range(len(ends)) if not open_edges_n[i]]
+        cv2.polylines(cells, walls, False, OCCUPIED, thickness=thickness, lineType=cv2.LINE_8, shift=4)
     return GridMap(cells, float(resolution_m), (float(lo[0]), float(lo[1])))

@@ -13,6 +13,7 @@ from shapely.geometry import Polygon
 
 from ..errors import ConfigError, InputError
 from ..types import PerimeterEstimate
+from .bounding import bound_to_observations
 from .clustering import make_clusterer
 from .culling import alpha_cull, subsample_exactly
 from .lines import angle_between_rad
@@ -52,6 +53,10 @@ class PerimeterConfig:
     covered by its points over less than weak_edge_cover of its length), and every edge with at
     least min_views_beyond_wall viewpoints (10 cm cells) outside beyond it, is moved out until the
     viewpoints nearest to it are this far inside (viewpoints.py; 0: off).
+    open_beyond_m / open_margin_m: an outline part beyond the walls' observed extents that strays
+    farther than open_beyond_m from every wall point and viewpoint opens the room: the outline is
+    cut back to open_margin_m beyond the observations and closed by open edges (bounding.py;
+    open_beyond_m 0: always closed).
     """
 
     z_min_m: float = 0.1
@@ -80,6 +85,8 @@ class PerimeterConfig:
     viewpoint_clearance_m: float = 0.3
     weak_edge_cover: float = 0.5
     min_views_beyond_wall: int = 10
+    open_beyond_m: float = 1.0
+    open_margin_m: float = 0.4
 
     def __post_init__(self) -> None:
         if not self.z_max_m > self.z_min_m:
@@ -91,6 +98,9 @@ class PerimeterConfig:
         bad = {k: v for k, v in positive.items() if not v > 0}
         if bad:
             raise ConfigError(f'perimeter parameters must be positive: {bad}')
+        if not (self.open_beyond_m >= 0 and 0 < self.open_margin_m <= max(self.open_beyond_m, self.open_margin_m)):
+            raise ConfigError(f'open_beyond_m={self.open_beyond_m} must be >= 0 (0: off) and open_margin_m='
+                              f'{self.open_margin_m} > 0')
         if not (self.viewpoint_clearance_m >= 0 and 0 <= self.weak_edge_cover <= 1 and self.min_views_beyond_wall >= 0):
             raise ConfigError(f'viewpoint_clearance_m={self.viewpoint_clearance_m} and min_views_beyond_wall='
                               f'{self.min_views_beyond_wall} must be >= 0 (0: off), weak_edge_cover='
@@ -231,11 +241,15 @@ def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = Perimete
                     polygon_n2, supports, viewpoints_n2, points_k2, clearance_m=config.viewpoint_clearance_m,
                     min_cover=config.weak_edge_cover, support_band_m=config.support_band_m,
                     min_views_beyond_wall=int(config.min_views_beyond_wall))
-            trials.append((polygon_n2, supports))
+            trials.append((polygon_n2, supports, points_k2))
         except InputError as err:
             refusal = refusal or err
         timings_ms['polygon'] += (time.perf_counter() - start) * 1e3
     if not trials:
         raise refusal
-    polygon_n2, supports = trials[_most_agreeing([polygon for polygon, _ in trials])]
+    polygon_n2, supports, points_k2 = trials[_most_agreeing([polygon for polygon, _, _ in trials])]
+    polygon_n2, supports, _ = bound_to_observations(polygon_n2, supports, points_k2, viewpoints_n2,
+                                                    open_beyond_m=config.open_beyond_m,
+                                                    margin_m=config.open_margin_m,
+                                                    support_band_m=config.support_band_m)
     return PerimeterEstimate(polygon_n2=polygon_n2, walls=supports, timings_ms=timings_ms)

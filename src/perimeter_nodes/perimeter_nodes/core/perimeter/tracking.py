@@ -55,9 +55,10 @@ class TrackedWall:
     measured: bool
     last_update_ns: int
     fit_length_m: float
+    open: bool = False
 
     def describe(self) -> str:
-        kind = 'measured' if self.measured else 'inferred'
+        kind = 'open (no wall seen)' if self.open else 'measured' if self.measured else 'inferred'
         return f'{kind}: {self.observed_length_m:.2f} m seen, {self.n_points} pts, t {self.last_update_ns * 1e-9:.1f} s'
 
 
@@ -83,10 +84,14 @@ class TrackedPerimeter:
     stamp_ns: int
     held: int = 0
 
+    @property
+    def closed(self) -> bool:
+        return not any(w.open for w in self.walls)
+
     def estimate(self) -> PerimeterEstimate:
         """As a PerimeterEstimate (for perimeter.json, exports)."""
-        return PerimeterEstimate(self.polygon_n2, tuple(WallSupport(w.n_points, w.observed_length_m, w.measured)
-                                                        for w in self.walls))
+        return PerimeterEstimate(self.polygon_n2, tuple(WallSupport(w.n_points, w.observed_length_m, w.measured,
+                                                                    w.open) for w in self.walls))
 
     def to_json(self) -> dict:
         return {'stamp_ns': int(self.stamp_ns), 'polygon': self.polygon_n2.tolist(),
@@ -98,7 +103,8 @@ class TrackedPerimeter:
         try:
             polygon_n2 = np.asarray(doc['polygon'], dtype=np.float64).reshape(-1, 2)
             walls = tuple(TrackedWall(int(w['n_points']), float(w['observed_length_m']), bool(w['measured']),
-                                      int(w['last_update_ns']), float(w['fit_length_m'])) for w in doc['walls'])
+                                      int(w['last_update_ns']), float(w['fit_length_m']), bool(w.get('open', False)))
+                          for w in doc['walls'])
             corners = tuple(TrackedCorner(int(c['n_points']), bool(c['measured']), int(c['last_update_ns']))
                             for c in doc['corners'])
             stamp_ns = int(doc['stamp_ns'])
@@ -147,7 +153,7 @@ def track(previous: TrackedPerimeter | None, estimate: PerimeterEstimate, points
     supports = estimate.walls or tuple(WallSupport(0, 0.0, True) for _ in polygon_n2)
     points_n2 = np.asarray(points_n2, dtype=np.float64).reshape(-1, 2)
     new_edges = _edge_lines(polygon_n2)
-    fresh = [TrackedWall(s.n_points, s.observed_length_m, s.measured, int(stamp_ns), s.observed_length_m)
+    fresh = [TrackedWall(s.n_points, s.observed_length_m, s.measured, int(stamp_ns), s.observed_length_m, s.open)
              for s in supports]
     if previous is None or not config.enabled:
         return TrackedPerimeter(polygon_n2, tuple(fresh), _corners(polygon_n2, fresh, points_n2, config), stamp_ns)
