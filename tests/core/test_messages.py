@@ -169,3 +169,10 @@ def test_compressed_images_are_sized_from_their_header_and_bombs_refused_before_
         m.compressed_to_rgb(mislabelled)
     with pytest.raises(InputError, match='no frame size'):
         m.compressed_image_size(b'\xff\xd8\xff\xe0\x00\x10JFIF')
+
+
+def test_camera_info_of_an_impossible_size_is_refused():
+    info = m.intrinsics_to_camera_info(Intrinsics(500.0, 500.0, 320.0, 240.0, 640, 480), 0, 'cam')
+    info.width, info.height = 100_000, 100_000
+    with pytest.raises(InputError, match='100000x100000'):
+        m.camera_info_to_intrinsics(info)

@@ -39,3 +39,23 @@ def test_bounded_pending_and_duplicate_stamps():
     for i in range(10):
         m.add('pose', 10_000 * MS + i, i)
     assert len(m._stamps['pose']) == 4
+
+
+def test_partners_no_frame_can_match_are_released_and_bytes_are_bounded():
+    import numpy as np
+    from perimeter_nodes.core.sync import StampMatcher
+    ms = 1_000_000
+    depth_hw = np.zeros((720, 1280), np.float32)                  # 3.7 MB, a 1280x720 depth frame
+    matcher = StampMatcher(('image', 'depth'), 20 * ms)
+    for i in range(100):                                           # depth arrives, its images are late
+        matcher.add('depth', i * 66 * ms, depth_hw.copy())
+    matched, _ = matcher.add('image', 99 * 66 * ms, 'image 99')
+    assert [m.stamp_ns for m in matched] == [99 * 66 * ms]
+    assert matcher.nbytes <= depth_hw.nbytes                       # the 99 older depth frames released
+    # with no image at all, the byte bound holds: 64 MiB, not 200 frames x 3.7 MB
+    matcher = StampMatcher(('image', 'depth'), 20 * ms, max_bytes=64 * 2**20)
+    for i in range(200):
+        matcher.add('depth', i * 66 * ms, depth_hw.copy())
+    assert matcher.nbytes <= 64 * 2**20
+    matched, _ = matcher.add('image', 199 * 66 * ms, 'image 199')  # the newest still matches
+    assert len(matched) == 1

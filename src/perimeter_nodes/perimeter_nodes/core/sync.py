@@ -3,6 +3,10 @@
 The first stream named is the driver: each driver item is emitted once every required stream has
 an item within `tolerance_ns` of its stamp. A driver item is dropped, with a reason, when a
 required stream has moved past it without a match, or when too many items are pending.
+
+Memory is bounded by count and by bytes: partner items that no driver item can match any more
+(older than every pending and every later driver stamp) are released as soon as that is known,
+and beyond `max_bytes` of payloads (numpy arrays count their nbytes) the oldest items go first.
 """
 from __future__ import annotations
 
@@ -29,18 +33,26 @@ class StampMatcher:
     """Match streams by header stamp. `streams[0]` drives; all streams are required.
 
     tolerance_ns: largest |stamp difference| accepted; max_pending: driver items kept waiting;
-    max_buffer: partner items kept per stream.
+    max_buffer: partner items kept per stream; max_bytes: payload bytes kept in all.
     """
 
-    def __init__(self, streams: tuple[str, ...], tolerance_ns: int, max_pending: int = 30, max_buffer: int = 200):
+    def __init__(self, streams: tuple[str, ...], tolerance_ns: int, max_pending: int = 30, max_buffer: int = 200,
+                 max_bytes: int = 256 * 2**20):
         if len(streams) < 1:
             raise ValueError('StampMatcher needs at least one stream')
         self.streams = tuple(streams)
         self.tolerance_ns = int(tolerance_ns)
         self.max_pending = int(max_pending)
         self.max_buffer = int(max_buffer)
+        self.max_bytes = int(max_bytes)
         self._stamps: dict[str, list[int]] = {s: [] for s in streams}
         self._payloads: dict[str, list[Any]] = {s: [] for s in streams}
+        self._latest_driver_ns: int | None = None
+
+    @property
+    def nbytes(self) -> int:
+        """Payload bytes held (numpy arrays; other payloads count 0)."""
+        return sum(getattr(p, 'nbytes', 0) for payloads in self._payloads.values() for p in payloads)
 
     def add(self, stream: str, stamp_ns: int, payload: Any) -> tuple[list[Matched], list[Dropped]]:
         """Insert an item; returns the driver items completed and dropped by this insertion.
@@ -56,14 +68,42 @@ class StampMatcher:
             stamps.insert(i, stamp_ns)
             payloads.insert(i, payload)
         dropped: list[Dropped] = []
-        limit = self.max_pending if stream == self.streams[0] else self.max_buffer
+        driver = self.streams[0]
+        if stream == driver:
+            self._latest_driver_ns = stamp_ns if self._latest_driver_ns is None else max(self._latest_driver_ns,
+                                                                                        stamp_ns)
+        limit = self.max_pending if stream == driver else self.max_buffer
         while len(stamps) > limit:
             old = stamps.pop(0)
             payloads.pop(0)
-            if stream == self.streams[0]:
+            if stream == driver:
                 dropped.append(Dropped(old, f'more than {limit} frames waiting for a match'))
         matched, late = self._match()
+        self._release_unmatchable()
+        dropped += self._bound_bytes()
         return matched, dropped + late
+
+    def _release_unmatchable(self) -> None:
+        """Drop partner items older than every pending driver stamp and the latest driver stamp
+        (less the tolerance): no driver item to come can match them."""
+        if self._latest_driver_ns is None:
+            return
+        oldest_needed = min([self._latest_driver_ns, *self._stamps[self.streams[0]][:1]]) - self.tolerance_ns
+        for s in self.streams[1:]:
+            k = bisect.bisect_left(self._stamps[s], oldest_needed)
+            if k:
+                del self._stamps[s][:k], self._payloads[s][:k]
+
+    def _bound_bytes(self) -> list[Dropped]:
+        """Beyond max_bytes, drop the oldest item of any stream (a driver item with a reason)."""
+        dropped = []
+        while self.nbytes > self.max_bytes:
+            stream = min((s for s in self.streams if self._stamps[s]), key=lambda s: self._stamps[s][0])
+            old = self._stamps[stream].pop(0)
+            self._payloads[stream].pop(0)
+            if stream == self.streams[0]:
+                dropped.append(Dropped(old, f'more than {self.max_bytes / 2**20:.0f} MiB waiting for a match'))
+        return dropped
 
     def _nearest(self, stream: str, stamp_ns: int) -> int | None:
         stamps = self._stamps[stream]

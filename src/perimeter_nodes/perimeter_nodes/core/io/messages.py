@@ -178,7 +178,7 @@ def rgb_to_compressed(rgb_hw3: np.ndarray, stamp_ns: int, frame_id: str, fmt: st
     return T[COMPRESSED_IMAGE](header=make_header(stamp_ns, frame_id), format=fmt, data=buf.reshape(-1))
 
 
-MAX_COMPRESSED_PIXELS = 25_000_000     # larger than any camera's frame: a decompression bomb
+MAX_COMPRESSED_PIXELS = 25_000_000     # larger than any camera's frame (a decompression bomb, a bad camera_info)
 _JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
 
 
@@ -228,10 +228,14 @@ def compressed_to_rgb(msg: Any, max_pixels: int = MAX_COMPRESSED_PIXELS) -> np.n
 
 # ------------------------------------------------------------------------------ camera info, pose
 def camera_info_to_intrinsics(msg: Any) -> Intrinsics:
-    """sensor_msgs/CameraInfo -> Intrinsics (validated: non-zero focal lengths, positive size)."""
+    """sensor_msgs/CameraInfo -> Intrinsics (validated: non-zero focal lengths, positive size of at
+    most MAX_COMPRESSED_PIXELS, the largest frame any input may have)."""
     K = np.asarray(msg.k, dtype=np.float64)
     if K.size != 9:
         raise InputError(f'camera_info K has {K.size} entries, expected 9')
+    if int(msg.width) * int(msg.height) > MAX_COMPRESSED_PIXELS:
+        raise InputError(f'camera_info says {msg.width}x{msg.height}: more than '
+                         f'{MAX_COMPRESSED_PIXELS / 1e6:.0f} Mpixel, no camera this graph takes')
     return Intrinsics.from_K(K.reshape(3, 3), int(msg.width), int(msg.height))
 
 
