@@ -118,3 +118,41 @@ def test_the_kitchen_corner_is_an_open_result_without_invented_corners(tmp_path)
         clouds[msg.topic] = m.cloud_to_points(m.deserialize(msg.raw, m.POINT_CLOUD2))[:, :2]
     observed = cKDTree(np.vstack([clouds['/perimeter/wall_points'], clouds['/perimeter/viewpoints']]))
     assert observed.query(np.asarray(result['polygon']))[0].max() <= 0.5
+
+
+def _with_bombs(bag, out, every=40):
+    """A copy of a compressed-colour bag in which every `every`-th colour image is a 0.4 MB PNG that
+    decodes to 12000 x 12000 (a decompression bomb); returns how many were planted."""
+    import cv2
+
+    from perimeter_nodes.core.io import messages as m
+    from perimeter_nodes.core.io.bag import BagWriter
+    ok, bomb = cv2.imencode('.png', np.zeros((12000, 12000), np.uint8))
+    planted, n = 0, 0
+    with BagWriter(out) as w:
+        for msg in BagReader(bag).messages():
+            raw = msg.raw
+            if msg.topic == '/camera/image_raw/compressed':
+                n += 1
+                if n % every == 0:
+                    image = m.deserialize(raw, m.COMPRESSED_IMAGE)
+                    image.data, image.format = bomb.reshape(-1), 'png'
+                    raw, planted = m.serialize(image), planted + 1
+            w.write(msg.topic, msg.msgtype, msg.log_time_ns, raw)
+    return planted
+
+
+def test_decompression_bombs_among_good_frames_are_refused_and_the_room_recovered(tmp_path):
+    bag = tmp_path / 'jpeg.mcap'
+    assert cli(['synth', str(bag), '--kind', 'rectangle', '--seed', '18', '--frames', '150', '--width', '160',
+                '--height', '120', '--compressed']) == 0
+    bombed = tmp_path / 'bombed.mcap'
+    assert _with_bombs(bag, bombed) == 3
+    (tmp_path / 'bombed.gt.json').write_text((tmp_path / 'jpeg.gt.json').read_text())
+    out = tmp_path / 'out'
+    assert cli(['replay', str(bombed), '--out', str(out), '--no-progress']) == 0
+    result = json.loads((out / 'perimeter.json').read_text())
+    assert evaluate_polygon(np.asarray(result['polygon']), read_polygon_json(tmp_path / 'bombed.gt.json')).iou >= 0.95
+    assert 'refused before decoding' in (out / 'logs' / 'mvs_depth.log').read_text()
+    for log in (out / 'logs').glob('*.log'):
+        assert 'Traceback' not in log.read_text(), log
