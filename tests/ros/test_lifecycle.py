@@ -326,3 +326,24 @@ def test_timers_publish_nothing_while_inactive(make_context, monkeypatch):
     finally:
         estimator.destroy_node()
         fuser.destroy_node()
+
+
+def test_the_harness_keeps_bounded_frame_records_over_a_long_stream(make_context):
+    """`perimeter stream` runs for hours: the player keeps the statuses of the latest frames by
+    stamp and only counts the older ones."""
+    from perimeter_nodes.ros.base import FRAME_DONE_TOPIC
+    from perimeter_nodes.ros.player import DONE_KEPT, ReplayNode
+    ctx = make_context()
+    player = ReplayNode([], context=ctx)
+    try:
+        n = DONE_KEPT + 500
+        for i in range(n):
+            for node, status in (('tsdf_fuser', 'fused' if i % 10 else 'dropped'), ('perimeter_estimator', 'failed')):
+                header = m.make_header(1_000_000_000 + i * 66_000_000, f'{node}:{status}')
+                player._on_output(FRAME_DONE_TOPIC, m.HEADER, m.serialize(header))
+        assert len(player.done) == DONE_KEPT and len(player.outputs.estimator_failures) == DONE_KEPT
+        counts = player.status_counts()
+        assert counts['tsdf_fuser:fused'] + counts['tsdf_fuser:dropped'] == n
+        assert counts['tsdf_fuser:dropped'] == (n + 9) // 10
+    finally:
+        player.destroy_node()

@@ -67,6 +67,9 @@ class GraphOutputs:
     frame_events: deque = field(default_factory=lambda: deque(maxlen=200_000))  # (t_s, node, status, stamp_ns)
 
 
+DONE_KEPT = 10_000      # frames whose status is kept by stamp (later statuses of older frames are rare)
+
+
 class ReplayNode(Node):
     """Publishes bag messages raw; tracks frames in flight via /perimeter/frame_done; records outputs."""
 
@@ -77,7 +80,8 @@ class ReplayNode(Node):
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
         self.in_flight: set[int] = set()
-        self.done: dict[int, str] = {}
+        self.done: OrderedDict = OrderedDict()  # stamp_ns -> 'node:status' of the latest frames (bounded)
+        self._done_folded: Counter = Counter()  # final 'node:status' of the frames folded out of `done`
         self.fused_stamps: deque = deque(maxlen=10)
         self.outputs = GraphOutputs()
         self.published_at: OrderedDict = OrderedDict()  # stamp_ns -> monotonic s of publication (live streams)
@@ -103,8 +107,12 @@ class ReplayNode(Node):
                 self.outputs.ack_counts[(node, status)] += 1
                 if node == 'perimeter_estimator':
                     self.outputs.estimator_failures[stamp] = status
+                    while len(self.outputs.estimator_failures) > DONE_KEPT:
+                        del self.outputs.estimator_failures[next(iter(self.outputs.estimator_failures))]
                 else:
                     self.done[stamp] = f'{node}:{status}'
+                    while len(self.done) > DONE_KEPT:       # a live stream runs for hours: fold the oldest
+                        self._done_folded[self.done.popitem(last=False)[1]] += 1
                     self.in_flight.discard(stamp)
                     if status == 'fused':
                         self.fused_stamps.append(stamp)
@@ -123,6 +131,11 @@ class ReplayNode(Node):
                     self.outputs.diagnostics[status.name] = {kv.key: kv.value for kv in status.values}
                     self.outputs.diagnostics_at[status.name] = time.monotonic()
             self._cond.notify_all()
+
+    def status_counts(self) -> Counter:
+        """How many frames ended with each 'node:status' (the last status a node gave a frame)."""
+        with self._lock:
+            return self._done_folded + Counter(self.done.values())
 
     def close_recording(self) -> None:
         with self._lock:

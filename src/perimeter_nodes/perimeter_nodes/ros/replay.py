@@ -281,9 +281,9 @@ def _summarise(opts: ReplayOptions, player, frames_in: int, lost: int, skipped: 
     than `change_tolerance_m`; without, the last /perimeter/polygon without support."""
     from ..core.io.report import plot_topdown, read_polygon_json, write_perimeter_json
     out = player.outputs
-    statuses = list(player.done.values())
-    fused = sum(s.endswith(':fused') for s in statuses)
-    dropped = sum(s.endswith(':dropped') for s in statuses)
+    statuses = player.status_counts()
+    fused = sum(n for s, n in statuses.items() if s.endswith(':fused'))
+    dropped = sum(n for s, n in statuses.items() if s.endswith(':dropped'))
     by_node = {node: {k[:-len('_ms_median')]: float(v) for k, v in values.items() if k.endswith('_ms_median')}
                for node, values in sorted(out.diagnostics.items())}
     timings = {}  # a stage timed by several nodes (conversion): the slowest node's median
