@@ -9,8 +9,8 @@ a suspicion, and the depth decides:
    two frames at most `window_s` apart, beyond what the camera's recent speed explains.
 2. The view went on: a correction changes the reported pose, not what the camera sees, so the
    frame's depth must agree with the previous frame's depth after the motion the camera was making
-   (its last motion, at constant velocity) clearly better than after the reported motion. A real
-   fast turn or walk changes the view as reported.
+   (standing still, or its last motion at constant velocity, whichever agrees better) clearly
+   better than after the reported motion. A real fast turn or walk changes the view as reported.
 3. The map agrees: the frame's wall points, placed with the corrected pose, must lie on the fused
    walls (ICP-refined, `map_tolerance_m`) clearly better than with the reported pose. When the
    frame sees no mapped wall, later frames (within `verify_window_s`) decide; none decides: no
