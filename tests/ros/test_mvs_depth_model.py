@@ -69,7 +69,7 @@ def test_auto_mode_waits_for_sensor_depth_only_while_the_depth_topic_has_a_publi
 
 
 def test_classical_parameters_reach_the_depth_path(context):
-    # Both threshold sets (README, "The image noise decides the classical thresholds") are parameters.
+    # Both threshold sets (docs/pipeline.md, "The image noise decides the classical thresholds") are parameters.
     from perimeter_nodes.core.depth.classical import ClassicalConfig
     values = dict(min_confidence=0.05, aggregation_radius_px=16, aggregation_eps=0.2, texture_std_full=0.018,
                   low_noise_sigma=0.005, low_noise_min_confidence=0.03, low_noise_aggregation_radius_px=24,

@@ -6,7 +6,7 @@ mvs_depth:
     mvs_method: classical         # classical | network (models/<model_name>.pt; falls back to classical)
     model_name: mvdepthnet
     max_log_error: 0.2            # network: pixels predicted worse than this log-depth error stay empty
-    # classical thresholds (README "The image noise decides the classical thresholds"), for a noisy image:
+    # classical thresholds (docs/pipeline.md "The image noise decides the classical thresholds"), for a noisy image:
     min_confidence: 0.07
     aggregation_radius_px: 12
     aggregation_eps: 0.1
@@ -26,7 +26,7 @@ mvs_depth:
     output_topic: /perimeter/depth
     sensor_qos_reliability: best_effort
     sensor_qos_depth: 5
-    # QoS of any publisher or subscription, read at start (README "QoS"), e.g. this output's defaults:
+    # QoS of any publisher or subscription, read at start (docs/operations.md "QoS"), e.g. this output's defaults:
     # qos_overrides:
     #   /perimeter/depth:
     #     publisher: {reliability: reliable, durability: transient_local, history: keep_last, depth: 10}
@@ -46,7 +46,7 @@ wall_seg:
     output_topic: /perimeter/labels
     sensor_qos_reliability: best_effort
     sensor_qos_depth: 5
-    # QoS of any publisher or subscription, read at start (README "QoS"), e.g. this output's defaults:
+    # QoS of any publisher or subscription, read at start (docs/operations.md "QoS"), e.g. this output's defaults:
     # qos_overrides:
     #   /perimeter/labels:
     #     publisher: {reliability: reliable, durability: transient_local, history: keep_last, depth: 10}
@@ -82,7 +82,7 @@ tsdf_fuser:
     state_dir: ~/.perimeter/state         # ~/save, ~/load, autosave write and read <state_dir>/tsdf_fuser.npz
     load_on_start: false                  # true: a restarted node continues from the saved map
     autosave_period_s: 0.0                # > 0: save the map this often when it changed
-    # QoS of any publisher or subscription, read at start (README "QoS"), e.g. this output's defaults:
+    # QoS of any publisher or subscription, read at start (docs/operations.md "QoS"), e.g. this output's defaults:
     # qos_overrides:
     #   /perimeter/wall_points:
     #     publisher: {reliability: reliable, durability: transient_local, history: keep_last, depth: 1}
@@ -97,7 +97,7 @@ perimeter_estimator:
     change_tolerance_m: 0.02
     alpha_per_m: 0.5
     d_cull_m: 0.5
-    n_points: 2560                        # paper: 1280; sparse walls of RGB-only clouds need more (README); clusternet: 1280
+    n_points: 2560                        # paper: 1280; sparse walls of RGB-only clouds need more (docs/pipeline.md); clusternet: 1280
     n_trials: 9                           # subsample-and-cluster trials; the polygon most agreed on wins
     use_culling: true
     clusterer: ransac
@@ -118,7 +118,7 @@ perimeter_estimator:
     state_dir: ~/.perimeter/state         # <state_dir>/perimeter_estimator.json
     load_on_start: false
     autosave_period_s: 0.0
-    # QoS of any publisher or subscription, read at start (README "QoS"), e.g. this output's defaults:
+    # QoS of any publisher or subscription, read at start (docs/operations.md "QoS"), e.g. this output's defaults:
     # qos_overrides:
     #   /perimeter/polygon:
     #     publisher: {reliability: reliable, durability: transient_local, history: keep_last, depth: 1}

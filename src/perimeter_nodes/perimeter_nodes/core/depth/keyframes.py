@@ -48,7 +48,7 @@ class NeighbourConfig:
         below it gives depth errors too large to fuse.
     max_neighbours: how many neighbours `neighbours` returns at most (largest parallax first). 8
         rather than 4: on the 7-Scenes kitchen the classical path keeps 0.60 of the pixels at Rel
-        0.151 with 8 against 0.53 at 0.161 with 4 (README "Multi-view-stereo depth"); a capture
+        0.151 with 8 against 0.53 at 0.161 with 4 (docs/benchmarks.md "Multi-view-stereo depth"); a capture
         that offers fewer candidates (the HoloLens office: ~3.2 per reference) costs nothing more.
     store_min_translation_m, store_min_rotation_deg: `KeyframeStore.add` keeps a frame when its camera
         moved at least this far (metres) or turned at least this much (degrees) since the last kept one.

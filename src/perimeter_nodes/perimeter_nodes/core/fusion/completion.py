@@ -11,7 +11,7 @@ pixel gets the depth of its ray on that plane.
 
 With the true labels and floor depth the fill covers 43-53 % of the wall pixels of three synthetic
 rooms, 98-99 % of them within 3 % of the true depth; walls nearer than about 3 m show neither
-contact in a 240-pixel-high image and keep their stereo depth (README, "Depth from a plain camera").
+contact in a 240-pixel-high image and keep their stereo depth (docs/pipeline.md, "Depth from a plain camera").
 """
 from __future__ import annotations
 
