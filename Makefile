@@ -20,7 +20,7 @@ $(STAMP): requirements.txt src/perimeter_nodes/setup.py
 	touch $(STAMP)
 
 demo: install
-	$(BIN)/perimeter replay bags/demo_room.mcap --out out/demo
+	$(BIN)/perimeter replay bags/demo_room.mcap --out out/demo --force
 
 test: install
 	$(BIN)/python -m pytest -q tests

@@ -24,6 +24,7 @@ import numpy as np
 
 from perimeter_nodes.core.evaluation.metrics import evaluate_polygon
 from perimeter_nodes.core.io.report import read_polygon_json
+from perimeter_nodes.core.synthetic.trajectory import PATH_KINDS
 
 
 def perimeter(*args: str) -> subprocess.CompletedProcess:
@@ -41,9 +42,11 @@ def main() -> int:
                     help='parameters file for the graph (e.g. a copy with mvs_method: network)')
     ap.add_argument('--tag', default='', help='suffix of the output folders (keeps runs with other params apart)')
     ap.add_argument('--workdir', type=Path, default=None)
-    ap.add_argument('--path', choices=('walk', 'robot', 'fast'), default=None, help='camera path of the bags')
+    ap.add_argument('--path', choices=PATH_KINDS, default=None, help='camera path of the bags')
     ap.add_argument('--drop-frames', type=float, default=0.0)
     ap.add_argument('--relocalise', type=float, nargs=3, default=None, metavar=('DX_M', 'DY_M', 'YAW_DEG'))
+    ap.add_argument('--floor-z', type=float, default=None, metavar='Z',
+                    help='pass the floor height to the replays (the synthetic floor is at 0)')
     args = ap.parse_args()
     synth_args = ((['--path', args.path] if args.path else []) + ['--drop-frames', str(args.drop_frames)]
                   + (['--relocalise', *map(str, args.relocalise)] if args.relocalise else []))
@@ -64,8 +67,9 @@ def main() -> int:
             out = work / f'{name}{"_rgb" if args.no_depth else ""}{args.tag}'
             start = time.perf_counter()
             extra = (['--no-depth'] if args.no_depth else []) + (['--single-process'] if args.single_process else []) \
-                + (['--params', str(args.params)] if args.params else [])
-            r = perimeter('replay', str(bag), '--out', str(out), '--no-progress', *extra)
+                + (['--params', str(args.params)] if args.params else []) \
+                + (['--floor-z', str(args.floor_z)] if args.floor_z is not None else [])
+            r = perimeter('replay', str(bag), '--out', str(out), '--no-progress', '--force', *extra)
             wall_s = time.perf_counter() - start
             gt = read_polygon_json(work / f'{name}.gt.json')
             if r.returncode:
@@ -81,7 +85,8 @@ def main() -> int:
             print(f'{kind:10s} seed {seed}: IoU {metrics.iou:.3f}, corner error {metrics.corner_error_m:.3f} m, '
                   f'{wall_s:.0f} s', file=sys.stderr)
     mode = 'RGB-only (MVS depth)' if args.no_depth else 'RGB-D (sensor depth)'
-    params = f', params {args.params}' if args.params else ''
+    params = (f', params {args.params}' if args.params else '') + \
+        (f', --floor-z {args.floor_z}' if args.floor_z is not None else '')
     path = f', path {args.path or "random"}, {args.drop_frames:.0%} frames dropped' + \
         (f', relocalised by {args.relocalise}' if args.relocalise else '')
     print(f'\n{mode}, {args.frames} frames per bag, 320x240, seeds {args.seeds}{path}{params}\n')

@@ -121,7 +121,7 @@ def main() -> int:
                     out.mkdir(exist_ok=True)
                     params = write_params(load_params(), out / 'bench_params.yaml',
                                           overrides={'perimeter_estimator': {'hold_walls': hold}})
-                    perimeter('replay', str(bag), '--out', str(out), '--single-process', '--no-progress',
+                    perimeter('replay', str(bag), '--out', str(out), '--single-process', '--no-progress', '--force',
                               '--params', str(params))
                     polys = polygons(out / 'output.mcap')
                 seen = next((i for i, p in enumerate(polys) if polygon_iou(p, gt) >= args.seen_iou), None)

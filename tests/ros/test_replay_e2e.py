@@ -36,6 +36,11 @@ def test_replay_multi_process_recovers_the_room(rect_bag, tmp_path, capsys):
             '/perimeter/markers'} <= set(recorded)
     assert recorded['/perimeter/depth'][1] == 150
     assert 'polygon (' in capsys.readouterr().out
+    mcap_bytes = (out / 'output.mcap').read_bytes()
+    assert cli(['replay', str(rect_bag), '--out', str(out), '--no-progress']) == 2   # an earlier run is kept
+    err = capsys.readouterr().err
+    assert 'already holds a replay' in err and '--force' in err
+    assert (out / 'output.mcap').read_bytes() == mcap_bytes
 
 
 def test_replay_single_process_sqlite_compressed_16bit(tmp_path):
@@ -90,6 +95,22 @@ def test_fast_head_turns_and_dropped_frames_keep_the_map(tmp_path):
     assert metrics.iou >= 0.95, metrics
     fuser_log = (out / 'logs' / 'tsdf_fuser.log').read_text()
     assert 'map frame correction verified' not in fuser_log
+
+
+def test_an_rgb_only_camera_turning_on_the_spot_gives_the_room(tmp_path):
+    """A plain camera that only turns and nods at one spot (no translation, so no stereo): the
+    walls come from where they stand on the floor (given at z = 0), and every frame is fused."""
+    bag = tmp_path / 'spin.mcap'
+    assert cli(['synth', str(bag), '--kind', 'L', '--seed', '31', '--frames', '150', '--path', 'spin',
+                '--depth', 'none']) == 0
+    out = tmp_path / 'out'
+    assert cli(['replay', str(bag), '--out', str(out), '--floor-z', '0', '--no-progress']) == 0
+    result = json.loads((out / 'perimeter.json').read_text())
+    assert result['frames_in'] == 150 and result['keyframes_used'] == 150
+    metrics = evaluate_polygon(np.asarray(result['polygon']), read_polygon_json(tmp_path / 'spin.gt.json'))
+    assert metrics.iou >= 0.85, metrics
+    params = (out / 'params.yaml').read_text()
+    assert 'floor_z_m: 0.0' in params
 
 
 @pytest.mark.slow

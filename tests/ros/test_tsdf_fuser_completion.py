@@ -51,3 +51,39 @@ def test_completion_gives_wall_points_where_the_stereo_depth_left_the_wall_empty
     finally:
         for node in nodes.values():
             node.destroy_node()
+
+
+def test_floor_scan_uses_the_floor_height_given_at_runtime_and_says_where_it_comes_from(context):
+    """RGB-only frames without depth (a camera that only turns) are fused from their labels and
+    pose once the floor height is known; floor_z_m changes at runtime, the other parameters do not."""
+    from perimeter_nodes.core.sync import Matched
+    from perimeter_nodes.core.synthetic.sequence import SynthConfig, generate
+    from perimeter_nodes.ros.tsdf_fuser import TsdfFuserNode
+    sequence = generate(SynthConfig(seed=8, kind='rectangle', n_frames=60, path_kind='spin', width=160, height=120,
+                                    noise=False))
+    node = TsdfFuserNode(context=context)
+    done = []
+    node.frame_done = lambda stamp, status: done.append(status)
+    try:
+        assert node._scans() and node.diagnostic_values['floor_scan'] == 'on'     # RGB-only: on
+        first = Matched(int(sequence.stamps_ns[0]), {'labels': sequence.render_frame(0).labels_hw,
+                                                     'pose': sequence.poses_n44[0]})
+        node._fuse_scan(first)                      # before any camera_info: it waits, not dropped
+        assert done == [] and len(node._waiting_for_info) == 1
+        node.inputs.intrinsics = sequence.intrinsics
+        node._scan_waiting()
+        assert done == ['skipped'] and not node._waiting_for_info
+        for index in range(2, 60, 2):
+            node._fuse_scan(Matched(int(sequence.stamps_ns[index]), {'labels': sequence.render_frame(index).labels_hw,
+                                                                      'pose': sequence.poses_n44[index]}))
+            if index == 20:
+                assert set(done) == {'skipped'} and len(node.scan_map.wall_points()) == 0
+                assert 'unknown' in node.diagnostic_values['floor_z_source']
+                result = node.set_parameters([Parameter('floor_z_m', value=0.0)])[0]
+                assert result.successful
+        assert done[-1] == 'fused' and node.scan_map.floor_z_m == 0.0
+        assert node.diagnostic_values['floor_z_source'] == 'parameter floor_z_m'
+        assert len(node.scan_map.wall_points()) > 300           # the early frames were re-fused too
+        assert not node.set_parameters([Parameter('voxel_size_m', value=0.1)])[0].successful    # read-only
+    finally:
+        node.destroy_node()

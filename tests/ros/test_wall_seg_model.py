@@ -37,12 +37,15 @@ def test_auto_segmenter_uses_the_network_only_while_the_camera_publishes_no_dept
     camera = Node('rgbd_camera', context=context)
     try:
         assert node.mode == 'auto' and node.network is not None   # the default loads the model
-        assert node._uses_network()                               # nobody publishes camera depth: RGB-only
+        # nobody publishes camera depth: RGB-only, the network labels each image with its pose alone
+        assert node._labeller_in_use() == 'network'
+        assert node._matcher().streams == ('image', 'pose') and node._wants_image()
         camera.create_publisher(Image, '/camera/depth/image_raw', 1)
         deadline = time.monotonic() + 10.0
-        while node._uses_network() and time.monotonic() < deadline:
+        while node._labeller_in_use() == 'network' and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert not node._uses_network()                           # an RGB-D camera: geometric labels
+        assert node._labeller_in_use() == 'geometric'             # an RGB-D camera: geometric labels
+        assert not node._wants_image()
     finally:
         camera.destroy_node()
         node.destroy_node()

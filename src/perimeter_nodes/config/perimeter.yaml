@@ -59,6 +59,12 @@ tsdf_fuser:
     max_depth_m: 6.0
     min_depth_m: 0.3
     wall_completion: auto         # auto (while the camera publishes no depth) | on | off: wall depth from floor/ceiling contacts
+    floor_scan: auto              # auto (while the camera publishes no depth) | on | off: each labelled frame as a virtual laser scan on the floor
+    floor_z_m: .nan               # the floor's height in the world frame (m): 0 for a robot's map on the floor; .nan: measured from stereo
+    floor_scan_cell_m: 0.05
+    floor_scan_max_range_m: 8.0
+    floor_scan_min_wall_weight: 2.0
+    floor_scan_max_scans: 4000
     camera_depth_topic: /camera/depth/image_raw  # auto: no publisher here means an RGB-only camera
     publish_period_s: 1.0
     input_depth_topic: /perimeter/depth

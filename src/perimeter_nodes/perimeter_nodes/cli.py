@@ -43,6 +43,10 @@ def main(argv: list[str] | None = None) -> int:
     except PerimeterError as err:
         print(f'perimeter {args.command}: error: {err}', file=sys.stderr)
         return 2
+    except OSError as err:      # a full disk, a folder that cannot be written: no traceback, nothing torn
+        print(f'perimeter {args.command}: error: {err}; check that the path exists, is writable and has space',
+              file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
 

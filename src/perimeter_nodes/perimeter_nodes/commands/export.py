@@ -18,10 +18,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..core.io.export import export
     from ..core.io.report import read_polygon_json
+    from ..core.state import write_atomically
     polygon = read_polygon_json(args.perimeter_json)
     doc = json.loads(args.perimeter_json.read_text())
     props = {k: doc[k] for k in ('frame_id', 'stamp_ns', 'area_m2', 'perimeter_m') if k in doc}
     out = args.out or args.perimeter_json.with_suffix('.' + args.format)
-    out.write_text(export(polygon, args.format, props))
+    write_atomically(out, export(polygon, args.format, props))     # a reader never sees half a file
     print(out)
     return 0

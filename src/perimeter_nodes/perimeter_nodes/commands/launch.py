@@ -16,6 +16,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    'all on Ctrl-C / SIGTERM.')
     p.add_argument('--params', type=Path, default=None, help='params file (default: config/perimeter.yaml)')
     p.add_argument('--nodes', nargs='+', default=None, help='subset of nodes to run')
+    p.add_argument('--floor-z', type=float, default=None, metavar='Z',
+                   help="the floor's height in the world frame (m; 0 for a robot's map on the floor), for the RGB-only "
+                        'walls from the floor contact (default: the params file)')
     p.add_argument('--no-restart', action='store_true', help='do not restart nodes that die')
     p.add_argument('--startup-timeout', type=float, default=90.0,
                    help='seconds to wait for a node\'s lifecycle services to appear (default 90)')
@@ -39,8 +42,12 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f'params file {params} does not exist')
     nodes = [n for n in NODES if n in requested]  # pipeline order
     lifecycle = LifecycleManager(args.startup_timeout, args.transition_timeout)
-    sup = Supervisor([NodeProcess(n, node_argv(n, Path(params), ['-p', 'autostart:=false']), die_with_parent=True)
-                      for n in nodes],
+
+    def ros_args(node: str) -> list[str]:
+        floor = node == 'tsdf_fuser' and args.floor_z is not None
+        return ['-p', 'autostart:=false', *(['-p', f'floor_z_m:={float(args.floor_z)!r}'] if floor else [])]
+
+    sup = Supervisor([NodeProcess(n, node_argv(n, Path(params), ros_args(n)), die_with_parent=True) for n in nodes],
                      restart=not args.no_restart, log=lambda m: print(m, flush=True), lifecycle=lifecycle)
     stop = {'signal': None}
 

@@ -25,6 +25,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--clusterer', default=None,
                    help='wall clusterer of perimeter_estimator: ransac (= classic) or clusternet '
                         '(default: the params file)')
+    p.add_argument('--floor-z', type=float, default=None, metavar='Z',
+                   help="the floor's height in the bag's world frame (m; 0 for a robot's map on the floor): RGB-only "
+                        'walls from where they meet the floor need it (default: the params file; NaN there: '
+                        'measured from stereo depth of the floor)')
+    p.add_argument('--force', action='store_true', help='replace the results of an earlier replay into --out')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     p.set_defaults(func=run)
 
@@ -36,7 +41,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f'--rate must be >= 0, got {args.rate}')
     result = replay(ReplayOptions(bag=args.bag, out_dir=args.out, rate=args.rate, use_depth=not args.no_depth,
                                   single_process=args.single_process, params_file=args.params,
-                                  domain_id=args.domain_id, clusterer=args.clusterer,
+                                  domain_id=args.domain_id, clusterer=args.clusterer, floor_z_m=args.floor_z,
+                                  force=args.force,
                                   progress=not args.no_progress))
     print(f'frames: {result.frames_in} in, {result.frames_fused} fused, {result.frames_dropped} dropped, '
           f'{result.frames_lost} lost; {result.skipped_messages} unreadable messages skipped')

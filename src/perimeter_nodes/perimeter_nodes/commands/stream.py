@@ -17,6 +17,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--loop', type=int, default=1, help='passes over the bag (default 1)')
     p.add_argument('--minutes', type=float, default=None, help='loop for this long instead of --loop passes')
     p.add_argument('--no-depth', action='store_true', help="leave out the bag's depth topic (RGB-only stream)")
+    p.add_argument('--floor-z', type=float, default=None, metavar='Z',
+                   help="tell the graph's tsdf_fuser the floor's height in the world frame (m; its runtime parameter "
+                        'floor_z_m) before streaming; needs the graph up (not with --wait-s 0)')
     p.add_argument('--wait-s', type=float, default=60.0,
                    help='wait up to this long for the graph to subscribe before streaming (0: do not wait)')
     p.set_defaults(func=run)
@@ -30,6 +33,8 @@ def run(args: argparse.Namespace) -> int:
     from ..ros.replay import plan_topics
     if args.rate <= 0 or args.loop < 1 or (args.minutes is not None and args.minutes <= 0):
         raise ConfigError('need --rate > 0, --loop >= 1 and --minutes > 0')
+    if args.floor_z is not None and args.wait_s <= 0:
+        raise ConfigError('--floor-z sets a parameter of the running graph: give --wait-s > 0 so that it is up')
     reader = BagReader(args.bag)
     _, topics = plan_topics(reader, not args.no_depth)
     skipped = [0]
@@ -40,6 +45,9 @@ def run(args: argparse.Namespace) -> int:
             except PerimeterError:
                 raise PerimeterError(f'no graph subscribed to {topics} within {args.wait_s:.0f} s: start '
                                      '`perimeter launch` with the same ROS_DOMAIN_ID, or pass --wait-s 0') from None
+        if args.floor_z is not None:
+            live.set_parameter('tsdf_fuser', 'floor_z_m', float(args.floor_z))
+            print(f'tsdf_fuser: floor_z_m = {args.floor_z}')
         start = time.monotonic()
         n = stream_bag(live.player, reader, topics, args.rate, passes=args.loop,
                        seconds=None if args.minutes is None else 60.0 * args.minutes, skipped=skipped)

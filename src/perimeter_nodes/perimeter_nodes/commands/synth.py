@@ -24,7 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--depth', choices=('32FC1', '16UC1', 'none'), default='32FC1', help='depth topic encoding')
     p.add_argument('--no-clutter', action='store_true', help='no furniture')
     p.add_argument('--path', choices=PATH_KINDS, default=None,
-                   help='camera path: walk, robot, or fast (1.5-2 m/s with snap head turns); default: random')
+                   help='camera path: walk, robot, fast (1.5-2 m/s with snap head turns) or spin (one spot, turning '
+                        'while nodding: no translation); default: random walk or robot')
     p.add_argument('--drop-frames', type=float, default=0.0, metavar='FRACTION',
                    help='the stream loses this fraction of the frames, in bursts of 1-4 (0-0.5)')
     p.add_argument('--relocalise', type=float, nargs=3, default=None, metavar=('DX_M', 'DY_M', 'YAW_DEG'),

@@ -1,4 +1,5 @@
-"""Saved node state on disk: atomic writes (temporary file, fsync, rename, fsync of the folder)
+"""Files on disk written atomically (temporary file, fsync, rename, fsync of the folder), so that a
+reader, or a restart after a crash or power loss, sees the old file or the new one, never a part;
 and the one error a missing, unreadable or corrupt state file raises."""
 from __future__ import annotations
 
@@ -30,11 +31,11 @@ def _remove_stale_temporaries(path: Path) -> None:
             tmp.unlink(missing_ok=True)
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write `data` to `path` so that a reader (or a restart after a crash mid-write, or a power
-    loss after it) sees either the old file or the new one, never a partial file. Parent folders
-    are created; a failed write leaves no temporary file behind."""
+def write_atomically(path: str | Path, data: bytes | str) -> Path:
+    """Write `data` (str as UTF-8) to `path` atomically (module docstring); parent folders are
+    created; a failed write raises OSError and leaves no temporary file behind."""
     path = Path(path).expanduser()
+    data = data.encode() if isinstance(data, str) else data
     tmp = path.with_name(f'.{path.name}.{os.getpid()}.tmp')
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -49,11 +50,19 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
             os.fsync(folder)        # the rename itself survives a power loss
         finally:
             os.close(folder)
-    except OSError as err:
+    except OSError:
         tmp.unlink(missing_ok=True)
-        raise StateError(f'cannot write the state file {path}: {err}; check that state_dir is writable and '
-                         'has space') from err
+        raise
     return path
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """`write_atomically` for a node's state file: StateError saying what to do when it fails."""
+    try:
+        return write_atomically(path, data)
+    except OSError as err:
+        raise StateError(f'cannot write the state file {Path(path).expanduser()}: {err}; check that state_dir is '
+                         'writable and has space') from err
 
 
 def read_state_bytes(path: str | Path) -> bytes:

@@ -9,6 +9,7 @@ environment variable PERIMETER_MODELS_DIR names another one.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 from datetime import datetime, timezone
@@ -17,6 +18,7 @@ from pathlib import Path
 import torch
 
 from .errors import ModelError
+from .state import write_atomically
 
 MODELS_DIR_ENV = 'PERIMETER_MODELS_DIR'
 
@@ -95,28 +97,35 @@ def load_checkpoint(path: Path, device: str | torch.device = 'cpu') -> dict:
                          'start over, or train into another run directory') from err
 
 
+def _torch_bytes(state: dict) -> bytes:
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    return buf.getvalue()
+
+
 def save_checkpoint(state: dict, path: Path) -> None:
-    """Write a training checkpoint atomically (a temporary file beside it, then renamed)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f'.{path.name}.tmp')
-    try:
-        torch.save(state, tmp)
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    """Write a training checkpoint atomically (core.state.write_atomically)."""
+    write_atomically(path, _torch_bytes(state))
+
+
+def write_model_files(weights_path: Path, state: dict, manifest: dict) -> dict:
+    """Write the weights (a state dict of plain tensors) and, beside them, `<stem>.manifest.json`
+    (`manifest` with the file name, sha256 and size added), each atomically: a crash between the two
+    leaves weights whose hash the old manifest refuses, never a torn file. Returns the manifest."""
+    data = _torch_bytes(state)
+    manifest = {**manifest, 'file': weights_path.name, 'sha256': hashlib.sha256(data).hexdigest(),
+                'size_bytes': len(data)}
+    write_atomically(weights_path, data)
+    write_atomically(weights_path.with_name(f'{weights_path.stem}.manifest.json'), json.dumps(manifest, indent=1) + '\n')
+    return manifest
 
 
 def save_model(model: torch.nn.Module, name: str, models_dir: Path, architecture: dict, **fields) -> Path:
     """Write `<models_dir>/<name>.pt` (state dict only) and its manifest (architecture, sha256, size,
     torch version, time and the given fields, e.g. command, seed, metrics); returns the .pt path."""
-    models_dir = Path(models_dir)
-    models_dir.mkdir(parents=True, exist_ok=True)
-    weights_path = models_dir / f'{name}.pt'
+    weights_path = Path(models_dir) / f'{name}.pt'
     state = {k: v.detach().to('cpu').contiguous() for k, v in model.state_dict().items()}
-    torch.save(state, weights_path)
-    manifest = {'name': name, 'file': weights_path.name, 'sha256': sha256_of(weights_path),
-                'size_bytes': weights_path.stat().st_size, 'architecture': architecture, **fields,
-                'torch': torch.__version__, 'created_utc': datetime.now(timezone.utc).isoformat(timespec='seconds')}
-    (models_dir / f'{name}.manifest.json').write_text(json.dumps(manifest, indent=1) + '\n')
+    write_model_files(weights_path, state, {
+        'name': name, 'architecture': architecture, **fields, 'torch': torch.__version__,
+        'created_utc': datetime.now(timezone.utc).isoformat(timespec='seconds')})
     return weights_path

@@ -33,6 +33,10 @@ from ..core.io import messages
 from .qos import latched_qos, overridable
 
 FRAME_DONE_TOPIC = '/perimeter/frame_done'
+# The status mvs_depth gives an RGB-only frame once its stereo is done (depth published, or none:
+# not a keyframe, no neighbour, failed): not the frame's end, which tsdf_fuser reports; a replay
+# with flow control waits for both, so that stereo sees every frame it would see live at any pace.
+DEPTH_DONE = 'depth_done'
 FRAME_DONE_HISTORY = 100
 WARN_PERIOD_S = 10.0
 
@@ -75,6 +79,7 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
         self._destroyed = False  # set by destroy_node: callbacks still in flight publish nothing more
         self.transition_error: str | None = None  # why the last lifecycle transition failed
         self._validators: dict[str, Callable[[Any], str | None]] = {}
+        self._on_change: dict[str, Callable[[Any], None]] = {}
         self.counters: Counter = Counter()
         self._last_warn: dict[str, float] = {}
         self._timings: dict[str, deque] = {}
@@ -85,6 +90,7 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
         self.faults: dict[str, str] = {}    # what is failing now (e.g. autosave): /diagnostics ERROR with the cause
         self.diagnostic_values: dict[str, str] = {}  # extra key/values of /diagnostics (e.g. the model in use)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._parameters_set)
         period = float(self.param('diagnostics_period_s', 1.0, 'period of /diagnostics messages (s)', (0.1, 60.0)))
         self.create_timer(period, self.publish_diagnostics)
         self.autostart = bool(self.param('autostart', True, 'configure and activate at start (false: stay '
@@ -199,18 +205,22 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
 
     # ---------------------------------------------------------------- parameters
     def param(self, name: str, default: Any, description: str, value_range: tuple | None = None,
-              choices: tuple | None = None, on_configure: bool = False) -> Any:
+              choices: tuple | None = None, on_configure: bool = False,
+              on_change: Callable[[Any], None] | None = None) -> Any:
         """Declare a parameter with a descriptor (description, range) and return its value.
 
         Parameters are read when the node is made and are read-only at runtime (a change would be
         accepted and ignored otherwise); on_configure: the node reads it again on each configure
-        transition, so a runtime change takes effect at the next configure.
+        transition, so a runtime change takes effect at the next configure; on_change: a runtime
+        change is handed to this callable (with the new value) and takes effect at once.
         A parameter already declared (shared by two parts of a node) returns its current value."""
         if self.has_parameter(name):
             return self.get_parameter(name).value
-        if not on_configure:
+        if on_change is not None:
+            self._on_change[name] = on_change
+        elif not on_configure:
             description = f'{description} [read-only at runtime: set it in the params file]'
-        desc = ParameterDescriptor(description=description, read_only=not on_configure)
+        desc = ParameterDescriptor(description=description, read_only=not (on_configure or on_change))
         if value_range is not None:
             lo, hi = value_range
             if isinstance(default, bool) or not isinstance(default, (int, float)):
@@ -243,6 +253,12 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
+
+    def _parameters_set(self, params: list) -> None:
+        for p in params:
+            handler = self._on_change.get(p.name)
+            if handler is not None:
+                handler(p.value)
 
     # ---------------------------------------------------------------- problems and counts
     def warn(self, key: str, message: str) -> None:
@@ -287,20 +303,22 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
     def timing_medians_ms(self) -> dict[str, float]:
         return {k: float(np.median(v)) for k, v in self._timings.items() if v}
 
-    def handle_frames(self, matched: list, dropped: list, process: Callable[[Any], None]) -> None:
+    def handle_frames(self, matched: list, dropped: list, process: Callable[[Any], None],
+                      drop_status: str = 'dropped') -> None:
         """Report the frames a StampMatcher dropped, then `process` each matched one; a
-        FrameRejected from `process` drops that frame with its counted cause."""
+        FrameRejected from `process` drops that frame with its counted cause. drop_status: the
+        frame_done status of a drop (DEPTH_DONE where a drop here is not the frame's end)."""
         for d in dropped:
-            self.drop(d.stamp_ns, 'frame_unmatched', f'frame at {d.stamp_ns} ns dropped: {d.reason}')
+            self.drop(d.stamp_ns, 'frame_unmatched', f'frame at {d.stamp_ns} ns dropped: {d.reason}', drop_status)
         for m in matched:
             try:
                 process(m)
             except FrameRejected as rejected:
-                self.drop(m.stamp_ns, rejected.key, f'frame at {m.stamp_ns} ns dropped: {rejected}')
+                self.drop(m.stamp_ns, rejected.key, f'frame at {m.stamp_ns} ns dropped: {rejected}', drop_status)
 
-    def drop(self, stamp_ns: int, key: str, message: str) -> None:
+    def drop(self, stamp_ns: int, key: str, message: str, status: str = 'dropped') -> None:
         self.warn(key, message)
-        self.frame_done(stamp_ns, 'dropped')
+        self.frame_done(stamp_ns, status)
 
     def frame_done(self, stamp_ns: int, status: str) -> None:
         """Tell the flow controller (replay) that this node finished with or dropped a frame."""

@@ -20,12 +20,13 @@ class CameraInputs:
 
     on_pose(stamp_ns, world_T_cam), on_image(stamp_ns, rgb_hw3), on_depth(stamp_ns, depth_hw):
     any may be None (not subscribed). camera_info is kept as `intrinsics` (latest valid).
-    image_wanted(): when given, colour images arriving while it returns False are not decoded."""
+    image_wanted(): when given, colour images arriving while it returns False are not decoded.
+    on_info(): when given, called after each valid camera_info."""
 
     def __init__(self, node: GraphNode, *, on_pose: Callable | None = None, on_image: Callable | None = None,
                  on_depth: Callable | None = None, depth_topic_param: str = 'depth_topic',
                  depth_topic_default: str = '/camera/depth/image_raw', depth_is_sensor: bool = True,
-                 image_wanted: Callable[[], bool] | None = None):
+                 image_wanted: Callable[[], bool] | None = None, on_info: Callable[[], None] | None = None):
         self.node = node
         self.intrinsics: Intrinsics | None = None
         self.camera_frame = 'camera'  # frame_id of the latest colour image
@@ -38,6 +39,7 @@ class CameraInputs:
         node.subscribe(CameraInfo, topic, self._on_info, qos)
         self._on_pose, self._on_image, self._on_depth = on_pose, on_image, on_depth
         self._image_wanted = image_wanted
+        self._on_info_cb = on_info
         if on_pose is not None:
             topic = node.param('pose_topic', '/camera/pose', 'geometry_msgs/PoseStamped: optical frame in map')
             node.subscribe(PoseStamped, topic, self._pose_cb, qos)
@@ -82,6 +84,8 @@ class CameraInputs:
         if self.intrinsics is not None and intr != self.intrinsics:
             self.node.warn('camera_info_changed', f'camera_info changed mid-stream to {intr}: using the new one')
         self.intrinsics = intr
+        if self._on_info_cb is not None:
+            self._on_info_cb()
 
     def _pose_cb(self, raw: bytes) -> None:
         decoded = self._decode(raw, messages.POSE_STAMPED, messages.pose_to_matrix, 'bad_pose', 'pose')

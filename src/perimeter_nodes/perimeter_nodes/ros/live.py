@@ -158,6 +158,24 @@ class LiveSession:
         finally:
             self.player.destroy_client(client)
 
+    def set_parameter(self, node: str, name: str, value, timeout_s: float = 10.0) -> None:
+        """Set a runtime parameter of a running node (its parameter service); a PerimeterError with
+        the node's reason when it refuses or does not answer."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        client = self.player.create_client(SetParameters, f'/{node}/set_parameters')
+        try:
+            if not client.wait_for_service(timeout_sec=timeout_s):
+                raise PerimeterError(f'{node} offers no parameter service within {timeout_s:.0f} s: is the graph up?')
+            future = client.call_async(SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()]))
+            if not self.player.wait_until(future.done, timeout_s) or future.result() is None:
+                raise PerimeterError(f'{node} did not answer setting {name} within {timeout_s:.0f} s')
+            result = future.result().results[0]
+            if not result.successful:
+                raise PerimeterError(f'{node} refused {name} = {value!r}: {result.reason}')
+        finally:
+            self.player.destroy_client(client)
+
     def wait_for_diagnostics(self, nodes=NODES, timeout_s: float = 30.0) -> bool:
         return self.player.wait_until(lambda: set(nodes) <= set(self.player.outputs.diagnostics), timeout_s)
 

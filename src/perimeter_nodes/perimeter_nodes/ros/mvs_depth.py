@@ -10,9 +10,11 @@ MVDepthNet-style network (`network`, models/<model_name>.pt; a model that cannot
 back to classical, said in diagnostics). Pixels without a confident depth are 0, never guessed, and
 so are those that none of the last few keyframes' depth maps confirms (`ConsistencyFilter`; the
 first keyframe's depth is all 0). The classical thresholds follow each keyframe's image noise
-(`low_noise_sigma`; the choice is `classical_thresholds` in diagnostics). Every frame gets a
-frame_done: skipped (not a keyframe) or dropped (no neighbour yet, MVS failed); published ones are
-reported downstream.
+(`low_noise_sigma`; the choice is `classical_thresholds` in diagnostics). Stereo depth is an extra
+for an RGB-only frame, not its end: every such frame is labelled and fused (as a floor scan) by
+the nodes downstream, which report its end; here each gets frame_done `depth_done` once its stereo
+is finished (depth published, or none: not a keyframe, no neighbour yet, MVS failed). Sensor depth
+frames are reported downstream, or `dropped` here.
 """
 from __future__ import annotations
 
@@ -28,7 +30,7 @@ from ..core.errors import InputError, ModelError
 from ..core.io import messages
 from ..core.sync import StampMatcher
 from ..core.types import PosedFrame
-from .base import FrameRejected, GraphNode, run
+from .base import DEPTH_DONE, FrameRejected, GraphNode, run
 from .inputs import CameraInputs
 from .qos import stream_qos
 
@@ -196,7 +198,8 @@ class MvsDepthNode(GraphNode):
         return uses
 
     def _handle(self, matched: list, dropped: list, passthrough: bool) -> None:
-        self.handle_frames(matched, dropped, self._publish_sensor_depth if passthrough else self._mvs_frame)
+        self.handle_frames(matched, dropped, self._publish_sensor_depth if passthrough else self._mvs_frame,
+                           drop_status='dropped' if passthrough else DEPTH_DONE)
 
     def _is_keyframe(self, world_T_cam: np.ndarray) -> bool:
         if self._last_keyframe_T is None:
@@ -212,7 +215,8 @@ class MvsDepthNode(GraphNode):
         neighbours = self.store.neighbours(frame, self.scene_depth_m) if keyframe else []
         self.store.add(frame)
         if not keyframe:
-            self.frame_done(m.stamp_ns, 'skipped')
+            self.counters['not_keyframes'] += 1
+            self.frame_done(m.stamp_ns, DEPTH_DONE)
             return
         if not neighbours:
             raise FrameRejected('no_neighbours', 'no stored frame within the neighbour limits has enough parallax '
@@ -232,6 +236,7 @@ class MvsDepthNode(GraphNode):
         self._last_keyframe_T = world_T_cam
         self.counters['keyframes'] += 1
         self._publish(m.stamp_ns, depth_hw)
+        self.frame_done(m.stamp_ns, DEPTH_DONE)
 
     def _publish_sensor_depth(self, m) -> None:
         rgb_hw3, depth_hw = m.items['image'], m.items['depth']

@@ -25,7 +25,7 @@ from ..core.errors import InputError
 from ..core.io.bag import BagReader, BagWriter
 from ..core.io.contract import (CAMERA_INFO_TOPIC, COMPRESSED_TOPIC, CONTRACT_MSGTYPES, DEPTH_TOPIC, IMAGE_TOPIC,
                                 POSE_TOPIC)
-from .base import FRAME_DONE_HISTORY, FRAME_DONE_TOPIC
+from .base import DEPTH_DONE, FRAME_DONE_HISTORY, FRAME_DONE_TOPIC
 from .qos import latched_qos, sensor_qos, stream_qos
 
 # topic -> (rclpy type, msgtype) of the contract's inputs
@@ -80,6 +80,8 @@ class ReplayNode(Node):
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
         self.in_flight: set[int] = set()
+        self._end_pending: set[int] = set()     # in flight, no end reported yet
+        self._depth_pending: set[int] = set()   # in flight, stereo not reported done yet
         self.done: OrderedDict = OrderedDict()  # stamp_ns -> 'node:status' of the latest frames (bounded)
         self._done_folded: Counter = Counter()  # final 'node:status' of the frames folded out of `done`
         self.fused_stamps: deque = deque(maxlen=10)
@@ -109,11 +111,17 @@ class ReplayNode(Node):
                     self.outputs.estimator_failures[stamp] = status
                     while len(self.outputs.estimator_failures) > DONE_KEPT:
                         del self.outputs.estimator_failures[next(iter(self.outputs.estimator_failures))]
+                elif status == DEPTH_DONE:
+                    self._depth_pending.discard(stamp)
+                    if stamp not in self._end_pending:
+                        self.in_flight.discard(stamp)
                 else:
                     self.done[stamp] = f'{node}:{status}'
                     while len(self.done) > DONE_KEPT:       # a live stream runs for hours: fold the oldest
                         self._done_folded[self.done.popitem(last=False)[1]] += 1
-                    self.in_flight.discard(stamp)
+                    self._end_pending.discard(stamp)
+                    if stamp not in self._depth_pending:
+                        self.in_flight.discard(stamp)
                     if status == 'fused':
                         self.fused_stamps.append(stamp)
             elif topic == '/perimeter/polygon':
@@ -161,9 +169,14 @@ class ReplayNode(Node):
         with self._lock:
             return dict(self.published_at)
 
-    def mark_in_flight(self, stamp_ns: int) -> None:
+    def mark_in_flight(self, stamp_ns: int, wait_for_depth: bool = False) -> None:
+        """A frame is in flight until a node reports its end and, with wait_for_depth (an RGB-only
+        stream), until mvs_depth reports its stereo done (DEPTH_DONE)."""
         with self._lock:
             self.in_flight.add(stamp_ns)
+            self._end_pending.add(stamp_ns)
+            if wait_for_depth:
+                self._depth_pending.add(stamp_ns)
 
     def wait_in_flight_below(self, limit: int, timeout_s: float) -> bool:
         """Block until fewer than `limit` frames are in flight; False on timeout."""
@@ -180,6 +193,8 @@ class ReplayNode(Node):
         with self._lock:
             n = len(self.in_flight)
             self.in_flight.clear()
+            self._end_pending.clear()
+            self._depth_pending.clear()
             return n
 
     def wait_until(self, predicate, timeout_s: float) -> bool:

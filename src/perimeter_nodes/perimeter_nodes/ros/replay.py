@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.errors import BagError, PerimeterError
+from ..core.errors import BagError, ConfigError, PerimeterError
 from ..core.io import messages
 from ..core.io.bag import BagReader
 from ..core.io.contract import (CAMERA_INFO_TOPIC, CONTRACT_MSGTYPES, DEPTH_TOPIC, GROUNDTRUTH_LABELS_TOPIC,
@@ -38,6 +38,8 @@ class ReplayOptions:
     startup_timeout_s: float = 90.0
     domain_id: int | None = None   # None: a random private domain
     clusterer: str | None = None   # None: the params file's perimeter_estimator.clusterer
+    floor_z_m: float | None = None  # None: the params file's tsdf_fuser.floor_z_m (NaN there: measured)
+    force: bool = False            # replace the recording of an earlier replay into out_dir
     progress: bool = True
 
 
@@ -110,6 +112,9 @@ def replay(opts: ReplayOptions, log=print) -> ReplayResult:
     opts.out_dir.mkdir(parents=True, exist_ok=True)
     mcap_path = opts.out_dir / 'output.mcap'
     if mcap_path.exists():
+        if not opts.force:
+            raise ConfigError(f'{opts.out_dir} already holds a replay ({mcap_path.name}): choose another --out, '
+                              'or pass --force to replace it')
         mcap_path.unlink()
     # the estimator saves its final perimeter (with the walls' and corners' support) into DIR/state
     state_dir = opts.out_dir / 'state'
@@ -117,8 +122,10 @@ def replay(opts: ReplayOptions, log=print) -> ReplayResult:
     estimator = {'state_dir': str(state_dir.resolve())}
     if opts.clusterer:
         estimator['clusterer'] = opts.clusterer
-    params_path = write_params(load_params(opts.params_file), opts.out_dir / 'params.yaml',
-                               overrides={'perimeter_estimator': estimator},
+    overrides = {'perimeter_estimator': estimator}
+    if opts.floor_z_m is not None:
+        overrides['tsdf_fuser'] = {'floor_z_m': float(opts.floor_z_m)}
+    params_path = write_params(load_params(opts.params_file), opts.out_dir / 'params.yaml', overrides=overrides,
                                common={'sensor_qos_reliability': 'reliable', 'sensor_qos_depth': 100})
     _set_ros_env(opts.domain_id)
 
@@ -200,7 +207,8 @@ def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list
         if msg.topic == image_topic:
             if opts.rate == 0 and not player.wait_in_flight_below(opts.window, opts.frame_timeout_s):
                 lost += player.forget_in_flight()
-            player.mark_in_flight(messages.stamp_to_ns(decoded.header.stamp))
+            # RGB-only: a frame ends in tsdf_fuser, and waits for mvs_depth's stereo too (DEPTH_DONE)
+            player.mark_in_flight(messages.stamp_to_ns(decoded.header.stamp), wait_for_depth=DEPTH_TOPIC not in topics)
             frames_in += 1
             if progress is not None:
                 progress.update(1)

@@ -11,12 +11,21 @@ the depth and the map, core/fusion/relocalisation.py) the keyframes stored befor
 the correction and re-fused. Fast camera motion never moves the map. `~/reset` starts over and publishes an empty cloud, which the estimator
 takes as "no perimeter".
 
-`wall_completion: auto` (default) fills wall pixels from where the walls meet the floor and the
-ceiling (core/fusion/completion.py) while the camera publishes no depth of its own
-(`camera_depth_topic` has no publisher: the depth is multi-view stereo, which leaves plain walls
-empty); `on` always, `off` never. Sensor depth is fused as it comes."""
+While the camera publishes no depth of its own (`camera_depth_topic` has no publisher: the depth
+is multi-view stereo, which leaves plain walls empty and gives nothing while the camera only
+turns), two things use where the walls meet the floor and the ceiling:
+- `floor_scan: auto` (default): every labelled frame with a pose is a virtual laser scan on the
+  floor plane (core/fusion/floor_scan.py), fused in a 2D wall-evidence grid whose wall cells are
+  published with the TSDF's wall points. It needs the floor height: `floor_z_m` when given
+  (finite), else the one measured from the stereo depth of floor pixels (`/diagnostics` says
+  which, and how sure); frames scanned before it is known are kept and fused then. Every such
+  frame ends as `fused` (or `skipped` while the floor is unknown), whether or not it had depth.
+- `wall_completion: auto` (default) fills wall pixels of the stereo depth from the contacts
+  (core/fusion/completion.py) before TSDF fusion.
+`on` uses them always, `off` never. Sensor depth is fused as it comes."""
 from __future__ import annotations
 
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +34,7 @@ from std_srvs.srv import Trigger
 
 from ..core.errors import InputError
 from ..core.fusion.completion import WallCompleter
+from ..core.fusion.floor_scan import FloorScanConfig, FloorScanMap, scan_from_labels
 from ..core.fusion.map_store import KeyframeStoreConfig, WallMap
 from ..core.fusion.relocalisation import PoseJumpConfig
 from ..core.fusion.tsdf import TsdfConfig
@@ -36,6 +46,7 @@ from .qos import latched_qos, stream_qos
 from .state_services import StateServices
 
 STATE_FILE = 'tsdf_fuser.npz'
+MAX_WAITING_FOR_INFO = 30
 
 
 class TsdfFuserNode(GraphNode):
@@ -81,8 +92,26 @@ class TsdfFuserNode(GraphNode):
         self.camera_depth_topic = self.param('camera_depth_topic', '/camera/depth/image_raw',
                                              "auto: the camera's own depth topic (no publisher: RGB-only)")
         self.completer = WallCompleter()
+        self.floor_scan = self.param('floor_scan', 'auto', 'fuse each labelled frame as a virtual laser scan of '
+                                     'the wall contacts on the floor plane: auto (while the camera publishes no '
+                                     'depth), on, off', choices=('auto', 'on', 'off'))
+        self.floor_z_param = float(self.param(
+            'floor_z_m', float('nan'), "height of the floor in the world frame (m): 0 for a robot's map on the floor, "
+            "what a headset's SLAM reports; NaN: measure it from stereo depth of the floor. A change takes effect "
+            'at the next frame (the stored floor scans are re-fused)', on_change=self._set_floor_z))
+        f = FloorScanConfig()
+        self.scan_map = FloorScanMap(FloorScanConfig(
+            cell_m=self.param('floor_scan_cell_m', f.cell_m, 'cell edge of the floor-scan wall grid (m)', (0.01, 0.5)),
+            max_range_m=self.param('floor_scan_max_range_m', f.max_range_m,
+                                   'floor contacts farther than this are not used as walls (m)', (0.5, 50.0)),
+            min_wall_weight=self.param('floor_scan_min_wall_weight', f.min_wall_weight,
+                                       'wall evidence a floor-scan cell needs (readings, weighted by range error)',
+                                       (0.01, 1000.0)),
+            max_scans=self.param('floor_scan_max_scans', f.max_scans, 'frames of readings kept to re-fuse the '
+                                 'grid when the floor height or the map frame changes', (1, 100000))))
         tol_ms = self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)', (0.0, 1000.0))
         self.matcher = StampMatcher(('depth', 'labels', 'pose'), int(tol_ms * 1e6))
+        self.scan_matcher = StampMatcher(('labels', 'pose'), int(tol_ms * 1e6))
         self.world_frame = self.param('world_frame', 'map', 'frame of the published wall points')
         self.pub = self.create_publisher(PointCloud2, self.param('output_topic', '/perimeter/wall_points',
                                                                  'wall point cloud output'), latched_qos())
@@ -94,14 +123,16 @@ class TsdfFuserNode(GraphNode):
                        self._on_labels_raw, stream_qos())
         self.inputs = CameraInputs(self, on_pose=self._on_pose, on_depth=self._on_depth,
                                    depth_topic_param='input_depth_topic', depth_topic_default='/perimeter/depth',
-                                   depth_is_sensor=False)
+                                   depth_is_sensor=False, on_info=self._scan_waiting)
+        # labelled frames that came before any camera_info (it arrives from another publisher)
+        self._waiting_for_info: deque = deque()
         period = self.param('publish_period_s', 1.0, 'period of wall-point publication (s)', (0.05, 60.0))
         self.create_timer(period, self._publish_if_new)
         self.create_service(Trigger, '~/flush', self._on_flush)
         self._latest_stamp_ns = 0
-        self._published_revision = self.map.revision
+        self._published_revision = self._revision()
         self.state_services = StateServices(self, STATE_FILE, save=self._save, load=self._load, reset=self._reset,
-                                   revision=lambda: self.map.revision)
+                                   revision=self._revision)
         self._update_diagnostics()
 
     def configure_resources(self) -> None:
@@ -116,16 +147,80 @@ class TsdfFuserNode(GraphNode):
         except InputError as err:
             self.warn('bad_labels', f'skipping labels: {err}')
             return
-        self._handle(*self.matcher.add('labels', messages.stamp_to_ns(msg.header.stamp), labels))
+        stamp_ns = messages.stamp_to_ns(msg.header.stamp)
+        if self._matches_scans():
+            self.handle_frames(*self.scan_matcher.add('labels', stamp_ns, labels), self._fuse_scan)
+        self._handle(*self.matcher.add('labels', stamp_ns, labels))
 
     def _on_pose(self, stamp_ns: int, world_T_cam: np.ndarray) -> None:
+        if self._matches_scans():
+            self.handle_frames(*self.scan_matcher.add('pose', stamp_ns, world_T_cam), self._fuse_scan)
         self._handle(*self.matcher.add('pose', stamp_ns, world_T_cam))
 
     def _on_depth(self, stamp_ns: int, depth_hw: np.ndarray) -> None:
         self._handle(*self.matcher.add('depth', stamp_ns, depth_hw))
 
     def _handle(self, matched: list, dropped: list) -> None:
+        if self._matches_scans():
+            # every labelled frame ends in _fuse_scan; labels without (stereo) depth are no loss
+            self.counters['labels_without_depth'] += len(dropped)
+            dropped = []
         self.handle_frames(matched, dropped, self._fuse)
+
+    def _matches_scans(self) -> bool:
+        """Whether labelled frames are matched with their pose alone (and end there): while the
+        camera is RGB-only (its stereo depth comes for keyframes only), or with `floor_scan: on`."""
+        return self.floor_scan == 'on' or self._rgb_only()
+
+    def _scans(self) -> bool:
+        scans = self.floor_scan == 'on' or (self.floor_scan == 'auto' and self._rgb_only())
+        self.diagnostic_values['floor_scan'] = 'on' if scans else 'off'
+        return scans
+
+    def _floor_z(self) -> tuple[float | None, str]:
+        """The floor height to scan on and where it comes from."""
+        if np.isfinite(self.floor_z_param):
+            return self.floor_z_param, 'parameter floor_z_m'
+        measured = self.completer.floor_estimate()
+        if measured is None:
+            return None, 'unknown: no stereo floor depth yet (set floor_z_m if it is known)'
+        z, n, spread = measured
+        return z, f'measured from stereo floor depth of {n} frames (spread {spread:.3f} m)'
+
+    def _set_floor_z(self, value: float) -> None:
+        self.floor_z_param = float(value)       # read by the next frame (_fuse_scan): no fusion here
+
+    def _scan_waiting(self) -> None:
+        """Scan the labelled frames that waited for the first camera_info."""
+        while self._waiting_for_info:
+            self.handle_frames([self._waiting_for_info.popleft()], [], self._fuse_scan)
+
+    def _fuse_scan(self, m) -> None:
+        if not self._scans():
+            self.frame_done(m.stamp_ns, 'skipped')
+            return
+        labels_hw, world_T_cam = m.items['labels'], m.items['pose']
+        if self.inputs.intrinsics is None:      # wait for it (bounded): the labels often come first
+            self._waiting_for_info.append(m)
+            if len(self._waiting_for_info) > MAX_WAITING_FOR_INFO:
+                old = self._waiting_for_info.popleft()
+                self.drop(old.stamp_ns, 'no_camera_info', f'frame at {old.stamp_ns} ns dropped: no valid camera_info '
+                                                          f'received while {MAX_WAITING_FOR_INFO} more frames came')
+            return
+        intr = self.inputs.intrinsics_for(labels_hw.shape, 'labels')
+        floor_z, source = self._floor_z()
+        self.diagnostic_values['floor_z_source'] = source
+        given = np.isfinite(self.floor_z_param)     # a given floor is taken as it is, a measured one once it moved
+        if floor_z is not None and (self.scan_map.floor_z_m is None or (given and floor_z != self.scan_map.floor_z_m)
+                                    or abs(floor_z - self.scan_map.floor_z_m) > self.scan_map.config.level_tolerance_m):
+            with self.timed('floor_scan_refuse'):
+                self.scan_map.set_floor_z(floor_z)
+        with self.timed('floor_scan'):
+            self.scan_map.add(scan_from_labels(labels_hw, intr.K_33, world_T_cam, self.scan_map.config), m.stamp_ns)
+        self._latest_stamp_ns = max(self._latest_stamp_ns, m.stamp_ns)
+        self.counters['frames_scanned'] += 1
+        self._update_diagnostics()
+        self.frame_done(m.stamp_ns, 'fused' if self.scan_map.floor_z_m is not None else 'skipped')
 
     def _fuse(self, m) -> None:
         depth_hw, labels_hw = m.items['depth'], m.items['labels']
@@ -141,6 +236,7 @@ class TsdfFuserNode(GraphNode):
         except InputError as err:
             raise FrameRejected('fusion_rejected', str(err)) from err
         if result.new_T_old is not None:
+            self.scan_map.correct(result.new_T_old, before_stamp_ns=m.stamp_ns)
             t, yaw = result.new_T_old[:3, 3], np.degrees(np.arctan2(result.new_T_old[1, 0], result.new_T_old[0, 0]))
             self.warn('pose_jumps', f'map frame correction verified at {m.stamp_ns} ns: {np.linalg.norm(t):.2f} m, '
                                     f'{yaw:.1f} deg yaw; rebuilt the TSDF from {len(self.map.store)} keyframes')
@@ -149,17 +245,23 @@ class TsdfFuserNode(GraphNode):
         self._update_diagnostics()
         self.frame_done(m.stamp_ns, 'fused')
 
+    def _rgb_only(self) -> bool:
+        return self.count_publishers(self.camera_depth_topic) == 0
+
     def _completes(self) -> bool:
-        completes = self.completion == 'on' or (self.completion == 'auto'
-                                                and self.count_publishers(self.camera_depth_topic) == 0)
+        completes = self.completion == 'on' or (self.completion == 'auto' and self._rgb_only())
         self.diagnostic_values['wall_completion'] = 'on' if completes else 'off'
         return completes
 
     def _update_diagnostics(self) -> None:
         store = self.map.store
-        floor_z, ceiling_z = self.completer.floor_z_m, self.completer.ceiling_z_m
+        floor_z, _ = self._floor_z()
+        ceiling_z = self.scan_map.ceiling_z_m if self.scan_map.ceiling_z_m is not None else self.completer.ceiling_z_m
         self.diagnostic_values['floor_z_m'] = 'unknown' if floor_z is None else f'{floor_z:.2f}'
         self.diagnostic_values['ceiling_z_m'] = 'unknown' if ceiling_z is None else f'{ceiling_z:.2f}'
+        self.diagnostic_values['floor_scan_frames'] = str(len(self.scan_map.scans))
+        self.diagnostic_values['floor_scan_cells'] = str(self.scan_map.n_cells)
+        self.counters['floor_scan_readings_dropped'] = self.scan_map.dropped_readings
         for name, count in self.map.jumps.counts.items():
             self.counters[f'jumps_{name}'] = count
         self.counters['keyframes_replaced'] = store.replaced
@@ -178,18 +280,26 @@ class TsdfFuserNode(GraphNode):
         except InputError as err:
             self.warn('rebuild_failed', str(err))
         self.diagnostic_values['rebuilding'] = str(self.map.rebuilding).lower()
-        if self.map.revision != self._published_revision and not self.map.rebuilding and self.is_active:
+        if self._revision() != self._published_revision and not self.map.rebuilding and self.is_active:
             self.publish_wall_points()
+
+    def _revision(self) -> tuple[int, int]:
+        return self.map.revision, self.scan_map.revision
+
+    def wall_points(self) -> np.ndarray:
+        """(n, 3) the TSDF's wall surface and the floor scan's wall cells, `map`."""
+        return np.vstack([self.map.wall_points(), self.scan_map.wall_points()])
 
     def publish_wall_points(self) -> int:
         with self.timed('extraction'):
-            points = self.map.wall_points()
+            points = self.wall_points()
             raw = messages.serialize(messages.points_to_cloud(points, self._latest_stamp_ns, self.world_frame))
             viewpoints_raw = messages.serialize(messages.points_to_cloud(
-                self.map.viewpoints(), self._latest_stamp_ns, self.world_frame))
+                np.vstack([self.map.viewpoints(), self.scan_map.viewpoints()]), self._latest_stamp_ns,
+                self.world_frame))
         self.viewpoints_pub.publish(viewpoints_raw)     # first: the estimator takes the latest with the cloud
         self.pub.publish(raw)
-        self._published_revision = self.map.revision
+        self._published_revision = self._revision()
         return len(points)
 
     def _on_flush(self, request, response):
@@ -205,21 +315,35 @@ class TsdfFuserNode(GraphNode):
     # ---------------------------------------------------------------- state
     def _save(self, path: Path) -> str:
         with self.timed('save'):
-            self.map.save(path)
-        return f'saved {len(self.map.store)} keyframes to {path}'
+            self.map.save(path, extra_arrays={f'floor_scan_{k}': v for k, v in self.scan_map.to_arrays().items()})
+        return f'saved {len(self.map.store)} keyframes and {len(self.scan_map.scans)} floor scans to {path}'
 
     def _load(self, path: Path) -> str:
         with self.timed('load'):
             n = self.map.load(path)     # the TSDF is rebuilt in the background; its swap publishes it
+            scans = {k[len('floor_scan_'):]: v for k, v in self.map.loaded_extra_arrays.items()
+                     if k.startswith('floor_scan_')}
+            floor_note = ''
+            try:
+                if scans:
+                    self.scan_map.load_arrays(scans)
+                else:
+                    self.scan_map.reset()
+            except InputError as err:
+                self.scan_map.reset()
+                floor_note = f'; its floor scans were unreadable ({err}), so they start empty'
+                self.get_logger().error(f'{path}: {floor_note[2:]}')
         if self.map.store.keyframes:
             self._latest_stamp_ns = max(k.stamp_ns for k in self.map.store.keyframes)
         self._update_diagnostics()
-        return (f'loaded {n} keyframes from {path} ({len(self.map.store)} kept, max_keyframes); the TSDF is being '
-                'rebuilt in the background and published when done')
+        return (f'loaded {n} keyframes and {len(self.scan_map.scans)} floor scans from {path} ({len(self.map.store)} '
+                f'keyframes kept, max_keyframes); the TSDF is being rebuilt in the background and published when '
+                f'done{floor_note}')
 
     def _reset(self) -> str:
         self.map.reset()
         self.completer.reset()
+        self.scan_map.reset()
         self._update_diagnostics()
         self.publish_wall_points()  # an empty cloud: the estimator clears its perimeter
         return 'map reset: empty TSDF and keyframe store; published an empty wall cloud'

@@ -2,9 +2,10 @@
 (mono8, the depth's header). `segmenter: geometric` labels from depth normals and the gravity the
 pose gives; `segmenter: gated` runs the PSPNet of models/ on the colour image and gates its wall
 probability with that geometry; `segmenter: auto` (default) is geometric while the camera
-publishes depth (`camera_depth_topic` has a publisher) and gated while it does not, so an
-RGB-only camera, whose depth is multi-view stereo (sparse on plain walls), gets the network's
-wall labels. The network is loaded on the lifecycle's configure transition and released on
+publishes depth (`camera_depth_topic` has a publisher) and the network alone while it does not:
+an RGB-only camera gets the network's labels of every colour image with a pose, without waiting
+for depth (multi-view stereo gives depth for keyframes only, and none while the camera only
+turns), which the floor-contact walls of tsdf_fuser need. The network is loaded on the lifecycle's configure transition and released on
 cleanup; a model that cannot be loaded leaves the node on the geometric path, said in its
 diagnostics. `segmenter` is read at start (it decides whether the colour image is subscribed);
 `model_name` and `torch_threads` at each configure."""
@@ -22,6 +23,10 @@ from .inputs import CameraInputs
 from .qos import stream_qos
 
 
+# what each labeller matches by stamp
+LABELLER_INPUTS = {'geometric': ('depth', 'pose'), 'gated': ('depth', 'pose', 'image'), 'network': ('image', 'pose')}
+
+
 class WallSegNode(GraphNode):
     def __init__(self, **kwargs):
         super().__init__('wall_seg', **kwargs)
@@ -35,8 +40,8 @@ class WallSegNode(GraphNode):
                                          'walls start this far above the floor (m)', (0.0, 2.0)))
         self.segmenter = GeometricSegmenter(cfg)
         self.network = None  # loaded by configure_resources unless `segmenter: geometric`
-        self.mode = self.param('segmenter', 'auto', 'auto (gated while the camera publishes no depth, else '
-                               'geometric), geometric, or gated (network gated by geometry)',
+        self.mode = self.param('segmenter', 'auto', 'auto (the network alone while the camera publishes no depth, '
+                               'else geometric), geometric, or gated (network gated by geometry with camera depth)',
                                choices=('auto', 'geometric', 'gated'))
         self.camera_depth_topic = self.param('camera_depth_topic', '/camera/depth/image_raw',
                                              "auto: the camera's own depth topic (no publisher: RGB-only)")
@@ -61,10 +66,10 @@ class WallSegNode(GraphNode):
         if self.mode != 'geometric':
             self.network = self._load_network(self.get_parameter('model_name').value,
                                               self.get_parameter('torch_threads').value)
-        # frames wait for their image only while the network labels them (its own matcher)
-        self.matchers = {False: StampMatcher(('depth', 'pose'), self.tolerance_ns, max_buffer=60),
-                         True: StampMatcher(('depth', 'pose', 'image'), self.tolerance_ns, max_buffer=60)}
-        self._network_active = False
+        # frames wait for the inputs of the labeller in use (its own matcher)
+        self.matchers = {labeller: StampMatcher(keys, self.tolerance_ns, max_buffer=60)
+                         for labeller, keys in LABELLER_INPUTS.items()}
+        self._labeller = 'geometric'
 
     def release_resources(self) -> None:
         self.network = self.matchers = None
@@ -86,49 +91,56 @@ class WallSegNode(GraphNode):
         self.diagnostic_values['model'] = model_name
         return network
 
-    def _uses_network(self) -> bool:
-        """gated: always (when the model loaded); auto: while the camera publishes no depth."""
+    def _labeller_in_use(self) -> str:
+        """geometric without a network; with one: 'network' (image alone) while the camera
+        publishes no depth, else 'gated' when asked for (`segmenter: gated`), else geometric."""
         if self.network is None:
-            return False
-        return self.mode == 'gated' or self.count_publishers(self.camera_depth_topic) == 0
+            return 'geometric'
+        if self.count_publishers(self.camera_depth_topic) == 0:
+            return 'network'
+        return 'gated' if self.mode == 'gated' else 'geometric'
 
     def _matcher(self) -> StampMatcher:
         """The matcher of the labeller in use; frames pending in the other one are dropped on a switch."""
-        network = self._uses_network()
-        if network != self._network_active:
-            old = self.matchers[self._network_active]
-            self._network_active = network
-            self.diagnostic_values['labeller'] = 'gated' if network else 'geometric'
+        labeller = self._labeller_in_use()
+        if labeller != self._labeller:
+            old = self.matchers[self._labeller]
+            self._labeller = labeller
+            self.diagnostic_values['labeller'] = labeller
             if old.pending():
                 self._handle([], old.drain('the labeller changed (camera depth appeared or went away)'))
-        return self.matchers[network]
+        return self.matchers[labeller]
 
     def _wants_image(self) -> bool:
-        """Before an image is decoded: whether the network's matcher is the one in use (the
-        geometric labeller needs no image)."""
-        return self._matcher() is self.matchers[True]
+        """Before an image is decoded: whether the labeller in use needs it (the geometric one does not)."""
+        return 'image' in self._matcher().streams
 
     def _on_image(self, stamp_ns: int, rgb_hw3: np.ndarray) -> None:
         # only called after _wants_image said yes for this image
-        self._handle(*self.matchers[True].add('image', stamp_ns, rgb_hw3))
+        self._handle(*self._matcher().add('image', stamp_ns, rgb_hw3))
 
     def _on_pose(self, stamp_ns: int, world_T_cam: np.ndarray) -> None:
         self._handle(*self._matcher().add('pose', stamp_ns, world_T_cam))
 
     def _on_depth(self, stamp_ns: int, depth_hw: np.ndarray) -> None:
-        self._handle(*self._matcher().add('depth', stamp_ns, depth_hw))
+        matcher = self._matcher()
+        if 'depth' in matcher.streams:     # the network alone labels without depth
+            self._handle(*matcher.add('depth', stamp_ns, depth_hw))
 
     def _handle(self, matched: list, dropped: list) -> None:
         self.handle_frames(matched, dropped, self._label)
 
     def _label(self, m) -> None:
-        depth_hw = m.items['depth']
-        intr = self.inputs.intrinsics_for(depth_hw.shape, 'depth')
+        depth_hw = m.items.get('depth')
         with self.timed('segmentation'):
-            if 'image' in m.items:  # matched by the network's matcher
-                labels = self.network.segment(m.items['image'], depth_hw, intr.K_33, m.items['pose'])
+            if depth_hw is None:    # the network alone
+                labels = self.network.segment(m.items['image'])
             else:
-                labels = self.segmenter.segment(depth_hw, intr.K_33, m.items['pose'])
+                intr = self.inputs.intrinsics_for(depth_hw.shape, 'depth')
+                if 'image' in m.items:  # gated
+                    labels = self.network.segment(m.items['image'], depth_hw, intr.K_33, m.items['pose'])
+                else:
+                    labels = self.segmenter.segment(depth_hw, intr.K_33, m.items['pose'])
             raw = messages.serialize(messages.labels_to_image(labels, m.stamp_ns, self.inputs.camera_frame))
         self.pub.publish(raw)
         self.counters['frames_out'] += 1

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from ..errors import ConfigError, InputError
-from ..weights import load_checkpoint, save_checkpoint
+from ..weights import load_checkpoint, save_checkpoint, write_model_files
 from .clusterer import split_contiguous
 from .clusternet import ClusterNet, labels_from_logits, normalise_points
 from .data import (EXTRA_SEED_START, EXTRA_VAL_SEED_START, VAL_SEED_START, TRAIN_SEEDS_END, ClusterDataset,
@@ -291,12 +291,10 @@ def export_best(run_dir: Path, models_dir: Path, device: str, log: Callable[[str
     model.load_state_dict(state['model'])
     _, val_set = _datasets(config, run_dir / 'data', iter)
     validation = validate(model, val_set, len(val_set), config, device)
-    models_dir.mkdir(parents=True, exist_ok=True)
-    weights_path = models_dir / MODEL_FILE
-    torch.save({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, weights_path)
-    manifest = {
+    weights_path = Path(models_dir) / MODEL_FILE
+    weights = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    manifest = write_model_files(weights_path, weights, {
         'model': 'ClusterNet (DeepPerimeter): PointNet 3-64-128-1024 + global concat, head 256-128-128-128, k+1 out',
-        'file': MODEL_FILE, 'sha256': sha256_of(weights_path), 'size_bytes': weights_path.stat().st_size,
         'n_clusters': config.n_clusters, 'input': 'culled subsampled wall XY, centred, / max radius, z channel 0',
         'training_command': state['command'], 'training_commands': _commands(state),
         'seed': config.seed, 'train_config': asdict(config),
@@ -307,8 +305,7 @@ def export_best(run_dir: Path, models_dir: Path, device: str, log: Callable[[str
         'data_version': SyntheticCloudConfig().describe(), 'best_step': state['step'],
         'steps_planned': config.steps, 'validation': _validation_dict(validation),
         'history': state['history'], 'torch': torch.__version__, 'python': platform.python_version(),
-    }
-    (models_dir / MANIFEST_FILE).write_text(json.dumps(manifest, indent=1) + '\n')
+    })
     log(f'exported step {state["step"]} to {weights_path} ({manifest["size_bytes"]} bytes, '
         f'sha256 {manifest["sha256"]})')
     return manifest

@@ -192,6 +192,15 @@ class WallCompleter:
         """Floor height in `map` (metres), None until a frame showed enough floor with depth."""
         return float(np.median(self._floor_z)) if self._floor_z else None
 
+    def floor_estimate(self) -> tuple[float, int, float] | None:
+        """(floor height (m, `map`), frames that measured it, their median absolute deviation (m)),
+        None until a frame showed enough floor with depth."""
+        if not self._floor_z:
+            return None
+        samples = np.asarray(self._floor_z)
+        z = float(np.median(samples))
+        return z, len(samples), float(np.median(np.abs(samples - z)))
+
     @property
     def ceiling_z_m(self) -> float | None:
         """Ceiling height in `map` (metres), None until min_ceiling_samples columns showed both contacts."""

@@ -243,6 +243,7 @@ class WallMap:
         self.background = background
         self.revision = 0
         self.rebuilds = 0
+        self.loaded_extra_arrays: dict[str, np.ndarray] = {}     # the extra arrays of the last load
         self._rebuild: _Rebuild | None = None
         self._evicted_since_rebuild = 0
 
@@ -357,8 +358,9 @@ class WallMap:
         return np.array([k.world_T_cam[:3, 3] for k in self.store.keyframes], np.float64).reshape(-1, 3)
 
     # ------------------------------------------------------------------ persistence
-    def save(self, path: str | Path) -> Path:
-        """Write the keyframes to `path` atomically (.npz, no pickle)."""
+    def save(self, path: str | Path, extra_arrays: dict[str, np.ndarray] | None = None) -> Path:
+        """Write the keyframes (and extra_arrays, saved as `extra_<name>`, read back by `load` into
+        `loaded_extra_arrays`) to `path` atomically (.npz, no pickle)."""
         kfs = self.store.keyframes
         blobs = [k.depth_png for k in kfs]
         buf = io.BytesIO()
@@ -370,7 +372,8 @@ class WallMap:
                                         np.float64).reshape(-1, 6),
                  depth_png=np.frombuffer(b''.join(blobs), np.uint8),
                  depth_png_offsets=np.cumsum([0] + [len(b) for b in blobs]).astype(np.int64),
-                 retired_points_n3=self.retired.points_n3, retired_voxel_m=np.array(self.retired.voxel_m))
+                 retired_points_n3=self.retired.points_n3, retired_voxel_m=np.array(self.retired.voxel_m),
+                 **{f'extra_{k}': v for k, v in (extra_arrays or {}).items()})
         return atomic_write_bytes(path, buf.getvalue())
 
     def load(self, path: str | Path) -> int:
@@ -378,8 +381,9 @@ class WallMap:
         the background; beyond max_keyframes the oldest become retired walls); returns the
         keyframes read. StateError (the map unchanged) when the file is missing or corrupt."""
         path = Path(path).expanduser()
-        keyframes, retired_n3, retired_voxel_m = _read_keyframes(path, read_state_bytes(path))
+        keyframes, retired_n3, retired_voxel_m, extra = _read_keyframes(path, read_state_bytes(path))
         self.reset()
+        self.loaded_extra_arrays = extra
         cap = int(self.store.config.max_keyframes)
         self.store.set(keyframes[-cap:])
         self.retired.points_n3, self.retired.voxel_m = retired_n3, max(retired_voxel_m, self.retired.base_voxel_m)
@@ -389,9 +393,9 @@ class WallMap:
         return len(keyframes)
 
 
-def _read_keyframes(path: Path, data: bytes) -> tuple[list[Keyframe], np.ndarray, float]:
-    """(keyframes, retired wall points (n, 3) float32, their voxel) of a saved map (a map saved
-    before retired walls were kept has none)."""
+def _read_keyframes(path: Path, data: bytes) -> tuple[list[Keyframe], np.ndarray, float, dict[str, np.ndarray]]:
+    """(keyframes, retired wall points (n, 3) float32, their voxel, the extra arrays by name) of a
+    saved map (a map saved before retired walls were kept has none)."""
     corrupt = f'the state file {path} is corrupt'
     fix = 'delete it (the node then starts empty) or save again'
     try:
@@ -423,4 +427,5 @@ def _read_keyframes(path: Path, data: bytes) -> tuple[list[Keyframe], np.ndarray
             raise InputError(f'retired wall points of shape {retired_n3.shape} (or not finite)')
     except (KeyError, ValueError, IndexError, TypeError) as err:  # InputError is a ValueError
         raise StateError(f'{corrupt} ({err}); {fix}') from err
-    return keyframes, retired_n3, retired_voxel_m
+    extra = {k[len('extra_'):]: v for k, v in arrays.items() if k.startswith('extra_')}
+    return keyframes, retired_n3, retired_voxel_m, extra

@@ -12,6 +12,7 @@ whose fit last placed the wall (of the later of a corner's two walls). Ground tr
 """
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 
@@ -19,6 +20,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..perimeter.tracking import TrackedPerimeter
+from ..state import write_atomically
 from ..types import PerimeterEstimate
 
 
@@ -59,9 +61,7 @@ def write_perimeter_json(path: str | Path, perimeter: PerimeterEstimate | Tracke
     """Write perimeter.json to `path` (parents created) and return the document."""
     doc = perimeter_json(perimeter, stamp_ns=stamp_ns, frames_in=frames_in, keyframes_used=keyframes_used,
                          timings_ms=timings_ms, frame_id=frame_id, timings_ms_by_node=timings_ms_by_node)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(doc, indent=2) + '\n')
+    write_atomically(path, json.dumps(doc, indent=2) + '\n')
     return doc
 
 
@@ -125,8 +125,8 @@ def plot_topdown(path_png: str | Path, *, wall_points_n3: np.ndarray | None = No
         ax.set_title(title)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(loc='upper right', fontsize=8)
-        path_png = Path(path_png)
-        path_png.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path_png, bbox_inches='tight')
+        png = io.BytesIO()
+        fig.savefig(png, format='png', bbox_inches='tight')
+        write_atomically(path_png, png.getvalue())
     finally:
         plt.close(fig)

@@ -14,6 +14,7 @@ import numpy as np  # noqa: E402
 
 from .rooms import FLOORPLAN_KINDS  # noqa: E402
 from .sequence import SynthConfig, SynthSequence, generate  # noqa: E402
+from .trajectory import PATH_KINDS  # noqa: E402
 
 N_SHOWN = 6
 
@@ -64,7 +65,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--kind', choices=FLOORPLAN_KINDS, default=None)
-    parser.add_argument('--path-kind', choices=('walk', 'robot'), default=None)
+    parser.add_argument('--path-kind', choices=PATH_KINDS, default=None)
     parser.add_argument('--frames', type=int, default=200)
     parser.add_argument('--width', type=int, default=320)
     parser.add_argument('--height', type=int, default=240)

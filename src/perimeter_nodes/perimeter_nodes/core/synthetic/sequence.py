@@ -25,7 +25,7 @@ _PLAN, _SCENE, _PATH, _CAMERA, _NOISE, _DROPS = range(6)     # random stream ids
 
 @dataclass(frozen=True)
 class SynthConfig:
-    """What to generate. kind: floor plan kind (None: random); path_kind: 'walk' | 'robot' (None:
+    """What to generate. kind: floor plan kind (None: random); path_kind: one of PATH_KINDS (None:
     random, mostly walk); hfov_deg: horizontal field of view (None: random in 60-70 degrees);
     rate_hz: frame rate; noise: add sensor noise to the images; dropped_frames: the fraction of the
     n_frames lost by the stream, in bursts of 1-4 frames (the stamps skip them); relocalisation:

@@ -8,6 +8,11 @@ viewpoint the camera sweeps its yaw over the angular span of the walls assigned 
 sideways a little (so that multi-view stereo gets a baseline). Spare time is spent visiting more
 viewpoints. Positions and yaw are then Gaussian-smoothed; eye height, pitch and roll get slow
 random variation (and a walking bob for 'walk').
+
+'spin' stands still and turns: a person looking around the room from one spot, a robot spinning in
+place. The spot is the viewpoint that sees the most of the exterior walls; the camera turns
+SPIN_TURNS times around at a steady rate while nodding between SPIN_PITCH_DEG below the horizon
+(so the floor line stays in view), with no translation at all: no parallax for stereo.
 """
 from __future__ import annotations
 
@@ -25,7 +30,7 @@ from ..errors import InputError
 from .freespace import WALL_CLEARANCE_M, free_space_parts, line_of_sight_region, segment_blocked_by, segments_within
 from .rooms import FloorPlan
 
-PATH_KINDS = ('walk', 'robot', 'fast')
+PATH_KINDS = ('walk', 'robot', 'fast', 'spin')
 GRID_STEP_M = 0.1                # path planning grid
 CANDIDATE_STEP_M = 0.3           # viewpoint candidates
 SAMPLES_PER_EDGE = 8            # points per exterior edge that the viewpoints must see between them
@@ -59,6 +64,10 @@ MOTION_STYLES = {
                         smoothing_s=0.03, snap_turns=True),
 }
 SNAP_TURN_S = 0.12                            # a snap turn of up to 90 degrees takes this long
+SPIN_TURNS = 1.1                              # turns of a 'spin' path
+SPIN_PITCH_DEG = (10.0, 40.0)                 # its nod, degrees below the horizon
+SPIN_EYE_HEIGHT_M = (1.25, 1.6)
+SPIN_NOD_PERIOD_S = (3.0, 6.0)
 
 
 def camera_path(plan: FloorPlan, rng: np.random.Generator, n_frames: int, rate_hz: float = 15.0,
@@ -66,8 +75,9 @@ def camera_path(plan: FloorPlan, rng: np.random.Generator, n_frames: int, rate_h
                 occluders_m2: Sequence[np.ndarray] = ()) -> np.ndarray:
     """(n_frames, 4, 4) float64 `world_T_cam` poses (camera optical frame -> `map`) at `rate_hz`.
 
-    kind: 'walk' (hand-held at head height, with bob and roll), 'robot' (steady, lower) or 'fast'
-    (1.5-2 m/s, facing the way of travel with snap turns of several hundred deg/s at corners).
+    kind: 'walk' (hand-held at head height, with bob and roll), 'robot' (steady, lower), 'fast'
+    (1.5-2 m/s, facing the way of travel with snap turns of several hundred deg/s at corners) or
+    'spin' (one spot, turning SPIN_TURNS times around while nodding; see the module docstring).
     obstacles_m2: furniture footprints ((m, 2) polygons) to stay out of; hfov_deg: horizontal field
     of view of the camera, used to aim the sweeps; occluders_m2: footprints of furniture tall enough
     to hide the wall behind it from eye height. The camera keeps >= 0.5 m from walls and
@@ -75,7 +85,7 @@ def camera_path(plan: FloorPlan, rng: np.random.Generator, n_frames: int, rate_h
     long enough for the tour (typically 10-25 s); a shorter sequence plays the tour faster so that
     every exterior wall is still seen. Deterministic for a given `rng` state.
     """
-    if kind not in MOTION_STYLES:
+    if kind not in MOTION_STYLES and kind != 'spin':
         raise InputError(f'camera path kind {kind!r} is unknown: use one of {PATH_KINDS}')
     if n_frames < 1 or not rate_hz > 0:
         raise InputError(f'camera path needs n_frames >= 1 and rate_hz > 0, got {n_frames} and {rate_hz}')
@@ -83,7 +93,6 @@ def camera_path(plan: FloorPlan, rng: np.random.Generator, n_frames: int, rate_h
     if not parts:
         raise InputError(f'the room has no walkable space {WALL_CLEARANCE_M} m from its walls: use a larger floor plan')
     region = parts[0]
-    style = MOTION_STYLES[kind]
     duration_s = n_frames / rate_hz
 
     grid = _Grid(region)
@@ -91,6 +100,9 @@ def camera_path(plan: FloorPlan, rng: np.random.Generator, n_frames: int, rate_h
         raise InputError('the walkable space of the room is narrower than the planning grid: use a larger floor plan')
     candidates_c2 = _candidate_points(grid)
     visible_ces = _visible_samples(plan, candidates_c2, occluders_m2)
+    if kind == 'spin':
+        return _spin(plan, rng, candidates_c2, visible_ces, n_frames, rate_hz)
+    style = MOTION_STYLES[kind]
     tour = _plan_tour(rng, candidates_c2, visible_ces, grid)
     speed_mps = rng.uniform(*style.speed_range)
     scan_rate_rad_s = np.radians(rng.uniform(*style.scan_rate_range))
@@ -114,6 +126,23 @@ def camera_path(plan: FloorPlan, rng: np.random.Generator, n_frames: int, rate_h
                                  -20.0, 20.0))
     roll_n = np.radians(style.roll_swing_deg * _wobble(rng, t_s))
     return _poses(np.column_stack([xy_n2, z_n]), yaw_n, pitch_n, roll_n)
+
+
+def _spin(plan: FloorPlan, rng: np.random.Generator, candidates_c2: np.ndarray, visible_ces: np.ndarray,
+          n_frames: int, rate_hz: float) -> np.ndarray:
+    """Poses of a camera at one spot (the candidate, near-ties at random, that sees the most edge
+    samples) turning SPIN_TURNS times around, either way, while nodding within SPIN_PITCH_DEG."""
+    seen_c = visible_ces.reshape(len(candidates_c2), -1).sum(axis=1)
+    spot_2 = candidates_c2[int(rng.choice(np.flatnonzero(seen_c >= 0.95 * seen_c.max())))]
+    t_s = np.arange(n_frames) / rate_hz
+    duration_s = max(n_frames / rate_hz, 1e-9)
+    yaw_n = rng.uniform(0, 2 * np.pi) + rng.choice([-1.0, 1.0]) * 2 * np.pi * SPIN_TURNS * t_s / duration_s
+    low, high = SPIN_PITCH_DEG
+    nod_n = 0.5 * (1 - np.cos(2 * np.pi * t_s / rng.uniform(*SPIN_NOD_PERIOD_S) + rng.uniform(0, 2 * np.pi)))
+    pitch_n = -np.radians(low + (high - low) * nod_n)
+    eye_m = min(rng.uniform(*SPIN_EYE_HEIGHT_M), plan.height_m - 0.3)
+    positions_n3 = np.tile([spot_2[0], spot_2[1], eye_m], (n_frames, 1))
+    return _poses(positions_n3, yaw_n, pitch_n, np.zeros(n_frames))
 
 
 def _wobble(rng: np.random.Generator, t_s: np.ndarray) -> np.ndarray:

@@ -1,0 +1,507 @@
+"""Walls from where they stand on the floor: each labelled frame as a virtual laser scan, fused in a
+2D evidence grid on the floor plane. Needs labels, the pose and the floor height, and no depth and
+no baseline, so it works for a camera that only turns and on walls without texture.
+
+An image column that shows floor and, above it, wall has a wall contact: the ray through the pixel
+edge between them meets the floor plane z = floor_z_m at the foot of the wall. The same column's
+floor pixels show that the floor between the camera and the contact is free: a wall there would
+hide it (walls stand from the floor up). So a frame gives, per column, a range reading along a ray
+on the floor plane, ending on a wall, or on something else (furniture: no wall reading, free space
+up to it), or in floor up to the farthest floor pixel.
+
+The grid keeps per cell its wall evidence, the frames that read a wall in it; the centroid of those
+readings, each weighted by its range precision (one pixel of the contact moves a reading by
+(h^2 + d^2) / (h f) at distance d from a camera h above the floor with focal length f), so the
+points it gives are finer than the cells and near readings count more than far ones; and its free
+evidence, the frames that saw the floor through it. A cell is wall when its wall evidence reaches
+`min_wall_weight` frames and is at least `min_wall_fraction` of its wall + free evidence: a
+mislabel in the middle of the room is seen through by later frames, a wall is not. Both count
+frames, so the tests mean the same at any image size and range.
+
+Readings are kept (pixel rows, columns, pose) in a bounded store, so the grid is rebuilt when the
+floor height changes (an estimate that settles, or a new `floor_z_m`) or the map frame is corrected.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..errors import ConfigError, InputError
+from ..types import LABEL_CEILING, LABEL_FLOOR, LABEL_WALL
+
+CEILING_SAMPLES_KEPT = 20_000
+SCAN_ROWS = ('floor_wall_row_n', 'floor_free_row_n', 'ceiling_wall_row_n', 'ceiling_free_row_n')
+
+
+@dataclass(frozen=True)
+class FloorScanConfig:
+    """cell_m: grid cell edge (m). column_stride_px: every so many image columns is read.
+    min_run_px: floor pixels below (and wall pixels above) a wall contact, at least; also the
+    floor run that ends a free reading. max_range_m: wall readings farther than this are not used
+    (free space still is). range_sigma_ref_m: a reading with this range error (or less) for a
+    1-pixel error of its contact has weight 1 in the cell centroids; farther ones weigh
+    (ref / error)^2. free_margin_px: free space ends
+    this many pixels of range error short of a reading. min_wall_weight / min_wall_fraction: the
+    wall test of a cell in frames (module docstring). max_cells: the grid never grows beyond this many
+    cells (readings beyond are dropped and counted). max_scans: readings of so many frames are
+    kept for rebuilds (oldest dropped). refine_radius_px / refine_min_contrast: with the image, a
+    contact moves to the strongest grey edge within this many rows that steps by at least this
+    much (0-1; refine_radius_px 0: off). use_ceiling: also read walls where they meet the ceiling,
+    at the ceiling height measured by min_ceiling_samples columns that show a wall from floor to
+    ceiling (re-fused when that height moves by more than level_tolerance_m). wall_heights_m: heights above the floor at which each wall
+    cell gives a point (the estimator's wall band)."""
+
+    cell_m: float = 0.05
+    column_stride_px: int = 2
+    min_run_px: int = 3
+    max_range_m: float = 8.0
+    range_sigma_ref_m: float = 0.05
+    free_margin_px: float = 3.0
+    min_wall_weight: float = 2.0
+    min_wall_fraction: float = 0.5
+    max_cells: int = 4_000_000
+    max_scans: int = 4000
+    refine_radius_px: int = 3
+    refine_min_contrast: float = 0.03
+    use_ceiling: bool = True
+    min_ceiling_samples: int = 200
+    level_tolerance_m: float = 0.03
+    wall_heights_m: tuple[float, ...] = (0.4, 1.0, 1.6)
+
+    def __post_init__(self) -> None:
+        if not (self.cell_m > 0 and self.max_range_m > 0 and self.range_sigma_ref_m > 0 and self.min_wall_weight > 0
+                and 0 < self.min_wall_fraction <= 1 and self.free_margin_px >= 0):
+            raise ConfigError(f'floor scan config {self}: lengths and min_wall_weight must be > 0, '
+                              'min_wall_fraction in (0, 1], free_margin_px >= 0')
+        if min(int(self.column_stride_px), int(self.min_run_px), int(self.max_cells), int(self.max_scans)) < 1 \
+                or not self.wall_heights_m:
+            raise ConfigError(f'floor scan config {self}: counts must be >= 1 and wall_heights_m not empty')
+
+
+@dataclass(frozen=True, eq=False)
+class Scan:
+    """The readings of one frame, in pixels (row coordinates of pixel edges, rows counted from
+    the top, NaN: none): cols_n, the read columns; floor_wall_row_n, the edge between a wall and the
+    floor below it; floor_free_row_n, the edge above the farthest floor pixel of the column's floor
+    run; ceiling_wall_row_n / ceiling_free_row_n the same for the ceiling (edges below). With the
+    pose and K they become rays on any floor and ceiling plane (`FloorScanMap.readings`). spans_n:
+    the column's wall runs unbroken between its ceiling and floor contacts (it measures the ceiling
+    height)."""
+
+    cols_n: np.ndarray
+    floor_wall_row_n: np.ndarray
+    floor_free_row_n: np.ndarray
+    ceiling_wall_row_n: np.ndarray
+    ceiling_free_row_n: np.ndarray
+    spans_n: np.ndarray
+    K_33: np.ndarray
+    world_T_cam: np.ndarray
+
+
+def scan_from_labels(labels_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.ndarray,
+                     config: FloorScanConfig = FloorScanConfig(), rgb_hw3: np.ndarray | None = None) -> Scan:
+    """The virtual scan of one frame's labels (H, W) uint8 (0 other, 1 floor, 2 wall, 3 ceiling):
+    the floor readings from the bottom of each read column up, the ceiling readings from its top
+    down (`_level_readings`). With the frame's image (H, W, 3) uint8, each wall contact moves to
+    the strongest grey-level edge within refine_radius_px of it (`refine_edges`): a network's
+    boundary is blurred by its coarse output, the image's edge is where the wall stands."""
+    labels_hw = np.asarray(labels_hw)
+    if labels_hw.ndim != 2:
+        raise InputError(f'labels must be (H, W), got shape {labels_hw.shape}')
+    h, w = labels_hw.shape
+    cols_n = np.arange(0, w, int(config.column_stride_px))
+    lab_hc = labels_hw[:, cols_n]
+    floor_wall_n, floor_free_n = _level_readings(lab_hc[::-1], LABEL_FLOOR, int(config.min_run_px))
+    ceiling_wall_n, ceiling_free_n = _level_readings(lab_hc, LABEL_CEILING, int(config.min_run_px))
+    floor_wall_row_n, ceiling_wall_row_n = h - floor_wall_n - 0.5, ceiling_wall_n - 0.5
+    if rgb_hw3 is not None and config.refine_radius_px > 0:
+        rgb_hw3 = np.asarray(rgb_hw3)
+        if rgb_hw3.shape[:2] != (h, w):
+            raise InputError(f'image {rgb_hw3.shape[:2]} and labels {(h, w)} differ in size')
+        grey_hw = rgb_hw3.astype(np.float32).mean(axis=2) / 255.0
+        floor_wall_row_n = refine_edges(grey_hw, cols_n, floor_wall_row_n, config.refine_radius_px,
+                                        config.refine_min_contrast)
+        ceiling_wall_row_n = refine_edges(grey_hw, cols_n, ceiling_wall_row_n, config.refine_radius_px,
+                                          config.refine_min_contrast)
+        floor_free_n = np.where(np.isfinite(floor_wall_row_n), h - floor_wall_row_n - 0.5, floor_free_n)
+        ceiling_free_n = np.where(np.isfinite(ceiling_wall_row_n), ceiling_wall_row_n + 0.5, ceiling_free_n)
+    # a column whose wall runs unbroken from the ceiling down to the floor measures the ceiling height
+    spans_n = np.zeros(len(cols_n), bool)
+    both = np.flatnonzero(np.isfinite(floor_wall_row_n) & np.isfinite(ceiling_wall_row_n))
+    for j in both:
+        top, bottom = int(ceiling_wall_row_n[j] + 0.5), int(floor_wall_row_n[j] + 0.5)
+        spans_n[j] = bottom > top and (lab_hc[top:bottom, j] == LABEL_WALL).mean() >= 0.95
+    return Scan(cols_n, floor_wall_row_n, h - floor_free_n - 0.5, ceiling_wall_row_n, ceiling_free_n - 0.5, spans_n,
+                np.asarray(K_33, np.float64), np.asarray(world_T_cam, np.float64))
+
+
+def refine_edges(grey_hw: np.ndarray, cols_n: np.ndarray, rows_n: np.ndarray, radius_px: int,
+                 min_contrast: float) -> np.ndarray:
+    """rows_n (pixel-edge rows, NaN: none) of the columns cols_n moved to the edge within radius_px
+    with the largest grey step (averaged over the column and its two neighbours), where that step
+    is at least min_contrast (grey 0-1); kept where none is."""
+    h, w = grey_hw.shape
+    out = rows_n.copy()
+    j = np.flatnonzero(np.isfinite(rows_n))
+    if not len(j):
+        return out
+    step_hw = np.abs(np.diff(grey_hw, axis=0))          # step_hw[i]: the edge at row i + 0.5
+    step_hw = (step_hw + np.roll(step_hw, 1, axis=1) + np.roll(step_hw, -1, axis=1)) / 3.0
+    offsets_r = np.arange(-int(radius_px), int(radius_px) + 1)
+    edge_jr = np.floor(rows_n[j])[:, None].astype(np.int64) + offsets_r[None, :]    # edge e + 0.5 is step row e
+    valid_jr = (edge_jr >= 0) & (edge_jr < h - 1)
+    steps_jr = np.where(valid_jr, step_hw[edge_jr.clip(0, h - 2), cols_n[j].clip(0, w - 1)[:, None]], -1.0)
+    best_j = np.argmax(steps_jr, axis=1)
+    strong_j = steps_jr[np.arange(len(j)), best_j] >= min_contrast
+    out[j[strong_j]] = edge_jr[np.arange(len(j)), best_j][strong_j] + 0.5
+    return out
+
+
+def _level_readings(lab_hc: np.ndarray, level_label: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(wall_edge_n, free_edge_n) for label columns (H, C) ordered from the level's side (the
+    bottom rows first for the floor): the level starts at the first run of k level pixels and goes
+    on until a run of k other pixels begins; free_edge is the pixel edge beyond its farthest level
+    pixel (index + 1 in that order), wall_edge the same edge where k wall pixels follow it; NaN
+    where there is no level run (no wall after it)."""
+    level_hc = lab_hc == level_label
+    h, n = level_hc.shape
+    wall_edge_n = np.full(n, np.nan)
+    free_edge_n = np.full(n, np.nan)
+    if h < k:
+        return wall_edge_n, free_edge_n
+    level_run_hc = _run_starts(level_hc, k)
+    other_run_hc = _run_starts(~level_hc, k)
+    has_level_n = level_run_hc.any(axis=0)
+    start_n = np.argmax(level_run_hc, axis=0)
+    rows_h1 = np.arange(h)[:, None]
+    # the first run of k non-level pixels after the level's start ends it
+    blocked_hc = other_run_hc & (rows_h1 > start_n[None, :])
+    end_n = np.where(blocked_hc.any(axis=0), np.argmax(blocked_hc, axis=0), h)
+    # its farthest level pixel: the last level pixel before end (end - 1 is one, unless end == h)
+    last_hc = level_hc & (rows_h1 < end_n[None, :])
+    top_n = h - 1 - np.argmax(last_hc[::-1], axis=0)
+    wall_run_hc = _run_starts(lab_hc == LABEL_WALL, k)
+    above_n = np.minimum(top_n + 1, h - 1)
+    followed_by_wall_n = (top_n + 1 < h) & wall_run_hc[above_n, np.arange(n)]
+    free_edge_n[has_level_n] = top_n[has_level_n] + 1.0
+    wall = has_level_n & followed_by_wall_n
+    wall_edge_n[wall] = top_n[wall] + 1.0
+    return wall_edge_n, free_edge_n
+
+
+def _run_starts(mask_hc: np.ndarray, k: int) -> np.ndarray:
+    """(H, C) bool: rows where a run of k True pixels starts (going up the rows)."""
+    h = mask_hc.shape[0]
+    out = np.zeros_like(mask_hc, dtype=bool)
+    if h < k:
+        return out
+    run = mask_hc[:h - k + 1].copy()
+    for i in range(1, k):
+        run &= mask_hc[i:h - k + 1 + i]
+    out[:h - k + 1] = run
+    return out
+
+
+class FloorScanMap:
+    """The fused 2D wall evidence of one stream's scans on the floor plane z = floor_z_m (`map`).
+
+    `add(scan)` fuses a frame's readings (and stores them); `wall_points()` gives the wall cells as
+    points for the perimeter stage. `set_floor_z(z)` re-fuses the stored scans on a new floor
+    plane; `correct(new_T_old, before_stamp_ns)` moves the stored poses. Memory is bounded by
+    max_cells and max_scans.
+    """
+
+    def __init__(self, config: FloorScanConfig = FloorScanConfig()) -> None:
+        self.config = config
+        self.floor_z_m: float | None = None
+        self._ceiling_samples: deque[float] = deque(maxlen=CEILING_SAMPLES_KEPT)
+        self._fused_ceiling_z_m: float | None = None
+        self.scans: deque[tuple[int, Scan]] = deque(maxlen=int(config.max_scans))    # (stamp_ns, scan)
+        self.dropped_readings = 0
+        self.rebuilds = 0
+        self.revision = 0                       # moves with every change of the grid
+        self._clear_grid()
+
+    def _clear_grid(self) -> None:
+        self._origin_ij = np.zeros(2, np.int64)        # cell index of grid element [0, 0] (x, y)
+        self._wall_w = np.zeros((0, 0))         # wall evidence: frames that read a wall here
+        self._wall_sum_w = np.zeros((0, 0))     # summed weights of all readings, for the centroids
+        self._free_w = np.zeros((0, 0))         # free passes (frames)
+        self._wall_xy = np.zeros((0, 0, 2))     # weighted sums of the reading positions
+        self.revision += 1
+
+    def reset(self) -> None:
+        self.scans.clear()
+        self._ceiling_samples.clear()
+        self._fused_ceiling_z_m = None
+        self.dropped_readings = 0
+        self._clear_grid()
+
+    def set_floor_z(self, floor_z_m: float | None) -> None:
+        """Use this floor height (m, `map`); the stored scans are re-fused when it changed."""
+        if floor_z_m is not None and not np.isfinite(floor_z_m):
+            raise InputError(f'floor height {floor_z_m} is not finite')
+        if floor_z_m == self.floor_z_m:
+            return
+        self.floor_z_m = None if floor_z_m is None else float(floor_z_m)
+        self.rebuild()
+
+    def rebuild(self) -> None:
+        self._clear_grid()
+        if self.floor_z_m is not None:
+            for _, scan in self.scans:
+                self._fuse(scan)
+        self.rebuilds += 1
+
+    def correct(self, new_T_old: np.ndarray, before_stamp_ns: int | None = None) -> None:
+        """Move the stored scans (all, or those stamped before before_stamp_ns) by new_T_old (4x4)
+        and re-fuse."""
+        new_T_old = np.asarray(new_T_old, np.float64)
+        self.scans = deque(((stamp, replace(scan, world_T_cam=new_T_old @ scan.world_T_cam))
+                            if before_stamp_ns is None or stamp < before_stamp_ns else (stamp, scan)
+                            for stamp, scan in self.scans), maxlen=int(self.config.max_scans))
+        self.rebuild()
+
+    def viewpoints(self, spacing_m: float = 0.1) -> np.ndarray:
+        """(k, 3) camera centres of the stored scans, one per spacing_m cell (`map`)."""
+        if not self.scans:
+            return np.zeros((0, 3))
+        centres_n3 = np.array([scan.world_T_cam[:3, 3] for _, scan in self.scans])
+        _, first = np.unique(np.floor(centres_n3[:, :2] / spacing_m).astype(np.int64), axis=0, return_index=True)
+        return centres_n3[np.sort(first)]
+
+    @property
+    def ceiling_z_m(self) -> float | None:
+        """The ceiling height (m, `map`) the grid fuses ceiling readings at: the median of the
+        measured heights once min_ceiling_samples columns measured it, None before."""
+        return self._fused_ceiling_z_m
+
+    def _update_ceiling(self) -> None:
+        """Take the measured ceiling height once there are enough samples, and again (re-fusing
+        the stored scans) when it moved by more than level_tolerance_m."""
+        c = self.config
+        if not c.use_ceiling or len(self._ceiling_samples) < c.min_ceiling_samples:
+            return
+        measured = float(np.median(self._ceiling_samples))
+        if self._fused_ceiling_z_m is None or abs(measured - self._fused_ceiling_z_m) > c.level_tolerance_m:
+            self._fused_ceiling_z_m = measured
+            self.rebuild()
+
+    def add(self, scan: Scan, stamp_ns: int = 0) -> None:
+        """Fuse one frame's scan (when the floor height is known) and keep it for re-fusing."""
+        self.scans.append((int(stamp_ns), scan))
+        if self.floor_z_m is None:
+            return
+        self._measure_ceiling(scan)
+        before = self.rebuilds
+        self._update_ceiling()
+        if self.rebuilds == before:     # a rebuild fused this scan already
+            self._fuse(scan)
+
+    @property
+    def n_cells(self) -> int:
+        return self._wall_w.size
+
+    def _level_readings(self, scan: Scan, wall_row_n: np.ndarray, free_row_n: np.ndarray, level_z_m: float):
+        """(wall_xy_n2 (NaN: none), wall_sigma_n (m), free_range_n (m, 0: none), dir_n2) of a scan's
+        level readings on the plane z = level_z_m; free ranges end free_margin_px of range error
+        short of the wall reading and at max_range_m."""
+        c = self.config
+        origin_3 = scan.world_T_cam[:3, 3]
+        height_m = abs(origin_3[2] - level_z_m)
+        if height_m < 1e-3:
+            n = len(scan.cols_n)
+            return np.full((n, 2), np.nan), np.full(n, np.inf), np.zeros(n), np.zeros((n, 2))
+        K_inv = np.linalg.inv(scan.K_33)
+        focal_px = float(scan.K_33[1, 1])
+        dir_n2 = np.zeros((len(scan.cols_n), 2))
+        out = []
+        for rows_n in (wall_row_n, free_row_n):
+            pixels_3n = np.stack([scan.cols_n.astype(np.float64), np.nan_to_num(rows_n, nan=0.0),
+                                  np.ones(len(rows_n))])
+            ray_3n = scan.world_T_cam[:3, :3] @ (K_inv @ pixels_3n)
+            with np.errstate(divide='ignore', invalid='ignore'):
+                t_n = (level_z_m - origin_3[2]) / ray_3n[2]
+            ok = np.isfinite(rows_n) & np.isfinite(t_n) & (t_n > 0)
+            ground_n2 = ray_3n[:2].T * np.where(ok, t_n, 0.0)[:, None]
+            range_n = np.linalg.norm(ground_n2, axis=1)
+            ok &= range_n > 1e-6
+            dir_n2[ok] = ground_n2[ok] / range_n[ok, None]
+            out.append((ground_n2, range_n, ok))
+        (wall_g, wall_r, wall_ok), (_, free_r, free_ok) = out
+        sigma_n = (height_m ** 2 + wall_r ** 2) / (height_m * focal_px)
+        wall_ok &= wall_r <= c.max_range_m
+        wall_xy_n2 = np.where(wall_ok[:, None], origin_3[:2] + wall_g, np.nan)
+        free_range_n = np.where(free_ok, np.minimum(free_r, c.max_range_m), 0.0)
+        free_range_n = np.where(wall_ok, np.minimum(free_range_n, wall_r), free_range_n)
+        margin_n = c.free_margin_px * (height_m ** 2 + free_range_n ** 2) / (height_m * focal_px)
+        return wall_xy_n2, sigma_n, np.maximum(free_range_n - margin_n, 0.0), dir_n2
+
+    def _measure_ceiling(self, scan: Scan) -> None:
+        """Ceiling heights from the columns whose wall spans from the floor to the ceiling: the
+        floor contact gives the wall's distance, the ceiling contact's ray its height there."""
+        if self.floor_z_m is None or not scan.spans_n.any():
+            return
+        wall_xy_n2, _, _, _ = self._level_readings(scan, scan.floor_wall_row_n, scan.floor_free_row_n, self.floor_z_m)
+        j = np.flatnonzero(scan.spans_n & np.isfinite(wall_xy_n2[:, 0]))
+        if not len(j):
+            return
+        origin_3 = scan.world_T_cam[:3, 3]
+        distance_j = np.linalg.norm(wall_xy_n2[j] - origin_3[:2], axis=1)
+        pixels_3j = np.stack([scan.cols_n[j].astype(np.float64), scan.ceiling_wall_row_n[j], np.ones(len(j))])
+        ray_3j = scan.world_T_cam[:3, :3] @ np.linalg.solve(scan.K_33, pixels_3j)
+        height_j = origin_3[2] + distance_j * ray_3j[2] / np.linalg.norm(ray_3j[:2], axis=0)
+        self._ceiling_samples.extend(height_j[height_j > origin_3[2]].tolist())
+
+    def _fuse(self, scan: Scan) -> None:
+        c = self.config
+        levels = [(scan.floor_wall_row_n, scan.floor_free_row_n, self.floor_z_m)]
+        if self.ceiling_z_m is not None:
+            levels.append((scan.ceiling_wall_row_n, scan.ceiling_free_row_n, self.ceiling_z_m))
+        origin_2 = scan.world_T_cam[:2, 3]
+        free_cells, wall_cells, wall_weights, wall_xys = [], [], [], []
+        for wall_row_n, free_row_n, level_z_m in levels:
+            wall_xy_n2, sigma_n, free_range_n, dir_n2 = self._level_readings(scan, wall_row_n, free_row_n, level_z_m)
+            # free space: samples every half cell along each ray
+            steps_n = np.floor(free_range_n / (0.5 * c.cell_m)).astype(np.int64)
+            if steps_n.sum() > 0:
+                ray_k = np.repeat(np.arange(len(steps_n)), steps_n)
+                along_k = (np.arange(steps_n.sum()) - np.repeat(np.cumsum(steps_n) - steps_n, steps_n) + 0.5) \
+                    * 0.5 * c.cell_m
+                free_cells.append(self._cells(origin_2 + dir_n2[ray_k] * along_k[:, None]))
+            ok = np.isfinite(wall_xy_n2[:, 0])
+            wall_cells.append(self._cells(wall_xy_n2[ok]))
+            wall_weights.append(np.minimum(1.0, (c.range_sigma_ref_m / np.maximum(sigma_n[ok], 1e-9)) ** 2))
+            wall_xys.append(wall_xy_n2[ok])
+        if free_cells:
+            cells_k2 = np.concatenate(free_cells)
+            self._accumulate(cells_k2, np.ones(len(cells_k2)), None)
+        self._accumulate(np.concatenate(wall_cells), np.concatenate(wall_weights), np.concatenate(wall_xys))
+        self.revision += 1
+
+    def _cells(self, xy_k2: np.ndarray) -> np.ndarray:
+        return np.floor(xy_k2 / self.config.cell_m).astype(np.int64)
+
+    def _grow(self, lo_2: np.ndarray, hi_2: np.ndarray) -> bool:
+        """Make the grid cover cells lo..hi (inclusive); False (unchanged) when that exceeds max_cells."""
+        shape_2 = np.array(self._wall_w.shape[::-1], np.int64)      # (nx, ny)
+        if shape_2.prod() > 0:
+            lo_2 = np.minimum(lo_2, self._origin_ij)
+            hi_2 = np.maximum(hi_2, self._origin_ij + shape_2 - 1)
+        new_shape_2 = hi_2 - lo_2 + 1
+        if np.array_equal(lo_2, self._origin_ij) and np.array_equal(new_shape_2, shape_2):
+            return True
+        if int(new_shape_2.prod()) > self.config.max_cells:
+            return False
+        # grow by a margin, to not reallocate every frame
+        pad = 40
+        lo_2, hi_2 = lo_2 - pad, hi_2 + pad
+        if int((hi_2 - lo_2 + 1).prod()) > self.config.max_cells:
+            lo_2, hi_2 = lo_2 + pad, hi_2 - pad
+        nx, ny = (hi_2 - lo_2 + 1)
+        off_x, off_y = self._origin_ij - lo_2
+        grids = []
+        oy, ox = self._wall_w.shape
+        for old in (self._wall_w, self._wall_sum_w, self._free_w, self._wall_xy):
+            new = np.zeros((ny, nx, *old.shape[2:]))
+            if oy and ox:
+                new[off_y:off_y + oy, off_x:off_x + ox] = old
+            grids.append(new)
+        self._wall_w, self._wall_sum_w, self._free_w, self._wall_xy = grids
+        self._origin_ij = lo_2
+        return True
+
+    def _accumulate(self, cells_k2: np.ndarray, weight_k: np.ndarray, wall_xy_k2: np.ndarray | None) -> None:
+        """Add one frame's wall readings (weights weight_k at points wall_xy_k2, for the centroids)
+        or, with wall_xy_k2 None, its free passes to the cells (k, 2). A frame adds at most 1 to
+        a cell's wall or free evidence."""
+        if not len(cells_k2):
+            return
+        if not self._grow(cells_k2.min(axis=0), cells_k2.max(axis=0)):
+            # keep what fits the current grid; the rest is counted
+            shape_2 = np.array(self._wall_w.shape[::-1])
+            inside = np.all((cells_k2 >= self._origin_ij) & (cells_k2 < self._origin_ij + shape_2), axis=1) \
+                if shape_2.prod() else np.zeros(len(cells_k2), bool)
+            self.dropped_readings += int((~inside).sum())
+            cells_k2, weight_k = cells_k2[inside], weight_k[inside]
+            wall_xy_k2 = None if wall_xy_k2 is None else wall_xy_k2[inside]
+        local_k2 = cells_k2 - self._origin_ij
+        flat_k = local_k2[:, 1] * self._wall_w.shape[1] + local_k2[:, 0]
+        if wall_xy_k2 is None:
+            self._free_w.reshape(-1)[np.unique(flat_k)] += 1.0
+            return
+        self._wall_w.reshape(-1)[np.unique(flat_k)] += 1.0
+        np.add.at(self._wall_sum_w.reshape(-1), flat_k, weight_k)
+        np.add.at(self._wall_xy.reshape(-1, 2), flat_k, wall_xy_k2 * weight_k[:, None])
+
+    # ------------------------------------------------------------------ persistence
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The map as plain arrays (no pickle): the grid as it is and the stored readings."""
+        scans = [scan for _, scan in self.scans]
+        rows = {name: np.concatenate([getattr(sc, name) for sc in scans]) if scans else np.zeros(0)
+                for name in SCAN_ROWS}
+        return {
+            'floor_z_m': np.array(np.nan if self.floor_z_m is None else self.floor_z_m),
+            'ceiling_z_m': np.array(np.nan if self._fused_ceiling_z_m is None else self._fused_ceiling_z_m),
+            'ceiling_samples': np.array(self._ceiling_samples, np.float64),
+            'origin_ij': self._origin_ij.copy(), 'wall_w': self._wall_w, 'wall_sum_w': self._wall_sum_w,
+            'free_w': self._free_w, 'wall_xy': self._wall_xy,
+            'stamps_ns': np.array([stamp for stamp, _ in self.scans], np.int64),
+            'offsets': np.cumsum([0] + [len(sc.cols_n) for sc in scans]).astype(np.int64),
+            'cols': np.concatenate([sc.cols_n for sc in scans]).astype(np.int64) if scans else np.zeros(0, np.int64),
+            'spans': np.concatenate([sc.spans_n for sc in scans]) if scans else np.zeros(0, bool),
+            'K_n33': np.array([sc.K_33 for sc in scans]).reshape(-1, 3, 3),
+            'poses_n44': np.array([sc.world_T_cam for sc in scans]).reshape(-1, 4, 4),
+            **{f'rows_{name}': r for name, r in rows.items()}}
+
+    def load_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        """Replace the map by one `to_arrays` gave; InputError (the map unchanged) when they do not fit together."""
+        try:
+            offsets, stamps = arrays['offsets'], arrays['stamps_ns']
+            n, m = len(stamps), int(offsets[-1])
+            grids = [arrays[k] for k in ('wall_w', 'wall_sum_w', 'free_w')]
+            ok = (offsets.shape == (n + 1,) and len(arrays['cols']) == m and len(arrays['spans']) == m
+                  and arrays['K_n33'].shape == (n, 3, 3) and arrays['poses_n44'].shape == (n, 4, 4)
+                  and all(len(arrays[f'rows_{name}']) == m for name in SCAN_ROWS)
+                  and all(g.shape == grids[0].shape and g.ndim == 2 for g in grids)
+                  and arrays['wall_xy'].shape == (*grids[0].shape, 2) and arrays['origin_ij'].shape == (2,)
+                  and grids[0].size <= self.config.max_cells
+                  and np.isfinite(arrays['poses_n44']).all() and np.isfinite(arrays['K_n33']).all())
+        except (KeyError, IndexError, TypeError, ValueError) as err:
+            raise InputError(f'floor scan arrays are incomplete: {err}') from err
+        if not ok:
+            raise InputError('floor scan arrays do not fit together (shapes, sizes or non-finite poses)')
+        scans = deque(maxlen=int(self.config.max_scans))
+        for i in range(n):
+            a, b = offsets[i], offsets[i + 1]
+            scans.append((int(stamps[i]), Scan(arrays['cols'][a:b], *(arrays[f'rows_{name}'][a:b] for name in SCAN_ROWS),
+                                               arrays['spans'][a:b].astype(bool), arrays['K_n33'][i],
+                                               arrays['poses_n44'][i])))
+        self.reset()
+        self.scans = scans
+        floor, ceiling = float(arrays['floor_z_m']), float(arrays['ceiling_z_m'])
+        self.floor_z_m = floor if np.isfinite(floor) else None
+        self._fused_ceiling_z_m = ceiling if np.isfinite(ceiling) else None
+        self._ceiling_samples.extend(np.asarray(arrays['ceiling_samples'], np.float64).tolist())
+        self._origin_ij = np.asarray(arrays['origin_ij'], np.int64)
+        self._wall_w, self._wall_sum_w, self._free_w = (np.array(g, np.float64) for g in grids)
+        self._wall_xy = np.array(arrays['wall_xy'], np.float64)
+
+    def wall_cells(self) -> tuple[np.ndarray, np.ndarray]:
+        """(xy_k2 centroids of the wall readings of the wall cells, their wall weight (k,))."""
+        c = self.config
+        wall_w, free_w = self._wall_w, self._free_w
+        is_wall = (wall_w >= c.min_wall_weight) & (wall_w >= c.min_wall_fraction * (wall_w + free_w))
+        weight_k = wall_w[is_wall]
+        return self._wall_xy[is_wall] / self._wall_sum_w[is_wall][:, None], weight_k
+
+    def wall_points(self) -> np.ndarray:
+        """(k * len(wall_heights_m), 3) float64 points in `map`: each wall cell's centroid at the
+        configured heights above the floor; (0, 3) while the floor height is unknown."""
+        if self.floor_z_m is None:
+            return np.zeros((0, 3))
+        xy_k2, _ = self.wall_cells()
+        heights = np.asarray(self.config.wall_heights_m, np.float64) + self.floor_z_m
+        return np.column_stack([np.repeat(xy_k2, len(heights), axis=0), np.tile(heights, len(xy_k2))])

@@ -1,0 +1,148 @@
+"""Walls from the floor contact: a frame's labels as a virtual laser scan, fused on the floor plane."""
+import numpy as np
+import pytest
+
+from perimeter_nodes.core.errors import ConfigError, InputError
+from perimeter_nodes.core.evaluation.metrics import evaluate_polygon
+from perimeter_nodes.core.fusion.floor_scan import FloorScanConfig, FloorScanMap, refine_edges, scan_from_labels
+from perimeter_nodes.core.perimeter.estimator import estimate_perimeter
+from perimeter_nodes.core.synthetic.sequence import SynthConfig, generate
+from perimeter_nodes.core.types import LABEL_CEILING, LABEL_FLOOR, LABEL_OTHER, LABEL_WALL
+
+
+def _level_camera(height_m=1.5, pitch_deg=-20.0, width=160, height=120, focal_px=120.0):
+    """K and a camera at (0, 0, height_m) looking along +x, pitched down."""
+    K_33 = np.array([[focal_px, 0, (width - 1) / 2], [0, focal_px, (height - 1) / 2], [0, 0, 1.0]])
+    p = np.radians(pitch_deg)
+    forward, right = np.array([np.cos(p), 0, np.sin(p)]), np.array([0, -1.0, 0])
+    world_T_cam = np.eye(4)
+    world_T_cam[:3, 0], world_T_cam[:3, 1], world_T_cam[:3, 2] = right, np.cross(forward, right), forward
+    world_T_cam[:3, 3] = [0, 0, height_m]
+    return K_33, world_T_cam
+
+
+def _wall_at(x_m, K_33, world_T_cam, width=160, height=120, ceiling_m=2.6):
+    """Labels of a camera facing a wall x = x_m (floor below its foot, ceiling above its top)."""
+    rows, cols = np.mgrid[0:height, 0:width]
+    rays = world_T_cam[:3, :3] @ np.linalg.solve(K_33, np.stack([cols.ravel(), rows.ravel(), np.ones(rows.size)]))
+    origin = world_T_cam[:3, 3]
+    z_at_wall = origin[2] + rays[2] * (x_m - origin[0]) / rays[0]
+    labels = np.where(z_at_wall < 0, LABEL_FLOOR, np.where(z_at_wall > ceiling_m, LABEL_CEILING, LABEL_WALL))
+    return labels.reshape(height, width).astype(np.uint8)
+
+
+def test_a_frame_facing_a_wall_reads_its_foot_and_the_free_floor_before_it():
+    K_33, world_T_cam = _level_camera()
+    labels = _wall_at(3.0, K_33, world_T_cam)
+    scan = scan_from_labels(labels, K_33, world_T_cam)
+    assert np.isfinite(scan.floor_wall_row_n).all()
+    m = FloorScanMap()
+    for _ in range(4):                                     # a wall cell needs min_wall_weight of frames
+        m.add(scan)
+    assert len(m.wall_points()) == 0                       # the floor height is not known yet
+    m.set_floor_z(0.0)
+    xy_k2, _ = m.wall_cells()
+    assert len(xy_k2) > 10 and np.abs(xy_k2[:, 0] - 3.0).max() < 0.03      # the wall's foot, within 3 cm
+    free = m._free_w > 0
+    assert free.any()
+    # free space lies between the camera and the wall only
+    ys, xs = np.nonzero(free)
+    free_x = (xs + m._origin_ij[0] + 0.5) * m.config.cell_m
+    assert free_x.max() < 3.0 and free_x.min() >= 0.0
+    points_n3 = m.wall_points()
+    assert set(np.round(points_n3[:, 2], 3)) == set(m.config.wall_heights_m)
+
+
+def test_a_wall_mislabel_in_the_room_is_seen_through_by_later_frames():
+    K_33, world_T_cam = _level_camera()
+    m = FloorScanMap(FloorScanConfig(min_wall_weight=0.5))
+    m.set_floor_z(0.0)
+    bad = _wall_at(3.0, K_33, world_T_cam)
+    bad[:, :] = np.where(bad == LABEL_WALL, LABEL_OTHER, bad)
+    near = _wall_at(2.0, K_33, world_T_cam)
+    bad[:, 60:100] = near[:, 60:100]                   # a stripe of "wall" at 2 m, once
+    m.add(scan_from_labels(bad, K_33, world_T_cam))
+    assert (np.abs(m.wall_cells()[0][:, 0] - 2.0) < 0.05).any()
+    for _ in range(3):                                 # then the floor is seen free up to the wall at 3 m
+        m.add(scan_from_labels(_wall_at(3.0, K_33, world_T_cam), K_33, world_T_cam))
+    xy_k2, _ = m.wall_cells()
+    assert not (np.abs(xy_k2[:, 0] - 2.0) < 0.3).any() and (np.abs(xy_k2[:, 0] - 3.0) < 0.03).any()
+
+
+def test_image_edges_refine_a_blurred_boundary():
+    grey_hw = np.zeros((60, 10), np.float32)
+    grey_hw[31:] = 0.5                                  # a step at the edge 30.5
+    rows = refine_edges(grey_hw, np.arange(10), np.full(10, 28.5), 3, 0.03)
+    assert np.allclose(rows, 30.5)
+    assert np.allclose(refine_edges(grey_hw * 0.01, np.arange(10), np.full(10, 28.5), 3, 0.03), 28.5)  # too faint
+    assert np.allclose(refine_edges(grey_hw, np.arange(10), np.full(10, 20.5), 3, 0.03), 20.5)         # too far
+    with pytest.raises(InputError, match='differ in size'):
+        K_33, world_T_cam = _level_camera()
+        scan_from_labels(np.zeros((120, 160), np.uint8), K_33, world_T_cam, rgb_hw3=np.zeros((10, 10, 3), np.uint8))
+
+
+def test_the_grid_is_bounded_and_readings_beyond_it_are_counted():
+    K_33, world_T_cam = _level_camera()
+    m = FloorScanMap(FloorScanConfig(max_cells=2000, max_scans=3))
+    m.set_floor_z(0.0)
+    for x_m in (3.0, 3.5, 4.0, 5.0, 6.0):
+        m.add(scan_from_labels(_wall_at(x_m, K_33, world_T_cam), K_33, world_T_cam))
+        assert m.n_cells <= 2000
+    assert m.dropped_readings > 0 and len(m.scans) == 3
+
+
+def test_a_map_correction_and_a_new_floor_height_re_fuse_the_stored_scans():
+    K_33, world_T_cam = _level_camera()
+    m = FloorScanMap()
+    m.set_floor_z(0.0)
+    for i in range(4):
+        m.add(scan_from_labels(_wall_at(3.0, K_33, world_T_cam), K_33, world_T_cam), stamp_ns=i)
+    shift = np.eye(4)
+    shift[1, 3] = 0.5
+    m.correct(shift, before_stamp_ns=10)
+    xy_k2, _ = m.wall_cells()
+    assert np.abs(xy_k2[:, 0] - 3.0).max() < 0.03 and xy_k2[:, 1].mean() == pytest.approx(0.5, abs=0.05)
+    m.set_floor_z(0.3)                                  # the camera is 1.2 m above this floor: the foot is nearer
+    assert np.abs(m.wall_cells()[0][:, 0] - 3.0 * 1.2 / 1.5).max() < 0.03
+    with pytest.raises(InputError, match='not finite'):
+        m.set_floor_z(float('nan'))
+    with pytest.raises(ConfigError):
+        FloorScanConfig(min_wall_fraction=0.0)
+
+
+@pytest.mark.parametrize('seed,kind', [(41, 'rectangle'), (42, 'L'), (43, 'free')])
+def test_turning_on_the_spot_gives_the_room_without_any_baseline(seed, kind):
+    """A camera that only turns (and nods) at one spot: no parallax, but every frame places the
+    walls it sees. True labels, so this measures the geometry."""
+    seq = generate(SynthConfig(seed=seed, kind=kind, n_frames=120, path_kind='spin', width=160, height=120,
+                               noise=False))
+    assert np.ptp(seq.poses_n44[:, :3, 3], axis=0).max() == 0.0          # no translation at all
+    m = FloorScanMap()
+    m.set_floor_z(0.0)
+    for i in range(len(seq)):
+        m.add(scan_from_labels(seq.render_frame(i).labels_hw, seq.intrinsics.K_33, seq.poses_n44[i]), i)
+    estimate = estimate_perimeter(m.wall_points(), viewpoints_n2=m.viewpoints()[:, :2])
+    metrics = evaluate_polygon(estimate.polygon_n2, seq.plan.polygon_n2)
+    assert metrics.iou >= 0.9, metrics        # what furniture hides from the spot is not seen
+
+
+def test_the_map_saves_to_plain_arrays_and_loads_back_exactly():
+    K_33, world_T_cam = _level_camera()
+    m = FloorScanMap()
+    m.set_floor_z(0.0)
+    for i, x_m in enumerate((3.0, 3.0, 3.0, 3.2)):
+        m.add(scan_from_labels(_wall_at(x_m, K_33, world_T_cam), K_33, world_T_cam), stamp_ns=i)
+    arrays = m.to_arrays()
+    assert all(isinstance(v, np.ndarray) and v.dtype != object for v in arrays.values())
+    loaded = FloorScanMap()
+    loaded.load_arrays(arrays)
+    np.testing.assert_array_equal(loaded.wall_points(), m.wall_points())
+    assert [s for s, _ in loaded.scans] == [0, 1, 2, 3] and loaded.floor_z_m == 0.0
+    loaded.rebuild()                                    # the stored readings give the same grid again
+    np.testing.assert_allclose(loaded.wall_points(), m.wall_points())
+    broken = dict(arrays, offsets=arrays['offsets'][:-1])
+    with pytest.raises(InputError, match='do not fit'):
+        loaded.load_arrays(broken)
+    with pytest.raises(InputError, match='incomplete'):
+        loaded.load_arrays({k: v for k, v in arrays.items() if k != 'cols'})
+    np.testing.assert_array_equal(loaded.wall_points(), m.wall_points())      # unchanged by the refusals
