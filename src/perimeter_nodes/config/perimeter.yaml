@@ -58,8 +58,8 @@ tsdf_fuser:
     truncation_m: 0.12
     max_depth_m: 6.0
     min_depth_m: 0.3
-    wall_completion: auto         # auto (while the camera publishes no depth) | on | off: wall depth from floor/ceiling contacts
-    floor_scan: auto              # auto (while the camera publishes no depth) | on | off: each labelled frame as a virtual laser scan on the floor
+    wall_completion: auto         # auto (while the camera publishes no depth) | 'on' | 'off' (quoted: YAML reads bare on/off as booleans): wall depth from floor/ceiling contacts
+    floor_scan: auto              # auto (while the camera publishes no depth) | 'on' | 'off' (quoted): each labelled frame as a virtual laser scan on the floor
     floor_z_m: .nan               # the floor's height in the world frame (m): 0 for a robot's map on the floor; .nan: measured from stereo
     floor_scan_cell_m: 0.05
     floor_scan_max_range_m: 8.0
