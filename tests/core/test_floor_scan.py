@@ -4,7 +4,7 @@ import pytest
 
 from perimeter_nodes.core.errors import ConfigError, InputError
 from perimeter_nodes.core.evaluation.metrics import evaluate_polygon
-from perimeter_nodes.core.fusion.floor_scan import FloorScanConfig, FloorScanMap, refine_edges, scan_from_labels
+from perimeter_nodes.core.fusion.floor_scan import FloorScanConfig, FloorScanMap, scan_from_labels
 from perimeter_nodes.core.perimeter.estimator import estimate_perimeter
 from perimeter_nodes.core.synthetic.sequence import SynthConfig, generate
 from perimeter_nodes.core.types import LABEL_CEILING, LABEL_FLOOR, LABEL_OTHER, LABEL_WALL
@@ -67,18 +67,6 @@ def test_a_wall_mislabel_in_the_room_is_seen_through_by_later_frames():
         m.add(scan_from_labels(_wall_at(3.0, K_33, world_T_cam), K_33, world_T_cam))
     xy_k2, _ = m.wall_cells()
     assert not (np.abs(xy_k2[:, 0] - 2.0) < 0.3).any() and (np.abs(xy_k2[:, 0] - 3.0) < 0.03).any()
-
-
-def test_image_edges_refine_a_blurred_boundary():
-    grey_hw = np.zeros((60, 10), np.float32)
-    grey_hw[31:] = 0.5                                  # a step at the edge 30.5
-    rows = refine_edges(grey_hw, np.arange(10), np.full(10, 28.5), 3, 0.03)
-    assert np.allclose(rows, 30.5)
-    assert np.allclose(refine_edges(grey_hw * 0.01, np.arange(10), np.full(10, 28.5), 3, 0.03), 28.5)  # too faint
-    assert np.allclose(refine_edges(grey_hw, np.arange(10), np.full(10, 20.5), 3, 0.03), 20.5)         # too far
-    with pytest.raises(InputError, match='differ in size'):
-        K_33, world_T_cam = _level_camera()
-        scan_from_labels(np.zeros((120, 160), np.uint8), K_33, world_T_cam, rgb_hw3=np.zeros((10, 10, 3), np.uint8))
 
 
 def test_the_grid_is_bounded_and_readings_beyond_it_are_counted():

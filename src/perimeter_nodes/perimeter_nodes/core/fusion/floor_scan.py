@@ -46,9 +46,7 @@ class FloorScanConfig:
     this many pixels of range error short of a reading. min_wall_weight / min_wall_fraction: the
     wall test of a cell in frames (module docstring). max_cells: the grid never grows beyond this many
     cells (readings beyond are dropped and counted). max_scans: readings of so many frames are
-    kept for rebuilds (oldest dropped). refine_radius_px / refine_min_contrast: with the image, a
-    contact moves to the strongest grey edge within this many rows that steps by at least this
-    much (0-1; refine_radius_px 0: off). use_ceiling: also read walls where they meet the ceiling,
+    kept for rebuilds (oldest dropped). use_ceiling: also read walls where they meet the ceiling,
     at the ceiling height measured by min_ceiling_samples columns that show a wall from floor to
     ceiling (re-fused when that height moves by more than level_tolerance_m). wall_heights_m: heights above the floor at which each wall
     cell gives a point (the estimator's wall band)."""
@@ -63,8 +61,6 @@ class FloorScanConfig:
     min_wall_fraction: float = 0.5
     max_cells: int = 4_000_000
     max_scans: int = 4000
-    refine_radius_px: int = 3
-    refine_min_contrast: float = 0.03
     use_ceiling: bool = True
     min_ceiling_samples: int = 200
     level_tolerance_m: float = 0.03
@@ -86,7 +82,7 @@ class Scan:
     the top, NaN: none): cols_n, the read columns; floor_wall_row_n, the edge between a wall and the
     floor below it; floor_free_row_n, the edge above the farthest floor pixel of the column's floor
     run; ceiling_wall_row_n / ceiling_free_row_n the same for the ceiling (edges below). With the
-    pose and K they become rays on any floor and ceiling plane (`FloorScanMap.readings`). spans_n:
+    pose and K they become rays on any floor and ceiling plane (`FloorScanMap._plane_readings`). spans_n:
     the column's wall runs unbroken between its ceiling and floor contacts (it measures the ceiling
     height)."""
 
@@ -101,12 +97,10 @@ class Scan:
 
 
 def scan_from_labels(labels_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.ndarray,
-                     config: FloorScanConfig = FloorScanConfig(), rgb_hw3: np.ndarray | None = None) -> Scan:
+                     config: FloorScanConfig = FloorScanConfig()) -> Scan:
     """The virtual scan of one frame's labels (H, W) uint8 (0 other, 1 floor, 2 wall, 3 ceiling):
     the floor readings from the bottom of each read column up, the ceiling readings from its top
-    down (`_level_readings`). With the frame's image (H, W, 3) uint8, each wall contact moves to
-    the strongest grey-level edge within refine_radius_px of it (`refine_edges`): a network's
-    boundary is blurred by its coarse output, the image's edge is where the wall stands."""
+    down (`_level_readings`)."""
     labels_hw = np.asarray(labels_hw)
     if labels_hw.ndim != 2:
         raise InputError(f'labels must be (H, W), got shape {labels_hw.shape}')
@@ -116,17 +110,6 @@ def scan_from_labels(labels_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.nd
     floor_wall_n, floor_free_n = _level_readings(lab_hc[::-1], LABEL_FLOOR, int(config.min_run_px))
     ceiling_wall_n, ceiling_free_n = _level_readings(lab_hc, LABEL_CEILING, int(config.min_run_px))
     floor_wall_row_n, ceiling_wall_row_n = h - floor_wall_n - 0.5, ceiling_wall_n - 0.5
-    if rgb_hw3 is not None and config.refine_radius_px > 0:
-        rgb_hw3 = np.asarray(rgb_hw3)
-        if rgb_hw3.shape[:2] != (h, w):
-            raise InputError(f'image {rgb_hw3.shape[:2]} and labels {(h, w)} differ in size')
-        grey_hw = rgb_hw3.astype(np.float32).mean(axis=2) / 255.0
-        floor_wall_row_n = refine_edges(grey_hw, cols_n, floor_wall_row_n, config.refine_radius_px,
-                                        config.refine_min_contrast)
-        ceiling_wall_row_n = refine_edges(grey_hw, cols_n, ceiling_wall_row_n, config.refine_radius_px,
-                                          config.refine_min_contrast)
-        floor_free_n = np.where(np.isfinite(floor_wall_row_n), h - floor_wall_row_n - 0.5, floor_free_n)
-        ceiling_free_n = np.where(np.isfinite(ceiling_wall_row_n), ceiling_wall_row_n + 0.5, ceiling_free_n)
     # a column whose wall runs unbroken from the ceiling down to the floor measures the ceiling height
     spans_n = np.zeros(len(cols_n), bool)
     both = np.flatnonzero(np.isfinite(floor_wall_row_n) & np.isfinite(ceiling_wall_row_n))
@@ -135,28 +118,6 @@ def scan_from_labels(labels_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.nd
         spans_n[j] = bottom > top and (lab_hc[top:bottom, j] == LABEL_WALL).mean() >= 0.95
     return Scan(cols_n, floor_wall_row_n, h - floor_free_n - 0.5, ceiling_wall_row_n, ceiling_free_n - 0.5, spans_n,
                 np.asarray(K_33, np.float64), np.asarray(world_T_cam, np.float64))
-
-
-def refine_edges(grey_hw: np.ndarray, cols_n: np.ndarray, rows_n: np.ndarray, radius_px: int,
-                 min_contrast: float) -> np.ndarray:
-    """rows_n (pixel-edge rows, NaN: none) of the columns cols_n moved to the edge within radius_px
-    with the largest grey step (averaged over the column and its two neighbours), where that step
-    is at least min_contrast (grey 0-1); kept where none is."""
-    h, w = grey_hw.shape
-    out = rows_n.copy()
-    j = np.flatnonzero(np.isfinite(rows_n))
-    if not len(j):
-        return out
-    step_hw = np.abs(np.diff(grey_hw, axis=0))          # step_hw[i]: the edge at row i + 0.5
-    step_hw = (step_hw + np.roll(step_hw, 1, axis=1) + np.roll(step_hw, -1, axis=1)) / 3.0
-    offsets_r = np.arange(-int(radius_px), int(radius_px) + 1)
-    edge_jr = np.floor(rows_n[j])[:, None].astype(np.int64) + offsets_r[None, :]    # edge e + 0.5 is step row e
-    valid_jr = (edge_jr >= 0) & (edge_jr < h - 1)
-    steps_jr = np.where(valid_jr, step_hw[edge_jr.clip(0, h - 2), cols_n[j].clip(0, w - 1)[:, None]], -1.0)
-    best_j = np.argmax(steps_jr, axis=1)
-    strong_j = steps_jr[np.arange(len(j)), best_j] >= min_contrast
-    out[j[strong_j]] = edge_jr[np.arange(len(j)), best_j][strong_j] + 0.5
-    return out
 
 
 def _level_readings(lab_hc: np.ndarray, level_label: int, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -304,7 +265,7 @@ class FloorScanMap:
     def n_cells(self) -> int:
         return self._wall_w.size
 
-    def _level_readings(self, scan: Scan, wall_row_n: np.ndarray, free_row_n: np.ndarray, level_z_m: float):
+    def _plane_readings(self, scan: Scan, wall_row_n: np.ndarray, free_row_n: np.ndarray, level_z_m: float):
         """(wall_xy_n2 (NaN: none), wall_sigma_n (m), free_range_n (m, 0: none), dir_n2) of a scan's
         level readings on the plane z = level_z_m; free ranges end free_margin_px of range error
         short of the wall reading and at max_range_m."""
@@ -344,7 +305,7 @@ class FloorScanMap:
         floor contact gives the wall's distance, the ceiling contact's ray its height there."""
         if self.floor_z_m is None or not scan.spans_n.any():
             return
-        wall_xy_n2, _, _, _ = self._level_readings(scan, scan.floor_wall_row_n, scan.floor_free_row_n, self.floor_z_m)
+        wall_xy_n2, _, _, _ = self._plane_readings(scan, scan.floor_wall_row_n, scan.floor_free_row_n, self.floor_z_m)
         j = np.flatnonzero(scan.spans_n & np.isfinite(wall_xy_n2[:, 0]))
         if not len(j):
             return
@@ -363,7 +324,7 @@ class FloorScanMap:
         origin_2 = scan.world_T_cam[:2, 3]
         free_cells, wall_cells, wall_weights, wall_xys = [], [], [], []
         for wall_row_n, free_row_n, level_z_m in levels:
-            wall_xy_n2, sigma_n, free_range_n, dir_n2 = self._level_readings(scan, wall_row_n, free_row_n, level_z_m)
+            wall_xy_n2, sigma_n, free_range_n, dir_n2 = self._plane_readings(scan, wall_row_n, free_row_n, level_z_m)
             # free space: samples every half cell along each ray
             steps_n = np.floor(free_range_n / (0.5 * c.cell_m)).astype(np.int64)
             if steps_n.sum() > 0:
