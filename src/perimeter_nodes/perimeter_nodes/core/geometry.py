@@ -64,3 +64,12 @@ def pixels_to_camera(u_n: np.ndarray, v_n: np.ndarray, z_n: np.ndarray, intrinsi
     z_n = np.asarray(z_n, dtype=np.float64)
     return np.column_stack([(u_n - intrinsics.cx) / intrinsics.fx * z_n, (v_n - intrinsics.cy) / intrinsics.fy * z_n,
                             z_n])
+
+
+def pixel_rays(K_33: np.ndarray, world_T_cam: np.ndarray, rows_n: np.ndarray,
+               cols_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(camera rays (3, n) with z = 1, the same rays rotated into the world) through the image
+    points (rows_n, cols_n) in pixel coordinates (pixel centres at integers)."""
+    pixels_3n = np.stack([np.asarray(cols_n, np.float64), np.asarray(rows_n, np.float64), np.ones(len(cols_n))])
+    cam_3n = np.linalg.solve(K_33, pixels_3n)
+    return cam_3n, world_T_cam[:3, :3] @ cam_3n

@@ -79,7 +79,6 @@ class ReplayNode(Node):
                       for t in input_topics}
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
-        self.in_flight: set[int] = set()
         self._end_pending: set[int] = set()     # in flight, no end reported yet
         self._depth_pending: set[int] = set()   # in flight, stereo not reported done yet
         self.done: OrderedDict = OrderedDict()  # stamp_ns -> 'node:status' of the latest frames (bounded)
@@ -113,15 +112,11 @@ class ReplayNode(Node):
                         del self.outputs.estimator_failures[next(iter(self.outputs.estimator_failures))]
                 elif status == DEPTH_DONE:
                     self._depth_pending.discard(stamp)
-                    if stamp not in self._end_pending:
-                        self.in_flight.discard(stamp)
                 else:
                     self.done[stamp] = f'{node}:{status}'
                     while len(self.done) > DONE_KEPT:       # a live stream runs for hours: fold the oldest
                         self._done_folded[self.done.popitem(last=False)[1]] += 1
                     self._end_pending.discard(stamp)
-                    if stamp not in self._depth_pending:
-                        self.in_flight.discard(stamp)
                     if status == 'fused':
                         self.fused_stamps.append(stamp)
             elif topic == '/perimeter/polygon':
@@ -173,10 +168,14 @@ class ReplayNode(Node):
         """A frame is in flight until a node reports its end and, with wait_for_depth (an RGB-only
         stream), until mvs_depth reports its stereo done (DEPTH_DONE)."""
         with self._lock:
-            self.in_flight.add(stamp_ns)
             self._end_pending.add(stamp_ns)
             if wait_for_depth:
                 self._depth_pending.add(stamp_ns)
+
+    @property
+    def in_flight(self) -> set[int]:
+        """Stamps of the frames in flight: an end or (RGB-only) the stereo's report still to come."""
+        return self._end_pending | self._depth_pending
 
     def wait_in_flight_below(self, limit: int, timeout_s: float) -> bool:
         """Block until fewer than `limit` frames are in flight; False on timeout."""
@@ -192,7 +191,6 @@ class ReplayNode(Node):
     def forget_in_flight(self) -> int:
         with self._lock:
             n = len(self.in_flight)
-            self.in_flight.clear()
             self._end_pending.clear()
             self._depth_pending.clear()
             return n

@@ -210,9 +210,10 @@ class TsdfFuserNode(GraphNode):
         intr = self.inputs.intrinsics_for(labels_hw.shape, 'labels')
         floor_z, source = self._floor_z()
         self.diagnostic_values['floor_z_source'] = source
-        given = np.isfinite(self.floor_z_param)     # a given floor is taken as it is, a measured one once it moved
-        if floor_z is not None and (self.scan_map.floor_z_m is None or (given and floor_z != self.scan_map.floor_z_m)
-                                    or abs(floor_z - self.scan_map.floor_z_m) > self.scan_map.config.level_tolerance_m):
+        # a given floor is taken as it is, a measured one once it moved by more than the tolerance
+        tolerance_m = 0.0 if np.isfinite(self.floor_z_param) else self.scan_map.config.level_tolerance_m
+        if floor_z is not None and (self.scan_map.floor_z_m is None
+                                    or abs(floor_z - self.scan_map.floor_z_m) > tolerance_m):
             with self.timed('floor_scan_refuse'):
                 self.scan_map.set_floor_z(floor_z)
         with self.timed('floor_scan'):

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError, InputError
+from ..geometry import pixel_rays
 from ..types import LABEL_CEILING, LABEL_FLOOR, LABEL_WALL
 
 
@@ -66,14 +67,6 @@ class CompletionConfig:
                               'and 0 < min_depth_m < max_depth_m')
 
 
-def _rays_world_3n(K_33: np.ndarray, world_T_cam: np.ndarray, rows_n: np.ndarray,
-                   cols_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(camera rays (3, n) with z = 1, the same rays rotated into `map`) of pixel centres (rows, cols)."""
-    pixels_3n = np.stack([cols_n.astype(np.float64), rows_n.astype(np.float64), np.ones(len(cols_n))])
-    cam_3n = np.linalg.solve(K_33, pixels_3n)
-    return cam_3n, world_T_cam[:3, :3] @ cam_3n
-
-
 def contact_rows(labels_hw: np.ndarray, level_label: int, min_run_px: int) -> tuple[np.ndarray, np.ndarray]:
     """(cols, rows) of the columns with a wall/level contact: for LABEL_FLOOR the lowest wall pixel
     with min_run_px floor pixels below it, for LABEL_CEILING the highest wall pixel with
@@ -102,7 +95,7 @@ def contact_points(cols: np.ndarray, rows: np.ndarray, level_label: int, K_33: n
     """(cols, xy (n, 2) in `map`) where the rays through the contacts (the pixel edge between the
     wall and the level) meet the plane z = level_z_m; contacts whose ray misses it are left out."""
     edge_rows = rows + (0.5 if level_label == LABEL_FLOOR else -0.5)
-    _, ray_3n = _rays_world_3n(K_33, world_T_cam, edge_rows, cols)
+    _, ray_3n = pixel_rays(K_33, world_T_cam, edge_rows, cols)
     origin_3 = world_T_cam[:3, 3]
     with np.errstate(divide='ignore', invalid='ignore'):
         t_n = (level_z_m - origin_3[2]) / ray_3n[2]
@@ -125,7 +118,7 @@ def confirmed_by_floor_depth(cols: np.ndarray, rows: np.ndarray, depth_hw: np.nd
     cc = (cols[:, None, None] + 0 * dr[None, :, None] + dc[None, None, :]).clip(0, w - 1)
     rr, cc = rr.reshape(len(cols), -1), cc.reshape(len(cols), -1)
     measured = (labels_hw[rr, cc] == LABEL_FLOOR) & (depth_hw[rr, cc] > 0)
-    cam_3n, ray_3n = _rays_world_3n(K_33, world_T_cam, rr.ravel(), cc.ravel())
+    cam_3n, ray_3n = pixel_rays(K_33, world_T_cam, rr.ravel(), cc.ravel())
     with np.errstate(divide='ignore', invalid='ignore'):
         plane_z_n = (floor_z_m - world_T_cam[2, 3]) / ray_3n[2] * cam_3n[2]
     agree = measured & (np.abs(depth_hw[rr, cc] / plane_z_n.reshape(rr.shape) - 1.0) <= tolerance)
@@ -212,7 +205,7 @@ class WallCompleter:
                        world_T_cam: np.ndarray) -> None:
         rows, cols = np.nonzero((labels_hw == LABEL_FLOOR) & (depth_hw > 0))
         if len(rows) >= self.config.min_floor_pixels:
-            _, ray_3n = _rays_world_3n(K_33, world_T_cam, rows, cols)
+            _, ray_3n = pixel_rays(K_33, world_T_cam, rows, cols)
             self._floor_z.append(float(np.median(world_T_cam[2, 3] + ray_3n[2] * depth_hw[rows, cols])))
 
     def contacts(self, depth_hw: np.ndarray, labels_hw: np.ndarray, K_33: np.ndarray,
@@ -233,7 +226,7 @@ class WallCompleter:
         both, i_floor, i_ceiling = np.intersect1d(floor_cols, ceiling_cols, return_indices=True)
         if len(both) == 0:
             return
-        _, ray_3n = _rays_world_3n(K_33, world_T_cam, ceiling_rows[i_ceiling] - 0.5, both)
+        _, ray_3n = pixel_rays(K_33, world_T_cam, ceiling_rows[i_ceiling] - 0.5, both)
         distance_n = np.linalg.norm(floor_xy[i_floor] - world_T_cam[:2, 3], axis=1)
         height_n = world_T_cam[2, 3] + distance_n * ray_3n[2] / np.linalg.norm(ray_3n[:2], axis=0)
         self._ceiling_z.append(float(np.median(height_n)))
@@ -273,7 +266,7 @@ class WallCompleter:
                     in_run_hc = (row_h1 >= contact_c) & (row_h1 < last_c)
                 rr, cc = np.nonzero(in_run_hc)
                 cc = run_cols[cc]
-                cam_3n, ray_3n = _rays_world_3n(K_33, world_T_cam, rr, cc)
+                cam_3n, ray_3n = pixel_rays(K_33, world_T_cam, rr, cc)
                 normal_2 = np.array([-direction_2[1], direction_2[0]])
                 with np.errstate(divide='ignore', invalid='ignore'):
                     z_n = ((centre_2 - origin_3[:2]) @ normal_2) / (normal_2 @ ray_3n[:2]) * cam_3n[2]

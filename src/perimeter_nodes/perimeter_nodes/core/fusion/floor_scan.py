@@ -29,6 +29,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import ConfigError, InputError
+from ..geometry import pixel_rays
 from ..types import LABEL_CEILING, LABEL_FLOOR, LABEL_WALL
 
 CEILING_SAMPLES_KEPT = 20_000
@@ -275,14 +276,11 @@ class FloorScanMap:
         if height_m < 1e-3:
             n = len(scan.cols_n)
             return np.full((n, 2), np.nan), np.full(n, np.inf), np.zeros(n), np.zeros((n, 2))
-        K_inv = np.linalg.inv(scan.K_33)
         focal_px = float(scan.K_33[1, 1])
         dir_n2 = np.zeros((len(scan.cols_n), 2))
         out = []
         for rows_n in (wall_row_n, free_row_n):
-            pixels_3n = np.stack([scan.cols_n.astype(np.float64), np.nan_to_num(rows_n, nan=0.0),
-                                  np.ones(len(rows_n))])
-            ray_3n = scan.world_T_cam[:3, :3] @ (K_inv @ pixels_3n)
+            _, ray_3n = pixel_rays(scan.K_33, scan.world_T_cam, np.nan_to_num(rows_n, nan=0.0), scan.cols_n)
             with np.errstate(divide='ignore', invalid='ignore'):
                 t_n = (level_z_m - origin_3[2]) / ray_3n[2]
             ok = np.isfinite(rows_n) & np.isfinite(t_n) & (t_n > 0)
@@ -311,8 +309,7 @@ class FloorScanMap:
             return
         origin_3 = scan.world_T_cam[:3, 3]
         distance_j = np.linalg.norm(wall_xy_n2[j] - origin_3[:2], axis=1)
-        pixels_3j = np.stack([scan.cols_n[j].astype(np.float64), scan.ceiling_wall_row_n[j], np.ones(len(j))])
-        ray_3j = scan.world_T_cam[:3, :3] @ np.linalg.solve(scan.K_33, pixels_3j)
+        _, ray_3j = pixel_rays(scan.K_33, scan.world_T_cam, scan.ceiling_wall_row_n[j], scan.cols_n[j])
         height_j = origin_3[2] + distance_j * ray_3j[2] / np.linalg.norm(ray_3j[:2], axis=0)
         self._ceiling_samples.extend(height_j[height_j > origin_3[2]].tolist())
 
