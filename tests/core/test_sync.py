@@ -1,4 +1,4 @@
-from perimeter_nodes.core.sync import StampMatcher
+from perimeter_nodes.core.sync import FrameGate, StampMatcher
 
 MS = 1_000_000
 
@@ -59,3 +59,44 @@ def test_partners_no_frame_can_match_are_released_and_bytes_are_bounded():
     assert matcher.nbytes <= 64 * 2**20
     matched, _ = matcher.add('image', 199 * 66 * ms, 'image 199')  # the newest still matches
     assert len(matched) == 1
+
+
+class _Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+def test_gate_admits_a_window_then_the_newest_candidate_skipping_the_rest_whole():
+    clock = _Clock()
+    gate = FrameGate(window=2, timeout_s=1.0, clock=clock)
+    assert gate.offer(1, 'a') == ([(1, 'a')], [])
+    assert gate.offer(2, 'b') == ([(2, 'b')], [])
+    assert gate.offer(3, 'c') == ([], [])           # the window is full: 3 waits
+    assert gate.offer(4, 'd') == ([], [3])          # ... and a newer frame replaces it
+    assert gate.offer(0, 'late') == ([], [0])       # an older straggler never replaces the candidate
+    assert gate.ended(99) == []                     # an end of a frame never admitted changes nothing
+    assert gate.ended(1) == [(4, 'd')]              # a slot frees: the newest frame goes in
+    assert gate.in_flight == 2
+    assert gate.ended(2) == [] and gate.ended(4) == [] and gate.in_flight == 0
+    assert gate.offer(5, 'e') == ([(5, 'e')], [])
+
+
+def test_gate_frees_the_slot_of_a_frame_whose_end_never_comes():
+    clock = _Clock()
+    gate = FrameGate(window=1, timeout_s=1.0, clock=clock)
+    gate.offer(1, 'a')
+    assert gate.offer(2, 'b') == ([], [])
+    clock.t = 0.5
+    assert gate.offer(3, 'c') == ([], [2])
+    clock.t = 1.5                                   # frame 1's end was lost
+    assert gate.offer(4, 'd') == ([(4, 'd')], [3])
+    assert gate.expired == 1
+
+
+def test_gate_window_zero_admits_everything():
+    gate = FrameGate(window=0, timeout_s=1.0, clock=_Clock())
+    assert [gate.offer(s, s)[0] for s in range(5)] == [[(s, s)] for s in range(5)]
+    assert gate.in_flight == 0

@@ -74,10 +74,11 @@ def test_bad_messages_are_counted_and_skipped(ros_graph, wait_for):
     assert wait_for(lambda: seg.counters['bad_pose'] >= 1 and seg.counters['pose_wrong_frame'] >= 1), \
         dict(seg.counters)  # wall_seg gets the same messages on its own subscriptions, maybe later
 
-    # NaN / negative / inf depth and a depth image of another resolution still give a frame
+    # NaN / negative / inf depth and a depth image of another resolution and aspect still give a
+    # frame (resized to the colour image, with a warning: unregistered depth)
     t = 3_000_000_000
     feed.good_frame(t, depth_m=np.nan)
-    d = np.full((120, 160), 2.0, np.float32)
+    d = np.full((100, 160), 2.0, np.float32)
     d[0, 0] = -1
     d[1, 1] = np.inf
     feed.send('depth', m.depth_to_image(d, t + 100_000_000, 'cam'))

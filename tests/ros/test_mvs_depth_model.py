@@ -81,3 +81,36 @@ def test_classical_parameters_reach_the_depth_path(context):
         node.destroy_node()
     with pytest.raises(ValueError, match='aggregation_radius_px'):
         _node(context, aggregation_radius_px=-1)
+
+
+def test_the_head_admits_a_window_of_frames_skips_whole_ones_while_busy_and_sends_depth_at_fusion_size(context):
+    # Sensor depth: frames 1 and 2 go in; 3 waits and is replaced by 4 (3 skipped_busy); 4 goes in
+    # when tsdf_fuser reports the end of 1. The published depth is at fusion_width_px, the colour
+    # image's aspect.
+    import numpy as np
+
+    from perimeter_nodes.core.io import messages
+    from perimeter_nodes.core.types import Intrinsics
+    from perimeter_nodes.ros.base import SKIPPED_BUSY
+    node = _node(context, depth_source='sensor', max_frames_in_flight=2, fusion_width_px=32)
+    published, statuses = [], []
+    node.pub.publish = lambda raw: published.append(messages.image_to_depth(messages.deserialize(raw, messages.IMAGE)))
+    node.frame_done = lambda stamp_ns, status: statuses.append((stamp_ns, status))
+    node.inputs.intrinsics = Intrinsics(50.0, 50.0, 31.5, 23.5, 64, 48)
+    rgb_hw3, depth_hw = np.zeros((48, 64, 3), np.uint8), np.full((48, 64), 2.0, np.float32)
+
+    def end(stamp_ns, node_status='tsdf_fuser:fused'):
+        node._on_frame_done(messages.serialize(messages.make_header(stamp_ns, node_status)))
+
+    try:
+        for stamp in (1, 2, 3, 4):
+            node._on_image(stamp, rgb_hw3)
+            node._on_depth(stamp, depth_hw)
+        assert len(published) == 2 and statuses == [(3, SKIPPED_BUSY)]
+        assert published[0].shape == (24, 32) and np.all(published[0] == 2.0)
+        end(2, 'mvs_depth:depth_done')      # not an end
+        assert len(published) == 2
+        end(1)
+        assert len(published) == 3 and node.gate.in_flight == 2
+    finally:
+        node.destroy_node()

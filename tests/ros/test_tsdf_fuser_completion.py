@@ -38,7 +38,7 @@ def test_completion_gives_wall_points_where_the_stereo_depth_left_the_wall_empty
              for mode in ('on', 'off')}
     try:
         for mode, node in nodes.items():
-            node.inputs.intrinsics_for = lambda shape, source: sequence.intrinsics
+            node.inputs.intrinsics = sequence.intrinsics
             for index in range(0, 40, 4):
                 view = sequence.render_frame(index)
                 floor_only_hw = np.where(view.labels_hw == LABEL_FLOOR, view.depth_hw, 0.0).astype(np.float32)

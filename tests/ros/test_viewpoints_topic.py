@@ -58,7 +58,7 @@ def test_the_fuser_publishes_its_keyframes_camera_centres_with_the_wall_cloud(co
     received = []
     listener.create_subscription(PointCloud2, '/perimeter/viewpoints', received.append, latched_qos(), raw=True)
     try:
-        node.inputs.intrinsics_for = lambda shape, source: sequence.intrinsics
+        node.inputs.intrinsics = sequence.intrinsics
         for index in range(0, 40, 4):
             view = sequence.render_frame(index)
             node._fuse(Matched(int(sequence.stamps_ns[index]), {'depth': view.depth_hw, 'labels': view.labels_hw,

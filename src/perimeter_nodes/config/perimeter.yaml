@@ -3,6 +3,9 @@ mvs_depth:
   ros__parameters:
     depth_source: auto            # auto | sensor | mvs
     depth_timeout_s: 2.0          # auto: sensor depth silent this long (stream time): multi-view stereo until it returns
+    fusion_width_px: 320          # published depth width: what segmentation and fusion work at (colour aspect)
+    max_frames_in_flight: 3       # sensor depth: frames labelled and fused at once; newer ones wait, the rest skipped (0: all)
+    frame_in_flight_timeout_s: 2.0
     mvs_method: classical         # classical | network (models/<model_name>.pt; falls back to classical)
     model_name: mvdepthnet
     max_log_error: 0.2            # network: pixels predicted worse than this log-depth error stay empty

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from . import ros as _ros  # noqa: F401  (the graph's DDS environment, before rclpy makes a participant)
 from .core.errors import PerimeterError
 
 NODES = ('mvs_depth', 'wall_seg', 'tsdf_fuser', 'perimeter_estimator')  # pipeline order

@@ -35,6 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from ..core.errors import ConfigError
     from ..ros.replay import ReplayOptions, replay
     if args.rate < 0:
@@ -45,7 +47,12 @@ def run(args: argparse.Namespace) -> int:
                                   force=args.force,
                                   progress=not args.no_progress))
     print(f'frames: {result.frames_in} in, {result.frames_fused} fused, {result.frames_dropped} dropped, '
-          f'{result.frames_lost} lost; {result.skipped_messages} unreadable messages skipped')
+          f'{result.frames_skipped} skipped while the graph was busy, {result.frames_lost} lost; '
+          f'{result.skipped_messages} unreadable messages skipped')
+    if len(result.latency_s):
+        print(f'speed: {result.frames_fused / result.play_s:.1f} frames/s fused; a frame takes '
+              f'{np.median(result.latency_s):.2f} s from publication to fusion (median, '
+              f'{np.percentile(result.latency_s, 90):.2f} s p90)')
     print(f'recording: {result.mcap_path}')
     if result.polygon_n2 is None:
         print('no polygon: the graph did not see enough of the walls (see the logs in the output folder)')

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import bisect
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 
 @dataclass(frozen=True)
@@ -148,3 +148,58 @@ class StampMatcher:
 
     def pending(self) -> int:
         return len(self._stamps[self.streams[0]])
+
+
+class FrameGate:
+    """Admission at the head of a pipeline whose stages run at their own pace.
+
+    At most `window` admitted frames are in flight (admitted, end not yet reported). A frame that
+    arrives while the window is full waits as the one candidate; a newer arrival replaces it, so
+    when a slot frees the newest frame goes in and the ones in between are skipped whole (their
+    depth, labels and fusion together), never half-processed downstream. The pipeline so runs at
+    the rate of its slowest stage with at most `window` frames of lag. An admitted frame whose end
+    does not come within `timeout_s` (a stage that died or lost it) frees its slot.
+
+    window 0: every frame is admitted (no flow control)."""
+
+    def __init__(self, window: int, timeout_s: float, clock: Callable[[], float]):
+        if window < 0 or timeout_s <= 0:
+            raise ValueError(f'FrameGate needs window >= 0 and timeout_s > 0, got {window}, {timeout_s}')
+        self.window = int(window)
+        self.timeout_s = float(timeout_s)
+        self._clock = clock
+        self._in_flight: dict[int, float] = {}     # stamp_ns -> admission time (s)
+        self._candidate: tuple[int, Any] | None = None
+        self.expired = 0                            # admitted frames whose end never came
+
+    @property
+    def in_flight(self) -> int:
+        return len(self._in_flight)
+
+    def offer(self, stamp_ns: int, item: Any) -> tuple[list[tuple[int, Any]], list[int]]:
+        """A new frame: returns (admitted [(stamp_ns, item)], skipped stamps)."""
+        skipped = []
+        if self._candidate is not None:
+            if self._candidate[0] > stamp_ns:       # an older frame arriving late: the candidate stays
+                return [], [stamp_ns]
+            skipped.append(self._candidate[0])
+        self._candidate = (int(stamp_ns), item)
+        return self._admit(), skipped
+
+    def ended(self, stamp_ns: int) -> list[tuple[int, Any]]:
+        """A frame's end (any final status); unknown stamps are ignored. Returns the frames admitted."""
+        self._in_flight.pop(int(stamp_ns), None)
+        return self._admit()
+
+    def _admit(self) -> list[tuple[int, Any]]:
+        now = self._clock()
+        for stamp, t in list(self._in_flight.items()):
+            if now - t > self.timeout_s:
+                del self._in_flight[stamp]
+                self.expired += 1
+        if self._candidate is None or (self.window and len(self._in_flight) >= self.window):
+            return []
+        admitted, self._candidate = self._candidate, None
+        if self.window:
+            self._in_flight[admitted[0]] = now
+        return [admitted]

@@ -30,6 +30,7 @@ from rclpy.qos_overriding_options import InvalidQosOverridesError
 from std_msgs.msg import Header
 
 from ..core.io import messages
+from . import DDS_PROFILE
 from .qos import latched_qos, overridable
 
 FRAME_DONE_TOPIC = '/perimeter/frame_done'
@@ -38,6 +39,18 @@ FRAME_DONE_TOPIC = '/perimeter/frame_done'
 # with flow control waits for both, so that stereo sees every frame it would see live at any pace.
 DEPTH_DONE = 'depth_done'
 FRAME_DONE_HISTORY = 100
+# the status mvs_depth gives a frame it left out because the graph was still busy with earlier ones
+SKIPPED_BUSY = 'skipped_busy'
+
+
+def frame_end(raw: bytes) -> int | None:
+    """The stamp of the frame a /perimeter/frame_done message ends, or None: DEPTH_DONE and the
+    estimator's reports are not a frame's end."""
+    h = messages.deserialize(raw, messages.HEADER)
+    node, _, status = h.frame_id.partition(':')
+    if status == DEPTH_DONE or node == 'perimeter_estimator':
+        return None
+    return messages.stamp_to_ns(h.stamp)
 WARN_PERIOD_S = 10.0
 
 
@@ -334,7 +347,7 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
         if self._destroyed:
             return
         state = self.lifecycle_state
-        values = {'lifecycle_state': state, **self.diagnostic_values}
+        values = {'lifecycle_state': state, 'dds_profile': DDS_PROFILE, **self.diagnostic_values}
         values.update({f'{k}_ms_median': f'{v:.2f}' for k, v in self.timing_medians_ms().items()})
         values.update({f'count_{k}': v for k, v in sorted(self.counters.items())})
         level, status = (0 if self.status_message == 'ok' else 1), self.status_message

@@ -55,15 +55,20 @@ class CameraInputs:
             node.subscribe(Image, topic, self._depth_cb, qos if depth_is_sensor else stream_qos())
             self.depth_topic = topic
 
-    def intrinsics_for(self, shape_hw: tuple, what: str) -> Intrinsics:
-        """The camera_info intrinsics, checked against an image of `shape_hw`; FrameRejected if none."""
+    def intrinsics_for(self, shape_hw: tuple, what: str, resampled: bool = False) -> Intrinsics:
+        """The camera_info intrinsics for an image of `shape_hw`; FrameRejected if none or if the size
+        differs. resampled: the graph's own streams (depth, labels) may be the camera image resampled
+        to another size of the same aspect (within a pixel): the intrinsics are scaled to it."""
         intr = self.intrinsics
         if intr is None:
             raise FrameRejected('no_camera_info', 'no valid camera_info received yet')
-        if tuple(shape_hw[:2]) != (intr.height, intr.width):
-            raise FrameRejected(f'{what}_size_mismatch', f'{what} is {shape_hw[1]}x{shape_hw[0]} but camera_info '
-                                                         f'says {intr.width}x{intr.height}')
-        return intr
+        h, w = shape_hw[:2]
+        if (h, w) == (intr.height, intr.width):
+            return intr
+        if resampled and abs(round(w * intr.height / intr.width) - h) <= 1:
+            return intr.scaled(w, h)
+        raise FrameRejected(f'{what}_size_mismatch', f'{what} is {w}x{h} but camera_info says '
+                                                     f'{intr.width}x{intr.height}')
 
     def _decode(self, raw: bytes, msgtype: str, convert: Callable, key: str, what: str):
         """(message, converted payload), or None after a counted warning when either step fails."""

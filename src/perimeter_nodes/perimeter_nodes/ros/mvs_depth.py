@@ -1,7 +1,14 @@
-"""mvs_depth: publishes /perimeter/depth (32FC1 metres, the colour image's header) per frame.
+"""mvs_depth: publishes /perimeter/depth (32FC1 metres, the colour image's header) per frame, at
+the resolution fusion uses (`fusion_width_px`, the colour image's aspect; never above the colour
+resolution; downstream intrinsics are camera_info scaled to it).
 
 Sensor depth, when the camera has it, passes through (16UC1 millimetres become metres, invalid
-values 0, resized to the colour resolution). For RGB-only input, depth comes from multi-view stereo
+values 0). This node is the head of the RGB-D graph: it admits a frame only while fewer than
+`max_frames_in_flight` of the frames it admitted are still being labelled and fused (their end on
+/perimeter/frame_done); a frame arriving while the graph is busy waits as the one candidate, a
+newer one replaces it, and the frames in between are skipped whole (`skipped_busy`). So under load
+the graph fuses at the rate of its slowest stage, with the newest frames, instead of each node
+dropping different ones (core.sync.FrameGate). For RGB-only input, depth comes from multi-view stereo
 on keyframes: a 64-plane cost volume over stored past frames within 0.3 m / 25 deg (40 deg when
 none is within 25) whose baseline gives enough parallax at the scene depth (the median of the
 previous estimate; 2.5 m when none passes at that), turned into depth by the classical winner-take-all path
@@ -18,9 +25,12 @@ frames are reported downstream, or `dropped` here.
 """
 from __future__ import annotations
 
+import time
+
 import cv2
 import numpy as np
 from sensor_msgs.msg import Image
+from std_msgs.msg import Header
 
 from ..core.depth import DEFAULT_DEPTH_MODEL, NetworkDepthConfig, make_depth_estimator
 from ..core.depth.classical import ClassicalConfig
@@ -28,11 +38,12 @@ from ..core.depth.consistency import ConsistencyConfig, ConsistencyFilter
 from ..core.depth.keyframes import DEFAULT_SCENE_DEPTH_M, KeyframeStore, NeighbourConfig, relative_motion, scene_depth_m
 from ..core.errors import InputError, ModelError
 from ..core.io import messages
-from ..core.sync import StampMatcher
+from ..core.sync import FrameGate, StampMatcher
 from ..core.types import PosedFrame
-from .base import DEPTH_DONE, FrameRejected, GraphNode, run
+from .base import DEPTH_DONE, FRAME_DONE_HISTORY, FRAME_DONE_TOPIC, SKIPPED_BUSY, FrameRejected, GraphNode, \
+    frame_end, run
 from .inputs import CameraInputs
-from .qos import stream_qos
+from .qos import latched_qos, stream_qos
 
 
 class MvsDepthNode(GraphNode):
@@ -44,6 +55,16 @@ class MvsDepthNode(GraphNode):
         self.pub = self.create_publisher(Image, self.param('output_topic', '/perimeter/depth', 'depth output'),
                                          stream_qos())
         self.rgbd = StampMatcher(('image', 'depth'), int(tol_ms * 1e6))
+        self.fusion_width_px = self.param('fusion_width_px', 320, 'width of the published depth (px; the colour '
+                                          "image's aspect, at most its width): the resolution segmentation and "
+                                          'fusion work at', (16, 8192))
+        self.gate = FrameGate(
+            self.param('max_frames_in_flight', 3, 'sensor depth: frames admitted while earlier ones are still '
+                       'being labelled and fused (0: every frame, no flow control)', (0, 100)),
+            self.param('frame_in_flight_timeout_s', 2.0, 'an admitted frame whose end is not reported within this '
+                       'frees its slot (s)', (0.05, 600.0)),
+            clock=time.monotonic)
+        self.subscribe(Header, FRAME_DONE_TOPIC, self._on_frame_done, latched_qos(FRAME_DONE_HISTORY))
         self.mvs = StampMatcher(('image', 'pose'), int(tol_ms * 1e6))
         self.depth_grace_ns = int(1e9 * self.param(
             'depth_grace_s', 1.0, 'auto mode: stream time to wait for a first depth image before using MVS, '
@@ -198,8 +219,24 @@ class MvsDepthNode(GraphNode):
         return uses
 
     def _handle(self, matched: list, dropped: list, passthrough: bool) -> None:
-        self.handle_frames(matched, dropped, self._publish_sensor_depth if passthrough else self._mvs_frame,
+        self.handle_frames(matched, dropped, self._offer_sensor_frame if passthrough else self._mvs_frame,
                            drop_status='dropped' if passthrough else DEPTH_DONE)
+
+    def _offer_sensor_frame(self, m) -> None:
+        admitted, skipped = self.gate.offer(m.stamp_ns, m)
+        self._pass_admitted(admitted)
+        for stamp_ns in skipped:
+            self.counters[SKIPPED_BUSY] += 1
+            self.frame_done(stamp_ns, SKIPPED_BUSY)
+
+    def _pass_admitted(self, admitted: list) -> None:
+        self.handle_frames([m for _, m in admitted], [], self._publish_sensor_depth)
+        self.counters['gate_expired'] = self.gate.expired
+
+    def _on_frame_done(self, raw: bytes) -> None:
+        stamp_ns = frame_end(raw)
+        if stamp_ns is not None:
+            self._pass_admitted(self.gate.ended(stamp_ns))
 
     def _is_keyframe(self, world_T_cam: np.ndarray) -> bool:
         if self._last_keyframe_T is None:
@@ -229,27 +266,33 @@ class MvsDepthNode(GraphNode):
                     self.diagnostic_values['classical_thresholds'] = \
                         f'{kind} (image noise {estimate.image_noise_sigma:.4f})'
                 self.scene_depth_m = scene_depth_m(estimate.depth_hw, self.scene_depth_m)
-                confirmed_hw = self.consistency.filter(estimate.depth_hw, estimate.intrinsics.K_33, world_T_cam)
-                depth_hw = cv2.resize(confirmed_hw, (intr.width, intr.height), interpolation=cv2.INTER_NEAREST)
+                depth_hw = self.consistency.filter(estimate.depth_hw, estimate.intrinsics.K_33, world_T_cam)
         except InputError as err:
             raise FrameRejected('mvs_failed', f'multi-view stereo failed: {err}') from err
         self._last_keyframe_T = world_T_cam
         self.counters['keyframes'] += 1
-        self._publish(m.stamp_ns, depth_hw)
+        self._publish(m.stamp_ns, depth_hw, rgb_hw3.shape)
         self.frame_done(m.stamp_ns, DEPTH_DONE)
 
     def _publish_sensor_depth(self, m) -> None:
         rgb_hw3, depth_hw = m.items['image'], m.items['depth']
-        with self.timed('depth'):
-            h, w = rgb_hw3.shape[:2]
-            if depth_hw.shape != (h, w):
-                self.warn('depth_resized', f'depth {depth_hw.shape[1]}x{depth_hw.shape[0]} resized to the '
-                                           f'colour image {w}x{h}')
-                depth_hw = cv2.resize(depth_hw, (w, h), interpolation=cv2.INTER_NEAREST)
-        self._publish(m.stamp_ns, depth_hw)
+        h, w = rgb_hw3.shape[:2]
+        if depth_hw.shape[0] * w != depth_hw.shape[1] * h:
+            self.warn('depth_resized', f'depth {depth_hw.shape[1]}x{depth_hw.shape[0]} has another aspect than the '
+                                       f'colour image {w}x{h}: resized to it (register the depth to the colour '
+                                       'camera)')
+        self._publish(m.stamp_ns, depth_hw, rgb_hw3.shape)
 
-    def _publish(self, stamp_ns: int, depth_hw: np.ndarray) -> None:
-        self.pub.publish(messages.serialize(messages.depth_to_image(depth_hw, stamp_ns, self.inputs.camera_frame)))
+    def _publish(self, stamp_ns: int, depth_hw: np.ndarray, colour_shape: tuple) -> None:
+        """Publish depth resampled to the fusion resolution (nearest: no depths mixed across edges)."""
+        h, w = colour_shape[:2]
+        out_w = min(w, self.fusion_width_px)
+        out_h = max(1, round(h * out_w / w))
+        with self.timed('depth'):
+            if depth_hw.shape != (out_h, out_w):
+                depth_hw = cv2.resize(depth_hw, (out_w, out_h), interpolation=cv2.INTER_NEAREST)
+            raw = messages.serialize(messages.depth_to_image(depth_hw, stamp_ns, self.inputs.camera_frame))
+        self.pub.publish(raw)
         self.counters['frames_out'] += 1
 
 

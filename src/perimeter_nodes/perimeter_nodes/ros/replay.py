@@ -6,7 +6,7 @@ import os
 import random
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +19,7 @@ from ..core.io.contract import (CAMERA_INFO_TOPIC, CONTRACT_MSGTYPES, DEPTH_TOPI
 from ..core.types import PerimeterEstimate
 from ..params import load_params, write_params
 from ..supervisor import NODES, NodeProcess, Supervisor, node_argv
-from .base import FRAME_DONE_TOPIC
+from .base import FRAME_DONE_TOPIC, SKIPPED_BUSY
 from .perimeter_estimator import STATE_FILE as ESTIMATOR_STATE_FILE
 
 DIAGNOSTICS_WAIT_S = 3.0  # longest wait for the nodes' last /diagnostics (sent every diagnostics_period_s, 1 s)
@@ -55,6 +55,10 @@ class ReplayResult:
     json_path: Path | None
     png_path: Path | None
     mcap_path: Path
+    frames_skipped: int = 0          # left out at the head while the graph was busy (--rate > 0)
+    play_s: float = float('nan')     # wall time from the first frame published to the last one's end
+    # per fused frame, in stamp order: wall time from its publication to its end in tsdf_fuser (s)
+    latency_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def plan_topics(reader: BagReader, use_depth: bool, log=None) -> tuple[str, list[str]]:
@@ -189,7 +193,7 @@ def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list
         from tqdm import tqdm
         progress = tqdm(total=n_images, unit='frame', desc='replay', smoothing=0.1)
     camera_xyz, frames_in, lost, skipped = [], 0, 0, 0
-    t0_wall = t0_log = None
+    t0_wall = t0_log = t_first = None
     last_poll = time.monotonic()
     for msg in reader.messages(topics, CONTRACT_MSGTYPES):
         if opts.rate > 0:
@@ -208,7 +212,10 @@ def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list
             if opts.rate == 0 and not player.wait_in_flight_below(opts.window, opts.frame_timeout_s):
                 lost += player.forget_in_flight()
             # RGB-only: a frame ends in tsdf_fuser, and waits for mvs_depth's stereo too (DEPTH_DONE)
-            player.mark_in_flight(messages.stamp_to_ns(decoded.header.stamp), wait_for_depth=DEPTH_TOPIC not in topics)
+            stamp_ns = messages.stamp_to_ns(decoded.header.stamp)
+            player.mark_in_flight(stamp_ns, wait_for_depth=DEPTH_TOPIC not in topics)
+            player.mark_published(stamp_ns)
+            t_first = time.monotonic() if t_first is None else t_first
             frames_in += 1
             if progress is not None:
                 progress.update(1)
@@ -229,6 +236,11 @@ def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list
         log(f'[replay] {reader.path} is truncated: replayed the {frames_in} frames it holds')
     if not player.wait_until(lambda: not player.in_flight, opts.frame_timeout_s):
         lost += player.forget_in_flight()
+    published_at = player.publication_times()
+    ends = [(stamp, t) for t, node, status, stamp in list(player.outputs.frame_events)
+            if status == 'fused' and stamp in published_at]
+    latency_s = np.array([t - published_at[stamp] for stamp, t in sorted(ends)])
+    play_s = (max(t for _, t in ends) - t_first) if ends else float('nan')
     _flush_and_wait(player, opts.frame_timeout_s * 2)
     finished_at = time.monotonic()
     tracked = _saved_perimeter(player, opts.out_dir / 'state' / ESTIMATOR_STATE_FILE, opts.frame_timeout_s, log)
@@ -236,8 +248,10 @@ def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list
     # sent after the last frame, so that the estimator's stages are in it even for a short bag.
     player.wait_until(lambda: all(player.outputs.diagnostics_at.get(node, 0.0) > finished_at for node in NODES),
                       DIAGNOSTICS_WAIT_S)
-    return _summarise(opts, player, frames_in, lost, skipped, np.asarray(camera_xyz).reshape(-1, 3), mcap_path,
-                      tracked)
+    result = _summarise(opts, player, frames_in, lost, skipped, np.asarray(camera_xyz).reshape(-1, 3), mcap_path,
+                        tracked)
+    skipped_busy = sum(n for s, n in player.status_counts().items() if s.endswith(f':{SKIPPED_BUSY}'))
+    return replace(result, frames_skipped=skipped_busy, play_s=play_s, latency_s=latency_s)
 
 
 def _flush_and_wait(player, timeout_s: float) -> None:

@@ -207,7 +207,7 @@ class TsdfFuserNode(GraphNode):
                 self.drop(old.stamp_ns, 'no_camera_info', f'frame at {old.stamp_ns} ns dropped: no valid camera_info '
                                                           f'received while {MAX_WAITING_FOR_INFO} more frames came')
             return
-        intr = self.inputs.intrinsics_for(labels_hw.shape, 'labels')
+        intr = self.inputs.intrinsics_for(labels_hw.shape, 'labels', resampled=True)
         floor_z, source = self._floor_z()
         self.diagnostic_values['floor_z_source'] = source
         # a given floor is taken as it is, a measured one once it moved by more than the tolerance
@@ -225,7 +225,7 @@ class TsdfFuserNode(GraphNode):
 
     def _fuse(self, m) -> None:
         depth_hw, labels_hw = m.items['depth'], m.items['labels']
-        intr = self.inputs.intrinsics_for(depth_hw.shape, 'depth')
+        intr = self.inputs.intrinsics_for(depth_hw.shape, 'depth', resampled=True)
         if labels_hw.shape != depth_hw.shape:
             raise FrameRejected('labels_size_mismatch', 'labels and depth differ in size')
         try:

@@ -11,6 +11,7 @@ diagnostics. `segmenter` is read at start (it decides whether the colour image i
 `model_name` and `torch_threads` at each configure."""
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from sensor_msgs.msg import Image
 
@@ -136,9 +137,12 @@ class WallSegNode(GraphNode):
             if depth_hw is None:    # the network alone
                 labels = self.network.segment(m.items['image'])
             else:
-                intr = self.inputs.intrinsics_for(depth_hw.shape, 'depth')
-                if 'image' in m.items:  # gated
-                    labels = self.network.segment(m.items['image'], depth_hw, intr.K_33, m.items['pose'])
+                intr = self.inputs.intrinsics_for(depth_hw.shape, 'depth', resampled=True)
+                if 'image' in m.items:  # gated, on the colour image at the depth's resolution
+                    rgb_hw3 = m.items['image']
+                    if rgb_hw3.shape[:2] != depth_hw.shape:
+                        rgb_hw3 = cv2.resize(rgb_hw3, depth_hw.shape[::-1], interpolation=cv2.INTER_AREA)
+                    labels = self.network.segment(rgb_hw3, depth_hw, intr.K_33, m.items['pose'])
                 else:
                     labels = self.segmenter.segment(depth_hw, intr.K_33, m.items['pose'])
             raw = messages.serialize(messages.labels_to_image(labels, m.stamp_ns, self.inputs.camera_frame))
