@@ -9,7 +9,7 @@ paths) on held-out synthetic rooms and on the real captures.
     machine, one thread.
 (b) accuracy: for each capture, `--frames` reference frames taken evenly over the sequence from one
     half of an even/odd split (`tune` = even, used for choosing parameters; `report` = odd, never
-    used for tuning), neighbours chosen from the frames before the reference by `KeyframeStore`, depth at
+    used for tuning), neighbours chosen from the frames before the reference by `NeighbourStore`, depth at
     320 px width (classical; the network runs at its trained width), scored against the sensor depth
     in 0.5-5 m, without the node's multi-view consistency filter. The synthetic rows are rooms of the
     depth network's test seeds (never used in training or model selection), scored against their
@@ -36,7 +36,7 @@ import torch  # noqa: E402
 from perimeter_nodes.core.depth import ClassicalConfig, NetworkDepthConfig, make_depth_estimator  # noqa: E402
 from perimeter_nodes.core.depth.cost_volume import build_cost_volume, inverse_depth_planes  # noqa: E402
 from perimeter_nodes.core.depth.evaluation import DepthErrorSums, depth_error_sums, reference_at  # noqa: E402
-from perimeter_nodes.core.depth.keyframes import (DEFAULT_SCENE_DEPTH_M, KeyframeStore, NeighbourConfig,  # noqa: E402
+from perimeter_nodes.core.depth.keyframes import (DEFAULT_SCENE_DEPTH_M, NeighbourStore, NeighbourConfig,  # noqa: E402
                                                    scene_depth_m)
 from perimeter_nodes.core.depth.network_training import TEST_SEED  # noqa: E402
 from perimeter_nodes.core.errors import ConfigError  # noqa: E402
@@ -94,7 +94,7 @@ def evaluate_frames(frames: list, n_frames: int, split: str, estimator, neighbou
         limit = ALL_NEIGHBOURS if label == 'all' else int(label)
         total, times_ms, scored, depth_m = DepthErrorSums(), [], 0, DEFAULT_SCENE_DEPTH_M
         for index in refs:
-            store = KeyframeStore(buffer_config)
+            store = NeighbourStore(buffer_config)
             for frame in frames[max(0, index - buffer_config.buffer_size):index]:
                 store.add(frame)
             neighbours = store.neighbours(frames[index], depth_m)[:limit]

@@ -12,7 +12,7 @@ from perimeter_nodes.core.depth.classical import ClassicalConfig, estimate_depth
 from perimeter_nodes.core.depth.cost_volume import build_cost_volume, inverse_depth_planes
 from perimeter_nodes.core.depth.consistency import ConsistencyConfig, ConsistencyFilter
 from perimeter_nodes.core.depth.evaluation import depth_error_sums, evaluate_depths, reference_at
-from perimeter_nodes.core.depth.keyframes import KeyframeStore, NeighbourConfig, relative_motion, scene_depth_m
+from perimeter_nodes.core.depth.keyframes import NeighbourStore, NeighbourConfig, relative_motion, scene_depth_m
 from perimeter_nodes.core.errors import ConfigError, InputError
 from perimeter_nodes.core.types import Intrinsics, PosedFrame
 
@@ -228,7 +228,7 @@ def test_factory_builds_classical_and_rejects_unknown_methods():
 
 def test_keyframe_store_keeps_frames_by_motion_and_is_bounded():
     config = NeighbourConfig(store_min_translation_m=0.01, store_min_rotation_deg=2.0, buffer_size=3)
-    store = KeyframeStore(config)
+    store = NeighbourStore(config)
     gray_hw = _texture_hw()
     kept = [store.add(_frame(gray_hw, _pose((0.006 * i, 0.0, 0.0)), i)) for i in range(8)]
     assert kept == [True, False, True, False, True, False, True, False] and len(store) == 3  # 2, 4, 6 remain
@@ -241,11 +241,11 @@ def test_a_turning_camera_falls_back_to_neighbours_of_larger_rotation():
     gray_hw = _texture_hw()
     ref = _frame(gray_hw, _pose((0.2, 0.0, 0.0), yaw_deg=30.0), 100)
     for fallback_deg, expected in ((40.0, [0]), (0.0, []), (25.0, [])):
-        store = KeyframeStore(NeighbourConfig(max_rotation_deg=25.0, fallback_rotation_deg=fallback_deg,
+        store = NeighbourStore(NeighbourConfig(max_rotation_deg=25.0, fallback_rotation_deg=fallback_deg,
                                               store_min_translation_m=0.0))
         store.add(_frame(gray_hw, _pose((0.0, 0.0, 0.0)), 0))  # 30 deg away: only the fallback takes it
         assert [f.stamp_ns for f in store.neighbours(ref, scene_depth_m=2.0)] == expected
-    store = KeyframeStore(NeighbourConfig(store_min_translation_m=0.0))
+    store = NeighbourStore(NeighbourConfig(store_min_translation_m=0.0))
     store.add(_frame(gray_hw, _pose((0.0, 0.0, 0.0)), 0))
     store.add(_frame(gray_hw, _pose((0.1, 0.0, 0.0), yaw_deg=20.0), 1))  # within 25 deg: preferred
     assert [f.stamp_ns for f in store.neighbours(ref, scene_depth_m=2.0)] == [1]  # over the larger baseline
@@ -256,7 +256,7 @@ def test_a_turning_camera_falls_back_to_neighbours_of_larger_rotation():
 def test_neighbours_need_parallax_relative_to_the_scene_depth():
     config = NeighbourConfig(max_rotation_deg=15.0, min_baseline_m=0.02, min_parallax=0.05, max_neighbours=2,
                              store_min_translation_m=0.0, fallback_scene_depth_m=10.0)
-    store = KeyframeStore(config)
+    store = NeighbourStore(config)
     gray_hw = _texture_hw()
     for i, x_m in enumerate((0.0, 0.08, 0.12, 0.15)):
         store.add(_frame(gray_hw, _pose((x_m, 0.0, 0.0)), i))
@@ -282,11 +282,11 @@ def test_neighbours_need_parallax_relative_to_the_scene_depth():
 def test_an_inflated_scene_depth_falls_back_to_the_default_depth_for_its_parallax_test():
     # One far-off estimate must not leave every later keyframe without neighbours.
     gray_hw = _texture_hw()
-    store = KeyframeStore(NeighbourConfig(min_parallax=0.012, store_min_translation_m=0.0))
+    store = NeighbourStore(NeighbourConfig(min_parallax=0.012, store_min_translation_m=0.0))
     store.add(_frame(gray_hw, _pose((0.0, 0.0, 0.0)), 0))
     ref = _frame(gray_hw, _pose((0.05, 0.0, 0.0)), 1)       # 5 cm: enough at 2.5 m, not at 7 m (8.4 cm)
     assert [f.stamp_ns for f in store.neighbours(ref, scene_depth_m=7.0)] == [0]
-    strict = KeyframeStore(NeighbourConfig(min_parallax=0.012, store_min_translation_m=0.0,
+    strict = NeighbourStore(NeighbourConfig(min_parallax=0.012, store_min_translation_m=0.0,
                                            fallback_scene_depth_m=7.0))
     strict.add(_frame(gray_hw, _pose((0.0, 0.0, 0.0)), 0))
     assert strict.neighbours(ref, scene_depth_m=7.0) == []

@@ -12,7 +12,7 @@ import torch
 
 from perimeter_nodes.core.depth.classical import ClassicalConfig, estimate_depth_classical
 from perimeter_nodes.core.depth.evaluation import DepthErrorSums, depth_error_sums, reference_at
-from perimeter_nodes.core.depth.keyframes import DEFAULT_SCENE_DEPTH_M, KeyframeStore, NeighbourConfig, scene_depth_m
+from perimeter_nodes.core.depth.keyframes import DEFAULT_SCENE_DEPTH_M, NeighbourStore, NeighbourConfig, scene_depth_m
 from perimeter_nodes.core.io.captures import iter_capture
 
 torch.set_num_threads(1)
@@ -28,7 +28,7 @@ def test_classical_depth_on_real_capture(name: str, fmt: str, start: int):
         pytest.skip(f'real capture {folder} is absent: put the shared data at ../shared/data or set '
                     'PERIMETER_SHARED_DATA')
     frames = list(itertools.islice(iter_capture(fmt, folder), start, start + 24))
-    store = KeyframeStore(NeighbourConfig())
+    store = NeighbourStore(NeighbourConfig())
     total, depth_m = DepthErrorSums(), DEFAULT_SCENE_DEPTH_M
     for index, ref in enumerate(frames):
         neighbours = store.neighbours(ref, depth_m)

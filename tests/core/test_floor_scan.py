@@ -134,3 +134,25 @@ def test_the_map_saves_to_plain_arrays_and_loads_back_exactly():
     with pytest.raises(InputError, match='incomplete'):
         loaded.load_arrays({k: v for k, v in arrays.items() if k != 'cols'})
     np.testing.assert_array_equal(loaded.wall_points(), m.wall_points())      # unchanged by the refusals
+
+
+def test_walls_hidden_behind_nearer_walls_from_every_viewpoint_are_not_walls():
+    # From the origin: a wall at x = 2 with a door gap at y 0.4-0.9, a cluster of misplaced
+    # readings 0.8 m behind it, a wall at x = 4 seen through the gap, and a lone speck at x = 1
+    # in front of the wall (it hides nothing).
+    from perimeter_nodes.core.fusion.floor_scan import visible_from
+    ys = np.arange(-1.0, 1.0, 0.02)
+    near = np.column_stack([np.full(len(ys), 2.0), ys])[(ys < 0.4) | (ys > 0.9)]
+    behind = np.column_stack([np.full(16, 2.8), np.linspace(-0.3, 0.3, 16)])
+    through_gap = np.column_stack([np.full(6, 4.0), np.linspace(1.3, 1.5, 6)])
+    behind_speck = np.array([[3.0, -0.9]])
+    speck = np.array([[1.0, -0.3]])
+    points = np.vstack([near, behind, through_gap, speck, behind_speck])
+    keep = visible_from(points, points, np.zeros((1, 2)))
+    k = np.cumsum([len(near), len(behind), len(through_gap), 1])
+    assert keep[:k[0]].all() and not keep[k[0]:k[1]].any() and keep[k[1]:k[2]].all() and keep[k[2]]
+    assert not keep[-1]                     # behind the wall at x = 2 (the speck is no occluder)
+    # seen from another viewpoint, behind the gap, the cluster is a wall again; without any
+    # viewpoint nothing is judged
+    assert visible_from(behind, points, np.array([[0.0, 0.0], [2.5, 0.65]])).all()
+    assert visible_from(behind, points, np.zeros((0, 2))).all()

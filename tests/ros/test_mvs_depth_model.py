@@ -91,7 +91,7 @@ def test_the_head_admits_a_window_of_frames_skips_whole_ones_while_busy_and_send
 
     from perimeter_nodes.core.io import messages
     from perimeter_nodes.core.types import Intrinsics
-    from perimeter_nodes.ros.base import SKIPPED_BUSY
+    from perimeter_nodes.ros.base import FrameStatus
     node = _node(context, depth_source='sensor', max_frames_in_flight=2, fusion_width_px=32)
     published, statuses = [], []
     node.pub.publish = lambda raw: published.append(messages.image_to_depth(messages.deserialize(raw, messages.IMAGE)))
@@ -106,7 +106,7 @@ def test_the_head_admits_a_window_of_frames_skips_whole_ones_while_busy_and_send
         for stamp in (1, 2, 3, 4):
             node._on_image(stamp, rgb_hw3)
             node._on_depth(stamp, depth_hw)
-        assert len(published) == 2 and statuses == [(3, SKIPPED_BUSY)]
+        assert len(published) == 2 and statuses == [(3, FrameStatus.SKIPPED_BUSY)]
         assert published[0].shape == (24, 32) and np.all(published[0] == 2.0)
         end(2, 'mvs_depth:depth_done')      # not an end
         assert len(published) == 2

@@ -87,3 +87,59 @@ def test_floor_scan_uses_the_floor_height_given_at_runtime_and_says_where_it_com
         assert not node.set_parameters([Parameter('voxel_size_m', value=0.1)])[0].successful    # read-only
     finally:
         node.destroy_node()
+
+
+def test_an_rgb_only_camera_publishes_the_visible_floor_scan_walls_instead_of_stereo_ones(context):
+    # Stereo depth of the walls of one frame, then floor scans of a spin: the published walls are
+    # the floor scan's alone (its visible cells), both with floor_scan_with_stereo_walls.
+    from perimeter_nodes.core.sync import Matched
+    from perimeter_nodes.core.synthetic.sequence import SynthConfig, generate
+    from perimeter_nodes.ros.tsdf_fuser import TsdfFuserNode
+    sequence = generate(SynthConfig(seed=8, kind='rectangle', n_frames=40, path_kind='spin', width=160, height=120,
+                                    noise=False))
+    nodes = {both: TsdfFuserNode(context=context, parameter_overrides=[
+        Parameter('floor_z_m', value=0.0), Parameter('floor_scan_with_stereo_walls', value=both),
+        Parameter('wall_completion', value='off')]) for both in (False, True)}
+    try:
+        for both, node in nodes.items():
+            node.frame_done = lambda stamp, status: None
+            node.inputs.intrinsics = sequence.intrinsics
+            view = sequence.render_frame(0)
+            node._fuse(Matched(int(sequence.stamps_ns[0]), {'depth': view.depth_hw, 'labels': view.labels_hw,
+                                                            'pose': sequence.poses_n44[0]}))
+            stereo = node.map.wall_points()
+            assert len(node.wall_points()) == len(stereo) > 0       # no floor scan yet: the TSDF's
+            for index in range(0, 40, 2):
+                node._fuse_scan(Matched(int(sequence.stamps_ns[index]), {
+                    'labels': sequence.render_frame(index).labels_hw, 'pose': sequence.poses_n44[index]}))
+            floor = node.scan_map.visible_wall_points(node._viewpoints()[:, :2])
+            assert len(floor) > 300
+            assert len(node.wall_points()) == len(floor) + (len(stereo) if both else 0)
+    finally:
+        for node in nodes.values():
+            node.destroy_node()
+
+
+def test_depth_at_the_fusion_width_is_fused_with_labels_of_the_full_colour_image(context):
+    # mvs_depth sends depth at fusion_width_px; the network labels the colour image at its own size
+    import cv2
+
+    from perimeter_nodes.core.sync import Matched
+    from perimeter_nodes.core.synthetic.sequence import SynthConfig, generate
+    from perimeter_nodes.ros.tsdf_fuser import TsdfFuserNode
+    sequence = generate(SynthConfig(seed=7, kind='rectangle', n_frames=4, width=160, height=120, noise=False))
+    node = TsdfFuserNode(context=context)
+    done = []
+    node.frame_done = lambda stamp, status: done.append(status)
+    try:
+        node.inputs.intrinsics = sequence.intrinsics
+        view = sequence.render_frame(0)
+        half_hw = cv2.resize(view.depth_hw, (80, 60), interpolation=cv2.INTER_NEAREST)
+        node._fuse(Matched(int(sequence.stamps_ns[0]), {'depth': half_hw, 'labels': view.labels_hw,
+                                                        'pose': sequence.poses_n44[0]}))
+        assert done == ['fused'] and len(node.map.wall_points()) > 0
+        node.handle_frames([Matched(int(sequence.stamps_ns[1]), {'depth': half_hw, 'labels': view.labels_hw[:, :100],
+                                                                 'pose': sequence.poses_n44[1]})], [], node._fuse)
+        assert done[-1] == 'dropped' and node.counters['labels_size_mismatch'] == 1    # another camera's
+    finally:
+        node.destroy_node()

@@ -68,6 +68,7 @@ tsdf_fuser:
     floor_scan_max_range_m: 8.0
     floor_scan_min_wall_weight: 2.0
     floor_scan_max_scans: 4000
+    floor_scan_with_stereo_walls: false  # RGB-only: also publish the stereo TSDF walls (measured worse)
     camera_depth_topic: /camera/depth/image_raw  # auto: no publisher here means an RGB-only camera
     publish_period_s: 1.0
     input_depth_topic: /perimeter/depth

@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from ..core.depth.consistency import ConsistencyFilter
     from ..core.depth.evaluation import EVAL_MAX_DEPTH_M, EVAL_MIN_DEPTH_M, DepthErrorSums, depth_error_sums, \
         reference_at
-    from ..core.depth.keyframes import DEFAULT_SCENE_DEPTH_M, KeyframeStore, NeighbourConfig, scene_depth_m
+    from ..core.depth.keyframes import DEFAULT_SCENE_DEPTH_M, NeighbourStore, NeighbourConfig, scene_depth_m
     from ..core.errors import BagError, InputError
     from ..core.io.bag import BagReader
     from ..core.io.contract import DEPTH_TOPIC, read_frames
@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     estimator = make_depth_estimator(args.method, config, args.model)
     neighbour_config = NeighbourConfig()
     limit = neighbour_config.max_neighbours if args.neighbours == 'all' else int(args.neighbours)
-    store = KeyframeStore(neighbour_config)
+    store = NeighbourStore(neighbour_config)
     consistency = None if args.no_consistency else ConsistencyFilter()
     total = DepthErrorSums()
     depth_m = DEFAULT_SCENE_DEPTH_M

@@ -16,6 +16,7 @@ import time
 import traceback
 from collections import Counter, deque
 from contextlib import contextmanager
+from enum import StrEnum
 from functools import partial
 from typing import Any, Callable
 
@@ -34,23 +35,44 @@ from . import DDS_PROFILE
 from .qos import latched_qos, overridable
 
 FRAME_DONE_TOPIC = '/perimeter/frame_done'
-# The status mvs_depth gives an RGB-only frame once its stereo is done (depth published, or none:
-# not a keyframe, no neighbour, failed): not the frame's end, which tsdf_fuser reports; a replay
-# with flow control waits for both, so that stereo sees every frame it would see live at any pace.
-DEPTH_DONE = 'depth_done'
 FRAME_DONE_HISTORY = 100
-# the status mvs_depth gives a frame it left out because the graph was still busy with earlier ones
-SKIPPED_BUSY = 'skipped_busy'
+
+
+class FrameStatus(StrEnum):
+    """What a node reports of a frame on /perimeter/frame_done (header.frame_id `node:status`).
+
+    Every status but DEPTH_DONE ends the frame for flow control; the estimator's (PUBLISHED ...
+    FAILED) answer a wall cloud, not a frame."""
+
+    FUSED = 'fused'                 # tsdf_fuser fused it (TSDF or floor scan)
+    SKIPPED = 'skipped'             # tsdf_fuser: a floor scan kept for later (floor height unknown)
+    DROPPED = 'dropped'             # a node could not use it (the cause is counted in /diagnostics)
+    SKIPPED_BUSY = 'skipped_busy'   # mvs_depth left it out while the graph was busy with earlier frames
+    # mvs_depth's stereo of an RGB-only frame is done (depth published, or none): not the frame's
+    # end, which tsdf_fuser reports; a replay with flow control waits for both, so that stereo
+    # sees every frame it would see live at any pace.
+    DEPTH_DONE = 'depth_done'
+    PUBLISHED = 'published'
+    UNCHANGED = 'unchanged'
+    SUPERSEDED = 'superseded'
+    CLEARED = 'cleared'
+    FAILED = 'failed'
+
+
+def parse_frame_done(raw: bytes) -> tuple[str, str, int]:
+    """(node, status, stamp_ns) of a /perimeter/frame_done message."""
+    h = messages.deserialize(raw, messages.HEADER)
+    node, _, status = h.frame_id.partition(':')
+    return node, status, messages.stamp_to_ns(h.stamp)
 
 
 def frame_end(raw: bytes) -> int | None:
     """The stamp of the frame a /perimeter/frame_done message ends, or None: DEPTH_DONE and the
     estimator's reports are not a frame's end."""
-    h = messages.deserialize(raw, messages.HEADER)
-    node, _, status = h.frame_id.partition(':')
-    if status == DEPTH_DONE or node == 'perimeter_estimator':
+    node, status, stamp_ns = parse_frame_done(raw)
+    if status == FrameStatus.DEPTH_DONE or node == 'perimeter_estimator':
         return None
-    return messages.stamp_to_ns(h.stamp)
+    return stamp_ns
 WARN_PERIOD_S = 10.0
 
 
@@ -317,10 +339,10 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
         return {k: float(np.median(v)) for k, v in self._timings.items() if v}
 
     def handle_frames(self, matched: list, dropped: list, process: Callable[[Any], None],
-                      drop_status: str = 'dropped') -> None:
+                      drop_status: FrameStatus = FrameStatus.DROPPED) -> None:
         """Report the frames a StampMatcher dropped, then `process` each matched one; a
         FrameRejected from `process` drops that frame with its counted cause. drop_status: the
-        frame_done status of a drop (DEPTH_DONE where a drop here is not the frame's end)."""
+        frame_done status of a drop (FrameStatus.DEPTH_DONE where a drop here is not the frame's end)."""
         for d in dropped:
             self.drop(d.stamp_ns, 'frame_unmatched', f'frame at {d.stamp_ns} ns dropped: {d.reason}', drop_status)
         for m in matched:
@@ -329,11 +351,11 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
             except FrameRejected as rejected:
                 self.drop(m.stamp_ns, rejected.key, f'frame at {m.stamp_ns} ns dropped: {rejected}', drop_status)
 
-    def drop(self, stamp_ns: int, key: str, message: str, status: str = 'dropped') -> None:
+    def drop(self, stamp_ns: int, key: str, message: str, status: FrameStatus = FrameStatus.DROPPED) -> None:
         self.warn(key, message)
         self.frame_done(stamp_ns, status)
 
-    def frame_done(self, stamp_ns: int, status: str) -> None:
+    def frame_done(self, stamp_ns: int, status: FrameStatus) -> None:
         """Tell the flow controller (replay) that this node finished with or dropped a frame."""
         if self._destroyed:
             return

@@ -21,6 +21,7 @@ import numpy as np
 from ..core.errors import PerimeterError
 from ..core.io import messages
 from ..supervisor import NODES
+from .base import FrameStatus
 
 _STARTED = re.compile(r'started (\w+) \(pid (\d+)\)')
 
@@ -233,7 +234,7 @@ class SoakResult:
 
 def fused_count(player) -> int:
     """Frames the fuser has reported fused (its frame_done acks)."""
-    return player.outputs.ack_counts[('tsdf_fuser', 'fused')]
+    return player.outputs.ack_counts[('tsdf_fuser', FrameStatus.FUSED)]
 
 
 def soak(bag: Path, gt_polygon_n2: np.ndarray, seconds: float, rate_hz: float, *, samples: int = 10,

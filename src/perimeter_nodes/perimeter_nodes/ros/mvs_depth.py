@@ -35,13 +35,12 @@ from std_msgs.msg import Header
 from ..core.depth import DEFAULT_DEPTH_MODEL, NetworkDepthConfig, make_depth_estimator
 from ..core.depth.classical import ClassicalConfig
 from ..core.depth.consistency import ConsistencyConfig, ConsistencyFilter
-from ..core.depth.keyframes import DEFAULT_SCENE_DEPTH_M, KeyframeStore, NeighbourConfig, relative_motion, scene_depth_m
+from ..core.depth.keyframes import DEFAULT_SCENE_DEPTH_M, NeighbourStore, NeighbourConfig, relative_motion, scene_depth_m
 from ..core.errors import InputError, ModelError
 from ..core.io import messages
 from ..core.sync import FrameGate, StampMatcher
 from ..core.types import PosedFrame
-from .base import DEPTH_DONE, FRAME_DONE_HISTORY, FRAME_DONE_TOPIC, SKIPPED_BUSY, FrameRejected, GraphNode, \
-    frame_end, run
+from .base import FRAME_DONE_HISTORY, FRAME_DONE_TOPIC, FrameRejected, FrameStatus, GraphNode, frame_end, run
 from .inputs import CameraInputs
 from .qos import latched_qos, stream_qos
 
@@ -78,7 +77,7 @@ class MvsDepthNode(GraphNode):
         self._using_mvs: bool | None = None
         self._first_image_ns: int | None = None
         n = NeighbourConfig()
-        self.store = KeyframeStore(NeighbourConfig(
+        self.store = NeighbourStore(NeighbourConfig(
             max_translation_m=self.param('max_translation_m', n.max_translation_m,
                                          'largest neighbour distance to the reference (m)', (0.01, 5.0)),
             max_rotation_deg=self.param('max_rotation_deg', n.max_rotation_deg,
@@ -220,14 +219,14 @@ class MvsDepthNode(GraphNode):
 
     def _handle(self, matched: list, dropped: list, passthrough: bool) -> None:
         self.handle_frames(matched, dropped, self._offer_sensor_frame if passthrough else self._mvs_frame,
-                           drop_status='dropped' if passthrough else DEPTH_DONE)
+                           drop_status=FrameStatus.DROPPED if passthrough else FrameStatus.DEPTH_DONE)
 
     def _offer_sensor_frame(self, m) -> None:
         admitted, skipped = self.gate.offer(m.stamp_ns, m)
         self._pass_admitted(admitted)
         for stamp_ns in skipped:
-            self.counters[SKIPPED_BUSY] += 1
-            self.frame_done(stamp_ns, SKIPPED_BUSY)
+            self.counters[FrameStatus.SKIPPED_BUSY.value] += 1
+            self.frame_done(stamp_ns, FrameStatus.SKIPPED_BUSY)
 
     def _pass_admitted(self, admitted: list) -> None:
         self.handle_frames([m for _, m in admitted], [], self._publish_sensor_depth)
@@ -253,7 +252,7 @@ class MvsDepthNode(GraphNode):
         self.store.add(frame)
         if not keyframe:
             self.counters['not_keyframes'] += 1
-            self.frame_done(m.stamp_ns, DEPTH_DONE)
+            self.frame_done(m.stamp_ns, FrameStatus.DEPTH_DONE)
             return
         if not neighbours:
             raise FrameRejected('no_neighbours', 'no stored frame within the neighbour limits has enough parallax '
@@ -272,7 +271,7 @@ class MvsDepthNode(GraphNode):
         self._last_keyframe_T = world_T_cam
         self.counters['keyframes'] += 1
         self._publish(m.stamp_ns, depth_hw, rgb_hw3.shape)
-        self.frame_done(m.stamp_ns, DEPTH_DONE)
+        self.frame_done(m.stamp_ns, FrameStatus.DEPTH_DONE)
 
     def _publish_sensor_depth(self, m) -> None:
         rgb_hw3, depth_hw = m.items['image'], m.items['depth']

@@ -28,7 +28,7 @@ from ..core.navigation.grid import polygon_to_grid
 from ..core.perimeter.estimator import PerimeterConfig, estimate_perimeter
 from ..core.perimeter.tracking import HoldConfig, TrackedPerimeter, track
 from ..core.state import StateError, atomic_write_bytes, read_state_bytes
-from .base import GraphNode, run
+from .base import FrameStatus, GraphNode, run
 from .qos import latched_qos
 from .state_services import StateServices
 
@@ -145,7 +145,7 @@ class PerimeterEstimatorNode(GraphNode):
             self._process(raw)
             return
         if self._pending is not None:
-            self.frame_done(self._stamp_of(self._pending), 'superseded')
+            self.frame_done(self._stamp_of(self._pending), FrameStatus.SUPERSEDED)
         self._pending = raw
 
     def _on_viewpoints(self, raw: bytes) -> None:
@@ -182,14 +182,14 @@ class PerimeterEstimatorNode(GraphNode):
         if len(points) == 0:  # the fuser was reset
             if self.tracked is not None:
                 self._clear(stamp_ns)
-            self.frame_done(stamp_ns, 'cleared')
+            self.frame_done(stamp_ns, FrameStatus.CLEARED)
             return
         try:
             estimate = estimate_perimeter(points, self.config, viewpoints_n2=self.viewpoints_n2)
         except InputError as err:
             self.status_message = f'no polygon yet: {err}'
             self.warn('no_polygon', f'no polygon from {len(points)} wall points: {err}')
-            self.frame_done(stamp_ns, 'failed')
+            self.frame_done(stamp_ns, FrameStatus.FAILED)
             return
         for stage, ms in estimate.timings_ms.items():
             self.record_timing(stage, ms)
@@ -201,12 +201,12 @@ class PerimeterEstimatorNode(GraphNode):
                 self._publish(tracked, points, stamp_ns)
             except InputError as err:
                 self.warn('publish_failed', f'nothing published for the cloud at {stamp_ns} ns: {err}')
-                self.frame_done(stamp_ns, 'failed')
+                self.frame_done(stamp_ns, FrameStatus.FAILED)
                 return
         self.tracked = tracked          # the state follows what was published (or changed too little to be)
         self._revision += 1
         self.diagnostic_values['walls_held'] = f'{tracked.held}/{len(tracked.walls)}'
-        self.frame_done(stamp_ns, 'published' if changed else 'unchanged')
+        self.frame_done(stamp_ns, FrameStatus.PUBLISHED if changed else FrameStatus.UNCHANGED)
 
     def _outputs(self, tracked: TrackedPerimeter, points_n3: np.ndarray | None, stamp_ns: int) -> tuple[bytes, ...]:
         """The serialized polygon, markers and grid of a perimeter: all made before any is published,

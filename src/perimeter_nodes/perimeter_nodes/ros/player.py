@@ -25,7 +25,7 @@ from ..core.errors import InputError
 from ..core.io.bag import BagReader, BagWriter
 from ..core.io.contract import (CAMERA_INFO_TOPIC, COMPRESSED_TOPIC, CONTRACT_MSGTYPES, DEPTH_TOPIC, IMAGE_TOPIC,
                                 POSE_TOPIC)
-from .base import DEPTH_DONE, FRAME_DONE_HISTORY, FRAME_DONE_TOPIC
+from .base import FRAME_DONE_HISTORY, FRAME_DONE_TOPIC, FrameStatus, parse_frame_done
 from .qos import latched_qos, sensor_qos, stream_qos
 
 # topic -> (rclpy type, msgtype) of the contract's inputs
@@ -101,23 +101,21 @@ class ReplayNode(Node):
             if self._writer is not None:
                 self._writer.write(topic, msgtype, now, raw)
             if topic == FRAME_DONE_TOPIC:
-                h = messages.deserialize(raw, msgtype)
-                stamp = messages.stamp_to_ns(h.stamp)
-                node, _, status = h.frame_id.partition(':')
+                node, status, stamp = parse_frame_done(raw)
                 self.outputs.frame_events.append((time.monotonic(), node, status, stamp))
                 self.outputs.ack_counts[(node, status)] += 1
                 if node == 'perimeter_estimator':
                     self.outputs.estimator_failures[stamp] = status
                     while len(self.outputs.estimator_failures) > DONE_KEPT:
                         del self.outputs.estimator_failures[next(iter(self.outputs.estimator_failures))]
-                elif status == DEPTH_DONE:
+                elif status == FrameStatus.DEPTH_DONE:
                     self._depth_pending.discard(stamp)
                 else:
                     self.done[stamp] = f'{node}:{status}'
                     while len(self.done) > DONE_KEPT:       # a live stream runs for hours: fold the oldest
                         self._done_folded[self.done.popitem(last=False)[1]] += 1
                     self._end_pending.discard(stamp)
-                    if status == 'fused':
+                    if status == FrameStatus.FUSED:
                         self.fused_stamps.append(stamp)
             elif topic == '/perimeter/polygon':
                 msg = messages.deserialize(raw, msgtype)
@@ -166,7 +164,7 @@ class ReplayNode(Node):
 
     def mark_in_flight(self, stamp_ns: int, wait_for_depth: bool = False) -> None:
         """A frame is in flight until a node reports its end and, with wait_for_depth (an RGB-only
-        stream), until mvs_depth reports its stereo done (DEPTH_DONE)."""
+        stream), until mvs_depth reports its stereo done (FrameStatus.DEPTH_DONE)."""
         with self._lock:
             self._end_pending.add(stamp_ns)
             if wait_for_depth:

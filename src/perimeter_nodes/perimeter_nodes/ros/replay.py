@@ -19,7 +19,7 @@ from ..core.io.contract import (CAMERA_INFO_TOPIC, CONTRACT_MSGTYPES, DEPTH_TOPI
 from ..core.types import PerimeterEstimate
 from ..params import load_params, write_params
 from ..supervisor import NODES, NodeProcess, Supervisor, node_argv
-from .base import FRAME_DONE_TOPIC, SKIPPED_BUSY
+from .base import FRAME_DONE_TOPIC, FrameStatus
 from .perimeter_estimator import STATE_FILE as ESTIMATOR_STATE_FILE
 
 DIAGNOSTICS_WAIT_S = 3.0  # longest wait for the nodes' last /diagnostics (sent every diagnostics_period_s, 1 s)
@@ -238,7 +238,7 @@ def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list
         lost += player.forget_in_flight()
     published_at = player.publication_times()
     ends = [(stamp, t) for t, node, status, stamp in list(player.outputs.frame_events)
-            if status == 'fused' and stamp in published_at]
+            if status == FrameStatus.FUSED and stamp in published_at]
     latency_s = np.array([t - published_at[stamp] for stamp, t in sorted(ends)])
     play_s = (max(t for _, t in ends) - t_first) if ends else float('nan')
     _flush_and_wait(player, opts.frame_timeout_s * 2)
@@ -250,7 +250,7 @@ def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list
                       DIAGNOSTICS_WAIT_S)
     result = _summarise(opts, player, frames_in, lost, skipped, np.asarray(camera_xyz).reshape(-1, 3), mcap_path,
                         tracked)
-    skipped_busy = sum(n for s, n in player.status_counts().items() if s.endswith(f':{SKIPPED_BUSY}'))
+    skipped_busy = _count(player.status_counts(), FrameStatus.SKIPPED_BUSY)
     return replace(result, frames_skipped=skipped_busy, play_s=play_s, latency_s=latency_s)
 
 
@@ -295,6 +295,11 @@ def _saved_perimeter(player, path: Path, timeout_s: float, log):
         player.destroy_client(client)
 
 
+def _count(statuses: dict, status: FrameStatus) -> int:
+    """Frames whose last report ('node:status' -> count) has this status, from any node."""
+    return sum(n for key, n in statuses.items() if key.partition(':')[2] == status)
+
+
 def _summarise(opts: ReplayOptions, player, frames_in: int, lost: int, skipped: int, camera_xyz_n3: np.ndarray,
                mcap_path: Path, tracked=None) -> ReplayResult:
     """Writes perimeter.json and perimeter.png. With the estimator's saved perimeter (`tracked`,
@@ -304,8 +309,8 @@ def _summarise(opts: ReplayOptions, player, frames_in: int, lost: int, skipped: 
     from ..core.io.report import plot_topdown, read_polygon_json, write_perimeter_json
     out = player.outputs
     statuses = player.status_counts()
-    fused = sum(n for s, n in statuses.items() if s.endswith(':fused'))
-    dropped = sum(n for s, n in statuses.items() if s.endswith(':dropped'))
+    fused = _count(statuses, FrameStatus.FUSED)
+    dropped = _count(statuses, FrameStatus.DROPPED)
     by_node = {node: {k[:-len('_ms_median')]: float(v) for k, v in values.items() if k.endswith('_ms_median')}
                for node, values in sorted(out.diagnostics.items())}
     timings = {}  # a stage timed by several nodes (conversion): the slowest node's median

@@ -15,8 +15,9 @@ While the camera publishes no depth of its own (`camera_depth_topic` has no publ
 is multi-view stereo, which leaves plain walls empty and gives nothing while the camera only
 turns), two things use where the walls meet the floor and the ceiling:
 - `floor_scan: auto` (default): every labelled frame with a pose is a virtual laser scan on the
-  floor plane (core/fusion/floor_scan.py), fused in a 2D wall-evidence grid whose wall cells are
-  published with the TSDF's wall points. It needs the floor height: `floor_z_m` when given
+  floor plane (core/fusion/floor_scan.py), fused in a 2D wall-evidence grid; its wall cells that
+  a viewpoint sees unhidden by nearer ones are published instead of the TSDF's stereo walls
+  (`floor_scan_with_stereo_walls`: both). It needs the floor height: `floor_z_m` when given
   (finite), else the one measured from the stereo depth of floor pixels (`/diagnostics` says
   which, and how sure); frames scanned before it is known are kept and fused then. Every such
   frame ends as `fused` (or `skipped` while the floor is unknown), whether or not it had depth.
@@ -28,6 +29,7 @@ from __future__ import annotations
 from collections import deque
 from pathlib import Path
 
+import cv2
 import numpy as np
 from sensor_msgs.msg import Image, PointCloud2
 from std_srvs.srv import Trigger
@@ -40,7 +42,7 @@ from ..core.fusion.relocalisation import PoseJumpConfig
 from ..core.fusion.tsdf import TsdfConfig
 from ..core.io import messages
 from ..core.sync import StampMatcher
-from .base import FrameRejected, GraphNode, run
+from .base import FrameRejected, FrameStatus, GraphNode, run
 from .inputs import CameraInputs
 from .qos import latched_qos, stream_qos
 from .state_services import StateServices
@@ -109,6 +111,9 @@ class TsdfFuserNode(GraphNode):
                                        (0.01, 1000.0)),
             max_scans=self.param('floor_scan_max_scans', f.max_scans, 'frames of readings kept to re-fuse the '
                                  'grid when the floor height or the map frame changes', (1, 100000))))
+        self.with_stereo_walls = self.param(
+            'floor_scan_with_stereo_walls', False, 'RGB-only: publish the TSDF (stereo) wall points with the '
+            "floor scan's walls once it has some (default: the floor scan's alone)")
         tol_ms = self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)', (0.0, 1000.0))
         self.matcher = StampMatcher(('depth', 'labels', 'pose'), int(tol_ms * 1e6))
         self.scan_matcher = StampMatcher(('labels', 'pose'), int(tol_ms * 1e6))
@@ -197,7 +202,7 @@ class TsdfFuserNode(GraphNode):
 
     def _fuse_scan(self, m) -> None:
         if not self._scans():
-            self.frame_done(m.stamp_ns, 'skipped')
+            self.frame_done(m.stamp_ns, FrameStatus.SKIPPED)
             return
         labels_hw, world_T_cam = m.items['labels'], m.items['pose']
         if self.inputs.intrinsics is None:      # wait for it (bounded): the labels often come first
@@ -221,13 +226,14 @@ class TsdfFuserNode(GraphNode):
         self._latest_stamp_ns = max(self._latest_stamp_ns, m.stamp_ns)
         self.counters['frames_scanned'] += 1
         self._update_diagnostics()
-        self.frame_done(m.stamp_ns, 'fused' if self.scan_map.floor_z_m is not None else 'skipped')
+        self.frame_done(m.stamp_ns, FrameStatus.FUSED if self.scan_map.floor_z_m is not None else FrameStatus.SKIPPED)
 
     def _fuse(self, m) -> None:
         depth_hw, labels_hw = m.items['depth'], m.items['labels']
         intr = self.inputs.intrinsics_for(depth_hw.shape, 'depth', resampled=True)
-        if labels_hw.shape != depth_hw.shape:
-            raise FrameRejected('labels_size_mismatch', 'labels and depth differ in size')
+        if labels_hw.shape != depth_hw.shape:   # e.g. the network's labels of the colour image
+            self.inputs.intrinsics_for(labels_hw.shape, 'labels', resampled=True)    # the same camera
+            labels_hw = cv2.resize(labels_hw, depth_hw.shape[::-1], interpolation=cv2.INTER_NEAREST)
         try:
             if self._completes():
                 with self.timed('completion'):
@@ -244,7 +250,7 @@ class TsdfFuserNode(GraphNode):
         self._latest_stamp_ns = max(self._latest_stamp_ns, m.stamp_ns)
         self.counters['frames_fused'] += 1
         self._update_diagnostics()
-        self.frame_done(m.stamp_ns, 'fused')
+        self.frame_done(m.stamp_ns, FrameStatus.FUSED)
 
     def _rgb_only(self) -> bool:
         return self.count_publishers(self.camera_depth_topic) == 0
@@ -288,16 +294,30 @@ class TsdfFuserNode(GraphNode):
         return self.map.revision, self.scan_map.revision
 
     def wall_points(self) -> np.ndarray:
-        """(n, 3) the TSDF's wall surface and the floor scan's wall cells, `map`."""
-        return np.vstack([self.map.wall_points(), self.scan_map.wall_points()])
+        """(n, 3) wall points in `map`: the TSDF's wall surface and, once the floor scan has walls,
+        its wall cells that a viewpoint sees unhidden by nearer ones. While the camera has no depth
+        of its own, the TSDF's walls are stereo's and left out unless `floor_scan_with_stereo_walls`:
+        a plain camera's stereo walls are a diffuse cloud in front of and behind the wall, which
+        lowers the perimeter's IoU (docs/benchmarks.md)."""
+        tsdf_n3 = self.map.wall_points()
+        if self.scan_map.floor_z_m is None or not self.scan_map.scans:
+            return tsdf_n3
+        floor_n3 = self.scan_map.visible_wall_points(self._viewpoints()[:, :2])
+        if not len(floor_n3):
+            return tsdf_n3
+        if self._rgb_only() and not self.with_stereo_walls:
+            return floor_n3
+        return np.vstack([tsdf_n3, floor_n3])
+
+    def _viewpoints(self) -> np.ndarray:
+        return np.vstack([self.map.viewpoints(), self.scan_map.viewpoints()])
 
     def publish_wall_points(self) -> int:
         with self.timed('extraction'):
             points = self.wall_points()
             raw = messages.serialize(messages.points_to_cloud(points, self._latest_stamp_ns, self.world_frame))
-            viewpoints_raw = messages.serialize(messages.points_to_cloud(
-                np.vstack([self.map.viewpoints(), self.scan_map.viewpoints()]), self._latest_stamp_ns,
-                self.world_frame))
+            viewpoints_raw = messages.serialize(messages.points_to_cloud(self._viewpoints(), self._latest_stamp_ns,
+                                                                         self.world_frame))
         self.viewpoints_pub.publish(viewpoints_raw)     # first: the estimator takes the latest with the cloud
         self.pub.publish(raw)
         self._published_revision = self._revision()

@@ -1,7 +1,7 @@
 """Multi-view-stereo depth stage of the ROS-free core.
 
 - `keyframes`: motion-selected store of past frames and stereo-neighbour choice by parallax at the scene
-  depth (`KeyframeStore`, `NeighbourConfig`).
+  depth (`NeighbourStore`, `NeighbourConfig`).
 - `cost_volume`: plane-sweep absolute-difference cost volume (`build_cost_volume`, `inverse_depth_planes`).
 - `classical`: weight-free depth + confidence from the cost volume (`estimate_depth_classical`).
 - `network`: the MVDepthNet-style network on the reference image + cost volume (`estimate_depth_network`);

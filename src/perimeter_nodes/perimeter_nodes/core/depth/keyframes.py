@@ -50,7 +50,7 @@ class NeighbourConfig:
         rather than 4: on the 7-Scenes kitchen the classical path keeps 0.60 of the pixels at Rel
         0.151 with 8 against 0.53 at 0.161 with 4 (docs/benchmarks.md "Multi-view-stereo depth"); a capture
         that offers fewer candidates (the HoloLens office: ~3.2 per reference) costs nothing more.
-    store_min_translation_m, store_min_rotation_deg: `KeyframeStore.add` keeps a frame when its camera
+    store_min_translation_m, store_min_rotation_deg: `NeighbourStore.add` keeps a frame when its camera
         moved at least this far (metres) or turned at least this much (degrees) since the last kept one.
     buffer_size: frames kept in the store (oldest dropped first); bounds memory.
     """
@@ -103,7 +103,7 @@ def scene_depth_m(depth_hw: np.ndarray, fallback_m: float = DEFAULT_SCENE_DEPTH_
     return float(np.median(positive_k)) if positive_k.size else float(fallback_m)
 
 
-class KeyframeStore:
+class NeighbourStore:
     """Up to `config.buffer_size` past frames, kept by motion, from which stereo neighbours are chosen.
 
     Frames are stored as given (the caller may pass frames already downsampled to the working

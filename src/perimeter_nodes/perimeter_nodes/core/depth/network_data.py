@@ -3,7 +3,7 @@ neighbours and exact depth.
 
 Each room of `core.synthetic` is walked by its camera path exactly as the `mvs_depth` node would
 see it: a keyframe after `keyframe_min_translation_m` / `keyframe_min_rotation_deg` of motion,
-neighbours from a `KeyframeStore` with the node's `NeighbourConfig` and the previous keyframe's
+neighbours from a `NeighbourStore` with the node's `NeighbourConfig` and the previous keyframe's
 median depth as the scene depth. Only the frames that take part are rendered. A sample holds the
 reference RGB, up to `max_neighbours` neighbour grey images, all poses, the working-resolution K and
 the rendered depth, at the working resolution; cost volumes are built when batches are drawn, so a
@@ -26,7 +26,7 @@ from ..errors import InputError
 from ..synthetic.sequence import SynthConfig, generate
 from ..types import PosedFrame
 from .classical import working_intrinsics
-from .keyframes import DEFAULT_SCENE_DEPTH_M, KeyframeStore, NeighbourConfig, relative_motion, scene_depth_m
+from .keyframes import DEFAULT_SCENE_DEPTH_M, NeighbourStore, NeighbourConfig, relative_motion, scene_depth_m
 
 DATA_VERSION = 'mvs-synth-v1'
 _ARRAYS = ('rgb_nhw3', 'gray_nmhw', 'poses_nm44', 'K_n33', 'depth_nhw', 'n_neighbours_n')
@@ -59,7 +59,7 @@ def room_samples(seed: int, config: SampleConfig = SampleConfig()) -> dict[str, 
             rendered[index] = (rgb_hw3, depth_hw)
         return rendered[index]
 
-    store = KeyframeStore(config.neighbours)
+    store = NeighbourStore(config.neighbours)
     m = int(config.neighbours.max_neighbours) + 1
     out: dict[str, list] = {name: [] for name in _ARRAYS}
     last_keyframe_T = None

@@ -20,6 +20,12 @@ frames, so the tests mean the same at any image size and range.
 
 Readings are kept (pixel rows, columns, pose) in a bounded store, so the grid is rebuilt when the
 floor height changes (an estimate that settles, or a new `floor_z_m`) or the map frame is corrected.
+
+A wall is only a wall where the camera could have seen it. A contact labelled a few pixels too
+high lands far beyond the wall it belongs to, and free space cannot erase it (nothing sees past the
+wall); so `visible_wall_points` keeps only the wall cells that some viewpoint of the scan sees
+unhidden by the walls nearer to it (the grid's own wall cells and any other wall points, e.g.
+stereo's): `visible_from`.
 """
 from __future__ import annotations
 
@@ -50,7 +56,11 @@ class FloorScanConfig:
     kept for rebuilds (oldest dropped). use_ceiling: also read walls where they meet the ceiling,
     at the ceiling height measured by min_ceiling_samples columns that show a wall from floor to
     ceiling (re-fused when that height moves by more than level_tolerance_m). wall_heights_m: heights above the floor at which each wall
-    cell gives a point (the estimator's wall band)."""
+    cell gives a point (the estimator's wall band). visibility_*: `visible_from` (a wall cell
+    counts when it is at most visibility_tolerance_m behind the nearest occluder a viewpoint
+    sees along its bearing, one of visibility_bearings; at most visibility_viewpoints viewpoints;
+    an occluder cell needs visibility_min_neighbours occupied cells in its 3x3 block, itself
+    included, so that a lone speck hides nothing)."""
 
     cell_m: float = 0.05
     column_stride_px: int = 2
@@ -66,14 +76,19 @@ class FloorScanConfig:
     min_ceiling_samples: int = 200
     level_tolerance_m: float = 0.03
     wall_heights_m: tuple[float, ...] = (0.4, 1.0, 1.6)
+    visibility_tolerance_m: float = 0.3
+    visibility_bearings: int = 1024
+    visibility_viewpoints: int = 48
+    visibility_min_neighbours: int = 3
 
     def __post_init__(self) -> None:
         if not (self.cell_m > 0 and self.max_range_m > 0 and self.range_sigma_ref_m > 0 and self.min_wall_weight > 0
                 and 0 < self.min_wall_fraction <= 1 and self.free_margin_px >= 0):
             raise ConfigError(f'floor scan config {self}: lengths and min_wall_weight must be > 0, '
                               'min_wall_fraction in (0, 1], free_margin_px >= 0')
-        if min(int(self.column_stride_px), int(self.min_run_px), int(self.max_cells), int(self.max_scans)) < 1 \
-                or not self.wall_heights_m:
+        if min(int(self.column_stride_px), int(self.min_run_px), int(self.max_cells), int(self.max_scans),
+               int(self.visibility_bearings), int(self.visibility_viewpoints)) < 1 \
+                or not self.wall_heights_m or self.visibility_tolerance_m < 0:
             raise ConfigError(f'floor scan config {self}: counts must be >= 1 and wall_heights_m not empty')
 
 
@@ -460,6 +475,84 @@ class FloorScanMap:
         configured heights above the floor; (0, 3) while the floor height is unknown."""
         if self.floor_z_m is None:
             return np.zeros((0, 3))
+        return self._at_wall_heights(self.wall_cells()[0])
+
+    def visible_wall_points(self, viewpoints_n2: np.ndarray, other_walls_n2: np.ndarray | None = None) -> np.ndarray:
+        """`wall_points` of the cells that a viewpoint (n, 2) sees unhidden by the wall cells and
+        other_walls_n2 (k, 2) nearer to it (`visible_from`)."""
+        if self.floor_z_m is None:
+            return np.zeros((0, 3))
         xy_k2, _ = self.wall_cells()
+        occluders = xy_k2 if other_walls_n2 is None else np.vstack([xy_k2, np.asarray(other_walls_n2)[:, :2]])
+        return self._at_wall_heights(xy_k2[visible_from(xy_k2, occluders, viewpoints_n2, self.config)])
+
+    def _at_wall_heights(self, xy_k2: np.ndarray) -> np.ndarray:
         heights = np.asarray(self.config.wall_heights_m, np.float64) + self.floor_z_m
         return np.column_stack([np.repeat(xy_k2, len(heights), axis=0), np.tile(heights, len(xy_k2))])
+
+
+def visible_from(points_n2: np.ndarray, occluders_k2: np.ndarray, viewpoints_v2: np.ndarray,
+                 config: FloorScanConfig = FloorScanConfig()) -> np.ndarray:
+    """(n,) bool: the points that at least one viewpoint sees, i.e. that lie at most
+    `visibility_tolerance_m` beyond the nearest occluder on their bearing from it, within
+    max_range_m. Occluders are rasterised at cell_m; a cell occludes when it and its 3x3 block hold
+    `visibility_min_neighbours` occupied cells, and it covers every bearing bin its extent spans.
+    Viewpoints farther apart than 0.25 m are used, at most `visibility_viewpoints` of them. With
+    no viewpoints every point is kept."""
+    c = config
+    points_n2 = np.asarray(points_n2, np.float64).reshape(-1, 2)
+    viewpoints_v2 = _spread(np.asarray(viewpoints_v2, np.float64).reshape(-1, 2), 0.25, c.visibility_viewpoints)
+    if not len(points_n2) or not len(viewpoints_v2):
+        return np.ones(len(points_n2), bool)
+    occluders_k2 = np.asarray(occluders_k2, np.float64).reshape(-1, 2)
+    reach = (occluders_k2 >= viewpoints_v2.min(axis=0) - c.max_range_m) \
+        & (occluders_k2 <= viewpoints_v2.max(axis=0) + c.max_range_m)
+    cells_k2 = _solid_cells(occluders_k2[reach.all(axis=1)], c.cell_m, c.visibility_min_neighbours)
+    centres_k2 = (cells_k2 + 0.5) * c.cell_m
+    half_m = 0.5 * np.sqrt(2.0) * c.cell_m
+    n_bins = int(c.visibility_bearings)
+    bin_rad = 2 * np.pi / n_bins
+    keep = np.zeros(len(points_n2), bool)
+    for v_2 in viewpoints_v2:
+        first = np.full(n_bins, np.inf)
+        d_k2 = centres_k2 - v_2
+        r_k = np.linalg.norm(d_k2, axis=1)
+        near = (r_k > half_m) & (r_k <= c.max_range_m)
+        theta_k = np.arctan2(d_k2[near, 1], d_k2[near, 0])
+        half_k = np.arcsin(half_m / r_k[near])
+        lo_k = np.floor((theta_k - half_k) / bin_rad).astype(np.int64)
+        n_k = np.floor((theta_k + half_k) / bin_rad).astype(np.int64) - lo_k + 1
+        bins = (np.repeat(lo_k, n_k) + np.arange(n_k.sum()) - np.repeat(np.cumsum(n_k) - n_k, n_k)) % n_bins
+        np.minimum.at(first, bins, np.repeat(r_k[near] - half_m, n_k))
+        d_n2 = points_n2 - v_2
+        r_n = np.linalg.norm(d_n2, axis=1)
+        b_n = np.floor(np.arctan2(d_n2[:, 1], d_n2[:, 0]) / bin_rad).astype(np.int64) % n_bins
+        keep |= (r_n <= c.max_range_m) & (r_n <= first[b_n] + c.visibility_tolerance_m)
+    return keep
+
+
+def _spread(points_n2: np.ndarray, spacing_m: float, cap: int) -> np.ndarray:
+    """Points at least spacing_m from the ones kept before them, at most `cap` (evenly picked)."""
+    kept: list[np.ndarray] = []
+    for p in points_n2:
+        if not kept or np.min(np.linalg.norm(np.asarray(kept) - p, axis=1)) >= spacing_m:
+            kept.append(p)
+    out = np.asarray(kept).reshape(-1, 2)
+    if len(out) > cap:
+        out = out[np.linspace(0, len(out) - 1, cap).round().astype(np.int64)]
+    return out
+
+
+def _solid_cells(xy_k2: np.ndarray, cell_m: float, min_neighbours: int) -> np.ndarray:
+    """(m, 2) int cells holding points whose 3x3 block holds at least min_neighbours occupied cells."""
+    if not len(xy_k2):
+        return np.zeros((0, 2), np.int64)
+    cells = np.unique(np.floor(xy_k2 / cell_m).astype(np.int64), axis=0)
+    lo = cells.min(axis=0) - 1
+    local = cells - lo
+    grid = np.zeros((local[:, 1].max() + 2, local[:, 0].max() + 2), np.int32)
+    grid[local[:, 1], local[:, 0]] = 1
+    padded = np.pad(grid, 1)
+    count = sum(padded[1 + dy:1 + dy + grid.shape[0], 1 + dx:1 + dx + grid.shape[1]]
+                for dy in (-1, 0, 1) for dx in (-1, 0, 1))
+    return cells[count[local[:, 1], local[:, 0]] >= min_neighbours]
