@@ -73,6 +73,8 @@ def frame_end(raw: bytes) -> int | None:
     if status == FrameStatus.DEPTH_DONE or node == 'perimeter_estimator':
         return None
     return stamp_ns
+
+
 WARN_PERIOD_S = 10.0
 
 

@@ -6,7 +6,7 @@ import os
 import random
 import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -237,10 +237,12 @@ def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list
     if not player.wait_until(lambda: not player.in_flight, opts.frame_timeout_s):
         lost += player.forget_in_flight()
     published_at = player.publication_times()
-    ends = [(stamp, t) for t, node, status, stamp in list(player.outputs.frame_events)
-            if status == FrameStatus.FUSED and stamp in published_at]
-    latency_s = np.array([t - published_at[stamp] for stamp, t in sorted(ends)])
-    play_s = (max(t for _, t in ends) - t_first) if ends else float('nan')
+    fused_at = {}   # stamp -> the first 'fused' report (an RGB-only frame can have two: scan and TSDF)
+    for t, _, status, stamp in list(player.outputs.frame_events):
+        if status == FrameStatus.FUSED and stamp in published_at:
+            fused_at.setdefault(stamp, t)
+    latency_s = np.array([fused_at[stamp] - published_at[stamp] for stamp in sorted(fused_at)])
+    play_s = (max(fused_at.values()) - t_first) if fused_at else float('nan')
     _flush_and_wait(player, opts.frame_timeout_s * 2)
     finished_at = time.monotonic()
     tracked = _saved_perimeter(player, opts.out_dir / 'state' / ESTIMATOR_STATE_FILE, opts.frame_timeout_s, log)
@@ -248,10 +250,8 @@ def _play(opts: ReplayOptions, reader: BagReader, image_topic: str, topics: list
     # sent after the last frame, so that the estimator's stages are in it even for a short bag.
     player.wait_until(lambda: all(player.outputs.diagnostics_at.get(node, 0.0) > finished_at for node in NODES),
                       DIAGNOSTICS_WAIT_S)
-    result = _summarise(opts, player, frames_in, lost, skipped, np.asarray(camera_xyz).reshape(-1, 3), mcap_path,
-                        tracked)
-    skipped_busy = _count(player.status_counts(), FrameStatus.SKIPPED_BUSY)
-    return replace(result, frames_skipped=skipped_busy, play_s=play_s, latency_s=latency_s)
+    return _summarise(opts, player, frames_in, lost, skipped, np.asarray(camera_xyz).reshape(-1, 3), mcap_path,
+                      tracked, play_s, latency_s)
 
 
 def _flush_and_wait(player, timeout_s: float) -> None:
@@ -301,7 +301,8 @@ def _count(statuses: dict, status: FrameStatus) -> int:
 
 
 def _summarise(opts: ReplayOptions, player, frames_in: int, lost: int, skipped: int, camera_xyz_n3: np.ndarray,
-               mcap_path: Path, tracked=None) -> ReplayResult:
+               mcap_path: Path, tracked=None, play_s: float = float('nan'),
+               latency_s: np.ndarray | None = None) -> ReplayResult:
     """Writes perimeter.json and perimeter.png. With the estimator's saved perimeter (`tracked`,
     a TrackedPerimeter) perimeter.json is that perimeter with its support: the last polygon
     published, or one its estimator computed after it and did not publish because it moved less
@@ -311,6 +312,7 @@ def _summarise(opts: ReplayOptions, player, frames_in: int, lost: int, skipped: 
     statuses = player.status_counts()
     fused = _count(statuses, FrameStatus.FUSED)
     dropped = _count(statuses, FrameStatus.DROPPED)
+    skipped_busy = _count(statuses, FrameStatus.SKIPPED_BUSY)
     by_node = {node: {k[:-len('_ms_median')]: float(v) for k, v in values.items() if k.endswith('_ms_median')}
                for node, values in sorted(out.diagnostics.items())}
     timings = {}  # a stage timed by several nodes (conversion): the slowest node's median
@@ -335,4 +337,5 @@ def _summarise(opts: ReplayOptions, player, frames_in: int, lost: int, skipped: 
     png_path = opts.out_dir / 'perimeter.png'
     plot_topdown(png_path, wall_points_n3=wall_points, polygon_n2=polygon, camera_xyz_n3=camera_xyz_n3,
                  gt_polygon_n2=gt, title=f'{opts.bag.name}: {frames_in} frames, {fused} fused')
-    return ReplayResult(polygon, frames_in, fused, dropped, lost, skipped, timings, json_path, png_path, mcap_path)
+    return ReplayResult(polygon, frames_in, fused, dropped, lost, skipped, timings, json_path, png_path, mcap_path,
+                        skipped_busy, play_s, np.zeros(0) if latency_s is None else latency_s)

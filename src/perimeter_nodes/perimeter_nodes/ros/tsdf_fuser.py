@@ -293,30 +293,30 @@ class TsdfFuserNode(GraphNode):
     def _revision(self) -> tuple[int, int]:
         return self.map.revision, self.scan_map.revision
 
-    def wall_points(self) -> np.ndarray:
+    def wall_points(self, viewpoints_n3: np.ndarray | None = None) -> np.ndarray:
         """(n, 3) wall points in `map`: the TSDF's wall surface and, once the floor scan has walls,
         its wall cells that a viewpoint sees unhidden by nearer ones. While the camera has no depth
         of its own, the TSDF's walls are stereo's and left out unless `floor_scan_with_stereo_walls`:
         a plain camera's stereo walls are a diffuse cloud in front of and behind the wall, which
-        lowers the perimeter's IoU (docs/benchmarks.md)."""
-        tsdf_n3 = self.map.wall_points()
+        lowers the perimeter's IoU (docs/benchmarks.md). viewpoints_n3: `_viewpoints()`, when the
+        caller has it."""
         if self.scan_map.floor_z_m is None or not self.scan_map.scans:
-            return tsdf_n3
-        floor_n3 = self.scan_map.visible_wall_points(self._viewpoints()[:, :2])
-        if not len(floor_n3):
-            return tsdf_n3
-        if self._rgb_only() and not self.with_stereo_walls:
-            return floor_n3
-        return np.vstack([tsdf_n3, floor_n3])
+            return self.map.wall_points()
+        viewpoints_n3 = self._viewpoints() if viewpoints_n3 is None else viewpoints_n3
+        floor_n3 = self.scan_map.visible_wall_points(viewpoints_n3[:, :2])
+        if len(floor_n3) and self._rgb_only() and not self.with_stereo_walls:
+            return floor_n3     # the TSDF's surface is not extracted at all
+        return np.vstack([self.map.wall_points(), floor_n3])
 
     def _viewpoints(self) -> np.ndarray:
         return np.vstack([self.map.viewpoints(), self.scan_map.viewpoints()])
 
     def publish_wall_points(self) -> int:
         with self.timed('extraction'):
-            points = self.wall_points()
+            viewpoints_n3 = self._viewpoints()
+            points = self.wall_points(viewpoints_n3)
             raw = messages.serialize(messages.points_to_cloud(points, self._latest_stamp_ns, self.world_frame))
-            viewpoints_raw = messages.serialize(messages.points_to_cloud(self._viewpoints(), self._latest_stamp_ns,
+            viewpoints_raw = messages.serialize(messages.points_to_cloud(viewpoints_n3, self._latest_stamp_ns,
                                                                          self.world_frame))
         self.viewpoints_pub.publish(viewpoints_raw)     # first: the estimator takes the latest with the cloud
         self.pub.publish(raw)

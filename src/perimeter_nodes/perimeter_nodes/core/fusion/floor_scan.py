@@ -24,8 +24,7 @@ floor height changes (an estimate that settles, or a new `floor_z_m`) or the map
 A wall is only a wall where the camera could have seen it. A contact labelled a few pixels too
 high lands far beyond the wall it belongs to, and free space cannot erase it (nothing sees past the
 wall); so `visible_wall_points` keeps only the wall cells that some viewpoint of the scan sees
-unhidden by the walls nearer to it (the grid's own wall cells and any other wall points, e.g.
-stereo's): `visible_from`.
+unhidden by the grid's wall cells nearer to it: `visible_from`.
 """
 from __future__ import annotations
 
@@ -477,14 +476,13 @@ class FloorScanMap:
             return np.zeros((0, 3))
         return self._at_wall_heights(self.wall_cells()[0])
 
-    def visible_wall_points(self, viewpoints_n2: np.ndarray, other_walls_n2: np.ndarray | None = None) -> np.ndarray:
-        """`wall_points` of the cells that a viewpoint (n, 2) sees unhidden by the wall cells and
-        other_walls_n2 (k, 2) nearer to it (`visible_from`)."""
+    def visible_wall_points(self, viewpoints_n2: np.ndarray) -> np.ndarray:
+        """`wall_points` of the cells that a viewpoint (n, 2) sees unhidden by the wall cells nearer
+        to it (`visible_from`)."""
         if self.floor_z_m is None:
             return np.zeros((0, 3))
         xy_k2, _ = self.wall_cells()
-        occluders = xy_k2 if other_walls_n2 is None else np.vstack([xy_k2, np.asarray(other_walls_n2)[:, :2]])
-        return self._at_wall_heights(xy_k2[visible_from(xy_k2, occluders, viewpoints_n2, self.config)])
+        return self._at_wall_heights(xy_k2[visible_from(xy_k2, xy_k2, viewpoints_n2, self.config)])
 
     def _at_wall_heights(self, xy_k2: np.ndarray) -> np.ndarray:
         heights = np.asarray(self.config.wall_heights_m, np.float64) + self.floor_z_m
