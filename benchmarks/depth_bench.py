@@ -9,7 +9,7 @@ paths) on held-out synthetic rooms and on the real captures.
     machine, one thread.
 (b) accuracy: for each capture, `--frames` reference frames taken evenly over the sequence from one
     half of an even/odd split (`tune` = even, used for choosing parameters; `report` = odd, never
-    used for tuning), neighbours chosen from the frames before the reference by `NeighbourStore`, depth at
+    used for tuning), neighbours chosen from the frames before the reference by the stereo stage, depth at
     320 px width (classical; the network runs at its trained width), scored against the sensor depth
     in 0.5-5 m, without the node's multi-view consistency filter. The synthetic rows are rooms of the
     depth network's test seeds (never used in training or model selection), scored against their
@@ -36,8 +36,8 @@ import torch  # noqa: E402
 from perimeter_nodes.core.depth import ClassicalConfig, NetworkDepthConfig, make_depth_estimator  # noqa: E402
 from perimeter_nodes.core.depth.cost_volume import build_cost_volume, inverse_depth_planes  # noqa: E402
 from perimeter_nodes.core.depth.evaluation import DepthErrorSums, depth_error_sums, reference_at  # noqa: E402
-from perimeter_nodes.core.depth.keyframes import (DEFAULT_SCENE_DEPTH_M, NeighbourStore, NeighbourConfig,  # noqa: E402
-                                                   scene_depth_m)
+from perimeter_nodes.core.depth.keyframes import DEFAULT_SCENE_DEPTH_M, NeighbourConfig  # noqa: E402
+from perimeter_nodes.core.depth.stereo import StereoConfig, StereoDepth, StereoStatus  # noqa: E402
 from perimeter_nodes.core.depth.network_training import TEST_SEED  # noqa: E402
 from perimeter_nodes.core.errors import ConfigError  # noqa: E402
 from perimeter_nodes.core.io.captures import iter_capture  # noqa: E402
@@ -86,26 +86,27 @@ def reference_indices(n_total: int, n_frames: int, split: str, first_usable: int
 
 def evaluate_frames(frames: list, n_frames: int, split: str, estimator, neighbour_config: NeighbourConfig,
                     counts: tuple[str, ...] = NEIGHBOUR_COUNTS) -> dict[str, tuple[DepthErrorSums, float, int]]:
-    """Pooled error sums, mean ms per frame and frames scored for each neighbour count."""
-    buffer_config = replace(neighbour_config, max_neighbours=ALL_NEIGHBOURS)
+    """Pooled error sums, mean ms per frame and frames scored for each neighbour count. Each reference
+    is estimated by the stereo stage (raw, no consistency filter) from a store of the frames before it."""
     results = {}
     refs = reference_indices(len(frames), n_frames, split, first_usable=1)
     for label in counts:
         limit = ALL_NEIGHBOURS if label == 'all' else int(label)
+        config = StereoConfig(neighbours=replace(neighbour_config, max_neighbours=limit), consistency=None)
         total, times_ms, scored, depth_m = DepthErrorSums(), [], 0, DEFAULT_SCENE_DEPTH_M
         for index in refs:
-            store = NeighbourStore(buffer_config)
-            for frame in frames[max(0, index - buffer_config.buffer_size):index]:
-                store.add(frame)
-            neighbours = store.neighbours(frames[index], depth_m)[:limit]
-            if not neighbours:
-                continue
+            stereo = StereoDepth(config, estimator=estimator)
+            stereo.scene_depth_m = depth_m
+            for frame in frames[max(0, index - config.neighbours.buffer_size):index]:
+                stereo.store.add(frame)
             start = time.perf_counter()
-            estimate = estimator(frames[index], neighbours)
-            depth_m = scene_depth_m(estimate.depth_hw, depth_m)
+            result = stereo.process(frames[index], keyframe=True)
+            if result.status is not StereoStatus.DEPTH:
+                continue
             times_ms.append(1e3 * (time.perf_counter() - start))
-            reference_hw = reference_at(frames[index].depth_hw, *estimate.depth_hw.shape)
-            total = total + depth_error_sums(estimate.depth_hw, reference_hw)
+            depth_m = stereo.scene_depth_m
+            reference_hw = reference_at(frames[index].depth_hw, *result.depth_hw.shape)
+            total = total + depth_error_sums(result.depth_hw, reference_hw)
             scored += 1
         results[label] = (total, statistics.mean(times_ms) if times_ms else float('nan'), scored)
     return results

@@ -1,5 +1,5 @@
 """The paper's ablation "with and without segmentation", end to end on synthetic RGB-D bags the tests
-never see: each bag's frames go through the offline pipeline (core.pipeline.RgbdPipeline: labels ->
+never see: each bag's frames go through the offline pipeline (core.pipeline.Pipeline: labels ->
 wall-masked TSDF -> perimeter, the same core calls as the node graph) once per segmenter, and the
 polygons are scored against <name>.gt.json. Spurious corners are the paper's measure:
 max(0, predicted - true corners) / true corners.
@@ -23,7 +23,8 @@ from perimeter_nodes.core.errors import PerimeterError
 from perimeter_nodes.core.evaluation.metrics import evaluate_polygon
 from perimeter_nodes.core.io.contract import read_frames
 from perimeter_nodes.core.io.report import read_polygon_json
-from perimeter_nodes.core.pipeline import SEGMENTERS, RgbdPipeline
+from perimeter_nodes.core.pipeline import Pipeline, PipelineConfig
+from perimeter_nodes.core.segmentation.labeller import LabellerConfig
 
 
 def main() -> int:
@@ -31,7 +32,8 @@ def main() -> int:
     ap.add_argument('--kinds', nargs='+', default=['rectangle', 'L', 'T', 'U'])
     ap.add_argument('--seeds', nargs='+', type=int, default=[5001, 5002])
     ap.add_argument('--frames', type=int, default=240)
-    ap.add_argument('--segmenters', nargs='+', choices=SEGMENTERS, default=['none', 'geometric', 'gated'])
+    ap.add_argument('--segmenters', nargs='+', choices=('all_wall', 'geometric', 'gated'),
+                    default=['all_wall', 'geometric', 'gated'])
     ap.add_argument('--workdir', type=Path, default=None, help='bags are synthesised here once and reused')
     ap.add_argument('--json', type=Path, default=None, help='also write the rows here')
     args = ap.parse_args()
@@ -47,7 +49,7 @@ def main() -> int:
             gt_n2 = read_polygon_json(work / f'{kind}_{seed}.gt.json')
             for segmenter in args.segmenters:
                 start = time.perf_counter()
-                pipeline = RgbdPipeline(segmenter=segmenter)
+                pipeline = Pipeline(PipelineConfig(labeller=LabellerConfig(segmenter=segmenter)))
                 for frame in read_frames(bag):
                     pipeline.add(frame)
                 try:

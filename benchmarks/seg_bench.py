@@ -33,11 +33,11 @@ import torch  # noqa: E402
 
 from perimeter_nodes.core.segmentation.data import IGNORE_LABEL, cached_pseudo_labels, synthetic_frames  # noqa: E402
 from perimeter_nodes.core.segmentation.evaluation import WallScorer  # noqa: E402
-from perimeter_nodes.core.segmentation.geometric import GeometricSegmenter  # noqa: E402
+from perimeter_nodes.core.segmentation.labeller import Labeller, LabellerConfig  # noqa: E402
 from perimeter_nodes.core.segmentation.network import NetworkSegmenter  # noqa: E402
 from perimeter_nodes.core.segmentation.pspnet import PRESETS, PSPNet  # noqa: E402
 from perimeter_nodes.core.segmentation.training import SYNTHETIC_TEST_SEED  # noqa: E402
-from perimeter_nodes.core.segmentation.weights import default_models_dir, load_segmentation_model  # noqa: E402
+from perimeter_nodes.core.segmentation.weights import default_models_dir  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 CAPTURES = (('hololens_office', 'hololens'), ('7scenes_redkitchen', '7scenes'))
@@ -73,30 +73,27 @@ def segmenter_ms(segmenter: NetworkSegmenter, runs: int) -> float:
     return statistics.median(times_ms)
 
 
-def synthetic_scores(segmenter: NetworkSegmenter, rooms: int, frames_per_room: int) -> dict[str, WallScorer]:
+def synthetic_scores(labeller: Labeller, rooms: int, frames_per_room: int) -> dict[str, WallScorer]:
     scorers = {mode: WallScorer() for mode in ('network', 'gated', 'geometric')}
-    room_geometric = None
     for i, frame in enumerate(synthetic_frames(SYNTHETIC_TEST_SEED, rooms, frames_per_room, WIDTH, HEIGHT)):
         if i % frames_per_room == 0:     # a new room: fresh floor/ceiling tracking
-            room_geometric = GeometricSegmenter()
-            segmenter.geometric = GeometricSegmenter()
-        scorers['network'].add(segmenter.segment(frame.rgb_hw3), frame.labels_hw)
-        scorers['gated'].add(segmenter.segment(frame.rgb_hw3, frame.depth_hw, frame.K_33, frame.world_T_cam),
-                             frame.labels_hw)
-        scorers['geometric'].add(room_geometric.segment(frame.depth_hw, frame.K_33, frame.world_T_cam), frame.labels_hw)
+            labeller.reset()
+        for mode, scorer in scorers.items():
+            scorer.add(labeller.label(mode, frame.rgb_hw3, frame.depth_hw, frame.K_33, frame.world_T_cam),
+                       frame.labels_hw)
     return scorers
 
 
-def real_scores(segmenter: NetworkSegmenter, arrays: dict) -> dict[str, WallScorer]:
+def real_scores(labeller: Labeller, arrays: dict) -> dict[str, WallScorer]:
     scorers = {mode: WallScorer() for mode in ('network', 'gated')}
-    segmenter.geometric = GeometricSegmenter()
+    labeller.reset()
     for rgb_hw3, labels_hw, depth_mm_hw, K_33, world_T_cam in zip(
             arrays['test_rgb_nhw3'], arrays['test_labels_nhw'], arrays['test_depth_mm_nhw'], arrays['test_K_n33'],
             arrays['test_world_T_cam_n44']):
         valid_hw = labels_hw != IGNORE_LABEL
         depth_hw = depth_mm_hw.astype(np.float32) * np.float32(0.001)
-        scorers['network'].add(segmenter.segment(rgb_hw3), labels_hw, valid_hw)
-        scorers['gated'].add(segmenter.segment(rgb_hw3, depth_hw, K_33, world_T_cam), labels_hw, valid_hw)
+        for mode, scorer in scorers.items():
+            scorer.add(labeller.label(mode, rgb_hw3, depth_hw, K_33, world_T_cam), labels_hw, valid_hw)
     return scorers
 
 
@@ -125,9 +122,9 @@ def main() -> int:
         median_ms, min_ms = forward_ms(model, args.runs)
         print(f'| {name} | {config.backbone} (width {config.base_width}) | {config.output_stride} | {n_params:.1f} | '
               f'{median_ms:.1f} | {min_ms:.1f} |', flush=True)
-    segmenter = NetworkSegmenter(load_segmentation_model('pspnet_r18'))
+    labeller = Labeller(LabellerConfig(segmenter='gated', model_name='pspnet_r18'))
     print(f'\nNetworkSegmenter.segment (pspnet_r18, 320x256 RGB -> labels): '
-          f'{segmenter_ms(segmenter, args.runs):.1f} ms median\n', flush=True)
+          f'{segmenter_ms(labeller.network, args.runs):.1f} ms median\n', flush=True)
     if args.skip_accuracy:
         return 0
 
@@ -135,7 +132,7 @@ def main() -> int:
     print('| held-out set | frames | network (RGB) | gated (RGB-D) | geometric (depth) |')
     print('|---|---|---|---|---|')
     heldout = {}
-    scorers = synthetic_scores(segmenter, args.rooms, args.frames_per_room)
+    scorers = synthetic_scores(labeller, args.rooms, args.frames_per_room)
     heldout[f'synthetic_seed{SYNTHETIC_TEST_SEED}'] = {mode: s.scores().as_dict() for mode, s in scorers.items()}
     cells = [f'{s.scores().wall_iou:.3f} / {s.scores().wall_f1:.3f}' for s in scorers.values()]
     print(f'| synthetic, seed {SYNTHETIC_TEST_SEED}, {args.rooms} rooms, vs exact labels | '
@@ -146,7 +143,7 @@ def main() -> int:
             continue
         arrays = cached_pseudo_labels(args.cache / f'pseudo_{folder}_{WIDTH}x{HEIGHT}.npz', fmt, args.data / folder,
                                       WIDTH, HEIGHT)
-        scorers = real_scores(segmenter, arrays)
+        scorers = real_scores(labeller, arrays)
         heldout[f'real_{folder}_second_half'] = {mode: s.scores().as_dict() for mode, s in scorers.items()}
         cells = [f'{s.scores().wall_iou:.3f} / {s.scores().wall_f1:.3f}' for s in scorers.values()]
         print(f'| {folder}, second half, vs geometric labels of sensor depth | {scorers["network"].n_frames} | '

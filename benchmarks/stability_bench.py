@@ -55,22 +55,18 @@ def corner_move_m(a_n2: np.ndarray, b_n2: np.ndarray) -> float:
 def offline_polygons(bag: Path, hold: bool, every: int, tolerance_m: float = 0.02) -> list[np.ndarray]:
     """The polygons the estimator would publish for the bag's frames, estimated every `every` frames."""
     from perimeter_nodes.core.errors import InputError
-    from perimeter_nodes.core.fusion.map_store import WallMap
     from perimeter_nodes.core.io.contract import read_frames
-    from perimeter_nodes.core.perimeter.estimator import estimate_perimeter
     from perimeter_nodes.core.perimeter.tracking import HoldConfig, track
-    from perimeter_nodes.core.segmentation.geometric import GeometricSegmenter
-    from perimeter_nodes.core.types import LABEL_WALL
+    from perimeter_nodes.core.pipeline import Pipeline
 
-    segmenter, wall_map, tracked, published = GeometricSegmenter(), WallMap(), None, []
+    pipeline, tracked, published = Pipeline(), None, []
     for i, f in enumerate(read_frames(bag)):
-        labels = segmenter.segment(f.depth_hw, f.intrinsics.K_33, f.world_T_cam)
-        wall_map.integrate(f.stamp_ns, f.depth_hw, f.intrinsics, f.world_T_cam, labels == LABEL_WALL)
+        pipeline.add(f)
         if (i + 1) % every:
             continue
-        points = wall_map.wall_points()
+        points = pipeline.fusion.wall_points()
         try:
-            tracked = track(tracked, estimate_perimeter(points), points[:, :2], f.stamp_ns, HoldConfig(enabled=hold))
+            tracked = track(tracked, pipeline.estimate(), points[:, :2], f.stamp_ns, HoldConfig(enabled=hold))
         except InputError:
             continue
         if not published or len(published[-1]) != len(tracked.polygon_n2) or \

@@ -10,9 +10,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from perimeter_nodes.core.depth.classical import ClassicalConfig, estimate_depth_classical
 from perimeter_nodes.core.depth.evaluation import DepthErrorSums, depth_error_sums, reference_at
-from perimeter_nodes.core.depth.keyframes import DEFAULT_SCENE_DEPTH_M, NeighbourStore, NeighbourConfig, scene_depth_m
+from perimeter_nodes.core.depth.stereo import StereoConfig, StereoDepth, StereoStatus
 from perimeter_nodes.core.io.captures import iter_capture
 
 torch.set_num_threads(1)
@@ -28,16 +27,12 @@ def test_classical_depth_on_real_capture(name: str, fmt: str, start: int):
         pytest.skip(f'real capture {folder} is absent: put the shared data at ../shared/data or set '
                     'PERIMETER_SHARED_DATA')
     frames = list(itertools.islice(iter_capture(fmt, folder), start, start + 24))
-    store = NeighbourStore(NeighbourConfig())
-    total, depth_m = DepthErrorSums(), DEFAULT_SCENE_DEPTH_M
+    stereo = StereoDepth(StereoConfig(consistency=None))
+    total = DepthErrorSums()
     for index, ref in enumerate(frames):
-        neighbours = store.neighbours(ref, depth_m)
-        store.add(ref)
-        if index % 10 != 9 or not neighbours:
-            continue
-        estimate = estimate_depth_classical(ref, neighbours, config=ClassicalConfig())
-        depth_m = scene_depth_m(estimate.depth_hw, depth_m)
-        total = total + depth_error_sums(estimate.depth_hw, reference_at(ref.depth_hw, *estimate.depth_hw.shape))
+        result = stereo.process(ref, keyframe=index % 10 == 9)
+        if result.status is StereoStatus.DEPTH:
+            total = total + depth_error_sums(result.depth_hw, reference_at(ref.depth_hw, *result.depth_hw.shape))
     metrics = total.metrics()
     assert metrics.n_reference > 0, f'no reference frame of {name} found neighbours'
     assert metrics.abs_rel < 0.25 and metrics.kept_fraction > 0.3, metrics

@@ -74,18 +74,18 @@ def test_configure_loads_the_network_and_cleanup_releases_it(make_context):
     node = WallSegNode(context=ctx, parameter_overrides=[Parameter('autostart', value=False),
                                                          Parameter('segmenter', value='gated')])
     try:
-        assert node.lifecycle_state == 'unconfigured' and node.network is None and not node.is_active
+        assert node.lifecycle_state == 'unconfigured' and node.labeller is None and not node.is_active
         level, message, values = diagnostics_of(node)
         assert values['lifecycle_state'] == 'unconfigured' and level_of(level) == 1 and 'not processing' in message
         assert node.trigger_configure().to_label() == SUCCESS_LABEL
-        assert node.lifecycle_state == 'inactive' and node.network is not None
+        assert node.lifecycle_state == 'inactive' and node.labeller.network is not None
         assert node.diagnostic_values['model'] == 'pspnet_r18'
         assert node.trigger_activate().to_label() == SUCCESS_LABEL and node.is_active
         level, message, values = diagnostics_of(node)
         assert values['lifecycle_state'] == 'active' and level_of(level) == 0 and message == 'ok'
         assert node.trigger_deactivate().to_label() == SUCCESS_LABEL and not node.is_active
         assert node.trigger_cleanup().to_label() == SUCCESS_LABEL
-        assert node.lifecycle_state == 'unconfigured' and node.network is None
+        assert node.lifecycle_state == 'unconfigured' and node.labeller is None
     finally:
         node.destroy_node()
 

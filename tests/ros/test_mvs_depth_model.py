@@ -18,7 +18,7 @@ def test_network_model_is_loaded_on_configure(context, tmp_path, monkeypatch):
     monkeypatch.setenv(MODELS_DIR_ENV, str(tmp_path))
     node = _node(context, mvs_method='network', model_name='tiny')
     try:
-        assert node.estimate_depth is not None and node.diagnostic_values['depth_method'] == 'network (tiny)'
+        assert node.stereo.config.method == 'network' and node.diagnostic_values['depth_method'] == 'network (tiny)'
     finally:
         node.destroy_node()
 

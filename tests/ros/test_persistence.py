@@ -221,9 +221,9 @@ def test_autosave_then_a_restarted_fuser_continues_from_it(room, graph_factory, 
     half = len(views) // 2
     g.send(views[:half], wait_for)
     assert wait_for(lambda: g.fuser.counters['frames_fused'] >= half, 60.0)
-    revision = g.fuser._revision()
+    revision = g.fuser.fusion.revision
     assert wait_for(lambda: g.fuser.state_services.saved_revision == revision, 10.0)  # autosaved
-    before = g.fuser.wall_points()
+    before = g.fuser.fusion.wall_points()
     g.kill_fuser()  # as if killed: the supervisor starts a fresh process
 
     n_clouds = len(g.clouds)

@@ -5,6 +5,18 @@ import numpy as np
 from rclpy.parameter import Parameter
 
 
+def _completes(node) -> bool:
+    node._camera_depth()
+    node._update_diagnostics()
+    return node.fusion.completes
+
+
+def _scans(node) -> bool:
+    node._camera_depth()
+    node._update_diagnostics()
+    return node.fusion.scans
+
+
 def test_auto_completion_runs_only_while_the_camera_publishes_no_depth(context):
     from rclpy.node import Node
     from sensor_msgs.msg import Image
@@ -14,13 +26,13 @@ def test_auto_completion_runs_only_while_the_camera_publishes_no_depth(context):
     off = TsdfFuserNode(context=context, parameter_overrides=[Parameter('wall_completion', value='off')])
     camera = Node('rgbd_camera', context=context)
     try:
-        assert node._completes() and not off._completes()        # nobody publishes camera depth: RGB-only
+        assert _completes(node) and not _completes(off)        # nobody publishes camera depth: RGB-only
         assert node.diagnostic_values['wall_completion'] == 'on'
         camera.create_publisher(Image, '/camera/depth/image_raw', 1)
         deadline = time.monotonic() + 10.0
-        while node._completes() and time.monotonic() < deadline:
+        while _completes(node) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert not node._completes()                              # an RGB-D camera: its depth is fused as is
+        assert not _completes(node)                              # an RGB-D camera: its depth is fused as is
         assert node.diagnostic_values['wall_completion'] == 'off'
     finally:
         camera.destroy_node()
@@ -65,7 +77,7 @@ def test_floor_scan_uses_the_floor_height_given_at_runtime_and_says_where_it_com
     done = []
     node.frame_done = lambda stamp, status: done.append(status)
     try:
-        assert node._scans() and node.diagnostic_values['floor_scan'] == 'on'     # RGB-only: on
+        assert _scans(node) and node.diagnostic_values['floor_scan'] == 'on'     # RGB-only: on
         first = Matched(int(sequence.stamps_ns[0]), {'labels': sequence.render_frame(0).labels_hw,
                                                      'pose': sequence.poses_n44[0]})
         node._fuse_scan(first)                      # before any camera_info: it waits, not dropped
@@ -77,13 +89,13 @@ def test_floor_scan_uses_the_floor_height_given_at_runtime_and_says_where_it_com
             node._fuse_scan(Matched(int(sequence.stamps_ns[index]), {'labels': sequence.render_frame(index).labels_hw,
                                                                       'pose': sequence.poses_n44[index]}))
             if index == 20:
-                assert set(done) == {'skipped'} and len(node.scan_map.wall_points()) == 0
+                assert set(done) == {'skipped'} and len(node.fusion.scan_map.wall_points()) == 0
                 assert 'unknown' in node.diagnostic_values['floor_z_source']
                 result = node.set_parameters([Parameter('floor_z_m', value=0.0)])[0]
                 assert result.successful
-        assert done[-1] == 'fused' and node.scan_map.floor_z_m == 0.0
+        assert done[-1] == 'fused' and node.fusion.scan_map.floor_z_m == 0.0
         assert node.diagnostic_values['floor_z_source'] == 'parameter floor_z_m'
-        assert len(node.scan_map.wall_points()) > 300           # the early frames were re-fused too
+        assert len(node.fusion.scan_map.wall_points()) > 300           # the early frames were re-fused too
         assert not node.set_parameters([Parameter('voxel_size_m', value=0.1)])[0].successful    # read-only
     finally:
         node.destroy_node()
@@ -108,13 +120,13 @@ def test_an_rgb_only_camera_publishes_the_visible_floor_scan_walls_instead_of_st
             node._fuse(Matched(int(sequence.stamps_ns[0]), {'depth': view.depth_hw, 'labels': view.labels_hw,
                                                             'pose': sequence.poses_n44[0]}))
             stereo = node.map.wall_points()
-            assert len(node.wall_points()) == len(stereo) > 0       # no floor scan yet: the TSDF's
+            assert len(node.fusion.wall_points()) == len(stereo) > 0       # no floor scan yet: the TSDF's
             for index in range(0, 40, 2):
                 node._fuse_scan(Matched(int(sequence.stamps_ns[index]), {
                     'labels': sequence.render_frame(index).labels_hw, 'pose': sequence.poses_n44[index]}))
-            floor = node.scan_map.visible_wall_points(node._viewpoints()[:, :2])
+            floor = node.fusion.scan_map.visible_wall_points(node.fusion.viewpoints()[:, :2])
             assert len(floor) > 300
-            assert len(node.wall_points()) == len(floor) + (len(stereo) if both else 0)
+            assert len(node.fusion.wall_points()) == len(floor) + (len(stereo) if both else 0)
     finally:
         for node in nodes.values():
             node.destroy_node()

@@ -9,7 +9,7 @@ def test_gated_segmenter_loads_the_shipped_model(context):
     from perimeter_nodes.ros.wall_seg import WallSegNode
     node = WallSegNode(context=context, parameter_overrides=[Parameter('segmenter', value='gated')])
     try:
-        assert node.network is not None and node.diagnostic_values['model'] == 'pspnet_r18'
+        assert node.labeller.network is not None and node.diagnostic_values['model'] == 'pspnet_r18'
     finally:
         node.destroy_node()
 
@@ -20,7 +20,7 @@ def test_missing_model_falls_back_to_geometry(context, tmp_path, monkeypatch):
     monkeypatch.setenv(MODELS_DIR_ENV, str(tmp_path))
     node = WallSegNode(context=context, parameter_overrides=[Parameter('segmenter', value='gated')])
     try:
-        assert node.network is None and node.diagnostic_values['model'] == 'geometric (fallback)'
+        assert node.labeller.network is None and node.diagnostic_values['model'] == 'geometric (fallback)'
         assert 'using the geometric labeller' in node.status_message
     finally:
         node.destroy_node()
@@ -36,7 +36,7 @@ def test_auto_segmenter_uses_the_network_only_while_the_camera_publishes_no_dept
     node = WallSegNode(context=context)
     camera = Node('rgbd_camera', context=context)
     try:
-        assert node.mode == 'auto' and node.network is not None   # the default loads the model
+        assert node.mode == 'auto' and node.labeller.network is not None   # the default loads the model
         # nobody publishes camera depth: RGB-only, the network labels each image with its pose alone
         assert node._labeller_in_use() == 'network'
         assert node._matcher().streams == ('image', 'pose') and node._wants_image()

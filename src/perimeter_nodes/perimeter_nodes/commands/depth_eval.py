@@ -47,15 +47,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from ..core.depth import NetworkDepthConfig, make_depth_estimator
+    from dataclasses import replace
+
+    from ..core.depth import NetworkDepthConfig
     from ..core.depth.classical import ClassicalConfig
-    from ..core.depth.consistency import ConsistencyFilter
     from ..core.depth.evaluation import EVAL_MAX_DEPTH_M, EVAL_MIN_DEPTH_M, DepthErrorSums, depth_error_sums, \
         reference_at
-    from ..core.depth.keyframes import DEFAULT_SCENE_DEPTH_M, NeighbourStore, NeighbourConfig, scene_depth_m
+    from ..core.depth.keyframes import NeighbourConfig
+    from ..core.depth.stereo import StereoConfig, StereoStatus
     from ..core.errors import BagError, InputError
     from ..core.io.bag import BagReader
     from ..core.io.contract import DEPTH_TOPIC, read_frames
+    from ..core.pipeline import Pipeline, PipelineConfig
 
     if args.stride < 1 or (args.frames is not None and args.frames < 1) or args.threads < 1:
         raise InputError(f'--stride ({args.stride}), --frames ({args.frames}) and --threads ({args.threads}) '
@@ -68,35 +71,29 @@ def run(args: argparse.Namespace) -> int:
         config = NetworkDepthConfig() if args.max_log_error is None else NetworkDepthConfig(max_log_error=args.max_log_error)
     else:
         config = ClassicalConfig() if args.working_width is None else ClassicalConfig(working_width=args.working_width)
-    estimator = make_depth_estimator(args.method, config, args.model)
-    neighbour_config = NeighbourConfig()
-    limit = neighbour_config.max_neighbours if args.neighbours == 'all' else int(args.neighbours)
-    store = NeighbourStore(neighbour_config)
-    consistency = None if args.no_consistency else ConsistencyFilter()
+    neighbours = NeighbourConfig()
+    if args.neighbours != 'all':
+        neighbours = replace(neighbours, max_neighbours=int(args.neighbours))
+    defaults = StereoConfig()
+    stereo = Pipeline(PipelineConfig(stereo=StereoConfig(
+        method=args.method, model_name=args.model, **{'network' if args.method == 'network' else 'classical': config},
+        neighbours=neighbours, consistency=None if args.no_consistency else defaults.consistency))).stereo
     total = DepthErrorSums()
-    depth_m = DEFAULT_SCENE_DEPTH_M
     frames_read = evaluated = without_neighbours = 0
     neighbours_used = 0
     estimate_s = 0.0
     for index, frame in enumerate(itertools.islice(read_frames(args.bag, use_depth=True), args.frames)):
         frames_read += 1
-        is_reference = index % args.stride == 0
-        neighbours = store.neighbours(frame, depth_m)[:limit] if is_reference else []
-        store.add(frame)
-        if not is_reference:
-            continue
-        if not neighbours:
-            without_neighbours += 1
-            continue
         start_s = time.perf_counter()
-        estimate = estimator(frame, neighbours)
+        result = stereo.process(frame, keyframe=index % args.stride == 0)
+        if result.status is StereoStatus.NO_NEIGHBOURS:
+            without_neighbours += 1
+        if result.status is not StereoStatus.DEPTH:
+            continue
         estimate_s += time.perf_counter() - start_s
-        depth_m = scene_depth_m(estimate.depth_hw, depth_m)
-        depth_hw = estimate.depth_hw if consistency is None else \
-            consistency.filter(estimate.depth_hw, estimate.intrinsics.K_33, frame.world_T_cam)
-        total = total + depth_error_sums(depth_hw, reference_at(frame.depth_hw, *depth_hw.shape))
+        total = total + depth_error_sums(result.depth_hw, reference_at(frame.depth_hw, *result.depth_hw.shape))
         evaluated += 1
-        neighbours_used += len(neighbours)
+        neighbours_used += result.neighbours
     if frames_read == 0:
         raise BagError(f'{args.bag} has no frame with matching image, pose, camera_info and depth stamps')
     if evaluated == 0:
@@ -104,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
                          'with enough parallax: read more --frames, or use a bag whose camera translates')
     metrics = total.metrics()
     result = {'bag': str(args.bag), 'method': args.method, 'neighbours': args.neighbours,
-              'consistency': consistency is not None,
+              'consistency': not args.no_consistency,
               'rel': metrics.abs_rel, 'rmse_m': metrics.rmse_m, 'kept_fraction': metrics.kept_fraction,
               'frames_read': frames_read, 'frames_evaluated': evaluated,
               'frames_without_neighbours': without_neighbours, 'mean_neighbours': neighbours_used / evaluated,
@@ -114,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in result.items()}))
         return 0
-    print(f'{args.bag}: {args.method} depth{"" if consistency is not None else " (no consistency filter)"}, neighbours '
+    print(f'{args.bag}: {args.method} depth{" (no consistency filter)" if args.no_consistency else ""}, neighbours '
           f'{args.neighbours}, {evaluated} reference frames '
           f'({without_neighbours} without neighbours) of {frames_read}, scored in '
           f'{EVAL_MIN_DEPTH_M:g}-{EVAL_MAX_DEPTH_M:g} m\n')

@@ -11,8 +11,9 @@ import numpy as np
 from ..core.io.clouds import DEFAULT_MAX_BYTES, read_cloud
 from ..core.io.report import plot_topdown, write_perimeter_json
 from ..core.perimeter.clustering import available_clusterers
-from ..core.perimeter.estimator import PerimeterConfig, estimate_perimeter, wall_band
+from ..core.perimeter.estimator import PerimeterConfig, wall_band
 from ..core.perimeter.walls import ORIENTATION_MODES
+from ..core.pipeline import Pipeline, PipelineConfig
 
 _DEFAULTS = PerimeterConfig()
 
@@ -53,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
     viewpoints_n2 = None
     if args.viewpoints is not None:
         viewpoints_n2 = read_cloud(args.viewpoints, up=args.up, max_bytes=args.max_bytes)[:, :2]
-    estimate = estimate_perimeter(points_n3, config, np.random.default_rng(args.seed), viewpoints_n2)
+    estimate = Pipeline(PipelineConfig(perimeter=config)).perimeter(points_n3, viewpoints_n2,
+                                                                    np.random.default_rng(args.seed))
     args.out.mkdir(parents=True, exist_ok=True)
     write_perimeter_json(args.out / 'perimeter.json', estimate, stamp_ns=Path(args.cloud).stat().st_mtime_ns,
                          frames_in=0, keyframes_used=0, timings_ms=estimate.timings_ms)

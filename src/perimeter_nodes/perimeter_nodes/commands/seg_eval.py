@@ -1,6 +1,7 @@
 """`perimeter seg-eval BAG`: wall IoU and wall F1 of the wall segmentation on a bag.
 
-Labels are computed as wall_seg publishes them (network, gated by geometry where the bag has depth)
+Labels are computed by the segmentation stage wall_seg runs (core.segmentation.labeller; by default
+the network, gated by geometry where the bag has depth)
 and scored against /groundtruth/labels where the bag has it (synthetic bags), else against geometric
 labels from the bag's depth, on the pixels where the geometry is decisive."""
 from __future__ import annotations
@@ -34,9 +35,8 @@ def run(args: argparse.Namespace) -> int:
     from ..core.io.contract import (CAMERA_INFO_TOPIC, DEPTH_TOPIC, GROUNDTRUTH_LABELS_TOPIC, IMAGE_TOPICS,
                                     POSE_TOPIC, read_frames)
     from ..core.segmentation.evaluation import GeometricReferenceConfig, WallScorer, geometric_reference
-    from ..core.segmentation.geometric import GeometricSegmenter
-    from ..core.segmentation.network import NetworkSegmenter
-    from ..core.segmentation.weights import load_segmentation_model
+    from ..core.pipeline import Pipeline, PipelineConfig
+    from ..core.segmentation.labeller import LabellerConfig
 
     reader = BagReader(args.bag)
     image_topic = next((t for t in IMAGE_TOPICS if t in reader.topics), None)
@@ -53,8 +53,8 @@ def run(args: argparse.Namespace) -> int:
         raise BagError(f'--mode {mode} needs {DEPTH_TOPIC}, which {args.bag} lacks')
 
     torch.set_num_threads(args.threads)
-    network = None if mode == 'geometric' else NetworkSegmenter(load_segmentation_model(args.model, args.models_dir))
-    geometric = GeometricSegmenter()
+    labeller = Pipeline(PipelineConfig(labeller=LabellerConfig(segmenter=mode, model_name=args.model)),
+                        models_dir=args.models_dir).labeller
     reference_config = GeometricReferenceConfig()
     reference_segmenter = None if has_labels else reference_config.segmenter()
     scorer = WallScorer()
@@ -64,12 +64,7 @@ def run(args: argparse.Namespace) -> int:
         intrinsics = frame.intrinsics
         K_33 = intrinsics.scaled(rgb_hw3.shape[1], rgb_hw3.shape[0]).K_33 \
             if (intrinsics.width, intrinsics.height) != (rgb_hw3.shape[1], rgb_hw3.shape[0]) else intrinsics.K_33
-        if mode == 'network':
-            predicted_hw = network.segment(rgb_hw3)
-        elif mode == 'gated':
-            predicted_hw = network.segment(rgb_hw3, depth_hw, K_33, world_T_cam)
-        else:
-            predicted_hw = geometric.segment(depth_hw, K_33, world_T_cam)
+        predicted_hw = labeller.label(mode, rgb_hw3, depth_hw, K_33, world_T_cam)
         if has_labels:
             scorer.add(predicted_hw, frame.labels_hw)
         else:

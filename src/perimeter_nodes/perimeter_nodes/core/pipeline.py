@@ -1,60 +1,140 @@
-"""The stages chained in one process, for offline use, benchmarks and tests: posed frames (e.g.
-`core.io.contract.read_frames(bag)`) -> labels -> TSDF -> wall points -> perimeter. The node
-graph runs the same core calls, one stage per node."""
+"""The pipeline: posed frames in (RGB-D, or RGB alone), the room's perimeter out, in one process.
+
+    depth      sensor depth at the fusion resolution, or multi-view stereo of keyframes
+               (core.depth.sensor, core.depth.stereo.StereoDepth)
+    labels     floor / wall / ceiling / other (core.segmentation.labeller.Labeller)
+    fusion     wall TSDF and, without camera depth, floor scans (core.fusion.wall_fusion.WallFusion)
+    perimeter  culling, walls, lines, polygon (core.perimeter.estimator.estimate_perimeter)
+
+Each stage is made once, when first used (a command that only scores depth never loads the
+segmentation network). The node graph runs the same stage objects, one stage per node
+(mvs_depth, wall_seg, tsdf_fuser, perimeter_estimator); the offline commands, the benchmarks and
+the tests run them through this class.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
+from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 
+from .depth.sensor import DEFAULT_FUSION_WIDTH_PX, at_fusion_resolution
+from .depth.stereo import StereoConfig, StereoDepth, StereoStatus
 from .errors import ConfigError
-from .fusion.tsdf import TsdfConfig, TsdfFuser
+from .fusion.wall_fusion import FusionConfig, WallFusion
 from .perimeter.estimator import PerimeterConfig, estimate_perimeter
-from .segmentation.geometric import GeometricSegConfig, GeometricSegmenter
-from .types import LABEL_WALL, PerimeterEstimate, PosedFrame
+from .segmentation.labeller import LABELLER_INPUTS, Labeller, LabellerConfig
+from .types import PerimeterEstimate, PosedFrame
 
-SEGMENTERS = ('geometric', 'gated', 'none')
+DEPTH_SOURCES = ('auto', 'sensor', 'mvs')
 
 
-@dataclass
-class RgbdPipeline:
-    """Labels + wall-masked TSDF fusion + perimeter estimation of RGB-D frames.
+class FrameOutcome(StrEnum):
+    """What became of one frame given to `Pipeline.add`."""
 
-    segmenter: 'geometric' (depth normals and gravity, as wall_seg's default), 'gated' (the PSPNet of
-    models/<model_name>.pt gated by that geometry) or 'none' (every depth pixel is fused: the paper's
-    "without segmentation" ablation).
-    """
+    FUSED = 'fused'             # its walls reached the map (TSDF or floor scan)
+    NO_WALLS = 'no_walls'       # labelled and fused, but no wall pixel had depth
+    WAITING = 'waiting'         # a floor scan kept until the floor height is known
+    NO_LABELS = 'no_labels'     # RGB-only without the network: only stereo keyframes are labelled
 
-    seg_config: GeometricSegConfig = field(default_factory=GeometricSegConfig)
-    tsdf_config: TsdfConfig = field(default_factory=TsdfConfig)
-    perimeter_config: PerimeterConfig = field(default_factory=PerimeterConfig)
-    segmenter: str = 'geometric'
-    model_name: str = 'pspnet_r18'
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """depth_source: 'auto' (a frame's own depth when the stream has it, else stereo), 'sensor',
+    'mvs'; fusion_width_px: width at which labels and depth are fused (the colour image's aspect)."""
+
+    depth_source: str = 'auto'
+    fusion_width_px: int = DEFAULT_FUSION_WIDTH_PX
+    stereo: StereoConfig = field(default_factory=StereoConfig)
+    labeller: LabellerConfig = field(default_factory=LabellerConfig)
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    perimeter: PerimeterConfig = field(default_factory=PerimeterConfig)
 
     def __post_init__(self) -> None:
-        if self.segmenter not in SEGMENTERS:
-            raise ConfigError(f'unknown segmenter {self.segmenter!r}: use one of {", ".join(SEGMENTERS)}')
-        self.geometric = GeometricSegmenter(self.seg_config)
-        self.network = None
-        if self.segmenter == 'gated':
-            from .segmentation.network import NetworkSegmenter
-            from .segmentation.weights import load_segmentation_model
-            self.network = NetworkSegmenter(load_segmentation_model(self.model_name), geometric=self.geometric)
-        self.fuser = TsdfFuser(self.tsdf_config)
-        self.viewpoints: list[np.ndarray] = []     # camera centres (3,) of the fused frames, `map`
+        if self.depth_source not in DEPTH_SOURCES:
+            raise ConfigError(f'depth_source must be one of {", ".join(DEPTH_SOURCES)}, got {self.depth_source!r}')
 
-    def add(self, frame: PosedFrame) -> np.ndarray:
-        """Label and fuse one frame with depth; returns its labels_hw (all wall for segmenter 'none')."""
-        if self.segmenter == 'none':
-            labels = np.full(frame.depth_hw.shape, LABEL_WALL, np.uint8)
-        elif self.network is not None:
-            labels = self.network.segment(frame.rgb_hw3, frame.depth_hw, frame.intrinsics.K_33, frame.world_T_cam)
-        else:
-            labels = self.geometric.segment(frame.depth_hw, frame.intrinsics.K_33, frame.world_T_cam)
-        if self.fuser.integrate(frame.depth_hw, frame.intrinsics, frame.world_T_cam, labels == LABEL_WALL):
-            self.viewpoints.append(np.asarray(frame.world_T_cam)[:3, 3])
-        return labels
 
-    def estimate(self) -> PerimeterEstimate:
-        viewpoints_n2 = np.array(self.viewpoints)[:, :2] if self.viewpoints else None
-        return estimate_perimeter(self.fuser.wall_points(), self.perimeter_config, viewpoints_n2=viewpoints_n2)
+@dataclass(frozen=True)
+class FrameResult:
+    """outcome; labels_hw: the frame's labels (None: NO_LABELS); depth_hw: the depth fused (None:
+    none, e.g. an RGB-only frame that is not a keyframe); stereo: the stereo stage's status (RGB-only)."""
+
+    outcome: FrameOutcome
+    labels_hw: np.ndarray | None = None
+    depth_hw: np.ndarray | None = None
+    stereo: StereoStatus | None = None
+
+
+class Pipeline:
+    """The stages over one stream. camera_depth: whether the camera has depth of its own (None:
+    decided by the first frame: its depth_hw given or None).
+
+    Raises (when a stage is first used):
+        ModelError: a network the config names cannot be loaded.
+    """
+
+    def __init__(self, config: PipelineConfig = PipelineConfig(), camera_depth: bool | None = None,
+                 models_dir: Path | None = None) -> None:
+        self.config = config
+        self.models_dir = models_dir
+        self.camera_depth = False if config.depth_source == 'mvs' else camera_depth
+        self.fusion = WallFusion(config.fusion, camera_depth=bool(self.camera_depth))
+
+    @cached_property
+    def stereo(self) -> StereoDepth:
+        return StereoDepth(self.config.stereo)
+
+    @cached_property
+    def labeller(self) -> Labeller:
+        return Labeller(self.config.labeller, self.models_dir)
+
+    def add(self, frame: PosedFrame) -> FrameResult:
+        """Label and fuse one frame (stream order)."""
+        if self.camera_depth is None:
+            self.camera_depth = frame.depth_hw is not None or self.config.depth_source == 'sensor'
+            self.fusion.camera_depth = self.camera_depth
+        if self.camera_depth:
+            if frame.depth_hw is None:
+                raise ConfigError(f'frame at {frame.stamp_ns} ns has no depth but the stream is RGB-D '
+                                  "(depth_source 'sensor', or its first frame had depth)")
+            return self._fuse(frame, at_fusion_resolution(frame.depth_hw, frame.rgb_hw3.shape,
+                                                          self.config.fusion_width_px))
+        stereo = self.stereo.process(PosedFrame(frame.stamp_ns, frame.rgb_hw3, frame.intrinsics, frame.world_T_cam))
+        depth_hw = None if stereo.status is not StereoStatus.DEPTH else \
+            at_fusion_resolution(stereo.depth_hw, frame.rgb_hw3.shape, self.config.fusion_width_px)
+        labeller = self.labeller.labeller_for(camera_depth=False)
+        if depth_hw is None and 'depth' in LABELLER_INPUTS[labeller]:
+            return FrameResult(FrameOutcome.NO_LABELS, stereo=stereo.status)
+        result = self._fuse(frame, depth_hw) if depth_hw is not None else None
+        labels_hw = result.labels_hw if result is not None else self.labeller.label(
+            labeller, frame.rgb_hw3, None, None, frame.world_T_cam)
+        if not self.fusion.scans:
+            return FrameResult(result.outcome if result else FrameOutcome.NO_WALLS, labels_hw, depth_hw, stereo.status)
+        K_33 = frame.intrinsics.scaled(labels_hw.shape[1], labels_hw.shape[0]).K_33
+        floor_known = self.fusion.fuse_scan(frame.stamp_ns, labels_hw, K_33, frame.world_T_cam)
+        return FrameResult(FrameOutcome.FUSED if floor_known else FrameOutcome.WAITING, labels_hw, depth_hw,
+                           stereo.status)
+
+    def _fuse(self, frame: PosedFrame, depth_hw: np.ndarray) -> FrameResult:
+        """Label a frame with depth at the fusion resolution and fuse its wall pixels."""
+        intrinsics = frame.intrinsics.scaled(depth_hw.shape[1], depth_hw.shape[0])
+        labeller = self.labeller.labeller_for(self.camera_depth)
+        labels_hw = self.labeller.label(labeller, frame.rgb_hw3, depth_hw, intrinsics.K_33, frame.world_T_cam)
+        fused = self.fusion.fuse_depth(frame.stamp_ns, depth_hw, labels_hw, intrinsics, frame.world_T_cam)
+        return FrameResult(FrameOutcome.FUSED if fused.pixels else FrameOutcome.NO_WALLS, labels_hw, depth_hw)
+
+    def estimate(self, rng: np.random.Generator | None = None) -> PerimeterEstimate:
+        """The perimeter of what was fused so far. Raises InputError while there are too few walls."""
+        viewpoints_n3 = self.fusion.viewpoints()
+        return self.perimeter(self.fusion.wall_points(viewpoints_n3),
+                              viewpoints_n3[:, :2] if len(viewpoints_n3) else None, rng)
+
+    def perimeter(self, points_n3: np.ndarray, viewpoints_n2: np.ndarray | None = None,
+                  rng: np.random.Generator | None = None) -> PerimeterEstimate:
+        """The perimeter stage alone: wall points (n, 3) in `map` and the camera centres (v, 2) that
+        saw them to a closed polygon (`perimeter from-cloud`)."""
+        return estimate_perimeter(points_n3, self.config.perimeter, rng, viewpoints_n2)
+

@@ -26,17 +26,19 @@ frames are reported downstream, or `dropped` here.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
-import cv2
 import numpy as np
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 
-from ..core.depth import DEFAULT_DEPTH_MODEL, NetworkDepthConfig, make_depth_estimator
+from ..core.depth import DEFAULT_DEPTH_MODEL, NetworkDepthConfig
 from ..core.depth.classical import ClassicalConfig
-from ..core.depth.consistency import ConsistencyConfig, ConsistencyFilter
-from ..core.depth.keyframes import DEFAULT_SCENE_DEPTH_M, NeighbourStore, NeighbourConfig, relative_motion, scene_depth_m
-from ..core.errors import InputError, ModelError
+from ..core.depth.consistency import ConsistencyConfig
+from ..core.depth.keyframes import NeighbourConfig
+from ..core.depth.sensor import DEFAULT_FUSION_WIDTH_PX, at_fusion_resolution, same_aspect
+from ..core.depth.stereo import StereoConfig, StereoDepth, StereoStatus
+from ..core.errors import ModelError
 from ..core.io import messages
 from ..core.sync import FrameGate, StampMatcher
 from ..core.types import PosedFrame
@@ -54,7 +56,7 @@ class MvsDepthNode(GraphNode):
         self.pub = self.create_publisher(Image, self.param('output_topic', '/perimeter/depth', 'depth output'),
                                          stream_qos())
         self.rgbd = StampMatcher(('image', 'depth'), int(tol_ms * 1e6))
-        self.fusion_width_px = self.param('fusion_width_px', 320, 'width of the published depth (px; the colour '
+        self.fusion_width_px = self.param('fusion_width_px', DEFAULT_FUSION_WIDTH_PX, 'width of the published depth (px; the colour '
                                           "image's aspect, at most its width): the resolution segmentation and "
                                           'fusion work at', (16, 8192))
         self.gate = FrameGate(
@@ -77,7 +79,7 @@ class MvsDepthNode(GraphNode):
         self._using_mvs: bool | None = None
         self._first_image_ns: int | None = None
         n = NeighbourConfig()
-        self.store = NeighbourStore(NeighbourConfig(
+        self.neighbour_config = NeighbourConfig(
             max_translation_m=self.param('max_translation_m', n.max_translation_m,
                                          'largest neighbour distance to the reference (m)', (0.01, 5.0)),
             max_rotation_deg=self.param('max_rotation_deg', n.max_rotation_deg,
@@ -98,8 +100,7 @@ class MvsDepthNode(GraphNode):
                                                'motion (m)', (0.0, 1.0)),
             store_min_rotation_deg=self.param('store_min_rotation_deg', n.store_min_rotation_deg,
                                               'or after this much rotation (deg)', (0.0, 90.0)),
-            buffer_size=self.param('buffer_size', n.buffer_size, 'frames kept for neighbour search', (2, 500))))
-        self.scene_depth_m = DEFAULT_SCENE_DEPTH_M  # median of the last MVS depth, for the parallax test
+            buffer_size=self.param('buffer_size', n.buffer_size, 'frames kept for neighbour search', (2, 500)))
         c = ClassicalConfig()
         self.mvs_config = ClassicalConfig(
             working_width=self.param('mvs_working_width', c.working_width,
@@ -130,7 +131,7 @@ class MvsDepthNode(GraphNode):
                                                  'classical, low-noise image: aggregation_eps', (1e-4, 10.0)),
             low_noise_texture_std_full=self.param('low_noise_texture_std_full', c.low_noise_texture_std_full,
                                                   'classical, low-noise image: texture_std_full', (1e-3, 1.0)))
-        self.estimate_depth = None      # set by configure_resources
+        self.stereo: StereoDepth | None = None      # made by configure_resources
         self.param('mvs_method', 'classical', 'classical (no weights) or network (the MVDepthNet of models/; '
                    'read on configure)', choices=('classical', 'network'), on_configure=True)
         self.param('model_name', DEFAULT_DEPTH_MODEL, 'network: depth model in models/ (read on configure)',
@@ -141,42 +142,45 @@ class MvsDepthNode(GraphNode):
         self.param('torch_threads', 1, 'CPU threads of the cost volume and network (read on configure)', (1, 64),
                    on_configure=True)
         k = ConsistencyConfig()
-        self.consistency = ConsistencyFilter(ConsistencyConfig(
+        self.consistency_config = ConsistencyConfig(
             history=self.param('consistency_history', k.history,
                                'previous MVS depth maps a new one is checked against', (1, 20)),
             max_relative_difference=self.param('consistency_max_relative_difference', k.max_relative_difference,
                                                'largest relative depth difference that confirms a pixel',
                                                (0.001, 0.5)),
             min_agreeing=self.param('consistency_min_agreeing', k.min_agreeing,
-                                    'previous depth maps that must confirm a pixel', (1, 20))))
-        self.keyframe_translation_m = self.param('keyframe_min_translation_m', 0.05,
+                                    'previous depth maps that must confirm a pixel', (1, 20)))
+        s = StereoConfig()
+        self.keyframe_translation_m = self.param('keyframe_min_translation_m', s.keyframe_min_translation_m,
                                                  'a new MVS keyframe after this much motion (m)', (0.0, 5.0))
-        self.keyframe_rotation_deg = self.param('keyframe_min_rotation_deg', 3.0,
+        self.keyframe_rotation_deg = self.param('keyframe_min_rotation_deg', s.keyframe_min_rotation_deg,
                                                 'or after this much rotation (deg)', (0.0, 180.0))
-        self._last_keyframe_T: np.ndarray | None = None
         self.inputs = CameraInputs(self, on_image=self._on_image, on_pose=self._on_pose,
                                    on_depth=None if self.mode == 'mvs' else self._on_depth)
 
     def configure_resources(self) -> None:
-        """Loads the depth network (`mvs_method: network`); a model that cannot be loaded leaves the
-        node on the classical path, said in its diagnostics."""
+        """Makes the stereo stage with the depth network (`mvs_method: network`); a model that cannot
+        be loaded leaves the node on the classical path, said in its diagnostics."""
         import torch
         torch.set_num_threads(int(self.get_parameter('torch_threads').value))
         method, model_name = self.get_parameter('mvs_method').value, self.get_parameter('model_name').value
+        config = StereoConfig(method=method, model_name=model_name, classical=self.mvs_config,
+                              network=self.network_config, neighbours=self.neighbour_config,
+                              consistency=self.consistency_config,
+                              keyframe_min_translation_m=self.keyframe_translation_m,
+                              keyframe_min_rotation_deg=self.keyframe_rotation_deg)
         self.status_message = 'ok'
-        if method == 'network':
-            try:
-                self.estimate_depth = make_depth_estimator('network', self.network_config, model_name)
-                self.diagnostic_values['depth_method'] = f'network ({model_name})'
-                return
-            except ModelError as err:
-                self.status_message = f'depth model unavailable, using classical multi-view stereo: {err}'
-                self.get_logger().error(self.status_message)
-        self.diagnostic_values['depth_method'] = 'classical' if method == 'classical' else 'classical (fallback)'
-        self.estimate_depth = make_depth_estimator('classical', self.mvs_config)
+        try:
+            self.stereo = StereoDepth(config)
+            self.diagnostic_values['depth_method'] = method if method == 'classical' else f'network ({model_name})'
+        except ModelError as err:
+            self.status_message = f'depth model unavailable, using classical multi-view stereo: {err}'
+            self.get_logger().error(self.status_message)
+            self.stereo = StereoDepth(replace(config, method='classical'))
+            self.diagnostic_values['depth_method'] = 'classical (fallback)'
 
     def release_resources(self) -> None:
-        self.estimate_depth = None
+        self.stereo = None
         self.diagnostic_values['depth_method'] = 'none (unconfigured)'
 
     def _on_depth(self, stamp_ns: int, depth_hw: np.ndarray) -> None:
@@ -237,46 +241,29 @@ class MvsDepthNode(GraphNode):
         if stamp_ns is not None:
             self._pass_admitted(self.gate.ended(stamp_ns))
 
-    def _is_keyframe(self, world_T_cam: np.ndarray) -> bool:
-        if self._last_keyframe_T is None:
-            return True
-        moved_m, turned_deg = relative_motion(self._last_keyframe_T, world_T_cam)
-        return moved_m >= self.keyframe_translation_m or turned_deg >= self.keyframe_rotation_deg
-
     def _mvs_frame(self, m) -> None:
-        rgb_hw3, world_T_cam = m.items['image'], m.items['pose']
+        rgb_hw3 = m.items['image']
         intr = self.inputs.intrinsics_for(rgb_hw3.shape, 'image')
-        frame = PosedFrame(m.stamp_ns, rgb_hw3, intr, world_T_cam)
-        keyframe = self._is_keyframe(world_T_cam)
-        neighbours = self.store.neighbours(frame, self.scene_depth_m) if keyframe else []
-        self.store.add(frame)
-        if not keyframe:
+        with self.timed('depth'):
+            result = self.stereo.process(PosedFrame(m.stamp_ns, rgb_hw3, intr, m.items['pose']))
+        if result.status is StereoStatus.NOT_KEYFRAME:
             self.counters['not_keyframes'] += 1
             self.frame_done(m.stamp_ns, FrameStatus.DEPTH_DONE)
             return
-        if not neighbours:
-            raise FrameRejected('no_neighbours', 'no stored frame within the neighbour limits has enough parallax '
-                                                 f'for a scene {self.scene_depth_m:.1f} m away')
-        try:
-            with self.timed('depth'):
-                estimate = self.estimate_depth(frame, neighbours)
-                if estimate.image_noise_sigma is not None:
-                    kind = 'low-noise' if estimate.low_noise else 'noisy'
-                    self.diagnostic_values['classical_thresholds'] = \
-                        f'{kind} (image noise {estimate.image_noise_sigma:.4f})'
-                self.scene_depth_m = scene_depth_m(estimate.depth_hw, self.scene_depth_m)
-                depth_hw = self.consistency.filter(estimate.depth_hw, estimate.intrinsics.K_33, world_T_cam)
-        except InputError as err:
-            raise FrameRejected('mvs_failed', f'multi-view stereo failed: {err}') from err
-        self._last_keyframe_T = world_T_cam
+        if result.status is not StereoStatus.DEPTH:
+            raise FrameRejected(result.status.value, result.message)
+        if result.estimate.image_noise_sigma is not None:
+            kind = 'low-noise' if result.estimate.low_noise else 'noisy'
+            self.diagnostic_values['classical_thresholds'] = \
+                f'{kind} (image noise {result.estimate.image_noise_sigma:.4f})'
         self.counters['keyframes'] += 1
-        self._publish(m.stamp_ns, depth_hw, rgb_hw3.shape)
+        self._publish(m.stamp_ns, result.depth_hw, rgb_hw3.shape)
         self.frame_done(m.stamp_ns, FrameStatus.DEPTH_DONE)
 
     def _publish_sensor_depth(self, m) -> None:
         rgb_hw3, depth_hw = m.items['image'], m.items['depth']
         h, w = rgb_hw3.shape[:2]
-        if depth_hw.shape[0] * w != depth_hw.shape[1] * h:
+        if not same_aspect(depth_hw.shape, rgb_hw3.shape):
             self.warn('depth_resized', f'depth {depth_hw.shape[1]}x{depth_hw.shape[0]} has another aspect than the '
                                        f'colour image {w}x{h}: resized to it (register the depth to the colour '
                                        'camera)')
@@ -284,12 +271,8 @@ class MvsDepthNode(GraphNode):
 
     def _publish(self, stamp_ns: int, depth_hw: np.ndarray, colour_shape: tuple) -> None:
         """Publish depth resampled to the fusion resolution (nearest: no depths mixed across edges)."""
-        h, w = colour_shape[:2]
-        out_w = min(w, self.fusion_width_px)
-        out_h = max(1, round(h * out_w / w))
         with self.timed('depth'):
-            if depth_hw.shape != (out_h, out_w):
-                depth_hw = cv2.resize(depth_hw, (out_w, out_h), interpolation=cv2.INTER_NEAREST)
+            depth_hw = at_fusion_resolution(depth_hw, colour_shape, self.fusion_width_px)
             raw = messages.serialize(messages.depth_to_image(depth_hw, stamp_ns, self.inputs.camera_frame))
         self.pub.publish(raw)
         self.counters['frames_out'] += 1

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.errors import BagError, ConfigError, PerimeterError
+from ..core.errors import ConfigError, PerimeterError
 from ..core.io import messages
 from ..core.io import topics as contract
 from ..core.io.bag import BagReader

@@ -29,17 +29,16 @@ from __future__ import annotations
 from collections import deque
 from pathlib import Path
 
-import cv2
 import numpy as np
 from sensor_msgs.msg import Image, PointCloud2
 from std_srvs.srv import Trigger
 
 from ..core.errors import InputError
-from ..core.fusion.completion import WallCompleter
-from ..core.fusion.floor_scan import FloorScanConfig, FloorScanMap, scan_from_labels
-from ..core.fusion.map_store import KeyframeStoreConfig, WallMap
+from ..core.fusion.floor_scan import FloorScanConfig
+from ..core.fusion.map_store import KeyframeStoreConfig
 from ..core.fusion.relocalisation import PoseJumpConfig
 from ..core.fusion.tsdf import TsdfConfig
+from ..core.fusion.wall_fusion import FusionConfig, WallFusion
 from ..core.io import messages
 from ..core.sync import StampMatcher
 from .base import FrameRejected, FrameStatus, GraphNode, run
@@ -55,22 +54,21 @@ class TsdfFuserNode(GraphNode):
     def __init__(self, **kwargs):
         super().__init__('tsdf_fuser', **kwargs)
         d, s, j = TsdfConfig(), KeyframeStoreConfig(), PoseJumpConfig()
-        self.map = WallMap(
-            TsdfConfig(
+        tsdf_config = TsdfConfig(
                 voxel_size_m=self.param('voxel_size_m', d.voxel_size_m, 'TSDF voxel edge (m)', (0.005, 0.5)),
                 truncation_m=self.param('truncation_m', d.truncation_m, 'SDF truncation distance (m)', (0.01, 2.0)),
                 max_depth_m=self.param('max_depth_m', d.max_depth_m, 'depth beyond this is not fused (m)',
                                        (0.5, 50.0)),
                 min_depth_m=self.param('min_depth_m', d.min_depth_m, 'depth below this is not fused (m)',
-                                       (0.0, 5.0))),
-            KeyframeStoreConfig(
+                                       (0.0, 5.0)))
+        store_config = KeyframeStoreConfig(
                 max_keyframes=self.param('max_keyframes', s.max_keyframes, 'keyframes kept for rebuilds and '
                                          'saves (oldest dropped beyond)', (1, 100000)),
                 replace_translation_m=self.param('keyframe_replace_translation_m', s.replace_translation_m,
                                                  'a keyframe this close to a stored one replaces it (m)', (0.0, 5.0)),
                 replace_rotation_deg=self.param('keyframe_replace_rotation_deg', s.replace_rotation_deg,
-                                                '... and turned at most this much (deg)', (0.0, 180.0))),
-            PoseJumpConfig(
+                                                '... and turned at most this much (deg)', (0.0, 180.0)))
+        jump_config = PoseJumpConfig(
                 translation_m=self.param('pose_jump_translation_m', j.translation_m,
                                          'a pose moving more than this between two frames is checked for a map '
                                          'correction (m)', (0.01, 100.0)),
@@ -85,24 +83,21 @@ class TsdfFuserNode(GraphNode):
                                            'a suspected correction the map cannot confirm within this much stream '
                                            'time is dropped (s)', (0.0, 60.0)),
                 enabled=self.param('pose_jump_rebuild', j.enabled,
-                                   'apply verified map-frame corrections (move the keyframes, rebuild the TSDF)')),
-            background=True)
-        self.wall_label = messages.LABEL_WALL
-        self.completion = self.param('wall_completion', 'auto', 'fill wall pixels from the floor and ceiling '
+                                   'apply verified map-frame corrections (move the keyframes, rebuild the TSDF)'))
+        completion = self.param('wall_completion', 'auto', 'fill wall pixels from the floor and ceiling '
                                      'contacts: auto (while the camera publishes no depth), on, off',
                                      choices=('auto', 'on', 'off'))
         self.camera_depth_topic = self.param('camera_depth_topic', '/camera/depth/image_raw',
                                              "auto: the camera's own depth topic (no publisher: RGB-only)")
-        self.completer = WallCompleter()
-        self.floor_scan = self.param('floor_scan', 'auto', 'fuse each labelled frame as a virtual laser scan of '
+        floor_scan = self.param('floor_scan', 'auto', 'fuse each labelled frame as a virtual laser scan of '
                                      'the wall contacts on the floor plane: auto (while the camera publishes no '
                                      'depth), on, off', choices=('auto', 'on', 'off'))
-        self.floor_z_param = float(self.param(
+        floor_z_m = float(self.param(
             'floor_z_m', float('nan'), "height of the floor in the world frame (m): 0 for a robot's map on the floor, "
             "what a headset's SLAM reports; NaN: measure it from stereo depth of the floor. A change takes effect "
             'at the next frame (the stored floor scans are re-fused)', on_change=self._set_floor_z))
         f = FloorScanConfig()
-        self.scan_map = FloorScanMap(FloorScanConfig(
+        scan_config = FloorScanConfig(
             cell_m=self.param('floor_scan_cell_m', f.cell_m, 'cell edge of the floor-scan wall grid (m)', (0.01, 0.5)),
             max_range_m=self.param('floor_scan_max_range_m', f.max_range_m,
                                    'floor contacts farther than this are not used as walls (m)', (0.5, 50.0)),
@@ -110,10 +105,15 @@ class TsdfFuserNode(GraphNode):
                                        'wall evidence a floor-scan cell needs (readings, weighted by range error)',
                                        (0.01, 1000.0)),
             max_scans=self.param('floor_scan_max_scans', f.max_scans, 'frames of readings kept to re-fuse the '
-                                 'grid when the floor height or the map frame changes', (1, 100000))))
-        self.with_stereo_walls = self.param(
+                                 'grid when the floor height or the map frame changes', (1, 100000)))
+        with_stereo_walls = self.param(
             'floor_scan_with_stereo_walls', False, 'RGB-only: publish the TSDF (stereo) wall points with the '
             "floor scan's walls once it has some (default: the floor scan's alone)")
+        self.fusion = WallFusion(FusionConfig(tsdf=tsdf_config, store=store_config, jumps=jump_config,
+                                              scan=scan_config, floor_scan=floor_scan, wall_completion=completion,
+                                              floor_z_m=floor_z_m, floor_scan_with_stereo_walls=with_stereo_walls),
+                                 background=True)
+        self.map = self.fusion.map
         tol_ms = self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)', (0.0, 1000.0))
         self.matcher = StampMatcher(('depth', 'labels', 'pose'), int(tol_ms * 1e6))
         self.scan_matcher = StampMatcher(('labels', 'pose'), int(tol_ms * 1e6))
@@ -134,10 +134,9 @@ class TsdfFuserNode(GraphNode):
         period = self.param('publish_period_s', 1.0, 'period of wall-point publication (s)', (0.05, 60.0))
         self.create_timer(period, self._publish_if_new)
         self.create_service(Trigger, '~/flush', self._on_flush)
-        self._latest_stamp_ns = 0
-        self._published_revision = self._revision()
+        self._published_revision = self.fusion.revision
         self.state_services = StateServices(self, STATE_FILE, save=self._save, load=self._load, reset=self._reset,
-                                   revision=self._revision)
+                                   revision=lambda: self.fusion.revision)
         self._update_diagnostics()
 
     def configure_resources(self) -> None:
@@ -175,25 +174,16 @@ class TsdfFuserNode(GraphNode):
     def _matches_scans(self) -> bool:
         """Whether labelled frames are matched with their pose alone (and end there): while the
         camera is RGB-only (its stereo depth comes for keyframes only), or with `floor_scan: on`."""
-        return self.floor_scan == 'on' or self._rgb_only()
+        self._camera_depth()
+        return self.fusion.config.floor_scan == 'on' or not self.fusion.camera_depth
 
-    def _scans(self) -> bool:
-        scans = self.floor_scan == 'on' or (self.floor_scan == 'auto' and self._rgb_only())
-        self.diagnostic_values['floor_scan'] = 'on' if scans else 'off'
-        return scans
-
-    def _floor_z(self) -> tuple[float | None, str]:
-        """The floor height to scan on and where it comes from."""
-        if np.isfinite(self.floor_z_param):
-            return self.floor_z_param, 'parameter floor_z_m'
-        measured = self.completer.floor_estimate()
-        if measured is None:
-            return None, 'unknown: no stereo floor depth yet (set floor_z_m if it is known)'
-        z, n, spread = measured
-        return z, f'measured from stereo floor depth of {n} frames (spread {spread:.3f} m)'
+    def _camera_depth(self) -> None:
+        """Tell the fusion stage whether the camera publishes depth of its own (it decides 'auto')."""
+        self.fusion.camera_depth = sensor_depth_published(self, self.camera_depth_topic)
 
     def _set_floor_z(self, value: float) -> None:
-        self.floor_z_param = float(value)       # read by the next frame (_fuse_scan): no fusion here
+        if hasattr(self, 'fusion'):     # (also called as the parameter is declared, before the stage is made)
+            self.fusion.floor_z_m = float(value)       # read by the next frame (fuse_scan): no fusion here
 
     def _scan_waiting(self) -> None:
         """Scan the labelled frames that waited for the first camera_info."""
@@ -201,7 +191,8 @@ class TsdfFuserNode(GraphNode):
             self.handle_frames([self._waiting_for_info.popleft()], [], self._fuse_scan)
 
     def _fuse_scan(self, m) -> None:
-        if not self._scans():
+        self._camera_depth()
+        if not self.fusion.scans:
             self.frame_done(m.stamp_ns, FrameStatus.SKIPPED)
             return
         labels_hw, world_T_cam = m.items['labels'], m.items['pose']
@@ -213,70 +204,35 @@ class TsdfFuserNode(GraphNode):
                                                           f'received while {MAX_WAITING_FOR_INFO} more frames came')
             return
         intr = self.inputs.intrinsics_for(labels_hw.shape, 'labels', resampled=True)
-        floor_z, source = self._floor_z()
-        self.diagnostic_values['floor_z_source'] = source
-        # a given floor is taken as it is, a measured one once it moved by more than the tolerance
-        tolerance_m = 0.0 if np.isfinite(self.floor_z_param) else self.scan_map.config.level_tolerance_m
-        if floor_z is not None and (self.scan_map.floor_z_m is None
-                                    or abs(floor_z - self.scan_map.floor_z_m) > tolerance_m):
-            with self.timed('floor_scan_refuse'):
-                self.scan_map.set_floor_z(floor_z)
         with self.timed('floor_scan'):
-            self.scan_map.add(scan_from_labels(labels_hw, intr.K_33, world_T_cam, self.scan_map.config), m.stamp_ns)
-        self._latest_stamp_ns = max(self._latest_stamp_ns, m.stamp_ns)
+            floor_known = self.fusion.fuse_scan(m.stamp_ns, labels_hw, intr.K_33, world_T_cam)
         self.counters['frames_scanned'] += 1
         self._update_diagnostics()
-        self.frame_done(m.stamp_ns, FrameStatus.FUSED if self.scan_map.floor_z_m is not None else FrameStatus.SKIPPED)
+        self.frame_done(m.stamp_ns, FrameStatus.FUSED if floor_known else FrameStatus.SKIPPED)
 
     def _fuse(self, m) -> None:
+        self._camera_depth()
         depth_hw, labels_hw = m.items['depth'], m.items['labels']
         intr = self.inputs.intrinsics_for(depth_hw.shape, 'depth', resampled=True)
-        if labels_hw.shape != depth_hw.shape:   # e.g. the network's labels of the colour image
+        if labels_hw.shape != depth_hw.shape:
             self.inputs.intrinsics_for(labels_hw.shape, 'labels', resampled=True)    # the same camera
-            labels_hw = cv2.resize(labels_hw, depth_hw.shape[::-1], interpolation=cv2.INTER_NEAREST)
         try:
-            if self._completes():
-                with self.timed('completion'):
-                    depth_hw = self.completer.complete(depth_hw, labels_hw, intr.K_33, m.items['pose'])
             with self.timed('fusion'):
-                result = self.map.integrate(m.stamp_ns, depth_hw, intr, m.items['pose'], labels_hw == self.wall_label)
+                result = self.fusion.fuse_depth(m.stamp_ns, depth_hw, labels_hw, intr, m.items['pose'])
         except InputError as err:
             raise FrameRejected('fusion_rejected', str(err)) from err
         if result.new_T_old is not None:
-            self.scan_map.correct(result.new_T_old, before_stamp_ns=m.stamp_ns)
             t, yaw = result.new_T_old[:3, 3], np.degrees(np.arctan2(result.new_T_old[1, 0], result.new_T_old[0, 0]))
             self.warn('pose_jumps', f'map frame correction verified at {m.stamp_ns} ns: {np.linalg.norm(t):.2f} m, '
                                     f'{yaw:.1f} deg yaw; rebuilt the TSDF from {len(self.map.store)} keyframes')
-        self._latest_stamp_ns = max(self._latest_stamp_ns, m.stamp_ns)
         self.counters['frames_fused'] += 1
         self._update_diagnostics()
         self.frame_done(m.stamp_ns, FrameStatus.FUSED)
 
-    def _rgb_only(self) -> bool:
-        return not sensor_depth_published(self, self.camera_depth_topic)
-
-    def _completes(self) -> bool:
-        completes = self.completion == 'on' or (self.completion == 'auto' and self._rgb_only())
-        self.diagnostic_values['wall_completion'] = 'on' if completes else 'off'
-        return completes
-
     def _update_diagnostics(self) -> None:
-        store = self.map.store
-        floor_z, _ = self._floor_z()
-        ceiling_z = self.scan_map.ceiling_z_m if self.scan_map.ceiling_z_m is not None else self.completer.ceiling_z_m
-        self.diagnostic_values['floor_z_m'] = 'unknown' if floor_z is None else f'{floor_z:.2f}'
-        self.diagnostic_values['ceiling_z_m'] = 'unknown' if ceiling_z is None else f'{ceiling_z:.2f}'
-        self.diagnostic_values['floor_scan_frames'] = str(len(self.scan_map.scans))
-        self.diagnostic_values['floor_scan_cells'] = str(self.scan_map.n_cells)
-        self.counters['floor_scan_readings_dropped'] = self.scan_map.dropped_readings
-        for name, count in self.map.jumps.counts.items():
-            self.counters[f'jumps_{name}'] = count
-        self.counters['keyframes_replaced'] = store.replaced
-        self.counters['keyframes_evicted'] = store.evicted
-        self.counters['rebuilds'] = self.map.rebuilds
-        self.diagnostic_values['retired_wall_points'] = str(len(self.map.retired.points_n3))
-        self.diagnostic_values['keyframes'] = str(len(store))
-        self.diagnostic_values['keyframe_store_mb'] = f'{store.nbytes / 1e6:.1f}'
+        values, counters = self.fusion.diagnostics()
+        self.diagnostic_values.update(values)
+        self.counters.update(counters)
 
     # ---------------------------------------------------------------- output
     def _publish_if_new(self) -> None:
@@ -287,40 +243,20 @@ class TsdfFuserNode(GraphNode):
         except InputError as err:
             self.warn('rebuild_failed', str(err))
         self.diagnostic_values['rebuilding'] = str(self.map.rebuilding).lower()
-        if self._revision() != self._published_revision and not self.map.rebuilding and self.is_active:
+        if self.fusion.revision != self._published_revision and not self.map.rebuilding and self.is_active:
             self.publish_wall_points()
 
-    def _revision(self) -> tuple[int, int]:
-        return self.map.revision, self.scan_map.revision
-
-    def wall_points(self, viewpoints_n3: np.ndarray | None = None) -> np.ndarray:
-        """(n, 3) wall points in `map`: the TSDF's wall surface and, once the floor scan has walls,
-        its wall cells that a viewpoint sees unhidden by nearer ones. While the camera has no depth
-        of its own, the TSDF's walls are stereo's and left out unless `floor_scan_with_stereo_walls`:
-        a plain camera's stereo walls are a diffuse cloud in front of and behind the wall, which
-        lowers the perimeter's IoU (docs/benchmarks.md). viewpoints_n3: `_viewpoints()`, when the
-        caller has it."""
-        if self.scan_map.floor_z_m is None or not self.scan_map.scans:
-            return self.map.wall_points()
-        viewpoints_n3 = self._viewpoints() if viewpoints_n3 is None else viewpoints_n3
-        floor_n3 = self.scan_map.visible_wall_points(viewpoints_n3[:, :2])
-        if len(floor_n3) and self._rgb_only() and not self.with_stereo_walls:
-            return floor_n3     # the TSDF's surface is not extracted at all
-        return np.vstack([self.map.wall_points(), floor_n3])
-
-    def _viewpoints(self) -> np.ndarray:
-        return np.vstack([self.map.viewpoints(), self.scan_map.viewpoints()])
-
     def publish_wall_points(self) -> int:
+        self._camera_depth()
         with self.timed('extraction'):
-            viewpoints_n3 = self._viewpoints()
-            points = self.wall_points(viewpoints_n3)
-            raw = messages.serialize(messages.points_to_cloud(points, self._latest_stamp_ns, self.world_frame))
-            viewpoints_raw = messages.serialize(messages.points_to_cloud(viewpoints_n3, self._latest_stamp_ns,
-                                                                         self.world_frame))
+            viewpoints_n3 = self.fusion.viewpoints()
+            points = self.fusion.wall_points(viewpoints_n3)
+            stamp_ns = self.fusion.latest_stamp_ns
+            raw = messages.serialize(messages.points_to_cloud(points, stamp_ns, self.world_frame))
+            viewpoints_raw = messages.serialize(messages.points_to_cloud(viewpoints_n3, stamp_ns, self.world_frame))
         self.viewpoints_pub.publish(viewpoints_raw)     # first: the estimator takes the latest with the cloud
         self.pub.publish(raw)
-        self._published_revision = self._revision()
+        self._published_revision = self.fusion.revision
         return len(points)
 
     def _on_flush(self, request, response):
@@ -336,35 +272,21 @@ class TsdfFuserNode(GraphNode):
     # ---------------------------------------------------------------- state
     def _save(self, path: Path) -> str:
         with self.timed('save'):
-            self.map.save(path, extra_arrays={f'floor_scan_{k}': v for k, v in self.scan_map.to_arrays().items()})
-        return f'saved {len(self.map.store)} keyframes and {len(self.scan_map.scans)} floor scans to {path}'
+            self.fusion.save(path)
+        return f'saved {len(self.map.store)} keyframes and {len(self.fusion.scan_map.scans)} floor scans to {path}'
 
     def _load(self, path: Path) -> str:
         with self.timed('load'):
-            n = self.map.load(path)     # the TSDF is rebuilt in the background; its swap publishes it
-            scans = {k[len('floor_scan_'):]: v for k, v in self.map.loaded_extra_arrays.items()
-                     if k.startswith('floor_scan_')}
-            floor_note = ''
-            try:
-                if scans:
-                    self.scan_map.load_arrays(scans)
-                else:
-                    self.scan_map.reset()
-            except InputError as err:
-                self.scan_map.reset()
-                floor_note = f'; its floor scans were unreadable ({err}), so they start empty'
-                self.get_logger().error(f'{path}: {floor_note[2:]}')
-        if self.map.store.keyframes:
-            self._latest_stamp_ns = max(k.stamp_ns for k in self.map.store.keyframes)
+            n, note = self.fusion.load(path)    # the TSDF is rebuilt in the background; its swap publishes it
+        if note:
+            self.get_logger().error(f'{path}: {note}')
         self._update_diagnostics()
-        return (f'loaded {n} keyframes and {len(self.scan_map.scans)} floor scans from {path} ({len(self.map.store)} '
-                f'keyframes kept, max_keyframes); the TSDF is being rebuilt in the background and published when '
-                f'done{floor_note}')
+        return (f'loaded {n} keyframes and {len(self.fusion.scan_map.scans)} floor scans from {path} '
+                f'({len(self.map.store)} keyframes kept, max_keyframes); the TSDF is being rebuilt in the background '
+                f'and published when done{"; " + note if note else ""}')
 
     def _reset(self) -> str:
-        self.map.reset()
-        self.completer.reset()
-        self.scan_map.reset()
+        self.fusion.reset()
         self._update_diagnostics()
         self.publish_wall_points()  # an empty cloud: the estimator clears its perimeter
         return 'map reset: empty TSDF and keyframe store; published an empty wall cloud'

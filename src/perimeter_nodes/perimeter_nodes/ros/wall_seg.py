@@ -11,21 +11,17 @@ diagnostics. `segmenter` is read at start (it decides whether the colour image i
 `model_name` and `torch_threads` at each configure."""
 from __future__ import annotations
 
-import cv2
 import numpy as np
 from sensor_msgs.msg import Image
 
-from ..core.errors import ModelError
 from ..core.io import messages
-from ..core.segmentation.geometric import GeometricSegConfig, GeometricSegmenter
+from ..core.segmentation.geometric import GeometricSegConfig
+from ..core.segmentation.labeller import (DEFAULT_SEGMENTATION_MODEL, LABELLER_INPUTS, SEGMENTERS, Labeller,
+                                          LabellerConfig)
 from ..core.sync import StampMatcher
 from .base import GraphNode, run
 from .inputs import CameraInputs, sensor_depth_published
 from .qos import stream_qos
-
-
-# what each labeller matches by stamp
-LABELLER_INPUTS = {'geometric': ('depth', 'pose'), 'gated': ('depth', 'pose', 'image'), 'network': ('image', 'pose')}
 
 
 class WallSegNode(GraphNode):
@@ -39,14 +35,15 @@ class WallSegNode(GraphNode):
                                              '|n_z| above which a surface is horizontal', (0.0, 1.0)),
             wall_min_height_m=self.param('wall_min_height_m', d.wall_min_height_m,
                                          'walls start this far above the floor (m)', (0.0, 2.0)))
-        self.segmenter = GeometricSegmenter(cfg)
-        self.network = None  # loaded by configure_resources unless `segmenter: geometric`
+        self.geometric_config = cfg
+        self.labeller: Labeller | None = None      # made by configure_resources
         self.mode = self.param('segmenter', 'auto', 'auto (the network alone while the camera publishes no depth, '
-                               'else geometric), geometric, or gated (network gated by geometry with camera depth)',
-                               choices=('auto', 'geometric', 'gated'))
+                               'else geometric), geometric, gated (network gated by geometry with camera depth), '
+                               'network (the network alone), all_wall (every depth pixel: the ablation)',
+                               choices=SEGMENTERS)
         self.camera_depth_topic = self.param('camera_depth_topic', '/camera/depth/image_raw',
                                              "auto: the camera's own depth topic (no publisher: RGB-only)")
-        self.param('model_name', 'pspnet_r18', 'segmentation model in models/ (read on configure)',
+        self.param('model_name', DEFAULT_SEGMENTATION_MODEL, 'segmentation model in models/ (read on configure)',
                    on_configure=True)
         self.param('torch_threads', 1, 'CPU threads of the network (read on configure)', (1, 64),
                    on_configure=True)
@@ -56,50 +53,36 @@ class WallSegNode(GraphNode):
         self.pub = self.create_publisher(Image, self.param('output_topic', '/perimeter/labels', 'labels output'),
                                          stream_qos())
         self.inputs = CameraInputs(self, on_pose=self._on_pose, on_depth=self._on_depth,
-                                   on_image=self._on_image if self.mode != 'geometric' else None,
+                                   on_image=self._on_image if self.mode not in ('geometric', 'all_wall') else None,
                                    depth_topic_param='input_depth_topic', depth_topic_default='/perimeter/depth',
                                    depth_is_sensor=False, image_wanted=self._wants_image)
 
     def configure_resources(self) -> None:
+        """Makes the labeller, loading the network unless `segmenter: geometric`; a model that cannot
+        be loaded leaves the node on the geometric labeller, said in its diagnostics."""
+        import torch
+        torch.set_num_threads(int(self.get_parameter('torch_threads').value))
+        model_name = self.get_parameter('model_name').value
+        self.labeller = Labeller(LabellerConfig(self.mode, model_name, self.geometric_config), strict=False)
         self.status_message = 'ok'
-        self.diagnostic_values['model'] = 'geometric'
-        self.diagnostic_values['labeller'] = 'geometric'
-        if self.mode != 'geometric':
-            self.network = self._load_network(self.get_parameter('model_name').value,
-                                              self.get_parameter('torch_threads').value)
+        if self.labeller.fallback_reason is not None:
+            self.status_message = f'segmentation model unavailable, using the geometric labeller: ' \
+                                  f'{self.labeller.fallback_reason}'
+            self.get_logger().error(self.status_message)
+        self.diagnostic_values['model'] = model_name if self.labeller.network is not None else \
+            'geometric (fallback)' if self.labeller.fallback_reason else self.mode
         # frames wait for the inputs of the labeller in use (its own matcher)
         self.matchers = {labeller: StampMatcher(keys, self.tolerance_ns, max_buffer=60)
                          for labeller, keys in LABELLER_INPUTS.items()}
-        self._labeller = 'geometric'
+        self._labeller = self._labeller_in_use()
+        self.diagnostic_values['labeller'] = self._labeller
 
     def release_resources(self) -> None:
-        self.network = self.matchers = None
+        self.labeller = self.matchers = None
         self.diagnostic_values['model'] = 'none (unconfigured)'
 
-    def _load_network(self, model_name: str, threads: int):
-        import torch
-
-        from ..core.segmentation.network import NetworkSegmenter
-        from ..core.segmentation.weights import load_segmentation_model
-        try:
-            torch.set_num_threads(int(threads))
-            network = NetworkSegmenter(load_segmentation_model(model_name), geometric=self.segmenter)
-        except ModelError as err:
-            self.status_message = f'segmentation model unavailable, using the geometric labeller: {err}'
-            self.get_logger().error(self.status_message)
-            self.diagnostic_values['model'] = 'geometric (fallback)'
-            return None
-        self.diagnostic_values['model'] = model_name
-        return network
-
     def _labeller_in_use(self) -> str:
-        """geometric without a network; with one: 'network' (image alone) while the camera
-        publishes no depth, else 'gated' when asked for (`segmenter: gated`), else geometric."""
-        if self.network is None:
-            return 'geometric'
-        if not sensor_depth_published(self, self.camera_depth_topic):
-            return 'network'
-        return 'gated' if self.mode == 'gated' else 'geometric'
+        return self.labeller.labeller_for(camera_depth=sensor_depth_published(self, self.camera_depth_topic))
 
     def _matcher(self) -> StampMatcher:
         """The matcher of the labeller in use; frames pending in the other one are dropped on a switch."""
@@ -134,17 +117,8 @@ class WallSegNode(GraphNode):
     def _label(self, m) -> None:
         depth_hw = m.items.get('depth')
         with self.timed('segmentation'):
-            if depth_hw is None:    # the network alone
-                labels = self.network.segment(m.items['image'])
-            else:
-                intr = self.inputs.intrinsics_for(depth_hw.shape, 'depth', resampled=True)
-                if 'image' in m.items:  # gated, on the colour image at the depth's resolution
-                    rgb_hw3 = m.items['image']
-                    if rgb_hw3.shape[:2] != depth_hw.shape:
-                        rgb_hw3 = cv2.resize(rgb_hw3, depth_hw.shape[::-1], interpolation=cv2.INTER_AREA)
-                    labels = self.network.segment(rgb_hw3, depth_hw, intr.K_33, m.items['pose'])
-                else:
-                    labels = self.segmenter.segment(depth_hw, intr.K_33, m.items['pose'])
+            K_33 = None if depth_hw is None else self.inputs.intrinsics_for(depth_hw.shape, 'depth', resampled=True).K_33
+            labels = self.labeller.label(self._labeller, m.items.get('image'), depth_hw, K_33, m.items.get('pose'))
             raw = messages.serialize(messages.labels_to_image(labels, m.stamp_ns, self.inputs.camera_frame))
         self.pub.publish(raw)
         self.counters['frames_out'] += 1

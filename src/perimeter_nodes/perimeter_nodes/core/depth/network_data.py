@@ -2,9 +2,8 @@
 neighbours and exact depth.
 
 Each room of `core.synthetic` is walked by its camera path exactly as the `mvs_depth` node would
-see it: a keyframe after `keyframe_min_translation_m` / `keyframe_min_rotation_deg` of motion,
-neighbours from a `NeighbourStore` with the node's `NeighbourConfig` and the previous keyframe's
-median depth as the scene depth. Only the frames that take part are rendered. A sample holds the
+see it: keyframes and their neighbours chosen by the stereo stage (`core.depth.stereo.StereoDepth`)
+with the node's `NeighbourConfig`, the previous keyframe's rendered median depth as the scene depth. Only the frames that take part are rendered. A sample holds the
 reference RGB, up to `max_neighbours` neighbour grey images, all poses, the working-resolution K and
 the rendered depth, at the working resolution; cost volumes are built when batches are drawn, so a
 sample can be used with any subset of its neighbours.
@@ -26,7 +25,8 @@ from ..errors import InputError
 from ..synthetic.sequence import SynthConfig, generate
 from ..types import PosedFrame
 from .classical import working_intrinsics
-from .keyframes import DEFAULT_SCENE_DEPTH_M, NeighbourStore, NeighbourConfig, relative_motion, scene_depth_m
+from .keyframes import NeighbourConfig
+from .stereo import StereoConfig, StereoDepth
 
 DATA_VERSION = 'mvs-synth-v1'
 _ARRAYS = ('rgb_nhw3', 'gray_nmhw', 'poses_nm44', 'K_n33', 'depth_nhw', 'n_neighbours_n')
@@ -44,6 +44,10 @@ class SampleConfig:
     neighbours: NeighbourConfig = field(default_factory=lambda: NeighbourConfig(max_neighbours=4))
 
 
+def _no_estimator(ref: PosedFrame, neighbours: list) -> None:
+    raise AssertionError('training samples take the rendered depth; nothing is estimated')
+
+
 def room_samples(seed: int, config: SampleConfig = SampleConfig()) -> dict[str, np.ndarray]:
     """The samples of one random synthetic room (seed), as arrays with the cache's names."""
     sequence = generate(SynthConfig(seed=seed, n_frames=config.n_frames))
@@ -59,23 +63,19 @@ def room_samples(seed: int, config: SampleConfig = SampleConfig()) -> dict[str, 
             rendered[index] = (rgb_hw3, depth_hw)
         return rendered[index]
 
-    store = NeighbourStore(config.neighbours)
+    stereo = StereoDepth(StereoConfig(neighbours=config.neighbours, consistency=None,
+                                      keyframe_min_translation_m=config.keyframe_min_translation_m,
+                                      keyframe_min_rotation_deg=config.keyframe_min_rotation_deg),
+                         estimator=_no_estimator)
     m = int(config.neighbours.max_neighbours) + 1
     out: dict[str, list] = {name: [] for name in _ARRAYS}
-    last_keyframe_T = None
-    depth_m = DEFAULT_SCENE_DEPTH_M
     for index, world_T_cam in enumerate(sequence.poses_n44):
         frame = PosedFrame(index, None, sequence.intrinsics, world_T_cam)      # poses only: rendered on demand
-        keyframe = last_keyframe_T is None or (
-            relative_motion(last_keyframe_T, world_T_cam)[0] >= config.keyframe_min_translation_m
-            or relative_motion(last_keyframe_T, world_T_cam)[1] >= config.keyframe_min_rotation_deg)
-        neighbours = store.neighbours(frame, depth_m) if keyframe else []
-        store.add(frame)
+        neighbours = stereo.select(frame)
         if not neighbours:
             continue
-        last_keyframe_T = world_T_cam
         rgb_hw3, depth_hw = view(index)
-        depth_m = scene_depth_m(depth_hw, depth_m)
+        stereo.accept(world_T_cam, depth_hw)        # the exact depth stands in for an estimate
         gray_mhw = np.zeros((m - 1, working.height, working.width), np.uint8)
         poses_m44 = np.tile(np.eye(4), (m, 1, 1))
         poses_m44[0] = world_T_cam
