@@ -12,7 +12,7 @@ training seeds 0..19999 and 40000+ and the validation seeds 20000+ and 60000+; '
 included; --seed-start 30000 gives a disjoint validation set of the same kind for tuning the
 post-processing), each cloud culled and subsampled exactly
 as `estimate_perimeter` does, both clusterers label the same points; per-wall dominant-cluster
-purity, coverage, and the fractions of walls merged with another or missed (core.clustering.quality).
+purity, coverage, and the fractions of walls merged with another or missed (core.clusternet.quality).
 Perimeter: the perimeter benchmark's table (IoU, corner error, ...) of the same rooms with each
 clusterer, per room kind, and split by rooms with furniture (faces 0.3-0.7 m in front of and
 parallel to a wall: the close-parallel-walls case) or without (two_rooms, whose partitions are
@@ -32,13 +32,13 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-import perimeter_nodes.core.clustering  # noqa: F401  (registers 'clusternet')
+import perimeter_nodes.core.clusternet  # noqa: F401  (registers 'clusternet')
 from perimeter_bench import HEADER, HELD_OUT_SEED, RoomResult, held_out_rooms, print_table, run_config, _row
-from perimeter_nodes.core.clustering.clusterer import native_bf16
-from perimeter_nodes.core.clustering.clusternet import normalise_points
-from perimeter_nodes.core.clustering.data import culled_subsample
-from perimeter_nodes.core.clustering.quality import clustering_quality
-from perimeter_nodes.core.clustering.weights import load_clusternet
+from perimeter_nodes.core.clusternet.clusterer import native_bf16
+from perimeter_nodes.core.clusternet.clusternet import normalise_points
+from perimeter_nodes.core.clusternet.data import culled_subsample
+from perimeter_nodes.core.clusternet.quality import clustering_quality
+from perimeter_nodes.core.clusternet.weights import load_clusternet
 from perimeter_nodes.core.perimeter.clustering import make_clusterer
 from perimeter_nodes.core.perimeter.estimator import PerimeterConfig
 from perimeter_nodes.core.synthetic.clouds import RoomCloud

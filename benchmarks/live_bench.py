@@ -28,10 +28,10 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(1, 100)))
 
 from perimeter_nodes.core.evaluation.metrics import polygon_iou  # noqa: E402
-from perimeter_nodes.ros.live import LaunchedGraph, LiveSession, synthetic_bag  # noqa: E402
-from perimeter_nodes.ros.player import stream_bag  # noqa: E402
+from perimeter_nodes.harness.live import LaunchedGraph, LiveSession, synthetic_bag  # noqa: E402
+from perimeter_nodes.harness.player import stream_bag  # noqa: E402
 from perimeter_nodes.core.io.camera_stream import open_camera  # noqa: E402
-from perimeter_nodes.supervisor import NODES  # noqa: E402
+from perimeter_nodes.launch.supervisor import NODES  # noqa: E402
 
 
 def _pct(values: list[float], q: float) -> float:

@@ -19,8 +19,8 @@ from pathlib import Path
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(1, 100)))
 
-from perimeter_nodes.ros.live import soak, synthetic_bag  # noqa: E402
-from perimeter_nodes.supervisor import NODES  # noqa: E402
+from perimeter_nodes.harness.live import soak, synthetic_bag  # noqa: E402
+from perimeter_nodes.launch.supervisor import NODES  # noqa: E402
 
 
 def main() -> int:

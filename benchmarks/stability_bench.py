@@ -29,7 +29,7 @@ from perimeter_nodes.core.evaluation.metrics import polygon_iou
 from perimeter_nodes.core.io import messages
 from perimeter_nodes.core.io.bag import BagReader
 from perimeter_nodes.core.io.report import read_polygon_json
-from perimeter_nodes.params import load_params, write_params
+from perimeter_nodes.launch.params import load_params, write_params
 
 
 def perimeter(*args: str) -> None:

@@ -27,3 +27,52 @@ def test_importing_all_of_core_loads_no_rclpy():
             'print(bad); sys.exit(1 if bad else 0)\n')
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+PACKAGE = CORE.parent
+# what each layer may import of the package (besides itself): the core nothing; nodes the core;
+# the launch code the nodes' DDS environment; the harness plays to nodes it may start in-process
+LAYERS = {'core': set(), 'ros': {'core'}, 'launch': {'core', 'ros'}, 'harness': {'core', 'ros', 'launch'}}
+# stage internals: outside the core, only through the stage classes (core.pipeline and its stages)
+STAGE_INTERNALS = {'NeighbourStore', 'ConsistencyFilter', 'make_depth_estimator', 'estimate_depth_classical',
+                   'estimate_depth_network', 'GeometricSegmenter', 'NetworkSegmenter', 'load_segmentation_model',
+                   'TsdfFuser', 'WallMap', 'WallCompleter', 'FloorScanMap', 'scan_from_labels'}
+
+
+def _imports(path: Path) -> list[tuple[str, list[str]]]:
+    """(module, names) of each import of a package file, relative imports resolved to package paths."""
+    package = path.relative_to(PACKAGE.parent).with_suffix('').parts[:-1]
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out += [(a.name, []) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = list(package[:len(package) - node.level + 1]) if node.level else []
+            module = '.'.join(base + ([node.module] if node.module else []))
+            out.append((module, [a.name for a in node.names]))
+    return out
+
+
+def test_each_layer_imports_only_the_layers_below_it():
+    offenders = []
+    for layer, allowed in LAYERS.items():
+        for path in (PACKAGE / layer).rglob('*.py'):
+            for module, _ in _imports(path):
+                parts = module.split('.')
+                if parts[0] == 'perimeter_nodes' and len(parts) > 1 and parts[1] != layer and \
+                        parts[1] not in allowed:
+                    offenders.append(f'{path.relative_to(PACKAGE)} imports {module}')
+    assert offenders == []
+
+
+def test_no_stage_is_re_implemented_outside_the_core():
+    """Nodes, commands and the harness reach a stage through its class (StereoDepth, Labeller,
+    WallFusion, Pipeline), never through the parts those compose."""
+    offenders = []
+    for layer in ('ros', 'commands', 'harness', 'launch'):
+        for path in (PACKAGE / layer).rglob('*.py'):
+            for module, names in _imports(path):
+                used = STAGE_INTERNALS.intersection(names)
+                if used:
+                    offenders.append(f'{path.relative_to(PACKAGE)} imports {sorted(used)} from {module}')
+    assert offenders == []

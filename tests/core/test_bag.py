@@ -86,7 +86,7 @@ def test_a_topic_with_connections_of_two_types_plays_the_contract_type(tmp_path,
 
 
 def test_a_replay_stays_on_this_machine_unless_given_a_domain(monkeypatch):
-    from perimeter_nodes.ros.replay import _set_ros_env
+    from perimeter_nodes.harness.replay import _set_ros_env
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')
     monkeypatch.setenv('ROS_STATIC_PEERS', '192.168.1.10')
     _set_ros_env(None)

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from perimeter_nodes.core.clustering import ClusterNetClusterer
-from perimeter_nodes.core.clustering.clusterer import split_contiguous
-from perimeter_nodes.core.clustering.clusternet import ClusterNet, labels_from_logits, normalise_points
-from perimeter_nodes.core.clustering.loss import clusternet_loss, plane_distances
-from perimeter_nodes.core.clustering.weights import MANIFEST_FILE, MODEL_FILE, load_clusternet, model_files
+from perimeter_nodes.core.clusternet import ClusterNetClusterer
+from perimeter_nodes.core.clusternet.clusterer import split_contiguous
+from perimeter_nodes.core.clusternet.clusternet import ClusterNet, labels_from_logits, normalise_points
+from perimeter_nodes.core.clusternet.loss import clusternet_loss, plane_distances
+from perimeter_nodes.core.clusternet.weights import MANIFEST_FILE, MODEL_FILE, load_clusternet, model_files
 from perimeter_nodes.core.errors import ModelError
 from perimeter_nodes.core.perimeter.clustering import make_clusterer
 
@@ -152,7 +152,7 @@ def test_shipped_model_separates_parallel_walls_half_a_metre_apart():
 def test_recovery_finds_a_wall_among_unclustered_points_and_leaves_scatter_alone():
     """Labels that cover only the long wall of a corner: the short wall's points, left on no
     cluster, become a new cluster; random scatter does not."""
-    from perimeter_nodes.core.clustering.clusterer import recover_leftovers
+    from perimeter_nodes.core.clusternet.clusterer import recover_leftovers
     from perimeter_nodes.core.perimeter.clustering import RansacLineClusterer
     rng = np.random.default_rng(0)
     long_wall = np.column_stack([rng.uniform(0.0, 5.0, 200), rng.normal(0.0, 0.01, 200)])
@@ -173,8 +173,8 @@ def test_recovery_finds_a_wall_among_unclustered_points_and_leaves_scatter_alone
 def test_training_fine_tunes_from_given_weights_and_records_both_commands(tmp_path):
     """A tiny run from scratch (base and extra chain / L / T / U clouds), exported; a fine-tune of
     its export starts from exactly those weights and its manifest lists both commands."""
-    from perimeter_nodes.core.clustering.data import EXTRA_SEED_START, extra_kind
-    from perimeter_nodes.core.clustering.training import TrainConfig, _initial_weights, export_best, train
+    from perimeter_nodes.core.clusternet.data import EXTRA_SEED_START, extra_kind
+    from perimeter_nodes.core.clusternet.training import TrainConfig, _initial_weights, export_best, train
 
     def no_bar(iterable=None, total=None, initial=0):
         class Bar:

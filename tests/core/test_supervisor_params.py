@@ -5,8 +5,8 @@ import pytest
 import yaml
 
 from perimeter_nodes.core.errors import ConfigError
-from perimeter_nodes.params import default_params_path, load_params, write_params
-from perimeter_nodes.supervisor import NODES, NodeProcess, Supervisor
+from perimeter_nodes.launch.params import default_params_path, load_params, write_params
+from perimeter_nodes.launch.supervisor import NODES, NodeProcess, Supervisor
 
 
 def test_default_params_have_a_block_per_node():
@@ -49,7 +49,7 @@ class FakeLifecycle:
         self.calls, self.refuse, self.refusals = [], set(refuse), refusals
 
     def bring_up(self, name, abort):
-        from perimeter_nodes.supervisor import LifecycleError
+        from perimeter_nodes.launch.supervisor import LifecycleError
         self.calls.append(name)
         if abort():
             raise LifecycleError(abort())

@@ -11,7 +11,7 @@ def ros_graph(tmp_path):
     from rclpy.executors import MultiThreadedExecutor
     from rclpy.node import Node
 
-    from perimeter_nodes.params import default_params_path, load_params, write_params
+    from perimeter_nodes.launch.params import default_params_path, load_params, write_params
     from perimeter_nodes.ros.mvs_depth import MvsDepthNode
     from perimeter_nodes.ros.perimeter_estimator import PerimeterEstimatorNode
     from perimeter_nodes.ros.tsdf_fuser import TsdfFuserNode

@@ -8,7 +8,7 @@ import numpy as np
 from perimeter_nodes.cli import main as cli
 from perimeter_nodes.core.io.bag import BagReader
 from perimeter_nodes.core.io.report import read_polygon_json
-from perimeter_nodes.ros.live import LaunchedGraph, LiveSession
+from perimeter_nodes.harness.live import LaunchedGraph, LiveSession
 from perimeter_nodes.core.io.camera_stream import BagCamera, open_camera
 
 FRAMES = 150  # 10 s at 15 Hz

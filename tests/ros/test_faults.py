@@ -17,10 +17,10 @@ from perimeter_nodes.core.evaluation.metrics import polygon_iou
 from perimeter_nodes.core.io.bag import BagReader, BagWriter
 from perimeter_nodes.core.io import messages
 from perimeter_nodes.core.io.report import read_polygon_json
-from perimeter_nodes.params import load_params, write_params
-from perimeter_nodes.ros.live import soak
-from perimeter_nodes.ros.player import frame_period_ns, stream_frames
-from perimeter_nodes.supervisor import NODES
+from perimeter_nodes.launch.params import load_params, write_params
+from perimeter_nodes.harness.live import soak
+from perimeter_nodes.harness.player import frame_period_ns, stream_frames
+from perimeter_nodes.launch.supervisor import NODES
 
 pytestmark = pytest.mark.ros
 PAUSE_S = 20.0

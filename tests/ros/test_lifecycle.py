@@ -201,7 +201,7 @@ def test_parameters_are_checked_against_ranges_and_choices(make_context):
 
 
 def _params_with_qos(tmp_path, wall_seg_qos):
-    from perimeter_nodes.params import default_params_path, load_params, write_params
+    from perimeter_nodes.launch.params import default_params_path, load_params, write_params
     return write_params(load_params(default_params_path()), tmp_path / 'params.yaml',
                         overrides={'wall_seg': {'qos_overrides': wall_seg_qos}})
 
@@ -252,7 +252,7 @@ def test_lifecycle_manager_brings_a_waiting_node_up(make_context, spin, wait_for
     from rclpy.node import Node
 
     from perimeter_nodes.ros.wall_seg import WallSegNode
-    from perimeter_nodes.supervisor import LifecycleError, LifecycleManager
+    from perimeter_nodes.launch.supervisor import LifecycleError, LifecycleManager
     ctx = make_context()
     node = WallSegNode(context=ctx, parameter_overrides=[Parameter('autostart', value=False)])
     tester = Node('lifecycle_tester', context=ctx)
@@ -280,7 +280,7 @@ def test_lifecycle_manager_brings_a_waiting_node_up(make_context, spin, wait_for
 def test_the_qos_example_of_the_params_file_works_when_uncommented(make_context, tmp_path):
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
-    from perimeter_nodes.params import default_params_path
+    from perimeter_nodes.launch.params import default_params_path
     from perimeter_nodes.ros.wall_seg import WallSegNode
     lines = default_params_path().read_text().splitlines()
     start = lines.index('wall_seg:')
@@ -332,7 +332,7 @@ def test_the_harness_keeps_bounded_frame_records_over_a_long_stream(make_context
     """`perimeter stream` runs for hours: the player keeps the statuses of the latest frames by
     stamp and only counts the older ones."""
     from perimeter_nodes.ros.base import FRAME_DONE_TOPIC
-    from perimeter_nodes.ros.player import DONE_KEPT, ReplayNode
+    from perimeter_nodes.harness.player import DONE_KEPT, ReplayNode
     ctx = make_context()
     player = ReplayNode([], context=ctx)
     try:

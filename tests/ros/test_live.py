@@ -8,8 +8,8 @@ import pytest
 from live_support import (RATE_HZ, bag_topics, estimator_caught_up, grid_problems, launched, small_room)
 
 from perimeter_nodes.core.evaluation.metrics import polygon_iou
-from perimeter_nodes.ros.player import frame_period_ns, stream_frames
-from perimeter_nodes.supervisor import NODES
+from perimeter_nodes.harness.player import frame_period_ns, stream_frames
+from perimeter_nodes.launch.supervisor import NODES
 
 pytestmark = pytest.mark.ros
 

@@ -11,7 +11,7 @@ from perimeter_nodes.core.evaluation.metrics import polygon_iou
 from perimeter_nodes.core.io import messages
 from perimeter_nodes.core.io import topics as contract
 from perimeter_nodes.core.synthetic.recording import LINK_T_OPTICAL
-from perimeter_nodes.params import load_params, write_params
+from perimeter_nodes.launch.params import load_params, write_params
 
 pytestmark = pytest.mark.ros
 
@@ -84,10 +84,10 @@ def test_the_realsense_overlay_points_every_node_at_the_driver(tmp_path):
     `/**` reaches every node, the later file wins, and the pose comes from TF."""
     import rclpy
 
-    from perimeter_nodes.params import default_params_path
+    from perimeter_nodes.launch.params import default_params_path
     from perimeter_nodes.ros.mvs_depth import MvsDepthNode
     from perimeter_nodes.ros.tsdf_fuser import TsdfFuserNode
-    from perimeter_nodes.supervisor import node_argv
+    from perimeter_nodes.launch.supervisor import node_argv
     base = default_params_path()
     overlay = base.with_name('realsense.yaml')
     argv = node_argv('mvs_depth', [base, overlay])

@@ -31,8 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..core.errors import ConfigError
-    from ..params import default_params_path
-    from ..supervisor import NODES, LifecycleManager, NodeProcess, Supervisor, node_argv
+    from ..launch.params import default_params_path
+    from ..launch.supervisor import NODES, LifecycleManager, NodeProcess, Supervisor, node_argv
     requested = args.nodes or list(NODES)
     unknown = sorted(set(requested) - set(NODES))
     if unknown:

@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ..core.errors import ConfigError
-    from ..ros.replay import ReplayOptions, replay
+    from ..harness.replay import ReplayOptions, replay
     if args.rate < 0:
         raise ConfigError(f'--rate must be >= 0, got {args.rate}')
     result = replay(ReplayOptions(bag=args.bag, out_dir=args.out, rate=args.rate, use_depth=not args.no_depth,

@@ -32,8 +32,8 @@ def run(args: argparse.Namespace) -> int:
     from ..core.errors import ConfigError, PerimeterError
     from ..core.io.camera_stream import open_camera
     from ..core.io.topics import parse_remaps
-    from ..ros.live import LiveSession, fused_count
-    from ..ros.player import stream_bag
+    from ..harness.live import LiveSession, fused_count
+    from ..harness.player import stream_bag
     if args.rate <= 0 or args.loop < 1 or (args.minutes is not None and args.minutes <= 0):
         raise ConfigError('need --rate > 0, --loop >= 1 and --minutes > 0')
     if args.floor_z is not None and args.wait_s <= 0:

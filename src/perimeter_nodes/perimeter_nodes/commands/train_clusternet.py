@@ -19,7 +19,7 @@ COMMAND = 'train-clusternet'
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from ..core.clustering.training import TrainConfig
+    from ..core.clusternet.training import TrainConfig
     defaults = TrainConfig()
     parser = subparsers.add_parser(COMMAND, help='train the learned wall clusterer (ClusterNet)',
                                    description=__doc__)
@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
     from tqdm import tqdm
 
-    from ..core.clustering.training import TrainConfig, export_best, train
+    from ..core.clusternet.training import TrainConfig, export_best, train
 
     if args.threads is not None:
         torch.set_num_threads(args.threads)

@@ -393,7 +393,7 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    from ..supervisor import die_with_supervisor
+    from .process import die_with_supervisor
     die_with_supervisor()
     os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     rclpy.init(args=args)

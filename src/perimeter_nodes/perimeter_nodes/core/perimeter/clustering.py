@@ -26,7 +26,7 @@ class WallClusterer(Protocol):
 _REGISTRY: dict[str, Callable[..., WallClusterer]] = {}
 
 # Clusterers living in modules too heavy to import up front (torch): imported on first use.
-_PLUGIN_MODULES = {'clusternet': 'perimeter_nodes.core.clustering'}
+_PLUGIN_MODULES = {'clusternet': 'perimeter_nodes.core.clusternet'}
 
 
 def register_clusterer(name: str, factory: Callable[..., WallClusterer]) -> None:

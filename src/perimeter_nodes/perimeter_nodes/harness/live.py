@@ -20,21 +20,21 @@ import numpy as np
 
 from ..core.errors import PerimeterError
 from ..core.io import messages
-from ..supervisor import NODES
-from .base import FrameStatus
+from ..launch.supervisor import NODES
+from ..ros.base import FrameStatus
 
 _STARTED = re.compile(r'started (\w+) \(pid (\d+)\)')
 
 
 def synthetic_bag(folder: Path, kind: str, seed: int, frames: int, width: int, height: int) -> tuple[Path, np.ndarray]:
     """`folder/<kind>_<seed>_<W>x<H>.mcap`, synthesised on first use, and its ground-truth polygon (n, 2) metres."""
-    from ..cli import main as cli
     from ..core.io.report import read_polygon_json
-    from ..core.synthetic.recording import gt_path_for
+    from ..core.synthetic.recording import gt_path_for, write_sequence_bag
+    from ..core.synthetic.sequence import SynthConfig, generate
     bag = Path(folder) / f'{kind}_{seed}_{width}x{height}.mcap'
-    if not bag.exists() and cli(['synth', str(bag), '--kind', kind, '--seed', str(seed), '--frames', str(frames),
-                                 '--width', str(width), '--height', str(height)]) != 0:
-        raise PerimeterError(f'perimeter synth could not write {bag}: see its message above')
+    if not bag.exists():        # as `perimeter synth BAG --kind --seed --frames --width --height` writes it
+        write_sequence_bag(generate(SynthConfig(seed=seed, kind=kind, n_frames=frames, width=width, height=height)),
+                           bag)
     return bag, read_polygon_json(gt_path_for(bag))
 
 

@@ -13,31 +13,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from . import ros as _ros  # noqa: F401  (the graph's DDS environment, before rclpy makes a participant)
-from .core.errors import PerimeterError
+from .. import ros as _ros  # noqa: F401  (the graph's DDS environment, before rclpy makes a participant)
+from ..core.errors import PerimeterError
+from ..ros.process import DIE_WITH_PARENT_ENV
 
 NODES = ('mvs_depth', 'wall_seg', 'tsdf_fuser', 'perimeter_estimator')  # pipeline order
-DIE_WITH_PARENT_ENV = 'PERIMETER_DIE_WITH_PARENT'
 CHANGE_STATE_RESEND_S = 8.0  # first resend of an unanswered lifecycle transition (configure loads models)
-_PR_SET_PDEATHSIG = 1
-
-
-def die_with_supervisor() -> None:
-    """Called by a node process at start: when its supervisor asked for it (DIE_WITH_PARENT_ENV holds
-    the supervisor's pid), ask Linux to SIGTERM this process when the supervisor dies, so that a
-    supervisor killed with SIGKILL leaves no orphaned nodes behind. Done in the child itself rather
-    than in a preexec_fn, which is unsafe in the supervisor's multi-threaded (DDS) process; a
-    supervisor that died before this call is caught by its pid no longer being the parent's."""
-    parent = os.environ.pop(DIE_WITH_PARENT_ENV, None)
-    if parent is None or not sys.platform.startswith('linux'):
-        return
-    import ctypes
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-    except (OSError, AttributeError):  # the supervisor's own clean stop still applies
-        return
-    if os.getppid() != int(parent):
-        raise SystemExit(f'the supervisor (pid {parent}) exited before this node started')
 
 
 @dataclass
@@ -48,7 +29,7 @@ class NodeProcess:
     process: subprocess.Popen | None = None
     restarts: int = 0
     started_at: float = 0.0
-    die_with_parent: bool = False  # Linux: the node gets SIGTERM when the supervisor dies (see die_with_supervisor)
+    die_with_parent: bool = False  # Linux: the node gets SIGTERM when the supervisor dies (see ros.process.die_with_supervisor)
     _log: object = field(default=None, repr=False)
 
     def start(self) -> None:

@@ -3,7 +3,7 @@ topics with flow control, and recording of the graph's outputs. Used by `perimet
 node graph itself runs in other processes or, with --single-process, in the same executor.
 `stream_frames` and `stream_bag` play a bag as a live camera would (fixed frame rate, no flow
 control; looped back and forth with stamps that go on): used by `perimeter stream`, the live tests
-and the live benchmarks (see ros/live.py)."""
+and the live benchmarks (see harness/live.py)."""
 from __future__ import annotations
 
 import threading
@@ -25,8 +25,8 @@ from ..core.io import messages
 from ..core.io import topics as contract
 from ..core.io.bag import BagWriter
 from ..core.io.camera_stream import BagCamera, StreamFrame
-from .base import FRAME_DONE_HISTORY, FRAME_DONE_TOPIC, FrameStatus, parse_frame_done
-from .qos import latched_qos, sensor_qos, stream_qos
+from ..ros.base import FRAME_DONE_HISTORY, FRAME_DONE_TOPIC, FrameStatus, parse_frame_done
+from ..ros.qos import latched_qos, sensor_qos, stream_qos
 
 # contract input topic -> its rclpy type
 INPUT_TOPICS = {

@@ -6,12 +6,12 @@ from pathlib import Path
 
 import yaml
 
-from .core.errors import ConfigError
+from ..core.errors import ConfigError
 
 
 def default_params_path() -> Path:
     """config/perimeter.yaml of the source tree (editable install) or of the ament share folder."""
-    local = Path(__file__).resolve().parent.parent / 'config' / 'perimeter.yaml'
+    local = Path(__file__).resolve().parents[2] / 'config' / 'perimeter.yaml'
     if local.is_file():
         return local
     try:

@@ -18,10 +18,10 @@ from ..core.io.bag import BagReader
 from ..core.io.camera_stream import BagCamera, open_camera
 from ..core.io.topics import parse_remaps
 from ..core.types import PerimeterEstimate
-from ..params import load_params, write_params
-from ..supervisor import NODES, NodeProcess, Supervisor, node_argv
-from .base import FRAME_DONE_TOPIC, FrameStatus
-from .perimeter_estimator import STATE_FILE as ESTIMATOR_STATE_FILE
+from ..launch.params import load_params, write_params
+from ..launch.supervisor import NODES, NodeProcess, Supervisor, node_argv
+from ..ros.base import FRAME_DONE_TOPIC, FrameStatus
+from ..ros.perimeter_estimator import STATE_FILE as ESTIMATOR_STATE_FILE
 
 DIAGNOSTICS_WAIT_S = 3.0  # longest wait for the nodes' last /diagnostics (sent every diagnostics_period_s, 1 s)
 
@@ -121,10 +121,10 @@ def replay(opts: ReplayOptions, log=print) -> ReplayResult:
     executor.add_node(player)
     graph_nodes, supervisor = [], None
     if opts.single_process:
-        from .mvs_depth import MvsDepthNode
-        from .perimeter_estimator import PerimeterEstimatorNode
-        from .tsdf_fuser import TsdfFuserNode
-        from .wall_seg import WallSegNode
+        from ..ros.mvs_depth import MvsDepthNode
+        from ..ros.perimeter_estimator import PerimeterEstimatorNode
+        from ..ros.tsdf_fuser import TsdfFuserNode
+        from ..ros.wall_seg import WallSegNode
         graph_nodes = [cls() for cls in (MvsDepthNode, WallSegNode, TsdfFuserNode, PerimeterEstimatorNode)]
         for n in graph_nodes:
             executor.add_node(n)
