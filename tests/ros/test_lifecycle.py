@@ -4,6 +4,8 @@ the supervisor's lifecycle client."""
 import random
 import threading
 
+import time
+
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
@@ -117,18 +119,28 @@ def test_inactive_node_drops_and_counts_then_processes_once_active(make_context,
         pubs['pose'].publish(m.serialize(m.matrix_to_pose(T, stamp_ns)))
         pubs['depth'].publish(m.serialize(m.depth_to_image(np.full((60, 80), 3.0, np.float32), stamp_ns, 'cam')))
 
-    assert wait_for(lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()))
-    send_frame(1_000_000_000)
-    assert wait_for(lambda: node.counters['inactive_dropped'] >= 3), dict(node.counters)
+    # unconfigured: nothing subscribed or published (resources are made in configure)
+    time.sleep(0.5)
+    assert all(p.get_subscription_count() == 0 for p in pubs.values())
+    assert tester.count_publishers('/perimeter/labels') == 0
     assert node.trigger_configure().to_label() == SUCCESS_LABEL
-    send_frame(2_000_000_000)  # configured but inactive: still dropped
-    assert wait_for(lambda: node.counters['inactive_dropped'] >= 6), dict(node.counters)
+    assert wait_for(lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()))
+    send_frame(2_000_000_000)  # configured but inactive: dropped and counted
+    assert wait_for(lambda: node.counters['inactive_dropped'] >= 3), dict(node.counters)
     assert labels == [] and node.counters['frames_out'] == 0
     assert node.trigger_activate().to_label() == SUCCESS_LABEL
     send_frame(3_000_000_000)
     assert wait_for(lambda: len(labels) == 1), dict(node.counters)
-    assert node.counters['inactive_dropped'] == 6
+    assert node.counters['inactive_dropped'] == 3
     assert m.stamp_to_ns(m.deserialize(labels[0], m.IMAGE).header.stamp) == 3_000_000_000
+    # deactivated, the lifecycle publisher publishes nothing; cleaned up, the entities are gone
+    assert node.trigger_deactivate().to_label() == SUCCESS_LABEL
+    node.pub.publish(labels[0])
+    time.sleep(0.5)
+    assert len(labels) == 1
+    assert node.trigger_cleanup().to_label() == SUCCESS_LABEL
+    assert wait_for(lambda: all(p.get_subscription_count() == 0 for p in pubs.values()))
+    assert wait_for(lambda: tester.count_publishers('/perimeter/labels') == 0)
 
 
 def test_failed_configure_leaves_the_node_unconfigured_with_the_reason(make_context):
@@ -238,7 +250,9 @@ def test_bad_qos_override_is_a_clear_error(make_context, tmp_path):
     from perimeter_nodes.ros.wall_seg import WallSegNode
     params = _params_with_qos(tmp_path, {'/perimeter/labels': {'publisher': {'reliability': 'sometimes'}}})
     ctx = make_context(['--ros-args', '--params-file', str(params)])
-    with pytest.raises(ValueError, match=r'bad qos_overrides\./perimeter/labels\.publisher .*reliable or best_effort'):
+    # the publisher is made on configure, which the node's autostart runs
+    with pytest.raises(RuntimeError, match=r'could not configure at start: .*bad qos_overrides\./perimeter/labels\.'
+                                           r'publisher .*reliable or best_effort'):
         WallSegNode(context=ctx)
 
 

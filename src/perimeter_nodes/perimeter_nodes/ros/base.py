@@ -2,14 +2,17 @@
 the params file, rate-limited warnings with counts, per-stage timing, the frame-done topic used
 for flow control, and /diagnostics.
 
-Lifecycle (rclpy LifecycleNode, services `/<node>/change_state`, `/<node>/get_state`, ...): a
-subclass builds its parameters, publishers and subscriptions in `__init__` and may load heavy
-resources in `configure_resources()` (undone by `release_resources()` on cleanup and shutdown).
-Subscriptions made with `subscribe()` only process messages while the node is active; inactive,
-they drop and count them (`inactive_dropped`). With the parameter `autostart` (default true) a
-node configures and activates itself as soon as it is constructed, so stand-alone use, replay and
-tests see an active node; `perimeter launch` starts the nodes with `autostart:=false` and brings
-them up in pipeline order."""
+Lifecycle (rclpy LifecycleNode, services `/<node>/change_state`, `/<node>/get_state`, ...), as in
+ros2/demos' lifecycle talker: a subclass declares its parameters in `__init__` and makes its
+resources in `configure_resources()`: its stage objects and every publisher, subscription, timer
+and service it creates there, which the base destroys on cleanup, shutdown and error recovery
+(after `release_resources()`). Publishers made there are lifecycle publishers: they publish only
+while the node is active. Subscriptions made with `subscribe()` process messages only while the
+node is active; inactive, they drop and count them (`inactive_dropped`). The lifecycle services,
+/diagnostics and the frame-done publisher belong to the node itself and live as long as it. With
+the parameter `autostart` (default true) a node configures and activates itself as soon as it is
+constructed, so stand-alone use, replay and tests see an active node; `perimeter launch` starts
+the nodes with `autostart:=false` and brings them up in pipeline order."""
 from __future__ import annotations
 
 import time
@@ -26,6 +29,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.lifecycle.publisher import LifecyclePublisher
 from rclpy.node import Node
 from rclpy.qos_overriding_options import InvalidQosOverridesError
 from std_msgs.msg import Header
@@ -106,12 +110,14 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
     """Base of the four nodes. Subclasses declare parameters through `param()`."""
 
     _qos_overridable = False  # rclpy's own publishers (parameter events), made in Node.__init__, are not
+    _configuring = False      # entities created meanwhile belong to the configured state (see _own)
 
     def __init__(self, name: str, **kwargs: Any):
         super().__init__(name, **kwargs)
         self._service_change_state.callback = partial(self._refuse_invalid_transitions,
                                                       self._service_change_state.callback)
         self._qos_overridable = True
+        self._owned: list[tuple[Any, Callable[[Any], Any]]] = []    # (entity, its destroy method)
         self._active = False
         self._destroyed = False  # set by destroy_node: callbacks still in flight publish nothing more
         self.transition_error: str | None = None  # why the last lifecycle transition failed
@@ -169,11 +175,18 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
         return SUCCESS
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        result = self._hook('configure', self.configure_resources)
-        return super().on_configure(state) if result == SUCCESS else result
+        self._configuring = True
+        try:
+            result = self._hook('configure', self.configure_resources)
+        finally:
+            self._configuring = False
+        if result != SUCCESS:
+            self._destroy_owned()       # what a failed configure made before it failed
+            return result
+        return super().on_configure(state)
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        result = super().on_activate(state)
+        result = super().on_activate(state)     # enables the lifecycle publishers
         self._active = result == SUCCESS
         return result
 
@@ -182,19 +195,35 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        result = self._hook('cleanup', self.release_resources)
+        result = self._release('cleanup')
         return super().on_cleanup(state) if result == SUCCESS else result
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._active = False
         if state.label in ('inactive', 'active'):
-            self._hook('shutdown', self.release_resources)
+            self._release('shutdown')
         return super().on_shutdown(state)
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._active = False
-        self._hook('error recovery', self.release_resources)
+        self._release('error recovery')
         return super().on_error(state)  # SUCCESS: back to unconfigured
+
+    def _release(self, transition: str) -> TransitionCallbackReturn:
+        """release_resources(), then destroy what configure made."""
+        result = self._hook(transition, self.release_resources)
+        self._destroy_owned()
+        return result
+
+    def _destroy_owned(self) -> None:
+        while self._owned:
+            entity, destroy = self._owned.pop()
+            destroy(entity)
+
+    def _own(self, entity: Any, destroy: Callable[[Any], Any]) -> Any:
+        if self._configuring:
+            self._owned.append((entity, destroy))
+        return entity
 
     def _refuse_invalid_transitions(self, change_state: Callable, request: Any, response: Any) -> Any:
         """rclpy's change_state service raises on a transition the current state does not have,
@@ -219,14 +248,26 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
 
     # ---------------------------------------------------------------- QoS overridable from the params file
     def create_publisher(self, msg_type: Any, topic: str, qos_profile: Any, **kwargs: Any):
-        """Node.create_publisher, with the QoS overridable through `qos_overrides.<topic>.publisher.*`."""
-        return self._overridable('publisher', topic, super().create_publisher, msg_type, topic, qos_profile,
-                                 **kwargs)
+        """Node.create_publisher, with the QoS overridable through `qos_overrides.<topic>.publisher.*`;
+        made while configuring: a lifecycle publisher (publishes only while active), destroyed on cleanup."""
+        if not self._configuring:
+            return self._overridable('publisher', topic, super().create_publisher, msg_type, topic, qos_profile,
+                                     **kwargs)
+        publisher = self._overridable('publisher', topic, super().create_publisher, msg_type, topic, qos_profile,
+                                      publisher_class=LifecyclePublisher, **kwargs)
+        self._managed_entities.add(publisher)
+        return self._own(publisher, self.destroy_lifecycle_publisher)
 
     def create_subscription(self, msg_type: Any, topic: str, callback: Callable, qos_profile: Any, **kwargs: Any):
         """Node.create_subscription, with the QoS overridable through `qos_overrides.<topic>.subscription.*`."""
-        return self._overridable('subscription', topic, super().create_subscription, msg_type, topic, callback,
-                                 qos_profile, **kwargs)
+        return self._own(self._overridable('subscription', topic, super().create_subscription, msg_type, topic,
+                                           callback, qos_profile, **kwargs), self.destroy_subscription)
+
+    def create_timer(self, *args: Any, **kwargs: Any):
+        return self._own(super().create_timer(*args, **kwargs), self.destroy_timer)
+
+    def create_service(self, *args: Any, **kwargs: Any):
+        return self._own(super().create_service(*args, **kwargs), self.destroy_service)
 
     def _overridable(self, kind: str, topic: str, create: Callable, *args: Any, **kwargs: Any):
         if self._qos_overridable:

@@ -40,52 +40,76 @@ class CameraInputs:
     on_pose(stamp_ns, world_T_cam), on_image(stamp_ns, rgb_hw3), on_depth(stamp_ns, depth_hw):
     any may be None (not subscribed). camera_info is kept as `intrinsics` (latest valid).
     image_wanted(): when given, colour images arriving while it returns False are not decoded.
-    on_info(): when given, called after each valid camera_info."""
+    on_info(): when given, called after each valid camera_info. The parameters are declared when
+    this is made (the node's __init__); the subscriptions by `subscribe()` (its configure)."""
 
     def __init__(self, node: GraphNode, *, on_pose: Callable | None = None, on_image: Callable | None = None,
                  on_depth: Callable | None = None, depth_topic_param: str = 'depth_topic',
                  depth_topic_default: str = '/camera/depth/image_raw', depth_is_sensor: bool = True,
                  image_wanted: Callable[[], bool] | None = None, on_info: Callable[[], None] | None = None):
         self.node = node
+        self.world_frame = node.param('world_frame', 'map', 'frame id that poses must be expressed in')
+        self._reliability = node.param('sensor_qos_reliability', 'best_effort',
+                                       'reliability of camera subscriptions', choices=('best_effort', 'reliable'))
+        self._qos_depth = node.param('sensor_qos_depth', 5, 'queue depth of camera subscriptions', (1, 1000))
+        self._info_topic = node.param('camera_info_topic', '/camera/camera_info', 'sensor_msgs/CameraInfo topic')
+        self._on_pose, self._on_image, self._on_depth = on_pose, on_image, on_depth
+        self._image_wanted = image_wanted
+        self._on_info_cb = on_info
+        self._depth_is_sensor = depth_is_sensor
+        self._pose_source = None if on_pose is None else node.param(
+            'pose_source', 'topic', 'topic: the pose_topic; tf: /tf and /tf_static from world_frame to the camera '
+            'frame', choices=('topic', 'tf'))
+        if self._pose_source == 'tf':
+            self.tf_wait_ns = int(1e9 * node.param('tf_wait_s', 0.2, 'pose_source tf: stream time to wait for the '
+                                                   'transforms after a frame before holding the latest (s)',
+                                                   (0.0, 5.0)))
+            self.tf_keep_ns = int(1e9 * node.param('tf_keep_s', 2.0, 'pose_source tf: a frame whose transforms '
+                                                   'have not come after this much stream time is dropped (s)',
+                                                   (0.1, 60.0)))
+        elif self._pose_source == 'topic':
+            self._pose_topic = node.param('pose_topic', '/camera/pose',
+                                          'the camera (optical frame) pose in world_frame')
+            self._pose_type = node.param('pose_type', 'PoseStamped',
+                                         "the pose topic's type (Odometry: of the camera's frame)",
+                                         choices=tuple(POSE_TYPES))
+        if on_image is not None:
+            self._image_topic = node.param('image_topic', '/camera/image_raw', 'sensor_msgs/Image colour topic')
+            self._compressed_topic = node.param('compressed_image_topic', '/camera/image_raw/compressed',
+                                                'sensor_msgs/CompressedImage colour topic')
+        self.depth_topic: str | None = None
+        if on_depth is not None:
+            self.depth_topic = node.param(depth_topic_param, depth_topic_default,
+                                          'depth image topic (32FC1 m or 16UC1 mm)')
+        self._reset()
+
+    def _reset(self) -> None:
         self.intrinsics: Intrinsics | None = None
         self.undistorter: Undistorter | None = None   # when camera_info has lens distortion
         self.camera_frame = 'camera'  # frame_id of the latest colour image
         self._frame_known = False     # a colour image has named the camera frame
-        self.world_frame = node.param('world_frame', 'map', 'frame id that poses must be expressed in')
-        reliability = node.param('sensor_qos_reliability', 'best_effort',
-                                 'reliability of camera subscriptions', choices=('best_effort', 'reliable'))
-        qos = sensor_qos(reliability, node.param('sensor_qos_depth', 5, 'queue depth of camera subscriptions',
-                                                 (1, 1000)))
-        topic = node.param('camera_info_topic', '/camera/camera_info', 'sensor_msgs/CameraInfo topic')
-        node.subscribe(CameraInfo, topic, self._on_info, qos)
-        self._on_pose, self._on_image, self._on_depth = on_pose, on_image, on_depth
-        self._image_wanted = image_wanted
-        self._on_info_cb = on_info
         self.tf: TransformBuffer | None = None
         self._tf_pending: list[tuple[int, str]] = []     # (stamp_ns, camera frame) waiting for TF
         self._newest_ns = 0
-        if on_pose is not None and node.param('pose_source', 'topic', 'topic: the pose_topic; tf: /tf and '
-                                              '/tf_static from world_frame to the camera frame',
-                                              choices=('topic', 'tf')) == 'tf':
-            self._subscribe_tf(sensor_qos(reliability, 100))     # TF comes in bursts of small messages
-        elif on_pose is not None:
-            topic = node.param('pose_topic', '/camera/pose', 'the camera (optical frame) pose in world_frame')
-            kind = node.param('pose_type', 'PoseStamped', "the pose topic's type (Odometry: of the camera's frame)",
-                              choices=tuple(POSE_TYPES))
-            node.subscribe(POSE_TYPES[kind][0], topic, lambda raw, m=POSE_TYPES[kind][1]: self._pose_cb(raw, m), qos)
-        if on_image is not None:
-            topic = node.param('image_topic', '/camera/image_raw', 'sensor_msgs/Image colour topic')
-            node.subscribe(Image, topic, self._image_cb, qos)
-            topic = node.param('compressed_image_topic', '/camera/image_raw/compressed',
-                               'sensor_msgs/CompressedImage colour topic')
-            node.subscribe(CompressedImage, topic, self._compressed_cb, qos)
-        self.depth_topic: str | None = None
-        if on_depth is not None:
-            topic = node.param(depth_topic_param, depth_topic_default, 'depth image topic (32FC1 m or 16UC1 mm)')
-            node.subscribe(Image, topic, self._depth_cb, qos if depth_is_sensor else stream_qos())
-            self.depth_topic = topic
-            if depth_is_sensor:
-                node.subscribe(CompressedImage, topic + '/compressedDepth', self._compressed_depth_cb, qos)
+
+    def subscribe(self) -> None:
+        """Subscribe to the camera topics (from a fresh start: no camera_info, no transforms yet)."""
+        node = self.node
+        self._reset()
+        qos = sensor_qos(self._reliability, self._qos_depth)
+        node.subscribe(CameraInfo, self._info_topic, self._on_info, qos)
+        if self._pose_source == 'tf':
+            self._subscribe_tf(sensor_qos(self._reliability, 100))     # TF comes in bursts of small messages
+        elif self._pose_source == 'topic':
+            pose_type, msgtype = POSE_TYPES[self._pose_type]
+            node.subscribe(pose_type, self._pose_topic, lambda raw, m=msgtype: self._pose_cb(raw, m), qos)
+        if self._on_image is not None:
+            node.subscribe(Image, self._image_topic, self._image_cb, qos)
+            node.subscribe(CompressedImage, self._compressed_topic, self._compressed_cb, qos)
+        if self._on_depth is not None:
+            node.subscribe(Image, self.depth_topic, self._depth_cb, qos if self._depth_is_sensor else stream_qos())
+            if self._depth_is_sensor:
+                node.subscribe(CompressedImage, self.depth_topic + '/compressedDepth', self._compressed_depth_cb, qos)
 
     def _subscribe_tf(self, qos) -> None:
         try:
@@ -93,12 +117,6 @@ class CameraInputs:
         except ImportError as err:
             raise ConfigError('pose_source tf needs the tf2_msgs interface: `make install` builds it into the '
                               'virtual environment, or source a ROS 2 install that has it') from err
-        self.tf_wait_ns = int(1e9 * self.node.param('tf_wait_s', 0.2, 'pose_source tf: stream time to wait for the '
-                                                    'transforms after a frame before holding the latest (s)',
-                                                    (0.0, 5.0)))
-        self.tf_keep_ns = int(1e9 * self.node.param('tf_keep_s', 2.0, 'pose_source tf: a frame whose transforms '
-                                                    'have not come after this much stream time is dropped (s)',
-                                                    (0.1, 60.0)))
         self.tf = TransformBuffer()
         self.node.subscribe(TFMessage, '/tf', lambda raw: self._on_tf(raw, static=False), qos)
         self.node.subscribe(TFMessage, '/tf_static', lambda raw: self._on_tf(raw, static=True), latched_qos(100))

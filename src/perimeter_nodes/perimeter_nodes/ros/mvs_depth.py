@@ -52,21 +52,17 @@ class MvsDepthNode(GraphNode):
         super().__init__('mvs_depth', **kwargs)
         self.mode = self.param('depth_source', 'auto', 'auto: sensor depth when the depth topic publishes, '
                                'else multi-view stereo; sensor; mvs', choices=('auto', 'sensor', 'mvs'))
-        tol_ms = self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)', (0.0, 1000.0))
-        self.pub = self.create_publisher(Image, self.param('output_topic', '/perimeter/depth', 'depth output'),
-                                         stream_qos())
-        self.rgbd = StampMatcher(('image', 'depth'), int(tol_ms * 1e6))
+        self.tolerance_ns = int(1e6 * self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)',
+                                                 (0.0, 1000.0)))
+        self.output_topic = self.param('output_topic', '/perimeter/depth', 'depth output')
         self.fusion_width_px = self.param('fusion_width_px', DEFAULT_FUSION_WIDTH_PX, 'width of the published depth (px; the colour '
                                           "image's aspect, at most its width): the resolution segmentation and "
                                           'fusion work at', (16, 8192))
-        self.gate = FrameGate(
+        self.gate_limits = (
             self.param('max_frames_in_flight', 3, 'sensor depth: frames admitted while earlier ones are still '
                        'being labelled and fused (0: every frame, no flow control)', (0, 100)),
             self.param('frame_in_flight_timeout_s', 2.0, 'an admitted frame whose end is not reported within this '
-                       'frees its slot (s)', (0.05, 600.0)),
-            clock=time.monotonic)
-        self.subscribe(Header, FRAME_DONE_TOPIC, self._on_frame_done, latched_qos(FRAME_DONE_HISTORY))
-        self.mvs = StampMatcher(('image', 'pose'), int(tol_ms * 1e6))
+                       'frees its slot (s)', (0.05, 600.0)))
         self.depth_grace_ns = int(1e9 * self.param(
             'depth_grace_s', 1.0, 'auto mode: stream time to wait for a first depth image before using MVS, '
             'while the depth topic has a publisher (s)',
@@ -74,10 +70,6 @@ class MvsDepthNode(GraphNode):
         self.depth_timeout_ns = int(1e9 * self.param(
             'depth_timeout_s', 2.0, 'auto mode: stream time without a sensor depth image after which the node '
             'falls back to multi-view stereo (until depth comes back) (s)', (0.1, 600.0)))
-        self._last_depth_ns: int | None = None      # stamp of the last sensor depth image
-        self._stream_ns = 0                          # the latest image or pose stamp: stream time
-        self._using_mvs: bool | None = None
-        self._first_image_ns: int | None = None
         n = NeighbourConfig()
         self.neighbour_config = NeighbourConfig(
             max_translation_m=self.param('max_translation_m', n.max_translation_m,
@@ -159,8 +151,19 @@ class MvsDepthNode(GraphNode):
                                    on_depth=None if self.mode == 'mvs' else self._on_depth)
 
     def configure_resources(self) -> None:
-        """Makes the stereo stage with the depth network (`mvs_method: network`); a model that cannot
-        be loaded leaves the node on the classical path, said in its diagnostics."""
+        """Makes the stereo stage with the depth network (`mvs_method: network`; a model that cannot
+        be loaded leaves the node on the classical path, said in its diagnostics), the stamp matchers,
+        the frame gate, the publisher and the subscriptions."""
+        self.pub = self.create_publisher(Image, self.output_topic, stream_qos())
+        self.rgbd = StampMatcher(('image', 'depth'), self.tolerance_ns)
+        self.mvs = StampMatcher(('image', 'pose'), self.tolerance_ns)
+        self.gate = FrameGate(*self.gate_limits, clock=time.monotonic)
+        self._last_depth_ns: int | None = None      # stamp of the last sensor depth image
+        self._stream_ns = 0                          # the latest image or pose stamp: stream time
+        self._using_mvs: bool | None = None
+        self._first_image_ns: int | None = None
+        self.subscribe(Header, FRAME_DONE_TOPIC, self._on_frame_done, latched_qos(FRAME_DONE_HISTORY))
+        self.inputs.subscribe()
         import torch
         torch.set_num_threads(int(self.get_parameter('torch_threads').value))
         method, model_name = self.get_parameter('mvs_method').value, self.get_parameter('model_name').value
@@ -180,7 +183,7 @@ class MvsDepthNode(GraphNode):
             self.diagnostic_values['depth_method'] = 'classical (fallback)'
 
     def release_resources(self) -> None:
-        self.stereo = None
+        self.stereo = self.rgbd = self.mvs = self.gate = None
         self.diagnostic_values['depth_method'] = 'none (unconfigured)'
 
     def _on_depth(self, stamp_ns: int, depth_hw: np.ndarray) -> None:

@@ -99,20 +99,19 @@ class PerimeterEstimatorNode(GraphNode):
         self.change_tolerance_m = self.param('change_tolerance_m', 0.02,
                                              'republish only when a corner moved more than this (m)', (0.0, 1.0))
         self.world_frame = self.param('world_frame', 'map', 'frame of the polygon')
-        self.polygon_pub = self.create_publisher(
-            PolygonStamped, self.param('polygon_topic', '/perimeter/polygon', 'polygon output'), latched_qos())
-        self.marker_pub = self.create_publisher(
-            MarkerArray, self.param('markers_topic', '/perimeter/markers', 'markers output'), latched_qos())
+        self.topics = {
+            'polygon': self.param('polygon_topic', '/perimeter/polygon', 'polygon output'),
+            'markers': self.param('markers_topic', '/perimeter/markers', 'markers output'),
+            'grid': self.param('grid_topic', '/perimeter/grid', 'occupancy grid output'),
+            'keepout': self.param('keepout_topic', '/perimeter/keepout_mask',
+                                  "Nav2 keepout filter mask: outside the perimeter occupied, inside free"),
+            'input': self.param('input_topic', '/perimeter/wall_points', 'wall points'),
+            'viewpoints': self.param('viewpoints_topic', '/perimeter/viewpoints',
+                                     'camera centres of the fused keyframes')}
         self.grid_resolution_m = self.param('grid_resolution_m', 0.05, 'cell size of /perimeter/grid (m)',
                                             (0.01, 1.0))
         self.grid_wall_thickness_m = self.param('grid_wall_thickness_m', 0.15,
                                                 'thickness of the occupied wall cells (m)', (0.01, 1.0))
-        self.grid_pub = self.create_publisher(
-            OccupancyGrid, self.param('grid_topic', '/perimeter/grid', 'occupancy grid output'), latched_qos())
-        self.keepout_pub = self.create_publisher(
-            OccupancyGrid, self.param('keepout_topic', '/perimeter/keepout_mask',
-                                      "Nav2 keepout filter mask: outside the perimeter occupied, inside free"),
-            latched_qos())
         h = HoldConfig()
         self.hold = HoldConfig(
             enabled=self.param('hold_walls', h.enabled, 'walls that barely moved and grew little keep their place'),
@@ -123,26 +122,30 @@ class PerimeterEstimatorNode(GraphNode):
                               'fraction since its last fit', (0.0, 10.0)),
             corner_radius_m=self.param('corner_radius_m', h.corner_radius_m, 'wall points within this of a corner '
                                        'are its support (m)', (0.01, 2.0)))
-        self.subscribe(PointCloud2, self.param('input_topic', '/perimeter/wall_points', 'wall points'),
-                       self._on_cloud, latched_qos())
-        self.subscribe(PointCloud2, self.param('viewpoints_topic', '/perimeter/viewpoints',
-                                               'camera centres of the fused keyframes'),
-                       self._on_viewpoints, latched_qos())
-        self.viewpoints_n2: np.ndarray | None = None   # XY of the latest viewpoints, None before any
         self.publish_period_s = self.param('publish_period_s', 0.0, 'at most one estimate per this period '
                                            '(s; 0: one per wall-point cloud)', (0.0, 60.0))
-        self._pending: bytes | None = None
-        if self.publish_period_s > 0:
-            self.create_timer(self.publish_period_s, self._process_pending)
-        self.tracked: TrackedPerimeter | None = None
-        self.polygon_n2: np.ndarray | None = None  # the polygon last published
-        self._revision = 0
         self.state_services = StateServices(self, STATE_FILE, save=self._save, load=self._load, reset=self._reset,
                                             revision=lambda: self._revision)
+        self.tracked: TrackedPerimeter | None = None
+        self._revision = 0
 
     def configure_resources(self) -> None:
-        if self.tracked is None:
-            self.state_services.start()
+        """No perimeter yet (the saved one with `load_on_start`), the publishers, subscriptions,
+        estimate timer and services."""
+        self.tracked: TrackedPerimeter | None = None
+        self.polygon_n2: np.ndarray | None = None  # the polygon last published
+        self.viewpoints_n2: np.ndarray | None = None   # XY of the latest viewpoints, None before any
+        self._pending: bytes | None = None
+        self._revision = 0
+        self.polygon_pub = self.create_publisher(PolygonStamped, self.topics['polygon'], latched_qos())
+        self.marker_pub = self.create_publisher(MarkerArray, self.topics['markers'], latched_qos())
+        self.grid_pub = self.create_publisher(OccupancyGrid, self.topics['grid'], latched_qos())
+        self.keepout_pub = self.create_publisher(OccupancyGrid, self.topics['keepout'], latched_qos())
+        self.subscribe(PointCloud2, self.topics['input'], self._on_cloud, latched_qos())
+        self.subscribe(PointCloud2, self.topics['viewpoints'], self._on_viewpoints, latched_qos())
+        if self.publish_period_s > 0:
+            self.create_timer(self.publish_period_s, self._process_pending)
+        self.state_services.start()
 
     def _on_cloud(self, raw: bytes) -> None:
         if self.publish_period_s == 0:

@@ -1,5 +1,6 @@
 """Saved state of a node: the `~/save`, `~/load` and `~/reset` services (std_srvs/Trigger), and
-the parameters `state_dir`, `load_on_start` and `autosave_period_s`.
+the parameters `state_dir`, `load_on_start` and `autosave_period_s`. The parameters are declared
+when this is made (the node's __init__), the services and the timer by `start()` (its configure).
 
 The node provides save(path) / load(path) / reset() callables that return a line for the Trigger
 response and raise StateError (or InputError) on a missing or corrupt state: the service then
@@ -27,14 +28,9 @@ class StateServices:
         self.path = Path(state_dir).expanduser() / file_name
         self.load_on_start = bool(node.param('load_on_start', False, 'load the saved state when the node starts '
                                                                      '(continue where it stopped)'))
-        period = float(node.param('autosave_period_s', 0.0, 'save the state this often when it changed '
-                                                            '(s; 0: off)', (0.0, 3600.0)))
-        self.saved_revision = revision()  # the state at start counts as saved: no autosave of an empty start
-        node.create_service(Trigger, '~/save', lambda req, res: self._serve(res, 'save', self.save))
-        node.create_service(Trigger, '~/load', lambda req, res: self._serve(res, 'load', self.load))
-        node.create_service(Trigger, '~/reset', lambda req, res: self._serve(res, 'reset', self.reset))
-        if period > 0:
-            node.create_timer(period, self._autosave)
+        self.autosave_period_s = float(node.param('autosave_period_s', 0.0, 'save the state this often when it '
+                                                  'changed (s; 0: off)', (0.0, 3600.0)))
+        self.saved_revision = None
 
     def save(self) -> str:
         revision = self._revision()
@@ -51,8 +47,16 @@ class StateServices:
         return self._reset()
 
     def start(self) -> None:
-        """Load the saved state if load_on_start is set (a missing file: start empty; a corrupt one:
-        start empty and warn)."""
+        """Called by the node's configure: make the services and the autosave timer, then load the
+        saved state if load_on_start is set (a missing file: start empty; a corrupt one: start empty
+        and warn)."""
+        node = self.node
+        node.create_service(Trigger, '~/save', lambda req, res: self._serve(res, 'save', self.save))
+        node.create_service(Trigger, '~/load', lambda req, res: self._serve(res, 'load', self.load))
+        node.create_service(Trigger, '~/reset', lambda req, res: self._serve(res, 'reset', self.reset))
+        if self.autosave_period_s > 0:
+            node.create_timer(self.autosave_period_s, self._autosave)
+        self.saved_revision = self._revision()  # the state at start counts as saved: no autosave of an empty start
         if not self.load_on_start:
             return
         if not self.path.is_file():

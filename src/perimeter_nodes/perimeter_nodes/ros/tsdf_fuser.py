@@ -27,6 +27,7 @@ turns), two things use where the walls meet the floor and the ceiling:
 from __future__ import annotations
 
 from collections import deque
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -109,39 +110,48 @@ class TsdfFuserNode(GraphNode):
         with_stereo_walls = self.param(
             'floor_scan_with_stereo_walls', False, 'RGB-only: publish the TSDF (stereo) wall points with the '
             "floor scan's walls once it has some (default: the floor scan's alone)")
-        self.fusion = WallFusion(FusionConfig(tsdf=tsdf_config, store=store_config, jumps=jump_config,
-                                              scan=scan_config, floor_scan=floor_scan, wall_completion=completion,
-                                              floor_z_m=floor_z_m, floor_scan_with_stereo_walls=with_stereo_walls),
-                                 background=True)
-        self.map = self.fusion.map
-        tol_ms = self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)', (0.0, 1000.0))
-        self.matcher = StampMatcher(('depth', 'labels', 'pose'), int(tol_ms * 1e6))
-        self.scan_matcher = StampMatcher(('labels', 'pose'), int(tol_ms * 1e6))
+        self.fusion_config = FusionConfig(tsdf=tsdf_config, store=store_config, jumps=jump_config, scan=scan_config,
+                                          floor_scan=floor_scan, wall_completion=completion, floor_z_m=floor_z_m,
+                                          floor_scan_with_stereo_walls=with_stereo_walls)
+        self.tolerance_ns = int(1e6 * self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)',
+                                                 (0.0, 1000.0)))
         self.world_frame = self.param('world_frame', 'map', 'frame of the published wall points')
-        self.pub = self.create_publisher(PointCloud2, self.param('output_topic', '/perimeter/wall_points',
-                                                                 'wall point cloud output'), latched_qos())
-        self.viewpoints_pub = self.create_publisher(
-            PointCloud2, self.param('viewpoints_topic', '/perimeter/viewpoints',
-                                    'camera centres of the fused keyframes, published with each wall cloud'),
-            latched_qos())
-        self.subscribe(Image, self.param('labels_topic', '/perimeter/labels', 'labels input'),
-                       self._on_labels_raw, stream_qos())
+        self.topics = {
+            'output': self.param('output_topic', '/perimeter/wall_points', 'wall point cloud output'),
+            'viewpoints': self.param('viewpoints_topic', '/perimeter/viewpoints',
+                                     'camera centres of the fused keyframes, published with each wall cloud'),
+            'labels': self.param('labels_topic', '/perimeter/labels', 'labels input')}
+        self.publish_period_s = self.param('publish_period_s', 1.0, 'period of wall-point publication (s)',
+                                           (0.05, 60.0))
         self.inputs = CameraInputs(self, on_pose=self._on_pose, on_depth=self._on_depth,
                                    depth_topic_param='input_depth_topic', depth_topic_default='/perimeter/depth',
                                    depth_is_sensor=False, on_info=self._scan_waiting)
-        # labelled frames that came before any camera_info (it arrives from another publisher)
-        self._waiting_for_info: deque = deque()
-        period = self.param('publish_period_s', 1.0, 'period of wall-point publication (s)', (0.05, 60.0))
-        self.create_timer(period, self._publish_if_new)
-        self.create_service(Trigger, '~/flush', self._on_flush)
-        self._published_revision = self.fusion.revision
         self.state_services = StateServices(self, STATE_FILE, save=self._save, load=self._load, reset=self._reset,
-                                   revision=lambda: self.fusion.revision)
-        self._update_diagnostics()
+                                            revision=lambda: self.fusion.revision)
+        self.fusion: WallFusion | None = None       # made by configure_resources
 
     def configure_resources(self) -> None:
-        if len(self.map.store) == 0:  # a (re)started node: continue from the saved map if asked to
-            self.state_services.start()
+        """A fresh map (continued from the saved one with `load_on_start`), the stamp matchers, the
+        publishers, subscriptions, publication timer and services."""
+        floor_z_m = float(self.get_parameter('floor_z_m').value)     # as changed at runtime
+        self.fusion = WallFusion(replace(self.fusion_config, floor_z_m=floor_z_m), background=True)
+        self.map = self.fusion.map
+        self.matcher = StampMatcher(('depth', 'labels', 'pose'), self.tolerance_ns)
+        self.scan_matcher = StampMatcher(('labels', 'pose'), self.tolerance_ns)
+        # labelled frames that came before any camera_info (it arrives from another publisher)
+        self._waiting_for_info: deque = deque()
+        self.pub = self.create_publisher(PointCloud2, self.topics['output'], latched_qos())
+        self.viewpoints_pub = self.create_publisher(PointCloud2, self.topics['viewpoints'], latched_qos())
+        self.subscribe(Image, self.topics['labels'], self._on_labels_raw, stream_qos())
+        self.inputs.subscribe()
+        self.create_timer(self.publish_period_s, self._publish_if_new)
+        self.create_service(Trigger, '~/flush', self._on_flush)
+        self._published_revision = self.fusion.revision
+        self.state_services.start()
+        self._update_diagnostics()
+
+    def release_resources(self) -> None:
+        self.fusion = self.map = self.matcher = self.scan_matcher = None
 
     # ---------------------------------------------------------------- fusion
     def _on_labels_raw(self, raw: bytes) -> None:
@@ -182,7 +192,7 @@ class TsdfFuserNode(GraphNode):
         self.fusion.camera_depth = sensor_depth_published(self, self.camera_depth_topic)
 
     def _set_floor_z(self, value: float) -> None:
-        if hasattr(self, 'fusion'):     # (also called as the parameter is declared, before the stage is made)
+        if getattr(self, 'fusion', None) is not None:   # (also called as the parameter is declared)
             self.fusion.floor_z_m = float(value)       # read by the next frame (fuse_scan): no fusion here
 
     def _scan_waiting(self) -> None:

@@ -50,16 +50,17 @@ class WallSegNode(GraphNode):
         self.tolerance_ns = int(1e6 * self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)',
                                                  (0.0, 1000.0)))
         self.matchers = None  # made on configure
-        self.pub = self.create_publisher(Image, self.param('output_topic', '/perimeter/labels', 'labels output'),
-                                         stream_qos())
+        self.output_topic = self.param('output_topic', '/perimeter/labels', 'labels output')
         self.inputs = CameraInputs(self, on_pose=self._on_pose, on_depth=self._on_depth,
                                    on_image=self._on_image if self.mode not in ('geometric', 'all_wall') else None,
                                    depth_topic_param='input_depth_topic', depth_topic_default='/perimeter/depth',
                                    depth_is_sensor=False, image_wanted=self._wants_image)
 
     def configure_resources(self) -> None:
-        """Makes the labeller, loading the network unless `segmenter: geometric`; a model that cannot
-        be loaded leaves the node on the geometric labeller, said in its diagnostics."""
+        """Makes the labeller, loading the network unless `segmenter: geometric` (a model that cannot
+        be loaded leaves the node on the geometric labeller, said in its diagnostics), the publisher
+        and the subscriptions."""
+        self.pub = self.create_publisher(Image, self.output_topic, stream_qos())
         import torch
         torch.set_num_threads(int(self.get_parameter('torch_threads').value))
         model_name = self.get_parameter('model_name').value
@@ -76,6 +77,7 @@ class WallSegNode(GraphNode):
                          for labeller, keys in LABELLER_INPUTS.items()}
         self._labeller = self._labeller_in_use()
         self.diagnostic_values['labeller'] = self._labeller
+        self.inputs.subscribe()
 
     def release_resources(self) -> None:
         self.labeller = self.matchers = None
