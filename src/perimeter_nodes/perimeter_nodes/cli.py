@@ -9,7 +9,7 @@ import sys
 
 # Subcommand modules, in the order `perimeter --help` lists them.
 COMMANDS = ('synth', 'replay', 'launch', 'stream', 'from_cloud', 'eval', 'export', 'import_capture', 'depth_eval',
-            'train_clusternet', 'train_seg', 'train_depth', 'seg_eval')
+            'train_clusternet', 'train_seg', 'train_depth', 'seg_eval', 'params')
 
 
 def _ensure_ament_prefix() -> None:

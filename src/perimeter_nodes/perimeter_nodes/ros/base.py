@@ -15,6 +15,7 @@ constructed, so stand-alone use, replay and tests see an active node; `perimeter
 the nodes with `autostart:=false` and brings them up in pipeline order."""
 from __future__ import annotations
 
+import dataclasses
 import time
 import traceback
 from collections import Counter, deque
@@ -34,6 +35,8 @@ from rclpy.node import Node
 from rclpy.qos_overriding_options import InvalidQosOverridesError
 from std_msgs.msg import Header
 
+from ..core.config import settings
+from ..core.errors import PerimeterError
 from ..core.io import messages
 from . import DDS_PROFILE
 from .qos import latched_qos, overridable
@@ -122,6 +125,7 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
         self._destroyed = False  # set by destroy_node: callbacks still in flight publish nothing more
         self.transition_error: str | None = None  # why the last lifecycle transition failed
         self._validators: dict[str, Callable[[Any], str | None]] = {}
+        self.declared_defaults: dict[str, Any] = {}     # parameter -> its default, in declaration order
         self._on_change: dict[str, Callable[[Any], None]] = {}
         self.counters: Counter = Counter()
         self._last_warn: dict[str, float] = {}
@@ -322,7 +326,35 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
         check = self._validators.get(name)
         if check is not None and check(value):
             raise ValueError(check(value))
+        self.declared_defaults[name] = default
         return value
+
+    def declare_config(self, config_cls: type, on_change: dict[str, Callable[[Any], None]] | None = None) -> Any:
+        """Declare a parameter for each setting of a config dataclass (core.config: name,
+        description, range, choices; the default is the dataclass's) and return the config made of
+        their values. A setting marked runtime is read again on each configure (`read_config`),
+        or, named in on_change, handed to its callable at once; the others are read-only."""
+        defaults, values = config_cls(), {}
+        for f, s in settings(config_cls):
+            name = s.name or f.name
+            values[f.name] = self.param(name, getattr(defaults, f.name), s.description, s.value_range, s.choices,
+                                        on_configure=s.runtime and name not in (on_change or {}),
+                                        on_change=(on_change or {}).get(name))
+        return self._config(config_cls, defaults, values)
+
+    def read_config(self, config_cls: type, base: Any = None) -> Any:
+        """`base` (the config's defaults when None) with every setting of config_cls at its parameter's
+        current value (the settings must have been declared by `declare_config`)."""
+        base = config_cls() if base is None else base
+        values = {f.name: self.get_parameter(s.name or f.name).value for f, s in settings(config_cls)}
+        return self._config(config_cls, base, values)
+
+    def _config(self, config_cls: type, base: Any, values: dict) -> Any:
+        try:
+            return dataclasses.replace(base, **values)
+        except PerimeterError as err:       # ConfigError / InputError of the config's own checks
+            raise ValueError(f'{self.get_name()}: parameters rejected ({config_cls.__name__}): {err}. Fix them in '
+                             'the params file') from err
 
     def _on_set_parameters(self, params: list) -> SetParametersResult:
         for p in params:

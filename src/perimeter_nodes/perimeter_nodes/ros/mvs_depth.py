@@ -32,7 +32,7 @@ import numpy as np
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 
-from ..core.depth import DEFAULT_DEPTH_MODEL, NetworkDepthConfig
+from ..core.depth import NetworkDepthConfig
 from ..core.depth.classical import ClassicalConfig
 from ..core.depth.consistency import ConsistencyConfig
 from ..core.depth.keyframes import NeighbourConfig
@@ -55,9 +55,9 @@ class MvsDepthNode(GraphNode):
         self.tolerance_ns = int(1e6 * self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)',
                                                  (0.0, 1000.0)))
         self.output_topic = self.param('output_topic', '/perimeter/depth', 'depth output')
-        self.fusion_width_px = self.param('fusion_width_px', DEFAULT_FUSION_WIDTH_PX, 'width of the published depth (px; the colour '
-                                          "image's aspect, at most its width): the resolution segmentation and "
-                                          'fusion work at', (16, 8192))
+        self.fusion_width_px = self.param('fusion_width_px', DEFAULT_FUSION_WIDTH_PX,
+                                          "width of the published depth (px; the colour image's aspect, at most its "
+                                          'width): the resolution segmentation and fusion work at', (16, 8192))
         self.gate_limits = (
             self.param('max_frames_in_flight', 3, 'sensor depth: frames admitted while earlier ones are still '
                        'being labelled and fused (0: every frame, no flow control)', (0, 100)),
@@ -70,83 +70,14 @@ class MvsDepthNode(GraphNode):
         self.depth_timeout_ns = int(1e9 * self.param(
             'depth_timeout_s', 2.0, 'auto mode: stream time without a sensor depth image after which the node '
             'falls back to multi-view stereo (until depth comes back) (s)', (0.1, 600.0)))
-        n = NeighbourConfig()
-        self.neighbour_config = NeighbourConfig(
-            max_translation_m=self.param('max_translation_m', n.max_translation_m,
-                                         'largest neighbour distance to the reference (m)', (0.01, 5.0)),
-            max_rotation_deg=self.param('max_rotation_deg', n.max_rotation_deg,
-                                        'largest neighbour rotation to the reference (deg)', (0.1, 180.0)),
-            fallback_rotation_deg=self.param('fallback_rotation_deg', n.fallback_rotation_deg,
-                                             'largest neighbour rotation when none is within max_rotation_deg '
-                                             '(deg; 0: none)', (0.0, 180.0)),
-            fallback_scene_depth_m=self.param('fallback_scene_depth_m', n.fallback_scene_depth_m,
-                                              'parallax test at this depth when none passes at the last '
-                                              "estimate's median depth (m)", (0.1, 100.0)),
-            min_baseline_m=self.param('min_baseline_m', n.min_baseline_m,
-                                      'smallest neighbour baseline (m), against pose noise', (0.0, 1.0)),
-            min_parallax=self.param('min_parallax', n.min_parallax,
-                                    'smallest neighbour baseline / scene depth (rad of parallax)', (0.0, 0.5)),
-            max_neighbours=self.param('max_neighbours', n.max_neighbours, 'neighbours per cost volume', (1, 16)),
-            store_min_translation_m=self.param('store_min_translation_m', n.store_min_translation_m,
-                                               'a frame is stored as a neighbour candidate after this much '
-                                               'motion (m)', (0.0, 1.0)),
-            store_min_rotation_deg=self.param('store_min_rotation_deg', n.store_min_rotation_deg,
-                                              'or after this much rotation (deg)', (0.0, 90.0)),
-            buffer_size=self.param('buffer_size', n.buffer_size, 'frames kept for neighbour search', (2, 500)))
-        c = ClassicalConfig()
-        self.mvs_config = ClassicalConfig(
-            working_width=self.param('mvs_working_width', c.working_width,
-                                     'classical: MVS image width (px; the network runs at its trained width)',
-                                     (32, 2048)),
-            z_min_m=self.param('z_min_m', c.z_min_m, 'classical: nearest depth hypothesis (m)', (0.05, 10.0)),
-            z_max_m=self.param('z_max_m', c.z_max_m, 'classical: farthest depth hypothesis (m)', (0.5, 100.0)),
-            n_planes=self.param('n_planes', c.n_planes, 'classical: depth hypotheses of the cost volume', (8, 256)),
-            min_confidence=self.param('min_confidence', c.min_confidence,
-                                      'classical: pixels below this confidence are left empty', (0.0, 0.99)),
-            aggregation_radius_px=self.param('aggregation_radius_px', c.aggregation_radius_px,
-                                             'classical: half size of the cost-aggregation window (px)', (0, 64)),
-            aggregation_eps=self.param('aggregation_eps', c.aggregation_eps,
-                                       'classical: guided-filter regulariser (grey variance; larger = box filter)',
-                                       (1e-4, 10.0)),
-            texture_std_full=self.param('texture_std_full', c.texture_std_full,
-                                        'classical: local grey std (0-1) at which texture stops lowering the '
-                                        'confidence', (1e-3, 1.0)),
-            low_noise_sigma=self.param('low_noise_sigma', c.low_noise_sigma,
-                                       'classical: image noise (grey std 0-1) below which the low_noise_* values '
-                                       'apply to that image (0: never)', (0.0, 1.0)),
-            low_noise_min_confidence=self.param('low_noise_min_confidence', c.low_noise_min_confidence,
-                                                'classical, low-noise image: min_confidence', (0.0, 0.99)),
-            low_noise_aggregation_radius_px=self.param('low_noise_aggregation_radius_px',
-                                                       c.low_noise_aggregation_radius_px,
-                                                       'classical, low-noise image: aggregation_radius_px', (0, 64)),
-            low_noise_aggregation_eps=self.param('low_noise_aggregation_eps', c.low_noise_aggregation_eps,
-                                                 'classical, low-noise image: aggregation_eps', (1e-4, 10.0)),
-            low_noise_texture_std_full=self.param('low_noise_texture_std_full', c.low_noise_texture_std_full,
-                                                  'classical, low-noise image: texture_std_full', (1e-3, 1.0)))
-        self.stereo: StereoDepth | None = None      # made by configure_resources
-        self.param('mvs_method', 'classical', 'classical (no weights) or network (the MVDepthNet of models/; '
-                   'read on configure)', choices=('classical', 'network'), on_configure=True)
-        self.param('model_name', DEFAULT_DEPTH_MODEL, 'network: depth model in models/ (read on configure)',
-                   on_configure=True)
-        self.network_config = NetworkDepthConfig(max_log_error=self.param(
-            'max_log_error', NetworkDepthConfig().max_log_error,
-            'network: pixels whose predicted log-depth error exceeds this are left empty', (0.001, 1.0)))
+        self.neighbour_config = self.declare_config(NeighbourConfig)
+        self.mvs_config = self.declare_config(ClassicalConfig)
+        self.network_config = self.declare_config(NetworkDepthConfig)
+        self.consistency_config = self.declare_config(ConsistencyConfig)
+        self.declare_config(StereoConfig)       # method and model (read on configure), keyframe selection
         self.param('torch_threads', 1, 'CPU threads of the cost volume and network (read on configure)', (1, 64),
                    on_configure=True)
-        k = ConsistencyConfig()
-        self.consistency_config = ConsistencyConfig(
-            history=self.param('consistency_history', k.history,
-                               'previous MVS depth maps a new one is checked against', (1, 20)),
-            max_relative_difference=self.param('consistency_max_relative_difference', k.max_relative_difference,
-                                               'largest relative depth difference that confirms a pixel',
-                                               (0.001, 0.5)),
-            min_agreeing=self.param('consistency_min_agreeing', k.min_agreeing,
-                                    'previous depth maps that must confirm a pixel', (1, 20)))
-        s = StereoConfig()
-        self.keyframe_translation_m = self.param('keyframe_min_translation_m', s.keyframe_min_translation_m,
-                                                 'a new MVS keyframe after this much motion (m)', (0.0, 5.0))
-        self.keyframe_rotation_deg = self.param('keyframe_min_rotation_deg', s.keyframe_min_rotation_deg,
-                                                'or after this much rotation (deg)', (0.0, 180.0))
+        self.stereo: StereoDepth | None = None      # made by configure_resources
         self.inputs = CameraInputs(self, on_image=self._on_image, on_pose=self._on_pose,
                                    on_depth=None if self.mode == 'mvs' else self._on_depth)
 
@@ -166,12 +97,10 @@ class MvsDepthNode(GraphNode):
         self.inputs.subscribe()
         import torch
         torch.set_num_threads(int(self.get_parameter('torch_threads').value))
-        method, model_name = self.get_parameter('mvs_method').value, self.get_parameter('model_name').value
-        config = StereoConfig(method=method, model_name=model_name, classical=self.mvs_config,
-                              network=self.network_config, neighbours=self.neighbour_config,
-                              consistency=self.consistency_config,
-                              keyframe_min_translation_m=self.keyframe_translation_m,
-                              keyframe_min_rotation_deg=self.keyframe_rotation_deg)
+        config = self.read_config(StereoConfig, StereoConfig(classical=self.mvs_config, network=self.network_config,
+                                                             neighbours=self.neighbour_config,
+                                                             consistency=self.consistency_config))
+        method, model_name = config.method, config.model_name
         self.status_message = 'ok'
         try:
             self.stereo = StereoDepth(config)

@@ -12,7 +12,6 @@ wall cloud, which the fuser publishes on its own reset) publishes an empty polyg
 the markers; the grid keeps its last map until the next polygon."""
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -22,7 +21,7 @@ from nav_msgs.msg import OccupancyGrid
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
-from ..core.errors import ConfigError, InputError
+from ..core.errors import InputError
 from ..core.io import messages
 from ..core.navigation.grid import keepout_mask, polygon_to_grid
 from ..core.perimeter.estimator import PerimeterConfig, estimate_perimeter
@@ -35,43 +34,6 @@ from .state_services import StateServices
 STATE_FILE = 'perimeter_estimator.json'
 STATE_FORMAT = 'perimeter-estimate-1'
 
-# Parameter descriptions of the PerimeterConfig fields exposed as ROS parameters.
-CONFIG_PARAMS = {
-    'z_min_m': ('bottom of the wall band above the floor (m)', (0.0, 5.0)),
-    'z_max_m': ('top of the wall band above the floor (m)', (0.0, 10.0)),
-    'voxel_m': ('2D grid of the culling downsampling (m)', (0.005, 0.5)),
-    'alpha_per_m': ('alpha of the alpha shape: triangles with circumradius > 1/alpha dropped (1/m)', (0.01, 10.0)),
-    'd_cull_m': ('points farther than this from the outer contour are culled (m)', (0.01, 5.0)),
-    'alpha_fine_per_m': ('second, finer alpha letting the outside into bays and notches (1/m; 0: off, the paper)',
-                         (0.0, 20.0)),
-    'tour_through': ('wall tour through wall endpoints or through cluster medians (the paper)', None),
-    'stub_touch_m': ('a wall ending within this of the middle of another is a stub (m)', (0.0, 2.0)),
-    'stub_margin_m': ('how far from the other wall\'s ends such a stub must end (m)', (0.0, 2.0)),
-    'auto_snap_min_deg': ('auto mode always snaps walls this close to a snapping angle (deg)', (0.0, 45.0)),
-    'n_points': ('points kept after culling (exactly)', (16, 100000)),
-    'n_trials': ('clustering trials on different subsamples; the most agreed polygon wins', (1, 50)),
-    'use_culling': ('alpha-shape culling of internal walls on/off', None),
-    'clusterer': ('wall clusterer: ransac or clusternet', None),
-    'theta_merge_deg': ('merge walls whose normals differ by less than this (deg)', (0.1, 89.9)),
-    'e_merge_m': ('merge walls whose point-to-line error is below this (m)', (0.01, 2.0)),
-    'shadow_m': ('a parallel overlapping wall closer than this to a larger one is dropped (m)', (0.0, 3.0)),
-    'trim_m': ('points farther than this from a wall line are left out of its refit (m)', (0.01, 1.0)),
-    'orientation': ('auto, manhattan, common_angles or free', None),
-    'auto_snap_deg': ('auto mode snaps walls this close to a snapping angle (deg)', (0.0, 45.0)),
-    'parallel_deg': ('consecutive walls closer to parallel get an orthogonal joint (deg)', (0.0, 44.9)),
-    'support_band_m': ('distance of the points counted as support of an edge (m)', (0.01, 1.0)),
-    'viewpoint_clearance_m': ('weak edges move out until the camera centres are this far inside (m; 0: off)',
-                              (0.0, 3.0)),
-    'weak_edge_cover': ('an edge covered by its points over less than this fraction of its length is weak',
-                        (0.0, 1.0)),
-    'min_views_beyond_wall': ('a measured edge moves too with this many 10 cm viewpoint cells beyond it (0: never)',
-                              (0, 100000)),
-    'open_beyond_m': ('an outline part farther than this from every wall point and camera position opens the room '
-                      '(m; 0: always closed)', (0.0, 20.0)),
-    'open_margin_m': ('an open room\'s outline is cut back to this distance from the observations (m)', (0.01, 5.0)),
-}
-
-
 def _polygon_change_m(a_n2: np.ndarray | None, b_n2: np.ndarray) -> float:
     """Largest distance from a vertex of either polygon to the nearest vertex of the other."""
     if a_n2 is None or len(a_n2) != len(b_n2):
@@ -83,19 +45,7 @@ def _polygon_change_m(a_n2: np.ndarray | None, b_n2: np.ndarray) -> float:
 class PerimeterEstimatorNode(GraphNode):
     def __init__(self, **kwargs):
         super().__init__('perimeter_estimator', **kwargs)
-        defaults = PerimeterConfig()
-        values = {}
-        for f in dataclasses.fields(PerimeterConfig):
-            if f.name in CONFIG_PARAMS:
-                desc, rng = CONFIG_PARAMS[f.name]
-                default = getattr(defaults, f.name)
-                values[f.name] = self.param(f.name, 0.0 if default is None else default, desc, rng)
-        if values.get('alpha_fine_per_m') == 0.0:
-            values['alpha_fine_per_m'] = None
-        try:
-            self.config = PerimeterConfig(**values)
-        except ConfigError as err:
-            raise ValueError(f'perimeter_estimator parameters rejected: {err}') from err
+        self.config = self.declare_config(PerimeterConfig)
         self.change_tolerance_m = self.param('change_tolerance_m', 0.02,
                                              'republish only when a corner moved more than this (m)', (0.0, 1.0))
         self.world_frame = self.param('world_frame', 'map', 'frame of the polygon')
@@ -112,16 +62,7 @@ class PerimeterEstimatorNode(GraphNode):
                                             (0.01, 1.0))
         self.grid_wall_thickness_m = self.param('grid_wall_thickness_m', 0.15,
                                                 'thickness of the occupied wall cells (m)', (0.01, 1.0))
-        h = HoldConfig()
-        self.hold = HoldConfig(
-            enabled=self.param('hold_walls', h.enabled, 'walls that barely moved and grew little keep their place'),
-            offset_m=self.param('hold_offset_m', h.offset_m, 'a wall line this close to the previous one is the '
-                                'same wall (m)', (0.0, 1.0)),
-            angle_deg=self.param('hold_angle_deg', h.angle_deg, '... and this close in angle (deg)', (0.0, 44.0)),
-            growth=self.param('hold_growth', h.growth, 'hold it while its observed length grew by less than this '
-                              'fraction since its last fit', (0.0, 10.0)),
-            corner_radius_m=self.param('corner_radius_m', h.corner_radius_m, 'wall points within this of a corner '
-                                       'are its support (m)', (0.01, 2.0)))
+        self.hold = self.declare_config(HoldConfig)
         self.publish_period_s = self.param('publish_period_s', 0.0, 'at most one estimate per this period '
                                            '(s; 0: one per wall-point cloud)', (0.0, 60.0))
         self.state_services = StateServices(self, STATE_FILE, save=self._save, load=self._load, reset=self._reset,

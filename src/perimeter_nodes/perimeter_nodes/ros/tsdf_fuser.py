@@ -54,65 +54,12 @@ MAX_WAITING_FOR_INFO = 30
 class TsdfFuserNode(GraphNode):
     def __init__(self, **kwargs):
         super().__init__('tsdf_fuser', **kwargs)
-        d, s, j = TsdfConfig(), KeyframeStoreConfig(), PoseJumpConfig()
-        tsdf_config = TsdfConfig(
-                voxel_size_m=self.param('voxel_size_m', d.voxel_size_m, 'TSDF voxel edge (m)', (0.005, 0.5)),
-                truncation_m=self.param('truncation_m', d.truncation_m, 'SDF truncation distance (m)', (0.01, 2.0)),
-                max_depth_m=self.param('max_depth_m', d.max_depth_m, 'depth beyond this is not fused (m)',
-                                       (0.5, 50.0)),
-                min_depth_m=self.param('min_depth_m', d.min_depth_m, 'depth below this is not fused (m)',
-                                       (0.0, 5.0)))
-        store_config = KeyframeStoreConfig(
-                max_keyframes=self.param('max_keyframes', s.max_keyframes, 'keyframes kept for rebuilds and '
-                                         'saves (oldest dropped beyond)', (1, 100000)),
-                replace_translation_m=self.param('keyframe_replace_translation_m', s.replace_translation_m,
-                                                 'a keyframe this close to a stored one replaces it (m)', (0.0, 5.0)),
-                replace_rotation_deg=self.param('keyframe_replace_rotation_deg', s.replace_rotation_deg,
-                                                '... and turned at most this much (deg)', (0.0, 180.0)))
-        jump_config = PoseJumpConfig(
-                translation_m=self.param('pose_jump_translation_m', j.translation_m,
-                                         'a pose moving more than this between two frames is checked for a map '
-                                         'correction (m)', (0.01, 100.0)),
-                rotation_deg=self.param('pose_jump_rotation_deg', j.rotation_deg,
-                                        '... or turning more than this (deg)', (0.1, 180.0)),
-                window_s=self.param('pose_jump_window_s', j.window_s,
-                                    '... within this much stream time (s)', (0.001, 10.0)),
-                speed_factor=self.param('pose_jump_speed_factor', j.speed_factor,
-                                        'the thresholds grow to this times the motion the recent camera speed '
-                                        'predicts over the gap', (0.0, 100.0)),
-                verify_window_s=self.param('pose_jump_verify_window_s', j.verify_window_s,
-                                           'a suspected correction the map cannot confirm within this much stream '
-                                           'time is dropped (s)', (0.0, 60.0)),
-                enabled=self.param('pose_jump_rebuild', j.enabled,
-                                   'apply verified map-frame corrections (move the keyframes, rebuild the TSDF)'))
-        completion = self.param('wall_completion', 'auto', 'fill wall pixels from the floor and ceiling '
-                                     'contacts: auto (while the camera publishes no depth), on, off',
-                                     choices=('auto', 'on', 'off'))
+        self.fusion_config = replace(
+            self.declare_config(FusionConfig, on_change={'floor_z_m': self._set_floor_z}),
+            tsdf=self.declare_config(TsdfConfig), store=self.declare_config(KeyframeStoreConfig),
+            jumps=self.declare_config(PoseJumpConfig), scan=self.declare_config(FloorScanConfig))
         self.camera_depth_topic = self.param('camera_depth_topic', '/camera/depth/image_raw',
                                              "auto: the camera's own depth topic (no publisher: RGB-only)")
-        floor_scan = self.param('floor_scan', 'auto', 'fuse each labelled frame as a virtual laser scan of '
-                                     'the wall contacts on the floor plane: auto (while the camera publishes no '
-                                     'depth), on, off', choices=('auto', 'on', 'off'))
-        floor_z_m = float(self.param(
-            'floor_z_m', float('nan'), "height of the floor in the world frame (m): 0 for a robot's map on the floor, "
-            "what a headset's SLAM reports; NaN: measure it from stereo depth of the floor. A change takes effect "
-            'at the next frame (the stored floor scans are re-fused)', on_change=self._set_floor_z))
-        f = FloorScanConfig()
-        scan_config = FloorScanConfig(
-            cell_m=self.param('floor_scan_cell_m', f.cell_m, 'cell edge of the floor-scan wall grid (m)', (0.01, 0.5)),
-            max_range_m=self.param('floor_scan_max_range_m', f.max_range_m,
-                                   'floor contacts farther than this are not used as walls (m)', (0.5, 50.0)),
-            min_wall_weight=self.param('floor_scan_min_wall_weight', f.min_wall_weight,
-                                       'wall evidence a floor-scan cell needs (readings, weighted by range error)',
-                                       (0.01, 1000.0)),
-            max_scans=self.param('floor_scan_max_scans', f.max_scans, 'frames of readings kept to re-fuse the '
-                                 'grid when the floor height or the map frame changes', (1, 100000)))
-        with_stereo_walls = self.param(
-            'floor_scan_with_stereo_walls', False, 'RGB-only: publish the TSDF (stereo) wall points with the '
-            "floor scan's walls once it has some (default: the floor scan's alone)")
-        self.fusion_config = FusionConfig(tsdf=tsdf_config, store=store_config, jumps=jump_config, scan=scan_config,
-                                          floor_scan=floor_scan, wall_completion=completion, floor_z_m=floor_z_m,
-                                          floor_scan_with_stereo_walls=with_stereo_walls)
         self.tolerance_ns = int(1e6 * self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)',
                                                  (0.0, 1000.0)))
         self.world_frame = self.param('world_frame', 'map', 'frame of the published wall points')

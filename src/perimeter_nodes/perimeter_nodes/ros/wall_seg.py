@@ -16,8 +16,7 @@ from sensor_msgs.msg import Image
 
 from ..core.io import messages
 from ..core.segmentation.geometric import GeometricSegConfig
-from ..core.segmentation.labeller import (DEFAULT_SEGMENTATION_MODEL, LABELLER_INPUTS, SEGMENTERS, Labeller,
-                                          LabellerConfig)
+from ..core.segmentation.labeller import LABELLER_INPUTS, Labeller, LabellerConfig
 from ..core.sync import StampMatcher
 from .base import GraphNode, run
 from .inputs import CameraInputs, sensor_depth_published
@@ -27,24 +26,11 @@ from .qos import stream_qos
 class WallSegNode(GraphNode):
     def __init__(self, **kwargs):
         super().__init__('wall_seg', **kwargs)
-        d = GeometricSegConfig()
-        cfg = GeometricSegConfig(
-            vertical_max_abs_nz=self.param('vertical_max_abs_nz', d.vertical_max_abs_nz,
-                                           '|n_z| below which a surface is vertical (wall)', (0.0, 1.0)),
-            horizontal_min_abs_nz=self.param('horizontal_min_abs_nz', d.horizontal_min_abs_nz,
-                                             '|n_z| above which a surface is horizontal', (0.0, 1.0)),
-            wall_min_height_m=self.param('wall_min_height_m', d.wall_min_height_m,
-                                         'walls start this far above the floor (m)', (0.0, 2.0)))
-        self.geometric_config = cfg
+        self.geometric_config = self.declare_config(GeometricSegConfig)
+        self.mode = self.declare_config(LabellerConfig).segmenter   # model_name: read on configure
         self.labeller: Labeller | None = None      # made by configure_resources
-        self.mode = self.param('segmenter', 'auto', 'auto (the network alone while the camera publishes no depth, '
-                               'else geometric), geometric, gated (network gated by geometry with camera depth), '
-                               'network (the network alone), all_wall (every depth pixel: the ablation)',
-                               choices=SEGMENTERS)
         self.camera_depth_topic = self.param('camera_depth_topic', '/camera/depth/image_raw',
                                              "auto: the camera's own depth topic (no publisher: RGB-only)")
-        self.param('model_name', DEFAULT_SEGMENTATION_MODEL, 'segmentation model in models/ (read on configure)',
-                   on_configure=True)
         self.param('torch_threads', 1, 'CPU threads of the network (read on configure)', (1, 64),
                    on_configure=True)
         self.tolerance_ns = int(1e6 * self.param('stamp_tolerance_ms', 20.0, 'largest stamp difference matched (ms)',
@@ -63,8 +49,9 @@ class WallSegNode(GraphNode):
         self.pub = self.create_publisher(Image, self.output_topic, stream_qos())
         import torch
         torch.set_num_threads(int(self.get_parameter('torch_threads').value))
-        model_name = self.get_parameter('model_name').value
-        self.labeller = Labeller(LabellerConfig(self.mode, model_name, self.geometric_config), strict=False)
+        config = self.read_config(LabellerConfig, LabellerConfig(geometric=self.geometric_config))
+        model_name = config.model_name
+        self.labeller = Labeller(config, strict=False)
         self.status_message = 'ok'
         if self.labeller.fallback_reason is not None:
             self.status_message = f'segmentation model unavailable, using the geometric labeller: ' \

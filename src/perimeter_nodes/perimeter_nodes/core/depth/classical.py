@@ -22,6 +22,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from ..config import setting
 from ..errors import ConfigError, InputError
 from ..types import Intrinsics, PosedFrame
 from .cost_volume import CostVolume, build_cost_volume, inverse_depth_planes
@@ -52,26 +53,35 @@ class ClassicalConfig:
         texture_std_full for that image; 0 never replaces them.
     """
 
-    working_width: int = 320
-    z_min_m: float = 0.4
-    z_max_m: float = 8.0
-    n_planes: int = 64
+    working_width: int = setting(320,
+                                 'classical: MVS image width (px; the network runs at its trained width)',
+                                 (32, 2048), name='mvs_working_width')
+    z_min_m: float = setting(0.4, 'classical: nearest depth hypothesis (m)', (0.05, 10.0))
+    z_max_m: float = setting(8.0, 'classical: farthest depth hypothesis (m)', (0.5, 100.0))
+    n_planes: int = setting(64, 'classical: depth hypotheses of the cost volume', (8, 256))
     match_brightness: bool = True
-    aggregation_radius_px: int = 12
-    aggregation_eps: float = 0.1
+    aggregation_radius_px: int = setting(12, 'classical: half size of the cost-aggregation window (px)', (0, 64))
+    aggregation_eps: float = setting(0.1, 'classical: guided-filter regulariser (grey variance; larger = box '
+                                          'filter)', (0.0001, 10.0))
     distinctiveness_exclusion_planes: int = 2
     texture_radius_px: int = 3
-    texture_std_full: float = 0.02
-    min_confidence: float = 0.07
+    texture_std_full: float = setting(0.02,
+                                      'classical: local grey std (0-1) at which texture stops lowering the '
+                                      'confidence',
+                                      (0.001, 1.0))
+    min_confidence: float = setting(0.07, 'classical: pixels below this confidence are left empty', (0.0, 0.99))
     median_radius_px: int = 3
     median_sigma_gray: float = 0.1
     max_median_deviation: float = 0.05
     min_judged_depth_m: float = 1.0
-    low_noise_sigma: float = 0.008
-    low_noise_min_confidence: float = 0.055
-    low_noise_aggregation_radius_px: int = 20
-    low_noise_aggregation_eps: float = 0.3
-    low_noise_texture_std_full: float = 0.015
+    low_noise_sigma: float = setting(0.008,
+                                     'classical: image noise (grey std 0-1) below which the low_noise_* values '
+                                     'apply to that image (0: never)',
+                                     (0.0, 1.0))
+    low_noise_min_confidence: float = setting(0.055, 'classical, low-noise image: min_confidence', (0.0, 0.99))
+    low_noise_aggregation_radius_px: int = setting(20, 'classical, low-noise image: aggregation_radius_px', (0, 64))
+    low_noise_aggregation_eps: float = setting(0.3, 'classical, low-noise image: aggregation_eps', (0.0001, 10.0))
+    low_noise_texture_std_full: float = setting(0.015, 'classical, low-noise image: texture_std_full', (0.001, 1.0))
 
     def __post_init__(self) -> None:
         if int(self.working_width) < 16:

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config import setting
 from ..errors import ConfigError, InputError
 
 
@@ -18,9 +19,15 @@ class ConsistencyConfig:
     max_relative_difference: largest |z_seen - z_predicted| / z_predicted that counts as agreement.
     min_agreeing: how many previous depth maps must agree for a pixel to be kept."""
 
-    history: int = 3
-    max_relative_difference: float = 0.05
-    min_agreeing: int = 1
+    history: int = setting(3,
+                           'previous MVS depth maps a new one is checked against', (1, 20),
+                           name='consistency_history')
+    max_relative_difference: float = setting(0.05,
+                                             'largest relative depth difference that confirms a pixel', (0.001, 0.5),
+                                             name='consistency_max_relative_difference')
+    min_agreeing: int = setting(1,
+                                'previous depth maps that must confirm a pixel', (1, 20),
+                                name='consistency_min_agreeing')
 
     def __post_init__(self) -> None:
         if not 1 <= int(self.min_agreeing) <= int(self.history):

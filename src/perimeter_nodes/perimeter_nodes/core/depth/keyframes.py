@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config import setting
 from ..errors import ConfigError, InputError
 from ..types import PosedFrame
 
@@ -55,16 +56,24 @@ class NeighbourConfig:
     buffer_size: frames kept in the store (oldest dropped first); bounds memory.
     """
 
-    max_translation_m: float = 0.3
-    max_rotation_deg: float = 25.0
-    fallback_rotation_deg: float = 40.0
-    fallback_scene_depth_m: float = DEFAULT_SCENE_DEPTH_M
-    min_baseline_m: float = 0.02
-    min_parallax: float = 0.012
-    max_neighbours: int = 8
-    store_min_translation_m: float = 0.01
-    store_min_rotation_deg: float = 2.0
-    buffer_size: int = 120
+    max_translation_m: float = setting(0.3, 'largest neighbour distance to the reference (m)', (0.01, 5.0))
+    max_rotation_deg: float = setting(25.0, 'largest neighbour rotation to the reference (deg)', (0.1, 180.0))
+    fallback_rotation_deg: float = setting(40.0,
+                                           'largest neighbour rotation when none is within max_rotation_deg (deg; '
+                                           '0: none)',
+                                           (0.0, 180.0))
+    fallback_scene_depth_m: float = setting(DEFAULT_SCENE_DEPTH_M,
+                                            "parallax test at this depth when none passes at the last estimate's "
+                                            "median depth (m)",
+                                            (0.1, 100.0))
+    min_baseline_m: float = setting(0.02, 'smallest neighbour baseline (m), against pose noise', (0.0, 1.0))
+    min_parallax: float = setting(0.012, 'smallest neighbour baseline / scene depth (rad of parallax)', (0.0, 0.5))
+    max_neighbours: int = setting(8, 'neighbours per cost volume', (1, 16))
+    store_min_translation_m: float = setting(0.01,
+                                             'a frame is stored as a neighbour candidate after this much motion (m)',
+                                             (0.0, 1.0))
+    store_min_rotation_deg: float = setting(2.0, 'or after this much rotation (deg)', (0.0, 90.0))
+    buffer_size: int = setting(120, 'frames kept for neighbour search', (2, 500))
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.min_baseline_m < self.max_translation_m:

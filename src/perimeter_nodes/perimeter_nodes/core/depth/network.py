@@ -26,6 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..config import setting
 from ..errors import ConfigError
 from ..types import Intrinsics, PosedFrame
 from .classical import DepthEstimate, checked_intrinsics, gray_at, neighbour_grays, working_intrinsics
@@ -172,7 +173,9 @@ class NetworkDepthConfig:
     shipped model keeps 15 % of the pixels at Rel 0.15); match_brightness: scale each neighbour's grey image to the
     reference's mean (auto exposure), as in training."""
 
-    max_log_error: float = 0.2
+    max_log_error: float = setting(0.2,
+                                   'network: pixels whose predicted log-depth error exceeds this are left empty',
+                                   (0.001, 1.0))
     match_brightness: bool = True
 
     def __post_init__(self) -> None:

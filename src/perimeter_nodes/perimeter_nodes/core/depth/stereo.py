@@ -18,6 +18,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from ..config import setting
 from ..errors import ConfigError, InputError
 from ..types import PosedFrame
 from . import DEFAULT_DEPTH_MODEL, METHODS, DepthEstimator, make_depth_estimator
@@ -43,14 +44,16 @@ class StereoConfig:
     multi-view consistency filter (None: the raw estimate, as `depth-eval --no-consistency` scores);
     keyframe_min_translation_m / keyframe_min_rotation_deg: a new keyframe after this much motion."""
 
-    method: str = 'classical'
-    model_name: str = DEFAULT_DEPTH_MODEL
+    method: str = setting('classical',
+                          'classical (no weights) or network (the MVDepthNet of models/)',
+                          choices=METHODS, name='mvs_method', runtime=True)
+    model_name: str = setting(DEFAULT_DEPTH_MODEL, 'network: depth model in models/', runtime=True)
     classical: ClassicalConfig = field(default_factory=ClassicalConfig)
     network: NetworkDepthConfig = field(default_factory=NetworkDepthConfig)
     neighbours: NeighbourConfig = field(default_factory=NeighbourConfig)
     consistency: ConsistencyConfig | None = field(default_factory=ConsistencyConfig)
-    keyframe_min_translation_m: float = 0.05
-    keyframe_min_rotation_deg: float = 3.0
+    keyframe_min_translation_m: float = setting(0.05, 'a new MVS keyframe after this much motion (m)', (0.0, 5.0))
+    keyframe_min_rotation_deg: float = setting(3.0, 'or after this much rotation (deg)', (0.0, 180.0))
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:

@@ -33,6 +33,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..config import setting
 from ..errors import ConfigError, InputError
 from ..geometry import pixel_rays
 from ..types import LABEL_CEILING, LABEL_FLOOR, LABEL_WALL
@@ -61,16 +62,23 @@ class FloorScanConfig:
     an occluder cell needs visibility_min_neighbours occupied cells in its 3x3 block, itself
     included, so that a lone speck hides nothing)."""
 
-    cell_m: float = 0.05
+    cell_m: float = setting(0.05, 'cell edge of the floor-scan wall grid (m)', (0.01, 0.5), name='floor_scan_cell_m')
     column_stride_px: int = 2
     min_run_px: int = 3
-    max_range_m: float = 8.0
+    max_range_m: float = setting(8.0,
+                                 'floor contacts farther than this are not used as walls (m)', (0.5, 50.0),
+                                 name='floor_scan_max_range_m')
     range_sigma_ref_m: float = 0.05
     free_margin_px: float = 3.0
-    min_wall_weight: float = 2.0
+    min_wall_weight: float = setting(2.0,
+                                     'wall evidence a floor-scan cell needs (readings, weighted by range error)',
+                                     (0.01, 1000.0), name='floor_scan_min_wall_weight')
     min_wall_fraction: float = 0.5
     max_cells: int = 4_000_000
-    max_scans: int = 4000
+    max_scans: int = setting(4000,
+                             'frames of readings kept to re-fuse the grid when the floor height or the map frame '
+                             'changes',
+                             (1, 100000), name='floor_scan_max_scans')
     use_ceiling: bool = True
     min_ceiling_samples: int = 200
     level_tolerance_m: float = 0.03

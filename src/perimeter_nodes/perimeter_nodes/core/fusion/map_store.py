@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 import open3d as o3d
 
+from ..config import setting
 from ..errors import ConfigError, InputError
 from ..geometry import pixels_to_camera
 from ..state import StateError, atomic_write_bytes, read_state_bytes
@@ -45,9 +46,13 @@ class KeyframeStoreConfig:
     of a stored one's pose replaces it (0 and 0: never replace); max_retired_points: the most
     points kept of the dropped keyframes' walls (coarser beyond)."""
 
-    max_keyframes: int = 400
-    replace_translation_m: float = 0.05
-    replace_rotation_deg: float = 5.0
+    max_keyframes: int = setting(400, 'keyframes kept for rebuilds and saves (oldest dropped beyond)', (1, 100000))
+    replace_translation_m: float = setting(0.05,
+                                           'a keyframe this close to a stored one replaces it (m)', (0.0, 5.0),
+                                           name='keyframe_replace_translation_m')
+    replace_rotation_deg: float = setting(5.0,
+                                          '... and turned at most this much (deg)', (0.0, 180.0),
+                                          name='keyframe_replace_rotation_deg')
     max_retired_points: int = 300_000
 
     def __post_init__(self) -> None:

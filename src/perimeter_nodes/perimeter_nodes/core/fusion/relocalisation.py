@@ -28,6 +28,7 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial.transform import Rotation
 
+from ..config import setting
 from ..errors import ConfigError
 from ..geometry import pixels_to_camera
 from ..types import Intrinsics
@@ -53,17 +54,29 @@ class PoseJumpConfig:
     reported one in both tests; verify_window_s, how long later frames may still decide.
     enabled: false never corrects."""
 
-    translation_m: float = 0.25
-    rotation_deg: float = 10.0
-    window_s: float = 0.5
-    speed_factor: float = 1.0
+    translation_m: float = setting(0.25,
+                                   'a pose moving more than this between two frames is checked for a map '
+                                   'correction (m)',
+                                   (0.01, 100.0), name='pose_jump_translation_m')
+    rotation_deg: float = setting(10.0,
+                                  '... or turning more than this (deg)', (0.1, 180.0), name='pose_jump_rotation_deg')
+    window_s: float = setting(0.5, '... within this much stream time (s)', (0.001, 10.0), name='pose_jump_window_s')
+    speed_factor: float = setting(1.0,
+                                  'the thresholds grow to this times the motion the recent camera speed predicts '
+                                  'over the gap',
+                                  (0.0, 100.0), name='pose_jump_speed_factor')
     view_tolerance: float = 0.1
     min_view_agreement: float = 0.6
     map_tolerance_m: float = 0.08
     min_map_fitness: float = 0.5
     margin: float = 0.25
-    verify_window_s: float = 2.0
-    enabled: bool = True
+    verify_window_s: float = setting(2.0,
+                                     'a suspected correction the map cannot confirm within this much stream time '
+                                     'is dropped (s)',
+                                     (0.0, 60.0), name='pose_jump_verify_window_s')
+    enabled: bool = setting(True,
+                            'apply verified map-frame corrections (move the keyframes, rebuild the TSDF)',
+                            name='pose_jump_rebuild')
 
     def __post_init__(self) -> None:
         if not (self.translation_m > 0 and self.rotation_deg > 0 and self.window_s > 0 and self.speed_factor >= 0):

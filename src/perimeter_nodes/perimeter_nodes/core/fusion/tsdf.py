@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 
+from ..config import setting
 from ..errors import InputError
 from ..types import Intrinsics
 
@@ -16,10 +17,10 @@ class TsdfConfig:
     """voxel_size_m: TSDF voxel edge; truncation_m: SDF truncation distance; max_depth_m: depth
     beyond this is not integrated; min_depth_m: nor below this."""
 
-    voxel_size_m: float = 0.04
-    truncation_m: float = 0.12
-    max_depth_m: float = 6.0
-    min_depth_m: float = 0.3
+    voxel_size_m: float = setting(0.04, 'TSDF voxel edge (m)', (0.005, 0.5))
+    truncation_m: float = setting(0.12, 'SDF truncation distance (m)', (0.01, 2.0))
+    max_depth_m: float = setting(6.0, 'depth beyond this is not fused (m)', (0.5, 50.0))
+    min_depth_m: float = setting(0.3, 'depth below this is not fused (m)', (0.0, 5.0))
 
     def __post_init__(self) -> None:
         if not (0 < self.voxel_size_m < self.truncation_m):

@@ -23,6 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..config import setting
 from ..errors import ConfigError, InputError
 from ..types import LABEL_WALL, Intrinsics
 from .completion import CompletionConfig, WallCompleter
@@ -46,10 +47,22 @@ class FusionConfig:
     jumps: PoseJumpConfig = field(default_factory=PoseJumpConfig)
     scan: FloorScanConfig = field(default_factory=FloorScanConfig)
     completion: CompletionConfig = field(default_factory=CompletionConfig)
-    floor_scan: str = 'auto'
-    wall_completion: str = 'auto'
-    floor_z_m: float = float('nan')
-    floor_scan_with_stereo_walls: bool = False
+    floor_scan: str = setting('auto',
+                              'fuse each labelled frame as a virtual laser scan of the wall contacts on the floor '
+                              'plane: auto (while the camera publishes no depth), on, off',
+                              choices=MODES)
+    wall_completion: str = setting('auto',
+                                   'fill wall pixels from the floor and ceiling contacts: auto (while the camera '
+                                   'publishes no depth), on, off',
+                                   choices=MODES)
+    floor_z_m: float = setting(float('nan'),
+                               "height of the floor in the world frame (m): 0 for a robot's map on the floor, what "
+                               "a headset's SLAM reports; NaN: measure it from stereo depth of the floor. A change "
+                               "takes effect at the next frame (the stored floor scans are re-fused)",
+                               runtime=True)
+    floor_scan_with_stereo_walls: bool = setting(False,
+                                                 "RGB-only: publish the TSDF (stereo) wall points with the floor "
+                                                 "scan's walls once it has some (default: the floor scan's alone)")
 
     def __post_init__(self) -> None:
         for name in ('floor_scan', 'wall_completion'):

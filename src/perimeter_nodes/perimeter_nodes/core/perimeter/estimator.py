@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from shapely.geometry import Polygon
 
+from ..config import setting
 from ..errors import ConfigError, InputError
 from ..types import PerimeterEstimate
 from .bounding import bound_to_observations
@@ -59,36 +60,65 @@ class PerimeterConfig:
     open_beyond_m 0: always closed).
     """
 
-    z_min_m: float = 0.1
-    z_max_m: float = 2.5
-    voxel_m: float = 0.03
-    alpha_per_m: float = 0.5
-    alpha_fine_per_m: float | None = 1.5
-    d_cull_m: float = 0.5
-    n_points: int = 1280
-    n_trials: int = 9
-    use_culling: bool = True
-    clusterer: str = 'ransac'
+    z_min_m: float = setting(0.1, 'bottom of the wall band above the floor (m)', (0.0, 5.0))
+    z_max_m: float = setting(2.5, 'top of the wall band above the floor (m)', (0.0, 10.0))
+    voxel_m: float = setting(0.03, '2D grid of the culling downsampling (m)', (0.005, 0.5))
+    alpha_per_m: float = setting(0.5,
+                                 'alpha of the alpha shape: triangles with circumradius > 1/alpha dropped (1/m)',
+                                 (0.01, 10.0))
+    alpha_fine_per_m: float | None = setting(1.5,
+                                             'second, finer alpha letting the outside into bays and notches (1/m; '
+                                             '0: off, the paper)',
+                                             (0.0, 20.0))
+    d_cull_m: float = setting(0.5, 'points farther than this from the outer contour are culled (m)', (0.01, 5.0))
+    n_points: int = setting(1280, 'points kept after culling (exactly)', (16, 100000))
+    n_trials: int = setting(9, 'clustering trials on different subsamples; the most agreed polygon wins', (1, 50))
+    use_culling: bool = setting(True, 'alpha-shape culling of internal walls on/off')
+    clusterer: str = setting('ransac', 'wall clusterer: ransac or clusternet')
     clusterer_params: tuple[tuple[str, object], ...] = ()
-    theta_merge_deg: float = 30.0
-    e_merge_m: float = 0.3
-    shadow_m: float = 0.8
-    stub_touch_m: float = 0.2
-    stub_margin_m: float = 0.3
-    trim_m: float = 0.1
-    tour_through: str = 'endpoints'
-    orientation: str = 'auto'
-    auto_snap_min_deg: float = 1.0
-    auto_snap_deg: float = 5.0
-    parallel_deg: float = 10.0
-    support_band_m: float = 0.15
-    viewpoint_clearance_m: float = 0.3
-    weak_edge_cover: float = 0.5
-    min_views_beyond_wall: int = 10
-    open_beyond_m: float = 1.0
-    open_margin_m: float = 0.4
+    theta_merge_deg: float = setting(30.0, 'merge walls whose normals differ by less than this (deg)', (0.1, 89.9))
+    e_merge_m: float = setting(0.3, 'merge walls whose point-to-line error is below this (m)', (0.01, 2.0))
+    shadow_m: float = setting(0.8,
+                              'a parallel overlapping wall closer than this to a larger one is dropped (m)',
+                              (0.0, 3.0))
+    stub_touch_m: float = setting(0.2, 'a wall ending within this of the middle of another is a stub (m)', (0.0, 2.0))
+    stub_margin_m: float = setting(0.3, "how far from the other wall's ends such a stub must end (m)", (0.0, 2.0))
+    trim_m: float = setting(0.1,
+                            'points farther than this from a wall line are left out of its refit (m)', (0.01, 1.0))
+    tour_through: str = setting('endpoints',
+                                'wall tour through wall endpoints or through cluster medians (the paper)',
+                                choices=TOUR_MODES)
+    orientation: str = setting('auto', 'auto, manhattan, common_angles or free', choices=ORIENTATION_MODES)
+    auto_snap_min_deg: float = setting(1.0,
+                                       'auto mode always snaps walls this close to a snapping angle (deg)',
+                                       (0.0, 45.0))
+    auto_snap_deg: float = setting(5.0, 'auto mode snaps walls this close to a snapping angle (deg)', (0.0, 45.0))
+    parallel_deg: float = setting(10.0,
+                                  'consecutive walls closer to parallel get an orthogonal joint (deg)', (0.0, 44.9))
+    support_band_m: float = setting(0.15, 'distance of the points counted as support of an edge (m)', (0.01, 1.0))
+    viewpoint_clearance_m: float = setting(0.3,
+                                           'weak edges move out until the camera centres are this far inside (m; '
+                                           '0: off)',
+                                           (0.0, 3.0))
+    weak_edge_cover: float = setting(0.5,
+                                     'an edge covered by its points over less than this fraction of its length is '
+                                     'weak',
+                                     (0.0, 1.0))
+    min_views_beyond_wall: int = setting(10,
+                                         'a measured edge moves too with this many 10 cm viewpoint cells beyond it '
+                                         '(0: never)',
+                                         (0, 100000))
+    open_beyond_m: float = setting(1.0,
+                                   'an outline part farther than this from every wall point and camera position '
+                                   'opens the room (m; 0: always closed)',
+                                   (0.0, 20.0))
+    open_margin_m: float = setting(0.4,
+                                   "an open room's outline is cut back to this distance from the observations (m)",
+                                   (0.01, 5.0))
 
     def __post_init__(self) -> None:
+        if self.alpha_fine_per_m == 0:      # 0: off, as None (a parameter cannot be None)
+            object.__setattr__(self, 'alpha_fine_per_m', None)
         if not self.z_max_m > self.z_min_m:
             raise ConfigError(f'wall band z_min_m={self.z_min_m} .. z_max_m={self.z_max_m} is empty: '
                               'give z_max_m > z_min_m (metres above the floor)')

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from shapely.geometry import Polygon
 
+from ..config import setting
 from ..errors import ConfigError
 from ..state import StateError
 from ..types import PerimeterEstimate, WallSupport
@@ -30,12 +31,16 @@ class HoldConfig:
     is rejected (the new estimate is used). corner_radius_m / corner_min_points: a corner is measured
     when both its walls are and at least corner_min_points wall points lie within corner_radius_m."""
 
-    enabled: bool = True
-    offset_m: float = 0.05
-    angle_deg: float = 1.5
-    growth: float = 0.15
+    enabled: bool = setting(True, 'walls that barely moved and grew little keep their place', name='hold_walls')
+    offset_m: float = setting(0.05,
+                              'a wall line this close to the previous one is the same wall (m)', (0.0, 1.0),
+                              name='hold_offset_m')
+    angle_deg: float = setting(1.5, '... and this close in angle (deg)', (0.0, 44.0), name='hold_angle_deg')
+    growth: float = setting(0.15,
+                            'hold it while its observed length grew by less than this fraction since its last fit',
+                            (0.0, 10.0), name='hold_growth')
     max_corner_shift_m: float = 0.5
-    corner_radius_m: float = 0.3
+    corner_radius_m: float = setting(0.3, 'wall points within this of a corner are its support (m)', (0.01, 2.0))
     corner_min_points: int = 5
 
     def __post_init__(self) -> None:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..config import setting
 from ..types import LABEL_CEILING, LABEL_FLOOR, LABEL_OTHER, LABEL_WALL
 
 
@@ -28,11 +29,11 @@ class GeometricSegConfig:
     (a full-height wall is never hidden from above); occluder_max_depth_m: vertical surfaces
     farther than this (seen through windows) do not count as that farthest surface."""
 
-    vertical_max_abs_nz: float = 0.26
-    horizontal_min_abs_nz: float = 0.9
+    vertical_max_abs_nz: float = setting(0.26, '|n_z| below which a surface is vertical (wall)', (0.0, 1.0))
+    horizontal_min_abs_nz: float = setting(0.9, '|n_z| above which a surface is horizontal', (0.0, 1.0))
     level_tolerance_m: float = 0.12
     min_level_fraction: float = 0.05
-    wall_min_height_m: float = 0.15
+    wall_min_height_m: float = setting(0.15, 'walls start this far above the floor (m)', (0.0, 2.0))
     normal_step_px: int = 2
     max_depth_jump: float = 0.08
     occluder_margin_m: float = 0.25

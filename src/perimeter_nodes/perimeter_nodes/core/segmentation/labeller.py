@@ -21,6 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..config import setting
 from ..errors import ConfigError, InputError, ModelError
 from ..types import LABEL_WALL
 from .geometric import GeometricSegConfig, GeometricSegmenter
@@ -37,8 +38,12 @@ class LabellerConfig:
     """segmenter: see the module; model_name: models/<model_name>.pt for the network labellers;
     geometric: the geometric labeller's (and the gating's) settings."""
 
-    segmenter: str = 'auto'
-    model_name: str = DEFAULT_SEGMENTATION_MODEL
+    segmenter: str = setting('auto',
+                             'auto (the network alone while the camera publishes no depth, else geometric), '
+                             'geometric, gated (network gated by geometry with camera depth), network (the network '
+                             'alone), all_wall (every depth pixel: the ablation)',
+                             choices=SEGMENTERS)
+    model_name: str = setting(DEFAULT_SEGMENTATION_MODEL, 'segmentation model in models/', runtime=True)
     geometric: GeometricSegConfig = field(default_factory=GeometricSegConfig)
 
     def __post_init__(self) -> None:
