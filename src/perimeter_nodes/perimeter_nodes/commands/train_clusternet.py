@@ -58,10 +58,11 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from ..core.clusternet.training import TrainConfig, export_best, train
+    from ..core.training import training_device
 
     if args.threads is not None:
         torch.set_num_threads(args.threads)
-    device = args.device or ('cuda' if torch.cuda.is_available() else 'cpu')
+    device = str(training_device(args.device))
 
     def progress(iterable=None, total=None, initial=0):
         desc = 'train' if iterable is None else 'data'

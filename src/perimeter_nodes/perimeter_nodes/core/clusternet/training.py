@@ -24,7 +24,8 @@ import numpy as np
 import torch
 
 from ..errors import ConfigError, InputError
-from ..weights import load_checkpoint, save_checkpoint, write_model_files
+from ..training import RunCheckpoint, learning_rate, set_learning_rate
+from ..weights import load_checkpoint, write_model_files
 from .clusterer import split_contiguous
 from .clusternet import ClusterNet, labels_from_logits, normalise_points
 from .data import (EXTRA_SEED_START, EXTRA_VAL_SEED_START, VAL_SEED_START, TRAIN_SEEDS_END, ClusterDataset,
@@ -117,10 +118,7 @@ def _batch_indices(step: int, batch_size: int, n_train: int, seed: int) -> np.nd
 
 
 def _learning_rate(step: int, config: TrainConfig) -> float:
-    if step < config.warmup_steps:
-        return config.lr * (step + 1) / config.warmup_steps
-    progress = (step - config.warmup_steps) / max(1, config.steps - config.warmup_steps)
-    return config.lr * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+    return learning_rate(step, config.steps, config.lr, config.warmup_steps, 'cosine')
 
 
 def validate(model: ClusterNet, dataset: ClusterDataset, n_clouds: int, config: TrainConfig, device: str,
@@ -186,17 +184,12 @@ def train(config: TrainConfig, run_dir: Path, command: str, device: str,
     model = ClusterNet(config.n_clusters).to(device)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)
     step, best_loss, history = 0, math.inf, []
-    last_path = run_dir / 'last.ckpt'
-    if last_path.exists():
-        state = load_checkpoint(last_path, device)
-        if state['config'] != asdict(config):
-            raise ConfigError(f'{last_path} was trained with {state["config"]}, not {asdict(config)}: '
-                              'resume with the same options or use another --run-dir')
-        model.load_state_dict(state['model'])
-        optimiser.load_state_dict(state['optimiser'])
+    last = RunCheckpoint(run_dir / 'last.ckpt', repr(asdict(config)))
+    state = last.resume(model, optimiser, device)
+    if state is not None:
         step, best_loss, history = state['step'], state['best_loss'], state['history']
         init_record = state.get('init_record', {})
-        log(f'resumed from {last_path} at step {step}')
+        log(f'resumed from {last.path} at step {step}')
     else:
         _initial_weights(model, config, device)
         init_record = _init_record(config)
@@ -207,8 +200,7 @@ def train(config: TrainConfig, run_dir: Path, command: str, device: str,
     start_time = time.perf_counter()
     while step < config.steps:
         model.train()
-        for group in optimiser.param_groups:
-            group['lr'] = _learning_rate(step, config)
+        set_learning_rate(optimiser, _learning_rate(step, config))
         index_b = _batch_indices(step, config.batch_size, len(train_set), config.seed)
         points_bn3, normals_bn3 = (t.to(device) for t in
                                    _augment(train_set, index_b, config.train_points,
@@ -229,13 +221,12 @@ def train(config: TrainConfig, run_dir: Path, command: str, device: str,
                       'elapsed_s': round(time.perf_counter() - start_time, 1), **_validation_dict(validation)}
             history.append(record)
             log(json.dumps(record))
-            state = {'model': model.state_dict(), 'optimiser': optimiser.state_dict(), 'step': step,
-                     'best_loss': min(best_loss, validation.loss), 'history': history, 'config': asdict(config),
-                     'command': command, 'init_record': init_record}
+            state = {'step': step, 'best_loss': min(best_loss, validation.loss), 'history': history,
+                     'config': asdict(config), 'command': command, 'init_record': init_record}
             if validation.loss < best_loss:
                 best_loss = validation.loss
-                save_checkpoint(state, run_dir / 'best.ckpt')
-            save_checkpoint(state, last_path)
+                RunCheckpoint(run_dir / 'best.ckpt', last.key).save(model, optimiser, **state)
+            last.save(model, optimiser, **state)
     bar.close()
     return validation
 

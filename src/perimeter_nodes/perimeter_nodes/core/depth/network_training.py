@@ -12,7 +12,6 @@ Rel is exported with its manifest.
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -22,7 +21,8 @@ import torch
 import torch.nn.functional as F
 
 from ..errors import ConfigError
-from ..weights import load_checkpoint, save_checkpoint, save_model
+from ..training import RunCheckpoint, learning_rate, set_learning_rate, training_device
+from ..weights import save_model
 from .cost_volume import build_cost_volume, inverse_depth_planes
 from .evaluation import EVAL_MAX_DEPTH_M, EVAL_MIN_DEPTH_M
 from .network import MVDepthNet, MVDepthNetConfig, NetworkDepthConfig, network_inputs, normalize_rgb
@@ -67,10 +67,14 @@ class DepthTrainConfig:
 
 
 def _learning_rate(config: DepthTrainConfig, step: int) -> float:
-    if step < config.warmup_steps:
-        return config.lr * (step + 1) / config.warmup_steps
-    progress = (step - config.warmup_steps) / max(1, config.steps - config.warmup_steps)
-    return config.lr * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+    return learning_rate(step, config.steps, config.lr, config.warmup_steps, 'cosine')
+
+
+def _config_key(config: DepthTrainConfig) -> str:
+    """What a resumed run must share with the one that wrote the checkpoint (steps, validation
+    cadence, threads, workers and device may change)."""
+    keys = {k: v for k, v in asdict(config).items() if k not in ('steps', 'val_every', 'threads', 'workers', 'device')}
+    return repr(sorted(keys.items()))
 
 
 def _sample_inputs(data: dict, index: int, n_use: int, planes_d: np.ndarray) -> tuple[torch.Tensor, ...]:
@@ -168,25 +172,21 @@ def train(config: DepthTrainConfig, command: str, models_dir: Path | None, name:
         progress.close()
     arch = MVDepthNetConfig(base_channels=int(config.base_channels), working_width=int(config.working_width))
     planes_d = inverse_depth_planes(arch.z_min_m, arch.z_max_m, arch.n_planes)
-    device = torch.device('cuda' if config.device == 'auto' and torch.cuda.is_available()
-                          else 'cpu' if config.device == 'auto' else config.device)
+    device = training_device(config.device)
     model = MVDepthNet(arch).to(device)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=1e-4)
-    checkpoint_path = run_dir / 'checkpoint.pt'
+    checkpoint = RunCheckpoint(run_dir / 'checkpoint.pt', _config_key(config))
     step, history, best = 0, [], None
-    if checkpoint_path.is_file():
-        state = load_checkpoint(checkpoint_path, device)
-        model.load_state_dict(state['model'])
-        optimizer.load_state_dict(state['optimizer'])
-        step, history, best = state['step'], state['history'], state['best']
+    resumed = checkpoint.resume(model, optimizer, device)
+    if resumed is not None:
+        step, history, best = resumed['step'], resumed['history'], resumed['best']
     use_bf16 = bool(config.bf16) and (device.type == 'cuda' or torch.backends.mkldnn.is_available())
     bar = progress_factory(total=config.steps, initial=step, desc='train depth') if progress_factory else None
     started = time.time()
     running = []
     model.train()
     while step < config.steps:
-        for group in optimizer.param_groups:
-            group['lr'] = _learning_rate(config, step)
+        set_learning_rate(optimizer, _learning_rate(config, step))
         rgb, cost, seen, depth = (t.to(device) for t in _batch(train_data, config, step, planes_d))
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_bf16):
             inverse_depths, log_b = model(rgb, cost, seen)
@@ -211,8 +211,7 @@ def train(config: DepthTrainConfig, command: str, models_dir: Path | None, name:
             if best is None or scores['dense']['rel'] < best['validation']['dense']['rel']:
                 best = {'step': step, 'validation': scores,
                         'model': {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}}
-            save_checkpoint({'model': model.state_dict(), 'optimizer': optimizer.state_dict(), 'step': step,
-                             'history': history, 'best': best, 'config': asdict(config)}, checkpoint_path)
+            checkpoint.save(model, optimizer, step=step, history=history, best=best, config=asdict(config))
     if bar is not None:
         bar.close()
     summary = {'best_step': best['step'], 'validation': best['validation'], 'history': history}

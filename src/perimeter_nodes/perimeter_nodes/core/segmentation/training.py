@@ -20,6 +20,7 @@ import torch
 import torch.nn.functional as F
 
 from ..errors import ConfigError, ModelError
+from ..training import RunCheckpoint, learning_rate, set_learning_rate, training_device
 from ..weights import load_checkpoint, save_checkpoint, sha256_of
 from .data import (IGNORE_LABEL, AugmentConfig, augment, cached_pseudo_labels, read_synthetic_cache,
                    write_synthetic_cache)
@@ -150,8 +151,7 @@ def _selection_score(val_scores: dict) -> float:
 
 
 def _learning_rate(config: TrainConfig, iteration: int) -> float:
-    warmup = min(1.0, (iteration + 1) / max(config.warmup_iterations, 1))
-    return config.learning_rate * warmup * (1.0 - iteration / config.iterations) ** 0.9
+    return learning_rate(iteration, config.iterations, config.learning_rate, config.warmup_iterations, 'poly')
 
 
 def train(config: TrainConfig, progress_factory, command: str, models_dir: Path | None) -> TrainResult:
@@ -161,7 +161,7 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
     """
     start = time.monotonic()
     torch.set_num_threads(config.threads)
-    device = torch.device('cuda' if torch.cuda.is_available() else 'cpu')
+    device = training_device()
     run_dir = Path(config.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     pools = _Pools(config, progress_factory)
@@ -169,16 +169,12 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
     torch.manual_seed(config.seed)
     model = PSPNet(PRESETS[config.model]).to(device)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
-    last_path, best_path = run_dir / f'{config.model}_last.pt', run_dir / f'{config.model}_best.pt'
+    best_path = run_dir / f'{config.model}_best.pt'
+    last = RunCheckpoint(run_dir / f'{config.model}_last.pt', _config_key(config))
     iteration, best = 0, {'iteration': -1, 'score': -1.0, 'val': {}}
-    if last_path.is_file():
-        checkpoint = load_checkpoint(last_path, device)
-        if checkpoint['config'] != _config_key(config):
-            raise ConfigError(f'{last_path} was written by a different training configuration: '
-                              'use another --run-dir, or delete it to start over')
-        model.load_state_dict(checkpoint['model'])
-        optimizer.load_state_dict(checkpoint['optimizer'])
-        iteration, best = checkpoint['iteration'], checkpoint['best']
+    resumed = last.resume(model, optimizer, device)
+    if resumed is not None:
+        iteration, best = resumed['iteration'], resumed['best']
     elif config.init_from is not None:
         _load_initial_weights(model, Path(config.init_from))
     model.train()
@@ -187,8 +183,7 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
         while iteration < config.iterations:
             rng = np.random.default_rng([config.seed, iteration])
             rgb_bhw3, labels_bhw = pools.batch(config, rng)
-            for group in optimizer.param_groups:
-                group['lr'] = _learning_rate(config, iteration)
+            set_learning_rate(optimizer, _learning_rate(config, iteration))
             logits_b4hw = model(normalize_rgb(rgb_bhw3.to(device)))
             loss = F.cross_entropy(logits_b4hw, labels_bhw.to(device), ignore_index=IGNORE_LABEL)
             if not torch.isfinite(loss):
@@ -210,8 +205,7 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
                     best = {'iteration': iteration, 'score': score, 'val': val}
                     save_checkpoint({'model': model.state_dict(), 'best': best}, best_path)
             if iteration % config.checkpoint_every == 0 or iteration == config.iterations:
-                save_checkpoint({'model': model.state_dict(), 'optimizer': optimizer.state_dict(),
-                              'iteration': iteration, 'best': best, 'config': _config_key(config)}, last_path)
+                last.save(model, optimizer, iteration=iteration, best=best)
 
     weights_path = None
     if models_dir is not None:
