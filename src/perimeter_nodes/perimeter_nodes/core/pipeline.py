@@ -13,6 +13,9 @@ the tests run them through this class.
 """
 from __future__ import annotations
 
+import time
+from collections import defaultdict
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from enum import StrEnum
 from functools import cached_property
@@ -82,6 +85,15 @@ class Pipeline:
         self.models_dir = models_dir
         self.camera_depth = False if config.depth_source == 'mvs' else camera_depth
         self.fusion = WallFusion(config.fusion, camera_depth=bool(self.camera_depth))
+        self.timings_ms: dict[str, list[float]] = defaultdict(list)     # stage -> ms of each call
+
+    @contextmanager
+    def _timed(self, stage: str):
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.timings_ms[stage].append(1e3 * (time.perf_counter() - start))
 
     @cached_property
     def stereo(self) -> StereoDepth:
@@ -100,37 +112,48 @@ class Pipeline:
             if frame.depth_hw is None:
                 raise ConfigError(f'frame at {frame.stamp_ns} ns has no depth but the stream is RGB-D '
                                   "(depth_source 'sensor', or its first frame had depth)")
-            return self._fuse(frame, at_fusion_resolution(frame.depth_hw, frame.rgb_hw3.shape,
-                                                          self.config.fusion_width_px))
-        stereo = self.stereo.process(PosedFrame(frame.stamp_ns, frame.rgb_hw3, frame.intrinsics, frame.world_T_cam))
+            with self._timed('depth'):
+                depth_hw = at_fusion_resolution(frame.depth_hw, frame.rgb_hw3.shape, self.config.fusion_width_px)
+            return self._fuse(frame, depth_hw)
+        with self._timed('depth'):
+            stereo = self.stereo.process(PosedFrame(frame.stamp_ns, frame.rgb_hw3, frame.intrinsics,
+                                                    frame.world_T_cam))
         depth_hw = None if stereo.status is not StereoStatus.DEPTH else \
             at_fusion_resolution(stereo.depth_hw, frame.rgb_hw3.shape, self.config.fusion_width_px)
         labeller = self.labeller.labeller_for(camera_depth=False)
         if depth_hw is None and 'depth' in LABELLER_INPUTS[labeller]:
             return FrameResult(FrameOutcome.NO_LABELS, stereo=stereo.status)
-        result = self._fuse(frame, depth_hw) if depth_hw is not None else None
-        labels_hw = result.labels_hw if result is not None else self.labeller.label(
-            labeller, frame.rgb_hw3, None, None, frame.world_T_cam)
-        if not self.fusion.scans:
-            return FrameResult(result.outcome if result else FrameOutcome.NO_WALLS, labels_hw, depth_hw, stereo.status)
-        K_33 = frame.intrinsics.scaled(labels_hw.shape[1], labels_hw.shape[0]).K_33
-        floor_known = self.fusion.fuse_scan(frame.stamp_ns, labels_hw, K_33, frame.world_T_cam)
-        return FrameResult(FrameOutcome.FUSED if floor_known else FrameOutcome.WAITING, labels_hw, depth_hw,
-                           stereo.status)
+        if depth_hw is not None:        # a keyframe: its stereo depth is fused like sensor depth
+            result = self._fuse(frame, depth_hw)
+            labels_hw, outcome = result.labels_hw, result.outcome
+        else:
+            with self._timed('labels'):
+                labels_hw = self.labeller.label(labeller, frame.rgb_hw3, None, None, frame.world_T_cam)
+            outcome = FrameOutcome.NO_WALLS
+        if self.fusion.scans:
+            K_33 = frame.intrinsics.scaled(labels_hw.shape[1], labels_hw.shape[0]).K_33
+            with self._timed('floor_scan'):
+                floor_known = self.fusion.fuse_scan(frame.stamp_ns, labels_hw, K_33, frame.world_T_cam)
+            outcome = FrameOutcome.FUSED if floor_known else FrameOutcome.WAITING
+        return FrameResult(outcome, labels_hw, depth_hw, stereo.status)
 
     def _fuse(self, frame: PosedFrame, depth_hw: np.ndarray) -> FrameResult:
         """Label a frame with depth at the fusion resolution and fuse its wall pixels."""
         intrinsics = frame.intrinsics.scaled(depth_hw.shape[1], depth_hw.shape[0])
         labeller = self.labeller.labeller_for(self.camera_depth)
-        labels_hw = self.labeller.label(labeller, frame.rgb_hw3, depth_hw, intrinsics.K_33, frame.world_T_cam)
-        fused = self.fusion.fuse_depth(frame.stamp_ns, depth_hw, labels_hw, intrinsics, frame.world_T_cam)
+        with self._timed('labels'):
+            labels_hw = self.labeller.label(labeller, frame.rgb_hw3, depth_hw, intrinsics.K_33, frame.world_T_cam)
+        with self._timed('fusion'):
+            fused = self.fusion.fuse_depth(frame.stamp_ns, depth_hw, labels_hw, intrinsics, frame.world_T_cam)
         return FrameResult(FrameOutcome.FUSED if fused.pixels else FrameOutcome.NO_WALLS, labels_hw, depth_hw)
 
     def estimate(self, rng: np.random.Generator | None = None) -> PerimeterEstimate:
         """The perimeter of what was fused so far. Raises InputError while there are too few walls."""
-        viewpoints_n3 = self.fusion.viewpoints()
-        return self.perimeter(self.fusion.wall_points(viewpoints_n3),
-                              viewpoints_n3[:, :2] if len(viewpoints_n3) else None, rng)
+        with self._timed('wall_points'):
+            viewpoints_n3 = self.fusion.viewpoints()
+            points_n3 = self.fusion.wall_points(viewpoints_n3)
+        with self._timed('perimeter'):
+            return self.perimeter(points_n3, viewpoints_n3[:, :2] if len(viewpoints_n3) else None, rng)
 
     def perimeter(self, points_n3: np.ndarray, viewpoints_n2: np.ndarray | None = None,
                   rng: np.random.Generator | None = None) -> PerimeterEstimate:
