@@ -126,6 +126,10 @@ def test_an_rgb_only_camera_publishes_the_visible_floor_scan_walls_instead_of_st
                     'labels': sequence.render_frame(index).labels_hw, 'pose': sequence.poses_n44[index]}))
             floor = node.fusion.scan_map.visible_wall_points(node.fusion.viewpoints()[:, :2])
             assert len(floor) > 300
+            node.map.store.replaced = 5
+            node._update_diagnostics()
+            node._update_diagnostics()
+            assert node.counters['keyframes_replaced'] == 5         # the stage's totals, not summed per call
             assert len(node.fusion.wall_points()) == len(floor) + (len(stereo) if both else 0)
     finally:
         for node in nodes.values():

@@ -189,7 +189,8 @@ class TsdfFuserNode(GraphNode):
     def _update_diagnostics(self) -> None:
         values, counters = self.fusion.diagnostics()
         self.diagnostic_values.update(values)
-        self.counters.update(counters)
+        for name, count in counters.items():   # totals of the stage: set, not added (Counter.update adds)
+            self.counters[name] = count
 
     # ---------------------------------------------------------------- output
     def _publish_if_new(self) -> None:
