@@ -68,7 +68,6 @@ _QOS_EXAMPLES = {'mvs_depth': ('output_topic', 'stream_qos'), 'wall_seg': ('outp
                  'tsdf_fuser': ('output_topic', 'latched_qos'), 'perimeter_estimator': ('polygon_topic', 'latched_qos')}
 # set by whoever starts a node (`perimeter launch` passes autostart:=false), not by the params file
 _NOT_IN_FILE = ('autostart',)
-_READ_ONLY_NOTE = ' [read-only at runtime: set it in the params file]'
 
 
 def node_parameters() -> dict[str, list[tuple[str, object, str, str, bool]]]:
@@ -81,7 +80,7 @@ def node_parameters() -> dict[str, list[tuple[str, object, str, str, bool]]]:
     import rclpy
     from rclpy.parameter import Parameter
 
-    from ..ros.base import GraphNode
+    from ..ros.base import READ_ONLY_NOTE, GraphNode
     from .supervisor import NODES
 
     def node_class(name: str) -> type:
@@ -103,7 +102,7 @@ def node_parameters() -> dict[str, list[tuple[str, object, str, str, bool]]]:
                                if d.floating_point_range else
                                f'[{d.integer_range[0].from_value}, {d.integer_range[0].to_value}]'
                                if d.integer_range else d.additional_constraints)
-                    rows.append((param_name, default, d.description.replace(_READ_ONLY_NOTE, ''), allowed,
+                    rows.append((param_name, default, d.description.removesuffix(READ_ONLY_NOTE), allowed,
                                  d.read_only))
                 out[name] = rows
             finally:

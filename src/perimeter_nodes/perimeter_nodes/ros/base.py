@@ -43,6 +43,7 @@ from .qos import latched_qos, overridable
 
 FRAME_DONE_TOPIC = '/perimeter/frame_done'
 FRAME_DONE_HISTORY = 100
+READ_ONLY_NOTE = ' [read-only at runtime: set it in the params file]'     # ends a read-only parameter's description
 
 
 class FrameStatus(StrEnum):
@@ -301,7 +302,7 @@ class GraphNode(LifecycleNode, metaclass=_StartsItself):
         if on_change is not None:
             self._on_change[name] = on_change
         elif not on_configure:
-            description = f'{description} [read-only at runtime: set it in the params file]'
+            description = f'{description}{READ_ONLY_NOTE}'
         desc = ParameterDescriptor(description=description, read_only=not (on_configure or on_change))
         if value_range is not None:
             lo, hi = value_range

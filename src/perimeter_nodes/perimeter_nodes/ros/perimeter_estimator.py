@@ -67,8 +67,6 @@ class PerimeterEstimatorNode(GraphNode):
                                            '(s; 0: one per wall-point cloud)', (0.0, 60.0))
         self.state_services = StateServices(self, STATE_FILE, save=self._save, load=self._load, reset=self._reset,
                                             revision=lambda: self._revision)
-        self.tracked: TrackedPerimeter | None = None
-        self._revision = 0
 
     def configure_resources(self) -> None:
         """No perimeter yet (the saved one with `load_on_start`), the publishers, subscriptions,

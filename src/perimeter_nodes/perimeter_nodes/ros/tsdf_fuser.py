@@ -80,8 +80,8 @@ class TsdfFuserNode(GraphNode):
     def configure_resources(self) -> None:
         """A fresh map (continued from the saved one with `load_on_start`), the stamp matchers, the
         publishers, subscriptions, publication timer and services."""
-        floor_z_m = float(self.get_parameter('floor_z_m').value)     # as changed at runtime
-        self.fusion = WallFusion(replace(self.fusion_config, floor_z_m=floor_z_m), background=True)
+        # floor_z_m as it stands now (runtime changes)
+        self.fusion = WallFusion(self.read_config(FusionConfig, self.fusion_config), background=True)
         self.map = self.fusion.map
         self.matcher = StampMatcher(('depth', 'labels', 'pose'), self.tolerance_ns)
         self.scan_matcher = StampMatcher(('labels', 'pose'), self.tolerance_ns)
