@@ -34,7 +34,8 @@ def test_from_cloud_npy_writes_json_and_png_and_eval_scores_it(tmp_path, room, c
     assert main(['from-cloud', str(cloud), '--out', str(out)]) == 0
     doc = json.loads((out / 'perimeter.json').read_text())
     assert doc['frame_id'] == 'map' and len(doc['polygon']) == len(room.plan.polygon_n2)
-    assert set(doc['timings_ms']) == {'culling', 'clustering', 'polygon'}
+    assert set(doc['timings_ms']) == {'culling', 'clustering', 'polygon', 'rooms'}
+    assert len(doc['rooms']) == 1 and doc['wall_height_m'] > 2.0
     assert (out / 'perimeter.png').read_bytes()[:4] == b'\x89PNG'
     capsys.readouterr()
     assert main(['eval', str(out / 'perimeter.json'), str(_gt_file(tmp_path, room.plan)), '--json']) == 0

@@ -38,9 +38,12 @@ def test_exports_parse(tmp_path):
     ring = gj['features'][0]['geometry']['coordinates'][0]
     assert ring[0] == ring[-1] and len(ring) == 7
     svg = ET.fromstring(export(L_ROOM, 'svg'))
-    assert svg.tag.endswith('svg') and len(svg[0].attrib['points'].split()) == 6
-    dxf = export(L_ROOM, 'dxf').splitlines()
-    assert dxf.count('VERTEX') == 6 and dxf[-1] == 'EOF'
+    assert svg.tag.endswith('svg') and len(svg[0][0].attrib['points'].split()) == 6   # PERIMETER group
+    import io
+    import ezdxf
+    dxf = ezdxf.read(io.StringIO(export(L_ROOM, 'dxf')))
+    outline = dxf.modelspace().query('LWPOLYLINE[layer=="PERIMETER"]')
+    assert len(outline) == 1 and outline[0].closed and np.allclose([p[:2] for p in outline[0].get_points()], L_ROOM)
     with pytest.raises(InputError, match='unknown export format'):
         export(L_ROOM, 'kml')
 

@@ -1,6 +1,7 @@
-"""`perimeter from-cloud CLOUD --out DIR [--viewpoints FILE]`: room perimeter of a wall point cloud
-(.ply, .pcd, .npy, .bin; metres), written to DIR/perimeter.json and DIR/perimeter.png. The optional
-viewpoints (camera centres, the same formats and up axis) place walls the cloud misses."""
+"""`perimeter from-cloud CLOUD --out DIR [--viewpoints FILE]`: the perimeter, rooms, doors and windows
+of a wall point cloud (.ply, .pcd, .npy, .bin; metres), written to DIR/perimeter.json and
+DIR/perimeter.png. The optional viewpoints (camera centres, the same formats and up axis) place
+walls the cloud misses."""
 from __future__ import annotations
 
 import argparse
@@ -8,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.errors import InputError
 from ..core.io.clouds import DEFAULT_MAX_BYTES, read_cloud
 from ..core.io.report import plot_topdown, write_perimeter_json
 from ..core.perimeter.clustering import available_clusterers
@@ -42,6 +44,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help='wall band top above the floor, m (default %(default)s)')
     parser.add_argument('--viewpoints', default=None, metavar='FILE',
                         help='camera centres (a cloud file in the same frame): the room contains them')
+    parser.add_argument('--floor-z', type=float, default=None, metavar='Z',
+                        help="the floor's height in the cloud's frame, m (default: the cloud's lowest points)")
+    parser.add_argument('--no-rooms', action='store_true', help='the outer perimeter only: no rooms and openings')
     parser.add_argument('--seed', type=int, default=0, help='random seed of subsampling and RANSAC')
     parser.set_defaults(func=run)
 
@@ -54,14 +59,24 @@ def run(args: argparse.Namespace) -> int:
     viewpoints_n2 = None
     if args.viewpoints is not None:
         viewpoints_n2 = read_cloud(args.viewpoints, up=args.up, max_bytes=args.max_bytes)[:, :2]
-    estimate = Pipeline(PipelineConfig(perimeter=config)).perimeter(points_n3, viewpoints_n2,
-                                                                    np.random.default_rng(args.seed))
+    pipeline = Pipeline(PipelineConfig(perimeter=config))
+    estimate = pipeline.perimeter(points_n3, viewpoints_n2, np.random.default_rng(args.seed))
+    layout, rooms_note = None, ''
+    if not args.no_rooms:
+        try:
+            layout = pipeline.rooms(points_n3, args.floor_z)
+            rooms_note = f', {len(layout.rooms)} rooms, ' + ', '.join(
+                f'{sum(o.kind == k for o in layout.openings)} {k}s' for k in ('door', 'window', 'opening'))
+        except InputError as err:
+            rooms_note = f'; no rooms: {err}'
+    timings_ms = {**estimate.timings_ms, **{stage: float(np.median(ms)) for stage, ms in pipeline.timings_ms.items()}}
     args.out.mkdir(parents=True, exist_ok=True)
     write_perimeter_json(args.out / 'perimeter.json', estimate, stamp_ns=Path(args.cloud).stat().st_mtime_ns,
-                         frames_in=0, keyframes_used=0, timings_ms=estimate.timings_ms)
+                         frames_in=0, keyframes_used=0, timings_ms=timings_ms, layout=layout)
     plot_topdown(args.out / 'perimeter.png', wall_points_n3=wall_band(points_n3, config.z_min_m, config.z_max_m),
-                 polygon_n2=estimate.polygon_n2, title=f'{Path(args.cloud).name}: {estimate.area_m2:.2f} m2')
+                 polygon_n2=estimate.polygon_n2, title=f'{Path(args.cloud).name}: {estimate.area_m2:.2f} m2',
+                 layout=layout)
     n_measured = sum(w.measured for w in estimate.walls)
     print(f'{args.out / "perimeter.json"}: {len(estimate.polygon_n2)} corners, {estimate.area_m2:.2f} m2, '
-          f'perimeter {estimate.perimeter_m:.2f} m, {n_measured}/{len(estimate.walls)} walls measured')
+          f'perimeter {estimate.perimeter_m:.2f} m, {n_measured}/{len(estimate.walls)} walls measured{rooms_note}')
     return 0

@@ -5,6 +5,7 @@
     labels     floor / wall / ceiling / other (core.segmentation.labeller.Labeller)
     fusion     wall TSDF and, without camera depth, floor scans (core.fusion.wall_fusion.WallFusion)
     perimeter  culling, walls, lines, polygon (core.perimeter.estimator.estimate_perimeter)
+    rooms      rooms, doors, windows and passages of the wall cloud (core.rooms.segmentation.find_rooms)
 
 Each stage is made once, when first used (a command that only scores depth never loads the
 segmentation network). The node graph runs the same stage objects, one stage per node
@@ -28,6 +29,8 @@ from .depth.stereo import StereoConfig, StereoDepth, StereoStatus
 from .errors import ConfigError
 from .fusion.wall_fusion import FusionConfig, WallFusion
 from .perimeter.estimator import PerimeterConfig, estimate_perimeter
+from .rooms.layout import RoomLayout
+from .rooms.segmentation import RoomsConfig, find_rooms
 from .segmentation.labeller import LABELLER_INPUTS, Labeller, LabellerConfig
 from .types import PerimeterEstimate, PosedFrame
 
@@ -54,6 +57,7 @@ class PipelineConfig:
     labeller: LabellerConfig = field(default_factory=LabellerConfig)
     fusion: FusionConfig = field(default_factory=FusionConfig)
     perimeter: PerimeterConfig = field(default_factory=PerimeterConfig)
+    rooms: RoomsConfig = field(default_factory=RoomsConfig)
 
     def __post_init__(self) -> None:
         if self.depth_source not in DEPTH_SOURCES:
@@ -160,4 +164,10 @@ class Pipeline:
         """The perimeter stage alone: wall points (n, 3) in `map` and the camera centres (v, 2) that
         saw them to a closed polygon (`perimeter from-cloud`)."""
         return estimate_perimeter(points_n3, self.config.perimeter, rng, viewpoints_n2)
+
+    def rooms(self, points_n3: np.ndarray, floor_z_m: float | None = None) -> RoomLayout:
+        """The rooms stage alone: the rooms and openings of a wall cloud (n, 3) in `map`, from the
+        floor (z = floor_z_m; None: the cloud's lowest points) to the ceiling."""
+        with self._timed('rooms'):
+            return find_rooms(points_n3, self.config.rooms, floor_z_m)
 

@@ -5,7 +5,9 @@ first vertex not repeated), "area_m2": float, "perimeter_m": float, "frames_in":
 "keyframes_used": int, "timings_ms": {stage: median ms}[, "timings_ms_by_node": {node: {stage: median
 ms}}], "walls": [{"n_points", "observed_length_m",
 "measured"[, "last_update_ns"]}, ...] (edge i = vertex i -> i+1)[, "corners": [{"n_points", "measured",
-"last_update_ns"}, ...] (corner i = vertex i)]}. The bracketed keys come with a tracked perimeter
+"last_update_ns"}, ...] (corner i = vertex i)][, "wall_height_m", "rooms": [{"id", "polygon", "area_m2",
+"walls": [{"p0", "p1", "room", "thickness_m"}, ...]}, ...], "openings": [{"kind", "p0", "p1", "bottom_m",
+"top_m", "width_m", "rooms"}, ...]] (core/rooms/layout.py). The corner and wall-stamp keys come with a tracked perimeter
 (the estimator's, core/perimeter/tracking.py): last_update_ns is the stamp of the wall-point cloud
 whose fit last placed the wall (of the later of a corner's two walls). Ground truth: {"frame_id":
 "map", "polygon": [...], "height": h}.
@@ -20,16 +22,17 @@ import numpy as np
 
 from ..errors import InputError
 from ..perimeter.tracking import TrackedPerimeter
+from ..rooms.layout import RoomLayout
 from ..state import write_atomically
 from ..types import PerimeterEstimate
 
 
 def perimeter_json(perimeter: PerimeterEstimate | TrackedPerimeter, *, stamp_ns: int, frames_in: int,
                    keyframes_used: int, timings_ms: dict, frame_id: str = 'map',
-                   timings_ms_by_node: dict | None = None) -> dict:
+                   timings_ms_by_node: dict | None = None, layout: RoomLayout | None = None) -> dict:
     """The perimeter.json document of an estimate, or of a tracked perimeter with the stamps of its
     walls and its corners' support (timings_ms: stage -> median milliseconds; timings_ms_by_node,
-    when given: node -> stage -> median milliseconds)."""
+    when given: node -> stage -> median milliseconds), with the rooms and openings of `layout`."""
     estimate = perimeter.estimate() if isinstance(perimeter, TrackedPerimeter) else perimeter
     doc = {
         'frame_id': frame_id,
@@ -52,15 +55,18 @@ def perimeter_json(perimeter: PerimeterEstimate | TrackedPerimeter, *, stamp_ns:
             wall['last_update_ns'] = int(tracked.last_update_ns)
         doc['corners'] = [{'n_points': int(c.n_points), 'measured': bool(c.measured),
                            'last_update_ns': int(c.last_update_ns)} for c in perimeter.corners]
+    if layout is not None:
+        doc.update(layout.to_json())
     return doc
 
 
 def write_perimeter_json(path: str | Path, perimeter: PerimeterEstimate | TrackedPerimeter, *, stamp_ns: int,
                          frames_in: int, keyframes_used: int, timings_ms: dict, frame_id: str = 'map',
-                         timings_ms_by_node: dict | None = None) -> dict:
+                         timings_ms_by_node: dict | None = None, layout: RoomLayout | None = None) -> dict:
     """Write perimeter.json to `path` (parents created) and return the document."""
     doc = perimeter_json(perimeter, stamp_ns=stamp_ns, frames_in=frames_in, keyframes_used=keyframes_used,
-                         timings_ms=timings_ms, frame_id=frame_id, timings_ms_by_node=timings_ms_by_node)
+                         timings_ms=timings_ms, frame_id=frame_id, timings_ms_by_node=timings_ms_by_node,
+                         layout=layout)
     write_atomically(path, json.dumps(doc, indent=2) + '\n')
     return doc
 
@@ -87,15 +93,28 @@ def read_polygon_json(path: str | Path) -> np.ndarray:
     return polygon_n2
 
 
+def read_layout_json(path: str | Path) -> RoomLayout | None:
+    """The rooms and openings of a perimeter.json, or None where it has none."""
+    path = Path(path)
+    doc = json.loads(path.read_text())
+    if 'rooms' not in doc:
+        return None
+    try:
+        return RoomLayout.from_json(doc)
+    except (KeyError, TypeError, ValueError) as err:
+        raise InputError(f'{path}: "rooms" or "openings" is malformed ({err!r}); expected the layout that '
+                         '`perimeter from-cloud` writes') from err
+
+
 def _closed(polygon_n2: np.ndarray) -> np.ndarray:
     return np.vstack([polygon_n2, polygon_n2[:1]])
 
 
 def plot_topdown(path_png: str | Path, *, wall_points_n3: np.ndarray | None = None,
                  polygon_n2: np.ndarray | None = None, camera_xyz_n3: np.ndarray | None = None,
-                 gt_polygon_n2: np.ndarray | None = None, title: str = '') -> None:
+                 gt_polygon_n2: np.ndarray | None = None, title: str = '', layout: RoomLayout | None = None) -> None:
     """Top-down PNG of `map` (x right, y up, metres, 1 m grid, equal aspect): wall points,
-    predicted polygon, ground-truth polygon and camera path, whichever are given."""
+    predicted polygon, ground-truth polygon, camera path, rooms and openings, whichever are given."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -113,6 +132,14 @@ def plot_topdown(path_png: str | Path, *, wall_points_n3: np.ndarray | None = No
         if polygon_n2 is not None:
             ring = _closed(np.asarray(polygon_n2))
             ax.plot(ring[:, 0], ring[:, 1], '-o', c='tab:red', lw=2, ms=4, label='perimeter')
+        if layout is not None:
+            for room in layout.rooms:
+                ring = _closed(np.asarray(room.polygon_n2))
+                ax.fill(ring[:, 0], ring[:, 1], alpha=0.25)
+                ax.text(*np.mean(room.polygon_n2, axis=0), str(room.id), ha='center', va='center', fontsize=8)
+            colours = {'door': 'tab:orange', 'window': 'tab:cyan', 'opening': 'tab:purple'}
+            for o in layout.openings:
+                ax.plot([o.p0_2[0], o.p1_2[0]], [o.p0_2[1], o.p1_2[1]], '-', c=colours[o.kind], lw=4, solid_capstyle='butt')
         if camera_xyz_n3 is not None and len(camera_xyz_n3):
             cam = np.asarray(camera_xyz_n3)
             ax.plot(cam[:, 0], cam[:, 1], '-', c='tab:blue', lw=1, label='camera path')

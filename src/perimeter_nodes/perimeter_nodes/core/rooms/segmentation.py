@@ -1,0 +1,379 @@
+"""Rooms and openings from a wall point cloud (`map`, metres, z up): `find_rooms`.
+
+Walls reach the ceiling; doors, windows and furniture do not. So the room split is drawn from the
+wall points in a band just under the wall top (`lintel_band_m`): there the walls are closed over
+every door and window (their lintels), and furniture and clutter are absent. Rooms are the
+connected free regions of that raster inside the outer walls, after the open passages (gaps with
+no lintel between the free ends of two collinear walls) are closed. Each room's outline is then
+fitted to the points of its walls' inner faces (edges near the dominant axes snapped to them),
+and the doors and windows are read from the height profile of the points along each wall
+(core/rooms/openings.py).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from shapely.geometry import Polygon
+
+from ..config import setting
+from ..errors import ConfigError, InputError
+from .layout import Opening, Room, RoomLayout, RoomWall
+from .openings import find_openings, merge_openings, rooms_beside
+
+MIN_WALL_TOP_M = 1.5
+AXIS_SNAP_DEG = 10.0
+MIN_CELL_POINTS = 8
+TOP_REACH_M = 1.0
+BAND_FLOOR_M = 1.8           # furniture tops stay below this; door lintels and ceilings above
+MAX_CELL_M = 0.12
+
+
+@dataclass(frozen=True)
+class RoomsConfig:
+    """Settings of the room split and the opening detection."""
+
+    cell_m: float = setting(0.04, 'raster cell of the room split (m)', (0.01, 0.2))
+    lintel_band_m: float = setting(0.35, 'the room split reads the wall points this far below the wall top, '
+                                         'above doors, windows and furniture (m)', (0.05, 1.5))
+    max_wall_thickness_m: float = setting(0.25, 'the two faces of a wall are at most this far apart (m)',
+                                          (0.05, 0.6))
+    min_room_m2: float = setting(0.5, 'a free region smaller than this is not a room (m^2)', (0.0, 50.0))
+    min_room_width_m: float = setting(0.4, 'a free region narrower than this everywhere is not a room (m)',
+                                      (0.05, 5.0))
+    min_jamb_m: float = setting(0.35, 'an open passage is a gap between two walls at least this long (m)',
+                                (0.05, 5.0))
+    passage_width_m: tuple = (0.5, 3.0)
+    door_min_height_m: float = setting(1.7, 'a gap from the floor at least this high is a door (m)', (0.5, 3.0))
+    door_width_m: tuple = (0.5, 2.0)
+    window_min_width_m: float = setting(0.3, 'a window is at least this wide and this high (m)', (0.05, 3.0))
+    face_band_m: float = setting(0.05, 'a wall face is fitted to the points this close to it (m)', (0.01, 0.3))
+
+    def __post_init__(self) -> None:
+        for name in ('passage_width_m', 'door_width_m'):
+            lo, hi = getattr(self, name)
+            if not 0 < lo < hi:
+                raise ConfigError(f'{name}={getattr(self, name)} must be (lo, hi) with 0 < lo < hi (metres)')
+        if self.max_wall_thickness_m < 2 * self.cell_m:
+            raise ConfigError(f'max_wall_thickness_m={self.max_wall_thickness_m} must be at least two cells '
+                              f'(cell_m={self.cell_m})')
+
+
+@dataclass(frozen=True)
+class _Grid:
+    """A raster of the rotated plane uv = R_22 @ xy: cell (row, col) covers v, u from origin_2."""
+
+    origin_2: np.ndarray
+    cell_m: float
+    shape: tuple[int, int]
+
+    def cells(self, uv_n2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ij = np.floor((uv_n2 - self.origin_2) / self.cell_m).astype(np.int64)
+        return (np.clip(ij[:, 1], 0, self.shape[0] - 1), np.clip(ij[:, 0], 0, self.shape[1] - 1))
+
+    def count(self, uv_n2: np.ndarray) -> np.ndarray:
+        counts = np.zeros(self.shape, dtype=np.int32)
+        if len(uv_n2):
+            rows, cols = self.cells(uv_n2)
+            np.add.at(counts, (rows, cols), 1)
+        return counts
+
+    def centre(self, rows, cols) -> np.ndarray:
+        """uv (n, 2) of cell centres."""
+        return self.origin_2 + (np.column_stack([cols, rows]) + 0.5) * self.cell_m
+
+
+def _disk(radius_cells: int) -> np.ndarray:
+    r = max(int(radius_cells), 1)
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+
+
+def _occupied(counts: np.ndarray) -> np.ndarray:
+    """Cells with enough points to be a wall: at least 2, and a tenth of the busiest cells' count."""
+    busy = counts[counts > 0]
+    if len(busy) == 0:
+        return np.zeros(counts.shape, dtype=bool)
+    return counts >= max(2.0, 0.1 * float(np.quantile(busy, 0.9)))
+
+
+def dominant_angle_rad(points_n2: np.ndarray, cell_m: float) -> float:
+    """The walls' dominant direction modulo 90 degrees, in [-pi/4, pi/4): the mean of the raster's
+    gradient directions weighted by their strength (four-fold, so walls at right angles agree)."""
+    lo = points_n2.min(axis=0) - 0.5
+    shape = tuple((np.ceil((points_n2.max(axis=0) + 0.5 - lo) / cell_m)).astype(int)[::-1])
+    grid = _Grid(lo, cell_m, shape)
+    image = np.log1p(grid.count(points_n2).astype(np.float32))
+    image = cv2.GaussianBlur(image, (0, 0), 1.5)
+    gx, gy = cv2.Sobel(image, cv2.CV_32F, 1, 0), cv2.Sobel(image, cv2.CV_32F, 0, 1)
+    phi, w = np.arctan2(gy, gx), np.hypot(gx, gy)
+    angle = 0.25 * np.arctan2(float((w * np.sin(4 * phi)).sum()), float((w * np.cos(4 * phi)).sum()))
+    return float(angle)
+
+
+def _rotation(angle_rad: float) -> np.ndarray:
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return np.array([[c, -s], [s, c]])
+
+
+def _runs(row: np.ndarray) -> np.ndarray:
+    """(k, 2) [start, end) of the True runs of a 1D bool array."""
+    padded = np.concatenate([[False], row, [False]]).astype(np.int8)
+    edges = np.flatnonzero(np.diff(padded))
+    return edges.reshape(-1, 2)
+
+
+def _free_end(wall: np.ndarray, r: int, c0: int, c1: int, near: int, far: int) -> bool:
+    """Whether the wall cells [c0, c1) of row r end freely: on at least one side, the rows from
+    `near` to `far` away hold no wall at those columns (no wall runs on across the end)."""
+    rows = wall.shape[0]
+    for sign in (1, -1):
+        lo, hi = sorted((r + sign * near, r + sign * far))
+        lo, hi = max(lo, 0), min(hi + 1, rows)
+        if lo < hi and not wall[lo:hi, c0:c1].any():
+            return True
+    return False
+
+
+def _passages(wall: np.ndarray, any_points: np.ndarray, cell: float, config: RoomsConfig) -> np.ndarray:
+    """Cells of the open passages: along rows (and, transposed, columns), a gap of passage width
+    with no points at any height between two wall runs of at least min_jamb_m that both end freely."""
+    lo, hi = (int(round(w / cell)) for w in config.passage_width_m)
+    min_run = int(round(config.min_jamb_m / cell))
+    near = int(np.ceil(config.max_wall_thickness_m / cell)) + 1
+    far = near + int(np.ceil(0.3 / cell))
+    look = max(2, int(round(0.1 / cell)))
+    fill = np.zeros_like(wall)
+    for transpose in (False, True):
+        w, pts, out = (wall.T, any_points.T, fill.T) if transpose else (wall, any_points, fill)
+        for r in range(w.shape[0]):
+            runs = _runs(w[r])
+            if len(runs) < 2:
+                continue
+            for (s0, e0), (s1, e1) in zip(runs[:-1], runs[1:]):
+                gap = s1 - e0
+                if not (lo <= gap <= hi and e0 - s0 >= min_run and e1 - s1 >= min_run):
+                    continue
+                if pts[r, e0:s1].mean() > 0.1:
+                    continue
+                if _free_end(w, r, e0 - look, e0, near, far) and _free_end(w, r, s1, s1 + look, near, far):
+                    out[r, e0:s1] = True
+    return fill
+
+
+def _snap_direction(d_2: np.ndarray) -> np.ndarray:
+    angle = np.degrees(np.arctan2(d_2[1], d_2[0]))
+    nearest = 90.0 * np.round(angle / 90.0)
+    if abs(angle - nearest) < AXIS_SNAP_DEG:
+        a = np.radians(nearest)
+        return np.array([np.cos(a), np.sin(a)])
+    return d_2
+
+
+def _fit_outline(vertices_k2: np.ndarray, face_uv_n2: np.ndarray, config: RoomsConfig) -> np.ndarray:
+    """Move each edge of a ccw raster outline (uv metres) onto the median of the wall points within
+    face_band_m of it (twice, narrowing), directions near the axes snapped; corners where the fitted
+    lines meet. Edges with too few points keep the raster's place."""
+    k = len(vertices_k2)
+    lines = []                 # (point on line, unit direction)
+    for i in range(k):
+        a_2, b_2 = vertices_k2[i], vertices_k2[(i + 1) % k]
+        length = float(np.linalg.norm(b_2 - a_2))
+        d_2 = _snap_direction((b_2 - a_2) / max(length, 1e-9))
+        n_2 = np.array([d_2[1], -d_2[0]])          # outward of a ccw outline
+        mid_2 = (a_2 + b_2) / 2.0
+        rel = face_uv_n2 - mid_2
+        s, dist = rel @ d_2, rel @ n_2
+        along = np.abs(s) < max(length / 2.0 - 0.1, length / 4.0)
+        offset = 0.0
+        for band in (2 * config.face_band_m, config.face_band_m):
+            near = along & (np.abs(dist - offset) < band)
+            if near.sum() < 10:
+                break
+            offset = float(np.median(dist[near]))
+        lines.append((mid_2 + offset * n_2, d_2))
+    out = []
+    for i in range(k):
+        (p, d), (q, e) = lines[i - 1], lines[i]
+        cross = d[0] * e[1] - d[1] * e[0]
+        if abs(cross) < np.sin(np.radians(20.0)):
+            v = vertices_k2[i]
+            out.append(0.5 * (p + d * np.dot(v - p, d) + q + e * np.dot(v - q, e)))
+        else:
+            t = ((q - p)[0] * e[1] - (q - p)[1] * e[0]) / cross
+            out.append(p + t * d)
+    return np.array(out)
+
+
+def _outline(mask: np.ndarray, grid: _Grid) -> np.ndarray | None:
+    """The ccw outline (uv metres) of the largest region of a bool mask, simplified to 1.5 cells."""
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    contour = max(contours, key=cv2.contourArea)
+    approx = cv2.approxPolyDP(contour, 1.5, True)[:, 0, :].astype(np.float64)
+    if len(approx) < 3:
+        return None
+    uv_k2 = grid.origin_2 + (approx + 0.5) * grid.cell_m
+    if Polygon(uv_k2).exterior.is_ccw is False:
+        uv_k2 = uv_k2[::-1]
+    return uv_k2
+
+
+def _cell_size(wall_uv_n2: np.ndarray, top_m: float, config: RoomsConfig) -> float:
+    """The raster cell: config.cell_m, or coarser for a sparse cloud, so that a wall cell of the
+    lintel band holds about MIN_CELL_POINTS points (the wall length is read off a 10 cm raster)."""
+    _, counts = np.unique(np.floor(wall_uv_n2 / 0.1).astype(np.int64), axis=0, return_counts=True)
+    walls = counts >= max(3.0, 0.1 * float(np.quantile(counts, 0.9)))     # not the stray points' cells
+    wall_area_m2 = max(walls.sum() * 0.1 * top_m, 1e-6)
+    density_per_m2 = counts[walls].sum() / wall_area_m2
+    cell = MIN_CELL_POINTS / (density_per_m2 * 0.35)
+    return float(np.clip(cell, config.cell_m, MAX_CELL_M))
+
+
+def _passage_segments(passage: np.ndarray, grid: _Grid) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each passage's span (uv metres): from end to end of its cells along its long axis, at their middle."""
+    n_pass, pass_labels = cv2.connectedComponents(passage.astype(np.uint8), connectivity=8)
+    segments = []
+    for label in range(1, n_pass):
+        centres = grid.centre(*np.nonzero(pass_labels == label))
+        along = int(np.ptp(centres[:, 0]) < np.ptp(centres[:, 1]))
+        p0, p1 = np.zeros(2), np.zeros(2)
+        p0[along], p1[along] = centres[:, along].min() - grid.cell_m / 2, centres[:, along].max() + grid.cell_m / 2
+        p0[1 - along] = p1[1 - along] = float(np.median(centres[:, 1 - along]))
+        segments.append((p0, p1))
+    return segments
+
+
+def _split(wall: np.ndarray, low: np.ndarray, any_points: np.ndarray, cell: float, config: RoomsConfig
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(free-region labels, their count, passage cells) of the raster inside the outer walls.
+
+    Outside is what the raster's border reaches without crossing a wall or the wall's foot (closed
+    over small gaps). Open passages join rooms: one that opens to the outside (a notch between two
+    wings of a building looks the same as an open garage door) or that has the same free region
+    on both sides is left open."""
+    barrier = cv2.morphologyEx((wall | low).astype(np.uint8), cv2.MORPH_CLOSE, _disk(int(round(0.3 / cell))))
+    _, parts = cv2.connectedComponents((barrier == 0).astype(np.uint8), connectivity=4)
+    border = np.unique(np.concatenate([parts[0], parts[-1], parts[:, 0], parts[:, -1]]))
+    outside = np.isin(parts, border[border > 0])
+    passage = _passages(wall, any_points, cell, config)
+    n_pass, pass_labels = cv2.connectedComponents(passage.astype(np.uint8), connectivity=8)
+    ring = np.ones((5, 5), np.uint8)
+    touching = np.unique(pass_labels[cv2.dilate(outside.astype(np.uint8), ring) > 0])
+    passage &= ~np.isin(pass_labels, touching[touching > 0])
+    n_labels, labels = cv2.connectedComponents((~outside & ~wall & ~passage).astype(np.uint8), connectivity=4)
+    joining = []
+    for label in range(1, n_pass):
+        component = pass_labels == label
+        if not passage[component].any():
+            continue
+        beside = np.unique(labels[cv2.dilate(component.astype(np.uint8), ring) > 0])
+        if len(beside[beside > 0]) >= 2:
+            joining.append(label)
+    if len(joining) < n_pass - 1:
+        passage &= np.isin(pass_labels, joining)
+        n_labels, labels = cv2.connectedComponents((~outside & ~wall & ~passage).astype(np.uint8), connectivity=4)
+    return labels, n_labels, passage
+
+
+def find_rooms(points_n3: np.ndarray, config: RoomsConfig = RoomsConfig(), floor_z_m: float | None = None
+               ) -> RoomLayout:
+    """Rooms and openings of a wall cloud (n, 3) in `map` (see the module docstring).
+
+    floor_z_m: the floor's height in `map`; None takes the 0.5th percentile of the points' z.
+    """
+    points_n3 = np.asarray(points_n3, dtype=np.float64)
+    if points_n3.ndim != 2 or points_n3.shape[1] != 3:
+        raise InputError(f'wall points must have shape (n, 3), got {points_n3.shape}')
+    points_n3 = points_n3[np.isfinite(points_n3).all(axis=1)]
+    if len(points_n3) < 100:
+        raise InputError(f'{len(points_n3)} finite wall points: rooms need a scan of at least 100')
+    floor = float(np.quantile(points_n3[:, 2], 0.005)) if floor_z_m is None else float(floor_z_m)
+    z_n = points_n3[:, 2] - floor
+    top_m = float(np.quantile(z_n, 0.995))
+    if top_m < MIN_WALL_TOP_M:
+        raise InputError(f'the walls reach {top_m:.2f} m above the floor (z = {floor:.2f}): rooms need walls '
+                         f'at least {MIN_WALL_TOP_M} m high; check the up axis and floor_z_m')
+    R_22 = _rotation(-dominant_angle_rad(points_n3[:, :2], config.cell_m))
+    uv_n2 = points_n3[:, :2] @ R_22.T
+    in_walls = (z_n > 0.05) & (z_n < top_m + 0.1)
+    cell = _cell_size(uv_n2[in_walls], top_m, config)
+    lo = uv_n2.min(axis=0) - 1.0
+    grid = _Grid(lo, cell, tuple(np.ceil((uv_n2.max(axis=0) + 1.0 - lo) / cell).astype(int)[::-1]))
+
+    # The wall top near each cell (ceilings differ between rooms): the highest point within
+    # TOP_REACH_M, which reaches past furniture standing against a wall; never below BAND_FLOOR_M.
+    rows, cols = grid.cells(uv_n2[in_walls])
+    z_top = np.full(grid.shape, -np.inf, dtype=np.float32)
+    np.maximum.at(z_top, (rows, cols), z_n[in_walls].astype(np.float32))
+    z_top = cv2.dilate(z_top, _disk(int(round(TOP_REACH_M / cell))))
+    band_lo = np.maximum(z_top[rows, cols] - config.lintel_band_m, min(BAND_FLOOR_M, top_m - config.lintel_band_m))
+    in_band = np.zeros(len(z_n), dtype=bool)
+    in_band[np.flatnonzero(in_walls)] = z_n[in_walls] > band_lo
+    wall = _occupied(grid.count(uv_n2[in_band]))
+    wall = cv2.morphologyEx(wall.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
+    low = _occupied(grid.count(uv_n2[(z_n > 0.05) & (z_n < 0.5)]))
+    labels, n_labels, passage = _split(wall, low, _occupied(grid.count(uv_n2[in_walls])), cell, config)
+
+    # Rooms: free regions wide and large enough, their outlines fitted to the wall faces.
+    distance = cv2.distanceTransform((labels > 0).astype(np.uint8), cv2.DIST_L2, 5)
+    face_uv = uv_n2[(z_n > 0.1) & in_walls]
+    rooms_uv, room_labels = [], np.zeros_like(labels)
+    for label in range(1, n_labels):
+        mask = labels == label
+        if mask.sum() * cell * cell < config.min_room_m2 or distance[mask].max() < config.min_room_width_m / 2 / cell:
+            continue
+        outline = _outline(mask, grid)
+        if outline is None:
+            continue
+        fitted = _fit_outline(outline, face_uv, config)
+        shape_fit = Polygon(fitted)
+        if not shape_fit.is_valid or shape_fit.hausdorff_distance(Polygon(outline)) > 3 * config.face_band_m + cell:
+            fitted = outline                     # the fit went astray: keep the raster's outline
+        rooms_uv.append(fitted)
+        room_labels[mask] = len(rooms_uv)
+
+    openings_uv = find_openings(rooms_uv, uv_n2, z_n, top_m, config)
+    openings_uv += [Opening('opening', p0, p1, 0.0, top_m) for p0, p1 in _passage_segments(passage, grid)]
+    R_back = R_22.T
+    openings = []
+    for o in merge_openings(openings_uv):
+        beside = rooms_beside(o, room_labels, grid.cells, config.max_wall_thickness_m)
+        if beside:
+            openings.append(Opening(o.kind, o.p0_2 @ R_back.T, o.p1_2 @ R_back.T, o.bottom_m, o.top_m, beside))
+    rooms = [Room(i, outline @ R_back.T) for i, outline in enumerate(rooms_uv)]
+    rooms = [Room(r.id, r.polygon_n2, _room_walls(r, rooms, config.max_wall_thickness_m)) for r in rooms]
+    return RoomLayout(tuple(rooms), tuple(openings), top_m)
+
+
+def _room_walls(room: Room, rooms: list[Room], max_thickness_m: float) -> tuple[RoomWall, ...]:
+    """Each edge of `room` as a wall, with the room across it: the other room with a parallel,
+    opposite-facing edge at most max_thickness_m + 0.1 m away that overlaps it by half its length."""
+    walls = []
+    poly = room.polygon_n2
+    for i in range(len(poly)):
+        a_2, b_2 = poly[i], poly[(i + 1) % len(poly)]
+        length = float(np.linalg.norm(b_2 - a_2))
+        d_2 = (b_2 - a_2) / max(length, 1e-9)
+        n_2 = np.array([d_2[1], -d_2[0]])
+        best = (None, None)
+        for other in rooms:
+            if other.id == room.id:
+                continue
+            q = other.polygon_n2
+            for j in range(len(q)):
+                c_2, e_2 = q[j], q[(j + 1) % len(q)]
+                f_2 = (e_2 - c_2) / max(float(np.linalg.norm(e_2 - c_2)), 1e-9)
+                if np.dot(d_2, f_2) > -0.97:
+                    continue
+                gap = float(np.dot(c_2 - a_2, n_2))
+                if not 0.0 < gap <= max_thickness_m + 0.1:
+                    continue
+                s = sorted([np.dot(c_2 - a_2, d_2), np.dot(e_2 - a_2, d_2)])
+                overlap = min(s[1], length) - max(s[0], 0.0)
+                if overlap >= 0.5 * min(length, float(np.linalg.norm(e_2 - c_2))):
+                    if best[1] is None or gap < best[1]:
+                        best = (other.id, gap)
+        walls.append(RoomWall(a_2, b_2, best[0], best[1]))
+    return tuple(walls)

@@ -1,0 +1,180 @@
+"""Rooms, doors, windows and passages from wall clouds (core/rooms), on synthetic apartments."""
+import io
+import json
+
+import numpy as np
+import pytest
+from shapely.geometry import Polygon
+
+from perimeter_nodes.core.errors import InputError
+from perimeter_nodes.core.rooms.evaluation import OpeningTruth, score_layout
+from perimeter_nodes.core.rooms.layout import RoomLayout
+from perimeter_nodes.core.rooms.segmentation import RoomsConfig, find_rooms
+from perimeter_nodes.core.synthetic.apartment import sample_apartment, sample_apartment_cloud
+from perimeter_nodes.core.synthetic.clouds import sample_room_cloud
+from perimeter_nodes.core.synthetic.rooms import sample_floorplan
+
+
+def _truth(apartment):
+    return ([r.polygon_n2 for r in apartment.rooms],
+            [OpeningTruth(o.kind, o.p0_2, o.p1_2) for o in apartment.openings])
+
+
+@pytest.fixture(scope='module')
+def apartment_and_layout():
+    apartment = sample_apartment(np.random.default_rng(21))
+    cloud = sample_apartment_cloud(apartment, np.random.default_rng(22))
+    return apartment, find_rooms(cloud.points_n3)
+
+
+def test_the_apartment_generator_makes_joined_rooms_with_openings():
+    for seed in range(6):
+        apartment = sample_apartment(np.random.default_rng(seed))
+        assert 4 <= len(apartment.rooms) <= 8
+        shapes = [Polygon(r.polygon_n2) for r in apartment.rooms]
+        assert all(s.is_valid and s.exterior.is_ccw for s in shapes)
+        for i in range(len(shapes)):
+            for j in range(i + 1, len(shapes)):
+                assert shapes[i].intersection(shapes[j]).area < 1e-6      # rooms do not overlap
+        kinds = {o.kind for o in apartment.openings}
+        assert {'door', 'window', 'opening'} <= kinds
+        doors = [o for o in apartment.openings if o.kind in ('door', 'opening')]
+        assert all(1 <= len(o.rooms) <= 2 for o in apartment.openings)
+        # Every room is reachable from the living space through doors and passages.
+        reached, frontier = set(), {next(r.id for r in apartment.rooms if r.name == 'living')}
+        while frontier:
+            reached |= frontier
+            frontier = {i for o in doors if set(o.rooms) & reached for i in o.rooms} - reached
+        assert reached == {r.id for r in apartment.rooms}
+    a, b = sample_apartment(np.random.default_rng(3)), sample_apartment(np.random.default_rng(3))
+    assert np.array_equal(a.outline_n2, b.outline_n2)                  # deterministic
+
+
+def test_every_room_door_window_and_passage_of_an_apartment_is_found(apartment_and_layout):
+    apartment, layout = apartment_and_layout
+    metrics = score_layout(layout, *_truth(apartment))
+    assert metrics.n_rooms == metrics.n_true_rooms == metrics.rooms_found
+    assert metrics.mean_best_iou >= 0.95, metrics.best_iou_per_room
+    for kind in ('door', 'window', 'opening'):
+        assert metrics.openings[kind]['precision'] >= 0.9 and metrics.openings[kind]['recall'] >= 0.9, (kind, metrics)
+    shapes = [Polygon(r.polygon_n2) for r in layout.rooms]
+    assert all(s.is_valid and s.exterior.is_ccw for s in shapes)
+    assert all(shapes[i].intersection(shapes[j]).area < 0.01 for i in range(len(shapes))
+               for j in range(i + 1, len(shapes)))
+    doors = [o for o in layout.openings if o.kind == 'door']
+    assert all(0.0 <= o.bottom_m < 0.05 and 1.8 < o.top_m < 2.3 for o in doors)
+    assert sum(len(o.rooms) == 2 for o in doors) >= len(doors) - 1     # all but the front door join two rooms
+    windows = [o for o in layout.openings if o.kind == 'window']
+    assert all(0.6 < o.bottom_m < 1.2 and 1.7 < o.top_m < 2.4 for o in windows)
+    # Interior walls are seen from both sides: the rooms across them, and their thickness.
+    shared = [w for r in layout.rooms for w in r.walls if w.room is not None]
+    assert len(shared) >= len(layout.rooms)
+    true_thickness = min(w.thickness_m for w in apartment.walls if not w.exterior)
+    assert all(abs(w.thickness_m - true_thickness) < 0.06 for w in shared)
+
+
+def test_a_sparse_noisy_cluttered_cloud_still_splits_into_its_rooms():
+    apartment = sample_apartment(np.random.default_rng(31))
+    cloud = sample_apartment_cloud(apartment, np.random.default_rng(32), n_points=120_000, noise_m=0.02,
+                                   outlier_fraction=0.03)
+    metrics = score_layout(find_rooms(cloud.points_n3), *_truth(apartment))
+    assert metrics.rooms_found >= metrics.n_true_rooms - 1 and metrics.mean_best_iou >= 0.85, metrics
+    assert metrics.openings['door']['recall'] >= 0.7 and metrics.openings['door']['precision'] >= 0.7
+
+
+def test_a_single_room_is_one_room_with_its_doors_and_windows():
+    for seed, kind in ((11, 'rectangle'), (12, 'L'), (13, 'angled45')):
+        plan = sample_floorplan(np.random.default_rng(seed), kind=kind)
+        cloud = sample_room_cloud(plan, np.random.default_rng(seed + 100), n_points=100_000)
+        layout = find_rooms(cloud.points_n3)
+        n = len(plan.polygon_n2)
+        truth = []
+        for o in plan.openings:
+            a_2, b_2 = plan.polygon_n2[o.edge_index], plan.polygon_n2[(o.edge_index + 1) % n]
+            d_2 = (b_2 - a_2) / np.linalg.norm(b_2 - a_2)
+            truth.append(OpeningTruth(o.kind, a_2 + o.start_m * d_2, a_2 + (o.start_m + o.width_m) * d_2))
+        metrics = score_layout(layout, [plan.polygon_n2], truth)
+        assert metrics.n_rooms == 1 and metrics.mean_best_iou > 0.97, (kind, metrics)
+        for kind_ in ('door', 'window'):
+            assert metrics.openings[kind_]['recall'] == 1.0 and metrics.openings[kind_]['precision'] == 1.0, metrics
+
+
+def test_a_notch_between_two_wings_is_outside_not_a_room():
+    plan = sample_floorplan(np.random.default_rng(1), kind='U')
+    cloud = sample_room_cloud(plan, np.random.default_rng(2), n_points=100_000)
+    layout = find_rooms(cloud.points_n3)
+    assert len(layout.rooms) == 1 and not [o for o in layout.openings if o.kind == 'opening']
+
+
+def test_bad_clouds_are_refused_with_a_reason():
+    with pytest.raises(InputError, match='at least 100'):
+        find_rooms(np.zeros((10, 3)))
+    flat = np.random.default_rng(0).uniform(0, 5, size=(5000, 3)) * [1, 1, 0.1]
+    with pytest.raises(InputError, match='up axis'):
+        find_rooms(flat)
+    with pytest.raises(InputError, match='shape'):
+        find_rooms(np.zeros((100, 2)))
+    with pytest.raises(ValueError, match='door_width_m'):
+        RoomsConfig(door_width_m=(2.0, 1.0))
+
+
+def test_the_layout_survives_json_and_lists_each_wall_once(apartment_and_layout):
+    _, layout = apartment_and_layout
+    doc = json.loads(json.dumps(layout.to_json()))
+    again = RoomLayout.from_json(doc)
+    assert [r.id for r in again.rooms] == [r.id for r in layout.rooms]
+    assert all(np.allclose(a.polygon_n2, b.polygon_n2, atol=1e-3) for a, b in zip(again.rooms, layout.rooms))
+    assert [(o.kind, o.rooms) for o in again.openings] == [(o.kind, o.rooms) for o in layout.openings]
+    assert again.wall_top_m == pytest.approx(layout.wall_top_m, abs=1e-3)
+    segments = layout.wall_segments(0.2)
+    n_edges = sum(len(r.walls) for r in layout.rooms)
+    n_shared = sum(w.room is not None for r in layout.rooms for w in r.walls)
+    assert n_edges - n_shared <= len(segments) < n_edges                   # shared walls once
+
+
+def test_exports_hold_the_rooms_and_openings(apartment_and_layout):
+    import ezdxf
+    import ifcopenshell
+    import xml.etree.ElementTree as ET
+    from perimeter_nodes.core.io.export import export
+    apartment, layout = apartment_and_layout
+    n_doors = sum(o.kind == 'door' for o in layout.openings)
+    n_windows = sum(o.kind == 'window' for o in layout.openings)
+
+    model = ifcopenshell.file.from_string(export(apartment.outline_n2, 'ifc', layout=layout))
+    assert model.schema == 'IFC4'
+    assert len(model.by_type('IfcSpace')) == len(layout.rooms)
+    assert len(model.by_type('IfcDoor')) == n_doors and len(model.by_type('IfcWindow')) == n_windows
+    assert len(model.by_type('IfcOpeningElement')) == len(layout.openings)
+    assert len(model.by_type('IfcWall')) == len(layout.wall_segments(0.2))
+    for filling in model.by_type('IfcDoor') + model.by_type('IfcWindow'):
+        void = filling.FillsVoids[0].RelatingOpeningElement
+        assert void.VoidsElements[0].RelatingBuildingElement.is_a('IfcWall')
+        assert filling.OverallHeight > 0.3 and filling.OverallWidth > 0.3
+    assert {s.Name for s in model.by_type('IfcSpace')} == {f'room {r.id}' for r in layout.rooms}
+
+    dxf = ezdxf.read(io.StringIO(export(apartment.outline_n2, 'dxf', layout=layout)))
+    count = lambda layer: len(dxf.modelspace().query(f'*[layer=="{layer}"]'))
+    assert count('ROOMS') == len(layout.rooms) and count('DOORS') == n_doors and count('WINDOWS') == n_windows
+    assert count('PERIMETER') == 1 and count('WALLS') == sum(len(r.walls) for r in layout.rooms)
+
+    features = json.loads(export(apartment.outline_n2, 'geojson', layout=layout))['features']
+    kinds = [f['properties']['kind'] for f in features]
+    assert kinds.count('room') == len(layout.rooms) and kinds.count('door') == n_doors and kinds[0] == 'perimeter'
+
+    svg = ET.fromstring(export(apartment.outline_n2, 'svg', layout=layout))
+    groups = {g.attrib['id']: g for g in svg if g.tag.endswith('g')}
+    assert len(groups['ROOMS']) == len(layout.rooms) and len(groups['DOORS']) == n_doors
+
+
+def test_from_cloud_writes_rooms_that_export_reads(tmp_path):
+    from perimeter_nodes.cli import main as cli
+    apartment = sample_apartment(np.random.default_rng(41))
+    cloud = sample_apartment_cloud(apartment, np.random.default_rng(42), n_points=200_000)
+    np.save(tmp_path / 'walls.npy', cloud.points_n3.astype(np.float32))
+    assert cli(['from-cloud', str(tmp_path / 'walls.npy'), '--out', str(tmp_path / 'out')]) == 0
+    doc = json.loads((tmp_path / 'out' / 'perimeter.json').read_text())
+    assert len(doc['rooms']) == len(apartment.rooms) and doc['openings'] and doc['polygon']
+    assert score_layout(RoomLayout.from_json(doc), *_truth(apartment)).mean_best_iou > 0.9
+    assert cli(['export', str(tmp_path / 'out' / 'perimeter.json'), '--format', 'ifc']) == 0
+    assert (tmp_path / 'out' / 'perimeter.ifc').read_text().count('IFCSPACE(') == len(apartment.rooms)
