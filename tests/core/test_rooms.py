@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+import shapely
 from shapely.geometry import Polygon
 
 from perimeter_nodes.core.errors import InputError
@@ -178,3 +179,75 @@ def test_from_cloud_writes_rooms_that_export_reads(tmp_path):
     assert score_layout(RoomLayout.from_json(doc), *_truth(apartment)).mean_best_iou > 0.9
     assert cli(['export', str(tmp_path / 'out' / 'perimeter.json'), '--format', 'ifc']) == 0
     assert (tmp_path / 'out' / 'perimeter.ifc').read_text().count('IFCSPACE(') == len(apartment.rooms)
+
+
+def test_room_ids_stay_with_their_rooms_across_updates(apartment_and_layout):
+    import dataclasses
+    from perimeter_nodes.core.rooms.layout import Room
+    from perimeter_nodes.core.rooms.tracking import RoomTracker
+    _, layout = apartment_and_layout
+    tracker = RoomTracker()
+    first = tracker.update(layout)
+    assert [r.id for r in first.rooms] == list(range(len(layout.rooms)))
+    # The next split finds the same rooms in another order, slightly moved, one room gone and a new one.
+    moved = [Room(100 + k, r.polygon_n2 + 0.03, r.walls) for k, r in enumerate(reversed(first.rooms[1:]))]
+    extra = Room(7, first.rooms[0].polygon_n2 + 50.0)
+    second = tracker.update(dataclasses.replace(layout, rooms=tuple(moved + [extra]), openings=()))
+    by_shape = {tuple(np.round(r.polygon_n2[0] - 0.03, 3)): r.id for r in second.rooms}
+    for room in first.rooms[1:]:
+        assert by_shape[tuple(np.round(room.polygon_n2[0], 3))] == room.id
+    assert max(r.id for r in second.rooms) == len(layout.rooms)          # the new room: a fresh id
+    assert tracker.removed == (first.rooms[0].id,)
+
+
+def test_rooms_as_messages_and_markers(apartment_and_layout):
+    from perimeter_nodes.core.io import messages
+    _, layout = apartment_and_layout
+    room = layout.rooms[0]
+    raw = messages.serialize(messages.room_to_msg(room.polygon_n2, room.id, 123, 'map'))
+    msg = messages.deserialize(raw, messages.POLYGON_INSTANCE_STAMPED)
+    assert msg.polygon.id == room.id and msg.header.frame_id == 'map'
+    assert np.allclose([[p.x, p.y] for p in msg.polygon.polygon.points], room.polygon_n2, atol=1e-5)
+    markers = messages.support_markers(layout.rooms[0].polygon_n2, np.ones(len(room.polygon_n2), bool),
+                                       [''] * len(room.polygon_n2), np.ones(len(room.polygon_n2), bool), None, 0,
+                                       layout=layout).markers
+    namespaces = [m.ns for m in markers]
+    assert namespaces.count('rooms') == namespaces.count('room_names') == len(layout.rooms)
+    assert namespaces.count('openings') == len(layout.openings)
+    messages.deserialize(messages.serialize(messages.support_markers(
+        room.polygon_n2, np.ones(len(room.polygon_n2), bool), [''] * len(room.polygon_n2),
+        np.ones(len(room.polygon_n2), bool), None, 0, layout=layout)), messages.MARKER_ARRAY)
+
+
+def test_the_apartment_tour_walks_through_every_room():
+    from perimeter_nodes.core.synthetic.apartment_scene import apartment_tour, build_apartment_scene, room_plans
+    apartment = sample_apartment(np.random.default_rng(51))
+    poses = apartment_tour(apartment, np.random.default_rng(52), None, 15.0)
+    xy = poses[:, :2, 3]
+    for room in apartment.rooms:
+        inside = Polygon(room.polygon_n2).buffer(-0.05)
+        assert any(inside.contains(shapely.Point(p)) for p in xy[::3]), room.name
+    assert np.all(np.linalg.norm(np.diff(xy, axis=0), axis=1) * 15.0 < 1.5)      # walking speed at 15 Hz
+    pitch_deg = np.degrees(np.arcsin(poses[:, 2, 2]))
+    assert pitch_deg.min() < -20 and pitch_deg.max() > 8       # looks down to the floor line and up to the tops
+    assert len(apartment_tour(apartment, np.random.default_rng(52), 300, 15.0)) == 300
+    plans = room_plans(apartment)
+    assert [p.area_m2 for p in plans] == pytest.approx([r.area_m2 for r in apartment.rooms])
+    assert sum(len(p.openings) for p in plans) >= len(apartment.openings)   # doors counted in both rooms
+    scene = build_apartment_scene(apartment, np.random.default_rng(53))
+    assert len(scene.lighting.positions_l3) == len(apartment.rooms)
+
+
+def test_an_rgbd_scan_of_an_apartment_gives_its_rooms():
+    from perimeter_nodes.core.pipeline import Pipeline
+    from perimeter_nodes.core.synthetic.recording import sequence_frames
+    from perimeter_nodes.core.synthetic.sequence import SynthConfig, generate
+    sequence = generate(SynthConfig(seed=61, kind='apartment', n_frames=450, width=240, height=180))
+    pipeline = Pipeline()
+    for frame in sequence_frames(sequence):
+        pipeline.add(frame)
+    metrics = score_layout(pipeline.fused_rooms(), *_truth(sequence.apartment))
+    assert metrics.rooms_found >= metrics.n_true_rooms - 1 and metrics.mean_best_iou > 0.85, metrics
+    assert metrics.openings['door']['recall'] >= 0.6 and metrics.openings['window']['recall'] >= 0.6, metrics
+    truth = sequence.ground_truth()
+    assert len(truth['rooms']) == len(sequence.apartment.rooms) and truth['openings']

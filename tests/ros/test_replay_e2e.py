@@ -33,7 +33,12 @@ def test_replay_multi_process_recovers_the_room(rect_bag, tmp_path, capsys):
     assert (out / 'perimeter.png').stat().st_size > 10_000
     recorded = BagReader(out / 'output.mcap').topics
     assert {'/perimeter/depth', '/perimeter/labels', '/perimeter/wall_points', '/perimeter/polygon',
-            '/perimeter/markers'} <= set(recorded)
+            '/perimeter/markers', '/perimeter/rooms'} <= set(recorded)
+    # One room, and the same one in perimeter.json.
+    assert len(result['rooms']) == 1
+    room = evaluate_polygon(np.asarray(result['rooms'][0]['polygon']),
+                            read_polygon_json(rect_bag.with_name('rect.gt.json')))
+    assert room.iou > 0.85, room
     assert recorded['/perimeter/depth'][1] == 150
     assert 'polygon (' in capsys.readouterr().out
     mcap_bytes = (out / 'output.mcap').read_bytes()

@@ -318,6 +318,30 @@ perimeter_estimator:
     input_topic: /perimeter/wall_points
     # camera centres of the fused keyframes
     viewpoints_topic: /perimeter/viewpoints
+    # rooms output (one PolygonInstanceStamped each)
+    rooms_topic: /perimeter/rooms
+    # raster cell of the room split (m) [0.01, 0.2]
+    rooms_cell_m: 0.04
+    # the room split reads the wall points this far below the wall top, above doors, windows and furniture (m) [0.05, 1.5]
+    rooms_lintel_band_m: 0.35
+    # the two faces of a wall are at most this far apart (m) [0.05, 0.6]
+    rooms_max_wall_thickness_m: 0.25
+    # a free region smaller than this is not a room (m^2) [0, 50]
+    rooms_min_room_m2: 0.5
+    # a free region narrower than this everywhere is not a room (m) [0.05, 5]
+    rooms_min_room_width_m: 0.4
+    # a doorway or passage is a gap between two walls at least this long (m) [0.05, 5]
+    rooms_min_jamb_m: 0.35
+    # a gap from the floor at least this high is a door (m) [0.5, 3]
+    rooms_door_min_height_m: 1.7
+    # a window is at least this wide and this high (m) [0.05, 3]
+    rooms_window_min_width_m: 0.3
+    # a wall face is fitted to the points this close to it (m) [0.01, 0.3]
+    rooms_face_band_m: 0.05
+    # the cloud is a camera scan of wall-labelled points, which may miss the wall tops: walls seen over 1.25 m of height count wherever their tops are missing (off: only where no wall top is seen within 1 m, as furniture in a cloud is no wall); default false, here true: the fuser's wall points are a camera scan of wall-labelled surfaces, whose wall tops may not have been seen
+    rooms_scan: true
+    # at most one room split per this period (s; 0: no rooms) [0, 600]
+    rooms_period_s: 2.0
     # cell size of /perimeter/grid (m) [0.01, 1]
     grid_resolution_m: 0.05
     # thickness of the occupied wall cells (m) [0.01, 1]

@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     layout, rooms_note = None, ''
     if not args.no_rooms:
         try:
-            layout = pipeline.rooms(points_n3, args.floor_z)
+            layout = pipeline.rooms(points_n3, args.floor_z, viewpoints_n2)
             rooms_note = f', {len(layout.rooms)} rooms, ' + ', '.join(
                 f'{sum(o.kind == k for o in layout.openings)} {k}s' for k in ('door', 'window', 'opening'))
         except InputError as err:

@@ -1,4 +1,5 @@
-"""`perimeter synth OUT`: render a synthetic posed room into a contract bag plus `<name>.gt.json`."""
+"""`perimeter synth OUT`: render a synthetic posed room (or apartment) into a contract bag plus
+`<name>.gt.json` (an apartment's with its rooms, doors, windows and passages)."""
 from __future__ import annotations
 
 import argparse
@@ -7,15 +8,18 @@ from pathlib import Path
 
 def register(sub: argparse._SubParsersAction) -> None:
     from ..core.synthetic.recording import ROBOT_LAYOUTS
-    from ..core.synthetic.rooms import FLOORPLAN_KINDS
+    from ..core.synthetic.sequence import SCENE_KINDS
     from ..core.synthetic.trajectory import PATH_KINDS
     p = sub.add_parser('synth', help='render a synthetic posed room into a bag',
                        description='Renders RGB, depth and labels of a synthetic room along a scanning camera path '
                                    'with Open3D raycasting, and writes them on the contract topics.')
     p.add_argument('out', type=Path, help='bag path: NAME.mcap (bare MCAP) or a directory (rosbag2)')
-    p.add_argument('--kind', choices=FLOORPLAN_KINDS, default=None, help='room shape (default: random)')
+    p.add_argument('--kind', choices=SCENE_KINDS, default=None,
+                   help='room shape, or apartment (4-8 rooms walked through by a tour of every room; default: a '
+                        'random room)')
     p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--frames', type=int, default=240)
+    p.add_argument('--frames', type=int, default=None,
+                   help='frames (default 240; an apartment: as long as its tour takes at --rate)')
     p.add_argument('--width', type=int, default=320)
     p.add_argument('--height', type=int, default=240)
     p.add_argument('--rate', type=float, default=15.0, help='frame rate (Hz)')
@@ -51,9 +55,10 @@ def run(args: argparse.Namespace) -> int:
     from ..core.errors import ConfigError
     from ..core.synthetic.recording import write_robot_bag, write_sequence_bag
     from ..core.synthetic.sequence import SynthConfig, generate
-    if args.frames < 1 or args.width < 16 or args.height < 16 or args.rate <= 0:
+    n_frames = args.frames if args.frames is not None or args.kind == 'apartment' else 240
+    if (n_frames is not None and n_frames < 1) or args.width < 16 or args.height < 16 or args.rate <= 0:
         raise ConfigError('need --frames >= 1, --width/--height >= 16 and --rate > 0')
-    seq = generate(SynthConfig(seed=args.seed, kind=args.kind, n_frames=args.frames, width=args.width,
+    seq = generate(SynthConfig(seed=args.seed, kind=args.kind, n_frames=n_frames, width=args.width,
                                height=args.height, rate_hz=args.rate, clutter=not args.no_clutter,
                                path_kind=args.path, dropped_frames=args.drop_frames,
                                relocalisation=tuple(args.relocalise) if args.relocalise else None))
@@ -71,6 +76,10 @@ def run(args: argparse.Namespace) -> int:
             gt = write_robot_bag(seq, args.out, layout=args.layout, depth=args.depth or 'native',
                                  pose_source=args.pose_source, tf_rate_hz=args.tf_rate, compressed=args.compressed,
                                  progress=bar)
-    print(f'{seq.plan.kind} room, {len(seq.plan.polygon_n2)} corners, {seq.plan.area_m2:.1f} m2: {args.out}')
+    if seq.apartment is not None:
+        print(f'apartment of {len(seq.apartment.rooms)} rooms, {len(seq.apartment.openings)} openings, '
+              f'{seq.plan.area_m2:.1f} m2, {len(seq)} frames: {args.out}')
+    else:
+        print(f'{seq.plan.kind} room, {len(seq.plan.polygon_n2)} corners, {seq.plan.area_m2:.1f} m2: {args.out}')
     print(f'ground truth: {gt}')
     return 0

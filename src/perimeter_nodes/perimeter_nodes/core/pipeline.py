@@ -14,6 +14,7 @@ the tests run them through this class.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections import defaultdict
 from contextlib import contextmanager
@@ -165,9 +166,22 @@ class Pipeline:
         saw them to a closed polygon (`perimeter from-cloud`)."""
         return estimate_perimeter(points_n3, self.config.perimeter, rng, viewpoints_n2)
 
-    def rooms(self, points_n3: np.ndarray, floor_z_m: float | None = None) -> RoomLayout:
-        """The rooms stage alone: the rooms and openings of a wall cloud (n, 3) in `map`, from the
-        floor (z = floor_z_m; None: the cloud's lowest points) to the ceiling."""
+    def fused_rooms(self) -> RoomLayout:
+        """The rooms of the walls fused so far: a scan's wall points (RoomsConfig.scan), above the
+        fusion's floor height (the points' lowest where it is not known yet)."""
+        floor_z_m, _ = self.fusion.floor_z()
+        with self._timed('wall_points'):
+            viewpoints_n3 = self.fusion.viewpoints()
+            points_n3 = self.fusion.wall_points(viewpoints_n3)
         with self._timed('rooms'):
-            return find_rooms(points_n3, self.config.rooms, floor_z_m)
+            return find_rooms(points_n3, dataclasses.replace(self.config.rooms, scan=True), floor_z_m,
+                              viewpoints_n3[:, :2] if len(viewpoints_n3) else None)
+
+    def rooms(self, points_n3: np.ndarray, floor_z_m: float | None = None,
+              viewpoints_n2: np.ndarray | None = None) -> RoomLayout:
+        """The rooms stage alone: the rooms and openings of a wall cloud (n, 3) in `map`, from the
+        floor (z = floor_z_m; None: the cloud's lowest points) to the ceiling, with the camera
+        centres (v, 2) where known."""
+        with self._timed('rooms'):
+            return find_rooms(points_n3, self.config.rooms, floor_z_m, viewpoints_n2)
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Iterable
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PolygonStamped, PoseStamped
+from geometry_msgs.msg import PolygonInstanceStamped, PolygonStamped, PoseStamped
 from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
@@ -26,7 +26,7 @@ from ..core.io import topics as contract
 from ..core.io.bag import BagWriter
 from ..core.io.camera_stream import BagCamera, StreamFrame
 from ..ros.base import FRAME_DONE_HISTORY, FRAME_DONE_TOPIC, FrameStatus, parse_frame_done
-from ..ros.qos import latched_qos, sensor_qos, stream_qos
+from ..ros.qos import ROOMS_HISTORY, latched_qos, sensor_qos, stream_qos
 
 # contract input topic -> its rclpy type
 INPUT_TOPICS = {
@@ -44,6 +44,7 @@ OUTPUT_TOPICS = {
     '/perimeter/wall_points': (PointCloud2, messages.POINT_CLOUD2, latched_qos()),
     '/perimeter/viewpoints': (PointCloud2, messages.POINT_CLOUD2, latched_qos()),
     '/perimeter/polygon': (PolygonStamped, messages.POLYGON_STAMPED, latched_qos()),
+    '/perimeter/rooms': (PolygonInstanceStamped, messages.POLYGON_INSTANCE_STAMPED, latched_qos(ROOMS_HISTORY)),
     '/perimeter/markers': (MarkerArray, messages.MARKER_ARRAY, latched_qos()),
     '/perimeter/grid': (OccupancyGrid, messages.OCCUPANCY_GRID, latched_qos()),
     '/perimeter/keepout_mask': (OccupancyGrid, messages.OCCUPANCY_GRID, latched_qos()),

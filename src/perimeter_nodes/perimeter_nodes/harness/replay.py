@@ -221,13 +221,14 @@ def _play(opts: ReplayOptions, camera: BagCamera, player, supervisor: Supervisor
     play_s = (max(fused_at.values()) - t_first) if fused_at else float('nan')
     _flush_and_wait(player, opts.frame_timeout_s * 2)
     finished_at = time.monotonic()
-    tracked = _saved_perimeter(player, opts.out_dir / 'state' / ESTIMATOR_STATE_FILE, opts.frame_timeout_s, log)
+    saved = _saved_perimeter(player, opts.out_dir / 'state' / ESTIMATOR_STATE_FILE, opts.frame_timeout_s, log)
+    tracked, layout = saved if saved is not None else (None, None)
     # perimeter.json's per-stage timings come from each node's /diagnostics (one a second): wait for one
     # sent after the last frame, so that the estimator's stages are in it even for a short bag.
     player.wait_until(lambda: all(player.outputs.diagnostics_at.get(node, 0.0) > finished_at for node in NODES),
                       DIAGNOSTICS_WAIT_S)
     return _summarise(opts, player, frames_in, lost, skipped, np.asarray(camera_xyz).reshape(-1, 3), mcap_path,
-                      tracked, play_s, latency_s)
+                      tracked, play_s, latency_s, layout)
 
 
 def _flush_and_wait(player, timeout_s: float) -> None:
@@ -243,12 +244,13 @@ def _flush_and_wait(player, timeout_s: float) -> None:
 
 
 def _saved_perimeter(player, path: Path, timeout_s: float, log):
-    """The estimator's final perimeter with its per-wall and per-corner support: asks
-    `/perimeter_estimator/save` (into the replay's state_dir) and reads the file back. None, said
-    in the log, when the estimator has no perimeter or does not answer."""
+    """The estimator's final perimeter with its per-wall and per-corner support, and its rooms
+    (a RoomLayout or None): asks `/perimeter_estimator/save` (into the replay's state_dir) and reads
+    the file back. None, said in the log, when the estimator has no perimeter or does not answer."""
     from std_srvs.srv import Trigger
 
     from ..core.perimeter.tracking import TrackedPerimeter
+    from ..core.rooms.layout import RoomLayout
     from ..core.state import StateError
     if player.outputs.polygon_raw is None:
         return None
@@ -263,8 +265,10 @@ def _saved_perimeter(player, path: Path, timeout_s: float, log):
                 'perimeter.json has no wall support')
             return None
         try:
-            return TrackedPerimeter.from_json(json.loads(path.read_text()), str(path))
-        except (OSError, ValueError, StateError) as err:
+            doc = json.loads(path.read_text())
+            return TrackedPerimeter.from_json(doc, str(path)), (RoomLayout.from_json(doc['layout'])
+                                                                 if 'layout' in doc else None)
+        except (OSError, ValueError, KeyError, TypeError, StateError) as err:
             log(f'[replay] cannot read the saved perimeter {path} ({err}): perimeter.json has no wall support')
             return None
     finally:
@@ -278,7 +282,7 @@ def _count(statuses: dict, status: FrameStatus) -> int:
 
 def _summarise(opts: ReplayOptions, player, frames_in: int, lost: int, skipped: int, camera_xyz_n3: np.ndarray,
                mcap_path: Path, tracked=None, play_s: float = float('nan'),
-               latency_s: np.ndarray | None = None) -> ReplayResult:
+               latency_s: np.ndarray | None = None, layout=None) -> ReplayResult:
     """Writes perimeter.json and perimeter.png. With the estimator's saved perimeter (`tracked`,
     a TrackedPerimeter) perimeter.json is that perimeter with its support: the last polygon
     published, or one its estimator computed after it and did not publish because it moved less
@@ -307,11 +311,11 @@ def _summarise(opts: ReplayOptions, player, frames_in: int, lost: int, skipped: 
         json_path = opts.out_dir / 'perimeter.json'
         write_perimeter_json(json_path, perimeter or PerimeterEstimate(polygon), stamp_ns=stamp_ns,
                              frames_in=frames_in, keyframes_used=fused, timings_ms=timings,
-                             timings_ms_by_node={n: t for n, t in by_node.items() if t})
+                             timings_ms_by_node={n: t for n, t in by_node.items() if t}, layout=layout)
     gt_path = Path(str(opts.bag).removesuffix('.mcap') + '.gt.json')
     gt = read_polygon_json(gt_path) if gt_path.is_file() else None
     png_path = opts.out_dir / 'perimeter.png'
     plot_topdown(png_path, wall_points_n3=wall_points, polygon_n2=polygon, camera_xyz_n3=camera_xyz_n3,
-                 gt_polygon_n2=gt, title=f'{opts.bag.name}: {frames_in} frames, {fused} fused')
+                 gt_polygon_n2=gt, title=f'{opts.bag.name}: {frames_in} frames, {fused} fused', layout=layout)
     return ReplayResult(polygon, frames_in, fused, dropped, lost, skipped, timings, json_path, png_path, mcap_path,
                         skipped_busy, play_s, np.zeros(0) if latency_s is None else latency_s)

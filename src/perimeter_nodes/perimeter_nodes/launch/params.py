@@ -61,6 +61,8 @@ GRAPH_CHOICES = {
     'perimeter_estimator': {
         'n_points': (2560, 'the sparse walls of RGB-only clouds need more points than the paper\'s 1280 '
                            '(docs/benchmarks.md); the shipped ClusterNet was trained at 1280'),
+        'rooms_scan': (True, "the fuser's wall points are a camera scan of wall-labelled surfaces, whose wall tops "
+                             'may not have been seen'),
     },
 }
 # each node's example of a QoS override in the params file: (the parameter naming an output, its QoS)

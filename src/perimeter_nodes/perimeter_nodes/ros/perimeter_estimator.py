@@ -9,14 +9,20 @@ Walls that the new estimate barely moves and whose support grew little keep thei
 solid, inferred walls dashed, corner spheres (red measured, orange inferred), a text per wall.
 `~/save`, `~/load`, `~/reset` save, load or clear the published perimeter; a reset (or an empty
 wall cloud, which the fuser publishes on its own reset) publishes an empty polygon and clears
-the markers; the grid keeps its last map until the next polygon."""
+the markers; the grid keeps its last map until the next polygon.
+
+Rooms: at most once per `rooms_period_s`, the wall cloud is split into rooms, doors, windows and
+passages (core/rooms); each room is published on /perimeter/rooms as a PolygonInstanceStamped
+(id = room id, stable across updates; transient_local, so a late subscriber gets every room; a
+room that is gone is published once more with an empty polygon), and the rooms, their names and
+the openings are drawn in /perimeter/markers."""
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
 import numpy as np
-from geometry_msgs.msg import PolygonStamped
+from geometry_msgs.msg import PolygonInstanceStamped, PolygonStamped
 from nav_msgs.msg import OccupancyGrid
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
@@ -26,13 +32,17 @@ from ..core.io import messages
 from ..core.navigation.grid import keepout_mask, polygon_to_grid
 from ..core.perimeter.estimator import PerimeterConfig, estimate_perimeter
 from ..core.perimeter.tracking import HoldConfig, TrackedPerimeter, track
+from ..core.rooms.layout import RoomLayout
+from ..core.rooms.segmentation import RoomsConfig, find_rooms
+from ..core.rooms.tracking import RoomTracker
 from ..core.state import StateError, atomic_write_bytes, read_state_bytes
 from .base import FrameStatus, GraphNode, run
-from .qos import latched_qos
+from .qos import ROOMS_HISTORY, latched_qos
 from .state_services import StateServices
 
 STATE_FILE = 'perimeter_estimator.json'
 STATE_FORMAT = 'perimeter-estimate-1'
+
 
 def _polygon_change_m(a_n2: np.ndarray | None, b_n2: np.ndarray) -> float:
     """Largest distance from a vertex of either polygon to the nearest vertex of the other."""
@@ -57,7 +67,11 @@ class PerimeterEstimatorNode(GraphNode):
                                   "Nav2 keepout filter mask: outside the perimeter occupied, inside free"),
             'input': self.param('input_topic', '/perimeter/wall_points', 'wall points'),
             'viewpoints': self.param('viewpoints_topic', '/perimeter/viewpoints',
-                                     'camera centres of the fused keyframes')}
+                                     'camera centres of the fused keyframes'),
+            'rooms': self.param('rooms_topic', '/perimeter/rooms', 'rooms output (one PolygonInstanceStamped each)')}
+        self.rooms_config = self.declare_config(RoomsConfig)
+        self.rooms_period_s = self.param('rooms_period_s', 2.0, 'at most one room split per this period (s; 0: no '
+                                         'rooms)', (0.0, 600.0))
         self.grid_resolution_m = self.param('grid_resolution_m', 0.05, 'cell size of /perimeter/grid (m)',
                                             (0.01, 1.0))
         self.grid_wall_thickness_m = self.param('grid_wall_thickness_m', 0.15,
@@ -76,10 +90,15 @@ class PerimeterEstimatorNode(GraphNode):
         self.viewpoints_n2: np.ndarray | None = None   # XY of the latest viewpoints, None before any
         self._pending: bytes | None = None
         self._revision = 0
+        self.layout: RoomLayout | None = None     # the rooms last published
+        self.room_tracker = RoomTracker()
+        self._rooms_due_ns = 0                     # the clock time the next room split may run at
+        self._unsplit: tuple[np.ndarray, int] | None = None
         self.polygon_pub = self.create_publisher(PolygonStamped, self.topics['polygon'], latched_qos())
         self.marker_pub = self.create_publisher(MarkerArray, self.topics['markers'], latched_qos())
         self.grid_pub = self.create_publisher(OccupancyGrid, self.topics['grid'], latched_qos())
         self.keepout_pub = self.create_publisher(OccupancyGrid, self.topics['keepout'], latched_qos())
+        self.rooms_pub = self.create_publisher(PolygonInstanceStamped, self.topics['rooms'], latched_qos(ROOMS_HISTORY))
         self.subscribe(PointCloud2, self.topics['input'], self._on_cloud, latched_qos())
         self.subscribe(PointCloud2, self.topics['viewpoints'], self._on_viewpoints, latched_qos())
         if self.publish_period_s > 0:
@@ -151,8 +170,43 @@ class PerimeterEstimatorNode(GraphNode):
                 return
         self.tracked = tracked          # the state follows what was published (or changed too little to be)
         self._revision += 1
+        self._update_rooms(points, stamp_ns)
         self.diagnostic_values['walls_held'] = f'{tracked.held}/{len(tracked.walls)}'
         self.frame_done(stamp_ns, FrameStatus.PUBLISHED if changed else FrameStatus.UNCHANGED)
+
+    def _update_rooms(self, points_n3: np.ndarray, stamp_ns: int, force: bool = False) -> None:
+        """Split the wall cloud into rooms when due (or `force`d); publish the rooms (the gone ones
+        empty) and the markers. A cloud not split waits in `_unsplit` for a save."""
+        now_ns = self.get_clock().now().nanoseconds
+        if self.rooms_period_s <= 0:
+            return
+        if now_ns < self._rooms_due_ns and not force:
+            self._unsplit = (points_n3, stamp_ns)
+            return
+        self._unsplit = None
+        self._rooms_due_ns = now_ns + int(self.rooms_period_s * 1e9)
+        try:
+            with self.timed('rooms'):
+                layout = self.room_tracker.update(find_rooms(points_n3, self.rooms_config,
+                                                             viewpoints_n2=self.viewpoints_n2))
+        except InputError as err:
+            self.warn('no_rooms', f'no rooms from {len(points_n3)} wall points: {err}')
+            return
+        self._publish_rooms(layout, stamp_ns)
+        if self.tracked is not None:        # the markers draw the rooms too
+            self.marker_pub.publish(self._outputs(self.tracked, points_n3, stamp_ns)[1])
+
+    def _publish_rooms(self, layout: RoomLayout, stamp_ns: int) -> None:
+        for room in layout.rooms:
+            self.rooms_pub.publish(messages.serialize(messages.room_to_msg(room.polygon_n2, room.id, stamp_ns,
+                                                                           self.world_frame)))
+        for room_id in self.room_tracker.removed:
+            self.rooms_pub.publish(messages.serialize(messages.room_to_msg(np.zeros((0, 2)), room_id, stamp_ns,
+                                                                           self.world_frame)))
+        self.layout = layout
+        self.diagnostic_values['rooms'] = str(len(layout.rooms))
+        self.diagnostic_values['openings'] = ', '.join(f'{sum(o.kind == k for o in layout.openings)} {k}s'
+                                                       for k in ('door', 'window', 'opening'))
 
     def _outputs(self, tracked: TrackedPerimeter, points_n3: np.ndarray | None, stamp_ns: int) -> tuple[bytes, ...]:
         """The serialized polygon, markers, grid and keepout mask of a perimeter: all made before any is published,
@@ -161,7 +215,7 @@ class PerimeterEstimatorNode(GraphNode):
         markers_raw = messages.serialize(messages.support_markers(
             tracked.polygon_n2, np.array([w.measured for w in tracked.walls]), [w.describe() for w in tracked.walls],
             np.array([c.measured for c in tracked.corners]), points_n3, stamp_ns, self.world_frame,
-            viewpoints_n2=self.viewpoints_n2))
+            viewpoints_n2=self.viewpoints_n2, layout=self.layout))
         grid = polygon_to_grid(tracked.polygon_n2, self.grid_resolution_m, wall_thickness_m=self.grid_wall_thickness_m,
                                open_edges_n=np.array([w.open for w in tracked.walls], bool))
         if grid.resolution_m != self.grid_resolution_m:
@@ -192,6 +246,13 @@ class PerimeterEstimatorNode(GraphNode):
         self.tracked, self.polygon_n2 = None, None
         self._revision += 1
         empty = np.zeros((0, 2))
+        if self.layout is not None:
+            for room in self.layout.rooms:
+                self.rooms_pub.publish(messages.serialize(messages.room_to_msg(empty, room.id, stamp_ns,
+                                                                               self.world_frame)))
+        self.layout = None
+        self.room_tracker.reset()
+        self._rooms_due_ns, self._unsplit = 0, None
         self.polygon_pub.publish(messages.serialize(messages.polygon_to_msg(empty, stamp_ns, self.world_frame)))
         self.marker_pub.publish(messages.serialize(messages.support_markers(empty, [], [], [], None, stamp_ns,
                                                                             self.world_frame)))
@@ -200,7 +261,10 @@ class PerimeterEstimatorNode(GraphNode):
     def _save(self, path: Path) -> str:
         if self.tracked is None:
             raise StateError('no perimeter to save yet: wait for the first polygon (or ~/load one)')
-        atomic_write_bytes(path, json.dumps({'format': STATE_FORMAT, **self.tracked.to_json()}).encode())
+        if self._unsplit is not None:       # the rooms of the latest walls
+            self._update_rooms(*self._unsplit, force=True)
+        rooms = {'layout': self.layout.to_json()} if self.layout is not None else {}
+        atomic_write_bytes(path, json.dumps({'format': STATE_FORMAT, **self.tracked.to_json(), **rooms}).encode())
         return f'saved a {len(self.tracked.polygon_n2)}-corner perimeter to {path}'
 
     def _load(self, path: Path) -> str:
@@ -212,6 +276,12 @@ class PerimeterEstimatorNode(GraphNode):
             raise StateError(f'the state file {path} is not a saved perimeter (format {STATE_FORMAT!r} expected); '
                              'delete it or save again')
         tracked = TrackedPerimeter.from_json(doc, str(path))
+        try:
+            layout = RoomLayout.from_json(doc['layout']) if 'layout' in doc else None
+        except (KeyError, TypeError, ValueError) as err:
+            raise StateError(f'the rooms in {path} are malformed ({err!r}); delete the file or save again') from err
+        if layout is not None:
+            self._publish_rooms(self.room_tracker.restore(layout), tracked.stamp_ns)
         try:
             self._publish(tracked, None, tracked.stamp_ns)
         except InputError as err:

@@ -45,3 +45,6 @@ def latched_qos(depth: int = 1) -> QoSProfile:
 def overridable() -> QoSOverridingOptions:
     """Options that expose OVERRIDABLE_POLICIES of one publisher or subscription as parameters."""
     return QoSOverridingOptions(OVERRIDABLE_POLICIES)
+
+
+ROOMS_HISTORY = 64        # rooms a late subscriber of /perimeter/rooms (one message per room) receives

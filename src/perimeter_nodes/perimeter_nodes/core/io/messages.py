@@ -28,6 +28,7 @@ CAMERA_INFO = 'sensor_msgs/msg/CameraInfo'
 POSE_STAMPED = 'geometry_msgs/msg/PoseStamped'
 POINT_CLOUD2 = 'sensor_msgs/msg/PointCloud2'
 POLYGON_STAMPED = 'geometry_msgs/msg/PolygonStamped'
+POLYGON_INSTANCE_STAMPED = 'geometry_msgs/msg/PolygonInstanceStamped'
 MARKER_ARRAY = 'visualization_msgs/msg/MarkerArray'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 OCCUPANCY_GRID = 'nav_msgs/msg/OccupancyGrid'
@@ -477,6 +478,14 @@ def polygon_to_msg(polygon_n2: np.ndarray, stamp_ns: int, frame_id: str = 'map',
     return T[POLYGON_STAMPED](header=make_header(stamp_ns, frame_id), polygon=T['geometry_msgs/msg/Polygon'](points=pts))
 
 
+def room_to_msg(polygon_n2: np.ndarray, room_id: int, stamp_ns: int, frame_id: str = 'map') -> Any:
+    """A room's (N, 2) counter-clockwise floor polygon (metres; N = 0: the room is gone) and its id ->
+    geometry_msgs/PolygonInstanceStamped."""
+    pts = [T['geometry_msgs/msg/Point32'](x=float(x), y=float(y), z=0.0) for x, y in np.asarray(polygon_n2).reshape(-1, 2)]
+    instance = T['geometry_msgs/msg/PolygonInstance'](polygon=T['geometry_msgs/msg/Polygon'](points=pts), id=int(room_id))
+    return T[POLYGON_INSTANCE_STAMPED](header=make_header(stamp_ns, frame_id), polygon=instance)
+
+
 def msg_to_polygon(msg: Any) -> np.ndarray:
     return np.array([[p.x, p.y] for p in msg.polygon.points], dtype=np.float64).reshape(-1, 2)
 
@@ -526,8 +535,9 @@ def dashed_segments(start_2: np.ndarray, end_2: np.ndarray, dash_m: float = 0.2,
 def support_markers(polygon_n2: np.ndarray, measured_n: np.ndarray, wall_texts: list[str],
                     corner_measured_n: np.ndarray, wall_points_n3: np.ndarray | None, stamp_ns: int,
                     frame_id: str = 'map', height_m: float = 0.0, text_height_m: float = 0.15,
-                    viewpoints_n2: np.ndarray | None = None) -> Any:
-    """MarkerArray of a perimeter with its support, replacing all earlier markers (DELETEALL
+                    viewpoints_n2: np.ndarray | None = None, layout: Any = None) -> Any:
+    """MarkerArray of a perimeter with its support, and the rooms and openings of `layout`
+    (`layout_markers`) where given, replacing all earlier markers (DELETEALL
     first): measured walls as solid green lines, inferred walls dashed orange (LINE_LIST dashes),
     corners as spheres (red measured, orange inferred), one text per wall (wall_texts[i] at the
     middle of edge i -> i+1, namespace 'wall_support', id i), a subsample of the wall points, and
@@ -570,7 +580,35 @@ def support_markers(polygon_n2: np.ndarray, measured_n: np.ndarray, wall_texts: 
     if viewpoints_n2 is not None and len(viewpoints_n2):
         markers.append(_marker('viewpoints', 5, MARKER_POINTS, stamp_ns, frame_id, 0.05, _color(0.8, 0.8, 0.8, 0.9),
                                [_point(x, y, height_m) for x, y in np.asarray(viewpoints_n2, float)[:, :2]]))
+    if layout is not None:
+        markers += layout_markers(layout, stamp_ns, frame_id)
     return T[MARKER_ARRAY](markers=markers)
+
+
+OPENING_COLOURS = {'door': (0.9, 0.45, 0.1), 'window': (0.2, 0.7, 0.95), 'opening': (0.6, 0.3, 0.8)}
+
+
+def layout_markers(layout: Any, stamp_ns: int, frame_id: str = 'map', text_height_m: float = 0.3) -> list:
+    """Markers of a room layout (core.rooms.layout.RoomLayout), to add to a MarkerArray: each room's
+    outline (namespace 'rooms', id = room id) and name ('room_names'), each opening a thick line of
+    its kind's colour at its mid height ('openings')."""
+    markers = []
+    for room in layout.rooms:
+        ring = np.vstack([room.polygon_n2, room.polygon_n2[:1]])
+        points = [_point(x, y, 0.02) for a, b in zip(ring[:-1], ring[1:]) for x, y in (a, b)]
+        markers.append(_marker('rooms', int(room.id), MARKER_LINE_LIST, stamp_ns, frame_id, 0.03,
+                               _color(0.95, 0.95, 0.3), points))
+        label = _marker('room_names', int(room.id), MARKER_TEXT_VIEW_FACING, stamp_ns, frame_id, text_height_m,
+                        _color(1.0, 1.0, 0.6), [])
+        centre_2 = np.mean(room.polygon_n2, axis=0)
+        label.pose.position = _point(centre_2[0], centre_2[1], 1.0)
+        label.text = f'room {room.id} ({room.area_m2:.1f} m2)'
+        markers.append(label)
+    for i, o in enumerate(layout.openings):
+        z = 0.5 * (o.bottom_m + o.top_m)
+        markers.append(_marker('openings', i, MARKER_LINE_LIST, stamp_ns, frame_id, 0.12,
+                               _color(*OPENING_COLOURS[o.kind]), [_point(*o.p0_2, z), _point(*o.p1_2, z)]))
+    return markers
 
 
 def grid_to_msg(cells_hw: np.ndarray, resolution_m: float, origin_xy_m: tuple[float, float], stamp_ns: int,

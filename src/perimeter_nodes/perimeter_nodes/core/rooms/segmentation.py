@@ -26,29 +26,41 @@ MIN_WALL_TOP_M = 1.5
 AXIS_SNAP_DEG = 10.0
 MIN_CELL_POINTS = 8
 TOP_REACH_M = 1.0
-BAND_FLOOR_M = 1.8           # furniture tops stay below this; door lintels and ceilings above
+HEIGHT_BIN_M = 0.25
+TALL_M = 1.25               # walls seen over this much height count where their tops were not seen
+BAND_FLOOR_M = 1.2           # where the wall tops were not seen, the walls above this (most furniture is lower)
 MAX_CELL_M = 0.12
+UNSEEN_DOOR_HEAD_M = 2.05        # the head of a door whose lintel a scan did not see
+MAX_CELLS = 4_000_000          # the raster's size, whatever the cloud's extent
 
 
 @dataclass(frozen=True)
 class RoomsConfig:
     """Settings of the room split and the opening detection."""
 
-    cell_m: float = setting(0.04, 'raster cell of the room split (m)', (0.01, 0.2))
-    lintel_band_m: float = setting(0.35, 'the room split reads the wall points this far below the wall top, '
-                                         'above doors, windows and furniture (m)', (0.05, 1.5))
+    cell_m: float = setting(0.04, 'raster cell of the room split (m)', (0.01, 0.2), name='rooms_cell_m')
+    lintel_band_m: float = setting(0.35, 'the room split reads the wall points this far below the wall top, above '
+                                         'doors, windows and furniture (m)', (0.05, 1.5), name='rooms_lintel_band_m')
     max_wall_thickness_m: float = setting(0.25, 'the two faces of a wall are at most this far apart (m)',
-                                          (0.05, 0.6))
-    min_room_m2: float = setting(0.5, 'a free region smaller than this is not a room (m^2)', (0.0, 50.0))
+                                          (0.05, 0.6), name='rooms_max_wall_thickness_m')
+    min_room_m2: float = setting(0.5, 'a free region smaller than this is not a room (m^2)', (0.0, 50.0),
+                                 name='rooms_min_room_m2')
     min_room_width_m: float = setting(0.4, 'a free region narrower than this everywhere is not a room (m)',
-                                      (0.05, 5.0))
-    min_jamb_m: float = setting(0.35, 'an open passage is a gap between two walls at least this long (m)',
-                                (0.05, 5.0))
-    passage_width_m: tuple = (0.5, 3.0)
-    door_min_height_m: float = setting(1.7, 'a gap from the floor at least this high is a door (m)', (0.5, 3.0))
+                                      (0.05, 5.0), name='rooms_min_room_width_m')
+    min_jamb_m: float = setting(0.35, 'a doorway or passage is a gap between two walls at least this long (m)',
+                                (0.05, 5.0), name='rooms_min_jamb_m')
+    passage_width_m: tuple = (0.3, 3.0)       # a scan narrows a doorway by its jambs blurring into it
+    door_min_height_m: float = setting(1.7, 'a gap from the floor at least this high is a door (m)', (0.5, 3.0),
+                                       name='rooms_door_min_height_m')
     door_width_m: tuple = (0.5, 2.0)
-    window_min_width_m: float = setting(0.3, 'a window is at least this wide and this high (m)', (0.05, 3.0))
-    face_band_m: float = setting(0.05, 'a wall face is fitted to the points this close to it (m)', (0.01, 0.3))
+    window_min_width_m: float = setting(0.3, 'a window is at least this wide and this high (m)', (0.05, 3.0),
+                                        name='rooms_window_min_width_m')
+    face_band_m: float = setting(0.05, 'a wall face is fitted to the points this close to it (m)', (0.01, 0.3),
+                                 name='rooms_face_band_m')
+    scan: bool = setting(False, 'the cloud is a camera scan of wall-labelled points, which may miss the wall tops: '
+                                'walls seen over 1.25 m of height count wherever their tops are missing (off: only '
+                                'where no wall top is seen within 1 m, as furniture in a cloud is no wall)',
+                         name='rooms_scan')
 
     def __post_init__(self) -> None:
         for name in ('passage_width_m', 'door_width_m'):
@@ -135,9 +147,10 @@ def _free_end(wall: np.ndarray, r: int, c0: int, c1: int, near: int, far: int) -
     return False
 
 
-def _passages(wall: np.ndarray, any_points: np.ndarray, cell: float, config: RoomsConfig) -> np.ndarray:
-    """Cells of the open passages: along rows (and, transposed, columns), a gap of passage width
-    with no points at any height between two wall runs of at least min_jamb_m that both end freely."""
+def _passages(wall: np.ndarray, below_door: np.ndarray, cell: float, config: RoomsConfig) -> np.ndarray:
+    """Cells of the doorways and open passages that the wall raster leaves open (a lintel not seen,
+    or none): along rows (and, transposed, columns), a gap of passage width with no points below
+    door height between two wall runs of at least min_jamb_m that both end freely."""
     lo, hi = (int(round(w / cell)) for w in config.passage_width_m)
     min_run = int(round(config.min_jamb_m / cell))
     near = int(np.ceil(config.max_wall_thickness_m / cell)) + 1
@@ -145,7 +158,7 @@ def _passages(wall: np.ndarray, any_points: np.ndarray, cell: float, config: Roo
     look = max(2, int(round(0.1 / cell)))
     fill = np.zeros_like(wall)
     for transpose in (False, True):
-        w, pts, out = (wall.T, any_points.T, fill.T) if transpose else (wall, any_points, fill)
+        w, pts, out = (wall.T, below_door.T, fill.T) if transpose else (wall, below_door, fill)
         for r in range(w.shape[0]):
             runs = _runs(w[r])
             if len(runs) < 2:
@@ -154,7 +167,8 @@ def _passages(wall: np.ndarray, any_points: np.ndarray, cell: float, config: Roo
                 gap = s1 - e0
                 if not (lo <= gap <= hi and e0 - s0 >= min_run and e1 - s1 >= min_run):
                     continue
-                if pts[r, e0:s1].mean() > 0.1:
+                inside = pts[r, e0 + 2:s1 - 2] if gap > 4 else pts[r, e0:s1]     # the jambs at its ends aside
+                if inside.mean() > 0.1:
                     continue
                 if _free_end(w, r, e0 - look, e0, near, far) and _free_end(w, r, s1, s1 + look, near, far):
                     out[r, e0:s1] = True
@@ -220,6 +234,11 @@ def _outline(mask: np.ndarray, grid: _Grid) -> np.ndarray | None:
     return uv_k2
 
 
+def _cell_for(extent_2: np.ndarray) -> float:
+    """The smallest cell that keeps a raster of this extent (metres, 1 m margins) to MAX_CELLS."""
+    return float(np.sqrt(np.prod(np.asarray(extent_2) + 2.0) / MAX_CELLS))
+
+
 def _cell_size(wall_uv_n2: np.ndarray, top_m: float, config: RoomsConfig) -> float:
     """The raster cell: config.cell_m, or coarser for a sparse cloud, so that a wall cell of the
     lintel band holds about MIN_CELL_POINTS points (the wall length is read off a 10 cm raster)."""
@@ -231,37 +250,91 @@ def _cell_size(wall_uv_n2: np.ndarray, top_m: float, config: RoomsConfig) -> flo
     return float(np.clip(cell, config.cell_m, MAX_CELL_M))
 
 
-def _passage_segments(passage: np.ndarray, grid: _Grid) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Each passage's span (uv metres): from end to end of its cells along its long axis, at their middle."""
+def _height_extent(grid: _Grid, uv_n2: np.ndarray, z_n: np.ndarray, top_m: float) -> np.ndarray:
+    """Cells whose points fill at least TALL_M of height, in HEIGHT_BIN_M bins from 0.3 m up."""
+    sel = (z_n > 0.3) & (z_n < top_m)
+    n_bins = max(int(np.ceil((top_m - 0.3) / HEIGHT_BIN_M)), 1)
+    rows, cols = grid.cells(uv_n2[sel])
+    bins = np.clip(((z_n[sel] - 0.3) / HEIGHT_BIN_M).astype(int), 0, n_bins - 1)
+    filled = np.zeros((*grid.shape, n_bins), dtype=bool)
+    filled[rows, cols, bins] = True
+    return filled.sum(axis=2) * HEIGHT_BIN_M >= TALL_M
+
+
+def _passage_openings(passage: np.ndarray, lintel_z: np.ndarray, z_max: np.ndarray, grid: _Grid, top_m: float,
+                      config: RoomsConfig) -> list[Opening]:
+    """Each closed gap as an opening (uv metres, from end to end of its cells along its long axis,
+    at their middle). lintel_z: the lowest point above door height of each cell (inf: none); z_max:
+    the highest point of each cell. Over most of the gap a lintel: a door up to it. No lintel,
+    and the walls beside the gap seen well above door height: an open passage. No lintel, but the
+    walls beside it not seen that high (a scan that never looked up there): a door, of the usual
+    head height UNSEEN_DOOR_HEAD_M, since doors are far more common than passages."""
     n_pass, pass_labels = cv2.connectedComponents(passage.astype(np.uint8), connectivity=8)
-    segments = []
+    out = []
     for label in range(1, n_pass):
-        centres = grid.centre(*np.nonzero(pass_labels == label))
-        along = int(np.ptp(centres[:, 0]) < np.ptp(centres[:, 1]))
+        rows, cols = np.nonzero(pass_labels == label)
+        centres = grid.centre(rows, cols)
+        along = int(np.ptp(centres[:, 0]) < np.ptp(centres[:, 1]))      # 0: the gap runs along u (columns)
         p0, p1 = np.zeros(2), np.zeros(2)
         p0[along], p1[along] = centres[:, along].min() - grid.cell_m / 2, centres[:, along].max() + grid.cell_m / 2
         p0[1 - along] = p1[1 - along] = float(np.median(centres[:, 1 - along]))
-        segments.append((p0, p1))
-    return segments
+        # Over the gap (not its ends, where the jambs are), across the whole wall's thickness.
+        span, other = (cols, rows) if along == 0 else (rows, cols)
+        inner = (span > span.min() + 1) & (span < span.max() - 1)
+        across = np.clip(other[inner, None] + np.arange(-3, 4), 0, grid.shape[1 - along] - 1)
+        heads = (lintel_z[across, span[inner, None]] if along == 0 else lintel_z[span[inner, None], across]).min(axis=1)
+        # The jambs: the wall cells just beyond both ends of the gap.
+        beyond = np.concatenate([np.arange(span.min() - 4, span.min()), np.arange(span.max() + 1, span.max() + 5)])
+        beyond = np.clip(beyond, 0, grid.shape[along] - 1)
+        line = int(np.median(other))
+        jambs = z_max[line, beyond] if along == 0 else z_max[beyond, line]
+        jamb_top = float(np.max(jambs)) if len(jambs) else -np.inf
+        if len(heads) and np.isfinite(heads).mean() > 0.5:
+            out.append(Opening('door', p0, p1, 0.0, float(np.median(heads[np.isfinite(heads)]))))
+        elif jamb_top > config.door_min_height_m + 0.4:
+            out.append(Opening('opening', p0, p1, 0.0, top_m))
+        else:
+            out.append(Opening('door', p0, p1, 0.0, min(UNSEEN_DOOR_HEAD_M, top_m)))
+    return out
 
 
-def _split(wall: np.ndarray, low: np.ndarray, any_points: np.ndarray, cell: float, config: RoomsConfig
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _outside(blocked: np.ndarray, cell: float) -> np.ndarray:
+    """What the raster's border reaches without crossing a blocked cell or a gap of up to 0.6 m
+    between blocked cells (the flood runs on the blocked cells widened by 0.3 m, and is widened
+    back by as much up to them)."""
+    disk = _disk(int(round(0.3 / cell)))
+    widened = cv2.dilate(blocked.astype(np.uint8), disk)
+    _, parts = cv2.connectedComponents((widened == 0).astype(np.uint8), connectivity=4)
+    border = np.unique(np.concatenate([parts[0], parts[-1], parts[:, 0], parts[:, -1]]))
+    flooded = np.isin(parts, border[border > 0])
+    return (cv2.dilate(flooded.astype(np.uint8), disk) > 0) & ~blocked
+
+
+def _split(wall: np.ndarray, barrier: np.ndarray, below_door: np.ndarray, cell: float, config: RoomsConfig,
+           viewpoints: np.ndarray | None) -> tuple[np.ndarray, int, np.ndarray]:
     """(free-region labels, their count, passage cells) of the raster inside the outer walls.
 
-    Outside is what the raster's border reaches without crossing a wall or the wall's foot (closed
-    over small gaps). Open passages join rooms: one that opens to the outside (a notch between two
-    wings of a building looks the same as an open garage door) or that has the same free region
-    on both sides is left open."""
-    barrier = cv2.morphologyEx((wall | low).astype(np.uint8), cv2.MORPH_CLOSE, _disk(int(round(0.3 / cell))))
-    _, parts = cv2.connectedComponents((barrier == 0).astype(np.uint8), connectivity=4)
-    border = np.unique(np.concatenate([parts[0], parts[-1], parts[:, 0], parts[:, -1]]))
-    outside = np.isin(parts, border[border > 0])
-    passage = _passages(wall, any_points, cell, config)
-    n_pass, pass_labels = cv2.connectedComponents(passage.astype(np.uint8), connectivity=8)
+    Outside is what the raster's border reaches without crossing a `barrier` cell (wall points at
+    any height). Doorways and passages close rooms off. One that opens to the outside closes a
+    room only where a camera stood inside it (`viewpoints`, a bool raster): a notch between two
+    wings of a building looks the same as a room with an open front door. One with the same free
+    region on both sides is left open."""
     ring = np.ones((5, 5), np.uint8)
+    outside = _outside(wall | barrier, cell)
+    passage = _passages(wall, below_door, cell, config)
+    n_pass, pass_labels = cv2.connectedComponents(passage.astype(np.uint8), connectivity=8)
     touching = np.unique(pass_labels[cv2.dilate(outside.astype(np.uint8), ring) > 0])
-    passage &= ~np.isin(pass_labels, touching[touching > 0])
+    exterior = np.isin(pass_labels, touching[touching > 0])
+    if viewpoints is not None and exterior.any():
+        # Closed by its exterior doorways, a region outside before is a room where a camera stood in it.
+        closed_outside = _outside(wall | barrier | passage, cell)
+        n_parts, parts = cv2.connectedComponents((outside & ~closed_outside & ~wall & ~passage).astype(np.uint8),
+                                                 connectivity=4)
+        entered = np.unique(parts[viewpoints & (parts > 0)])
+        outside = closed_outside | (outside & ~np.isin(parts, entered) & ~wall & ~passage)
+        touching = np.unique(pass_labels[cv2.dilate(outside.astype(np.uint8), ring) > 0])
+        exterior = np.isin(pass_labels, touching[touching > 0])
+    passage &= ~exterior
     n_labels, labels = cv2.connectedComponents((~outside & ~wall & ~passage).astype(np.uint8), connectivity=4)
     joining = []
     for label in range(1, n_pass):
@@ -277,11 +350,13 @@ def _split(wall: np.ndarray, low: np.ndarray, any_points: np.ndarray, cell: floa
     return labels, n_labels, passage
 
 
-def find_rooms(points_n3: np.ndarray, config: RoomsConfig = RoomsConfig(), floor_z_m: float | None = None
-               ) -> RoomLayout:
+def find_rooms(points_n3: np.ndarray, config: RoomsConfig = RoomsConfig(), floor_z_m: float | None = None,
+               viewpoints_n2: np.ndarray | None = None) -> RoomLayout:
     """Rooms and openings of a wall cloud (n, 3) in `map` (see the module docstring).
 
     floor_z_m: the floor's height in `map`; None takes the 0.5th percentile of the points' z.
+    viewpoints_n2: where the cameras that saw the walls stood (XY, m), when known: a region
+    behind a doorway to the outside is a room where a camera stood in it.
     """
     points_n3 = np.asarray(points_n3, dtype=np.float64)
     if points_n3.ndim != 2 or points_n3.shape[1] != 3:
@@ -295,10 +370,14 @@ def find_rooms(points_n3: np.ndarray, config: RoomsConfig = RoomsConfig(), floor
     if top_m < MIN_WALL_TOP_M:
         raise InputError(f'the walls reach {top_m:.2f} m above the floor (z = {floor:.2f}): rooms need walls '
                          f'at least {MIN_WALL_TOP_M} m high; check the up axis and floor_z_m')
-    R_22 = _rotation(-dominant_angle_rad(points_n3[:, :2], config.cell_m))
+    # Far strays would make the raster huge: the extent is that of all but 0.1 % of the points.
+    lo_2, hi_2 = np.quantile(points_n3[:, :2], [0.001, 0.999], axis=0)
+    near = np.all((points_n3[:, :2] >= lo_2 - 1.0) & (points_n3[:, :2] <= hi_2 + 1.0), axis=1)
+    points_n3, z_n = points_n3[near], z_n[near]
+    R_22 = _rotation(-dominant_angle_rad(points_n3[:, :2], max(config.cell_m, _cell_for(hi_2 - lo_2))))
     uv_n2 = points_n3[:, :2] @ R_22.T
     in_walls = (z_n > 0.05) & (z_n < top_m + 0.1)
-    cell = _cell_size(uv_n2[in_walls], top_m, config)
+    cell = max(_cell_size(uv_n2[in_walls], top_m, config), _cell_for(np.ptp(uv_n2, axis=0)))
     lo = uv_n2.min(axis=0) - 1.0
     grid = _Grid(lo, cell, tuple(np.ceil((uv_n2.max(axis=0) + 1.0 - lo) / cell).astype(int)[::-1]))
 
@@ -311,10 +390,24 @@ def find_rooms(points_n3: np.ndarray, config: RoomsConfig = RoomsConfig(), floor
     band_lo = np.maximum(z_top[rows, cols] - config.lintel_band_m, min(BAND_FLOOR_M, top_m - config.lintel_band_m))
     in_band = np.zeros(len(z_n), dtype=bool)
     in_band[np.flatnonzero(in_walls)] = z_n[in_walls] > band_lo
-    wall = _occupied(grid.count(uv_n2[in_band]))
+    any_points = _occupied(grid.count(uv_n2[in_walls]))
+    # A wall: points under its top, or, where a scan did not see its top (a camera close to it,
+    # looking down), points over at least TALL_M of height (higher than furniture).
+    unseen_top = np.ones(grid.shape, bool) if config.scan else z_top < top_m - config.lintel_band_m
+    wall = _occupied(grid.count(uv_n2[in_band])) | (_height_extent(grid, uv_n2, z_n, top_m) & any_points & unseen_top)
     wall = cv2.morphologyEx(wall.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
-    low = _occupied(grid.count(uv_n2[(z_n > 0.05) & (z_n < 0.5)]))
-    labels, n_labels, passage = _split(wall, low, _occupied(grid.count(uv_n2[in_walls])), cell, config)
+    door_z = config.door_min_height_m
+    below_door = _occupied(grid.count(uv_n2[(z_n > 0.05) & (z_n < door_z)]))
+    over = (z_n > door_z) & in_walls
+    lintel_z = np.full(grid.shape, np.inf, dtype=np.float32)
+    np.minimum.at(lintel_z, grid.cells(uv_n2[over]), z_n[over])
+    z_max = np.full(grid.shape, -np.inf, dtype=np.float32)
+    np.maximum.at(z_max, grid.cells(uv_n2[in_walls]), z_n[in_walls])
+    viewpoints = None
+    if viewpoints_n2 is not None and len(viewpoints_n2):
+        viewpoints = np.zeros(grid.shape, dtype=bool)
+        viewpoints[grid.cells(np.asarray(viewpoints_n2, dtype=np.float64)[:, :2] @ R_22.T)] = True
+    labels, n_labels, passage = _split(wall, any_points, below_door, cell, config, viewpoints)
 
     # Rooms: free regions wide and large enough, their outlines fitted to the wall faces.
     distance = cv2.distanceTransform((labels > 0).astype(np.uint8), cv2.DIST_L2, 5)
@@ -335,7 +428,7 @@ def find_rooms(points_n3: np.ndarray, config: RoomsConfig = RoomsConfig(), floor
         room_labels[mask] = len(rooms_uv)
 
     openings_uv = find_openings(rooms_uv, uv_n2, z_n, top_m, config)
-    openings_uv += [Opening('opening', p0, p1, 0.0, top_m) for p0, p1 in _passage_segments(passage, grid)]
+    openings_uv += _passage_openings(passage, lintel_z, z_max, grid, top_m, config)
     R_back = R_22.T
     openings = []
     for o in merge_openings(openings_uv):

@@ -85,8 +85,14 @@ def build_scene(plan: FloorPlan, rng: np.random.Generator, clutter: bool = True)
     add_furniture(builder, palette, rng, placed)
     if clutter:
         _add_wall_art(builder, plan, palette, rng)
-    surfaces = builder.build()
+    return raycastable(plan, builder.build(), build_texture_pyramid(palette.materials), _sample_lighting(plan, rng),
+                       tuple(footprint_m2(design, *pose) for design, *pose in placed),
+                       tuple(design.height_m for design, *_ in placed))
 
+
+def raycastable(plan: FloorPlan, surfaces: TriangleSoup, textures: TexturePyramid, lighting: Lighting,
+                furniture_footprints_m2: tuple[np.ndarray, ...], furniture_heights_m: tuple[float, ...]) -> SynthScene:
+    """The SynthScene of built surfaces: their Open3D ray-casting scene, normals and texture maps."""
     vertices_t33 = surfaces.vertices_t33
     normals_t3 = np.cross(vertices_t33[:, 1] - vertices_t33[:, 0], vertices_t33[:, 2] - vertices_t33[:, 0])
     normals_t3 /= np.linalg.norm(normals_t3, axis=1, keepdims=True)
@@ -98,9 +104,8 @@ def build_scene(plan: FloorPlan, rng: np.random.Generator, clutter: bool = True)
                             o3d.core.Tensor(np.arange(3 * len(vertices_t33), dtype=np.uint32).reshape(-1, 3)))
     return SynthScene(plan, raycaster, surfaces, np.ascontiguousarray(normals_t3.T, dtype=np.float32),
                       np.ascontiguousarray(texture_map_t8.T, dtype=np.float32),
-                      np.linalg.norm(u_t3, axis=1).astype(np.float32), build_texture_pyramid(palette.materials),
-                      _sample_lighting(plan, rng), tuple(footprint_m2(design, *pose) for design, *pose in placed),
-                      tuple(design.height_m for design, *_ in placed))
+                      np.linalg.norm(u_t3, axis=1).astype(np.float32), textures, lighting,
+                      furniture_footprints_m2, furniture_heights_m)
 
 
 def _edge_frame(plan: FloorPlan, edge: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:

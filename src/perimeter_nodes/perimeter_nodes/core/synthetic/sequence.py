@@ -1,4 +1,5 @@
-"""A synthetic posed camera sequence of one random room, rendered lazily frame by frame.
+"""A synthetic posed camera sequence of one random room (or a whole apartment: kind 'apartment'),
+rendered lazily frame by frame.
 
 Everything is drawn from independent random streams of one seed, so a seed gives byte-identical
 frames no matter which frames are rendered or in which order.
@@ -12,6 +13,8 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..types import Intrinsics
+from .apartment import Apartment, sample_apartment
+from .apartment_scene import apartment_tour, build_apartment_scene
 from .render import RenderedView, SensorModel, render
 from .rooms import FLOORPLAN_KINDS, FloorPlan, sample_floorplan
 from .scene import SynthScene, build_scene
@@ -21,12 +24,15 @@ FIRST_STAMP_NS = 1_700_000_000 * 10**9      # stamp of frame 0
 HFOV_RANGE_DEG = (60.0, 70.0)
 OCCLUDER_HEIGHT_M = 1.2                     # furniture taller than this hides the wall behind it
 _PLAN, _SCENE, _PATH, _CAMERA, _NOISE, _DROPS = range(6)     # random stream ids
+SCENE_KINDS = (*FLOORPLAN_KINDS, 'apartment')
 
 
 @dataclass(frozen=True)
 class SynthConfig:
-    """What to generate. kind: floor plan kind (None: random); path_kind: one of PATH_KINDS (None:
-    random, mostly walk); hfov_deg: horizontal field of view (None: random in 60-70 degrees);
+    """What to generate. kind: floor plan kind, or 'apartment' (4-8 rooms, walked through by a tour
+    of every room squeezed or stretched to n_frames, or as long as it takes at rate_hz with n_frames
+    None; path_kind must be None), None: random room;
+    path_kind: one of PATH_KINDS (None: random, mostly walk); hfov_deg: horizontal field of view (None: random in 60-70 degrees);
     rate_hz: frame rate; noise: add sensor noise to the images; dropped_frames: the fraction of the
     n_frames lost by the stream, in bursts of 1-4 frames (the stamps skip them); relocalisation:
     (dx_m, dy_m, yaw_deg) of a map frame that the poses of the first half of the stream are given in
@@ -35,7 +41,7 @@ class SynthConfig:
 
     seed: int = 0
     kind: str | None = None
-    n_frames: int = 200
+    n_frames: int | None = 200
     width: int = 320
     height: int = 240
     rate_hz: float = 15.0
@@ -47,11 +53,17 @@ class SynthConfig:
     relocalisation: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
-        if self.kind is not None and self.kind not in FLOORPLAN_KINDS:
-            raise ConfigError(f'unknown floor plan kind {self.kind!r}: use one of {FLOORPLAN_KINDS} or None')
+        if self.kind is not None and self.kind not in SCENE_KINDS:
+            raise ConfigError(f'unknown floor plan kind {self.kind!r}: use one of {SCENE_KINDS} or None')
+        if self.kind == 'apartment' and self.path_kind is not None:
+            raise ConfigError(f"an apartment is walked by its own tour of the rooms: give no path_kind "
+                              f"(got {self.path_kind!r})")
         if self.path_kind is not None and self.path_kind not in PATH_KINDS:
             raise ConfigError(f'unknown path kind {self.path_kind!r}: use one of {PATH_KINDS} or None')
-        if self.n_frames < 1 or self.width < 8 or self.height < 8 or not self.rate_hz > 0:
+        if self.n_frames is None and self.kind != 'apartment':
+            raise ConfigError('n_frames None (as long as the tour takes) is for kind apartment only: give n_frames')
+        too_few = self.n_frames is not None and self.n_frames < 1
+        if too_few or self.width < 8 or self.height < 8 or not self.rate_hz > 0:
             raise ConfigError(f'need n_frames >= 1, an image of at least 8 x 8 and rate_hz > 0, got {self}')
         if self.hfov_deg is not None and not 10.0 <= self.hfov_deg <= 150.0:
             raise ConfigError(f'hfov_deg={self.hfov_deg} is outside 10-150 degrees')
@@ -81,6 +93,7 @@ class SynthSequence:
     stamps_ns: np.ndarray
     exposure_n: np.ndarray
     published_poses_n44: np.ndarray
+    apartment: Apartment | None = None
 
     def __len__(self) -> int:
         return len(self.poses_n44)
@@ -96,15 +109,28 @@ class SynthSequence:
             yield int(self.stamps_ns[index]), self.render_frame(index)
 
     def ground_truth(self) -> dict:
-        """The `.gt.json` content: the exterior wall polygon (ccw, metres) and room height in `map`."""
-        return {'frame_id': 'map', 'polygon': self.plan.polygon_n2.tolist(), 'height': self.plan.height_m}
+        """The `.gt.json` content: the exterior wall polygon (ccw, metres) and room height in `map`;
+        an apartment's also its rooms and openings (the layout of perimeter.json, plus room names)."""
+        doc = {'frame_id': 'map', 'polygon': self.plan.polygon_n2.tolist(), 'height': self.plan.height_m}
+        if self.apartment is not None:
+            doc['rooms'] = [{'id': r.id, 'name': r.name, 'polygon': r.polygon_n2.tolist(),
+                             'area_m2': round(r.area_m2, 3)} for r in self.apartment.rooms]
+            doc['openings'] = [{'kind': o.kind, 'p0': o.p0_2.tolist(), 'p1': o.p1_2.tolist(), 'bottom_m': o.bottom_m,
+                                'top_m': o.top_m, 'rooms': list(o.rooms)} for o in self.apartment.openings]
+        return doc
 
 
 def generate(config: SynthConfig) -> SynthSequence:
     """Draw the room, scene, camera and path of `config` (no frame is rendered yet)."""
     seed = config.seed
-    plan = sample_floorplan(_stream(seed, _PLAN), config.kind)
-    scene = build_scene(plan, _stream(seed, _SCENE), clutter=config.clutter)
+    apartment = None
+    if config.kind == 'apartment':
+        apartment = sample_apartment(_stream(seed, _PLAN))
+        plan = FloorPlan(apartment.outline_n2, apartment.height_m, 'apartment')
+        scene = build_apartment_scene(apartment, _stream(seed, _SCENE), clutter=config.clutter)
+    else:
+        plan = sample_floorplan(_stream(seed, _PLAN), config.kind)
+        scene = build_scene(plan, _stream(seed, _SCENE), clutter=config.clutter)
     camera_rng = _stream(seed, _CAMERA)
     hfov_deg = config.hfov_deg if config.hfov_deg is not None else camera_rng.uniform(*HFOV_RANGE_DEG)
     focal_px = 0.5 * config.width / np.tan(np.radians(hfov_deg) / 2.0)
@@ -118,12 +144,16 @@ def generate(config: SynthConfig) -> SynthSequence:
     occluders_m2 = [footprint_m2 for footprint_m2, height_m in zip(scene.furniture_footprints_m2,
                                                                   scene.furniture_heights_m)
                     if height_m > OCCLUDER_HEIGHT_M]
-    poses_n44 = camera_path(plan, _stream(seed, _PATH), config.n_frames, config.rate_hz, path_kind,
-                            scene.furniture_footprints_m2, hfov_deg, occluders_m2)
-    t_s = np.arange(config.n_frames) / config.rate_hz
+    if apartment is not None:
+        poses_n44 = apartment_tour(apartment, _stream(seed, _PATH), config.n_frames, config.rate_hz)
+    else:
+        poses_n44 = camera_path(plan, _stream(seed, _PATH), config.n_frames, config.rate_hz, path_kind,
+                                scene.furniture_footprints_m2, hfov_deg, occluders_m2)
+    n_frames = len(poses_n44)
+    t_s = np.arange(n_frames) / config.rate_hz
     stamps_ns = FIRST_STAMP_NS + np.round(t_s * 1e9).astype(np.int64)
     exposure_n = 1.0 + 0.08 * np.sin(2 * np.pi * camera_rng.uniform(0.03, 0.1) * t_s + camera_rng.uniform(0, 6.3))
-    keep_n = _kept_frames(_stream(seed, _DROPS), config.n_frames, config.dropped_frames)
+    keep_n = _kept_frames(_stream(seed, _DROPS), n_frames, config.dropped_frames)
     poses_n44, stamps_ns, exposure_n = poses_n44[keep_n], stamps_ns[keep_n], exposure_n[keep_n]
     published_n44 = poses_n44.copy()
     if config.relocalisation is not None:
@@ -132,7 +162,8 @@ def generate(config: SynthConfig) -> SynthSequence:
         old_T_true = np.array([[c, -s, 0, dx_m], [s, c, 0, dy_m], [0, 0, 1, 0], [0, 0, 0, 1]], np.float64)
         half = len(poses_n44) // 2
         published_n44[:half] = old_T_true @ poses_n44[:half]
-    return SynthSequence(config, plan, scene, intrinsics, sensor, poses_n44, stamps_ns, exposure_n, published_n44)
+    return SynthSequence(config, plan, scene, intrinsics, sensor, poses_n44, stamps_ns, exposure_n, published_n44,
+                         apartment)
 
 
 def _kept_frames(rng: np.random.Generator, n_frames: int, fraction: float) -> np.ndarray:

@@ -1,0 +1,96 @@
+"""Rooms, doors and windows of synthetic apartment wall clouds (core.rooms through Pipeline.rooms,
+the stage `perimeter from-cloud` runs).
+
+    python benchmarks/rooms_bench.py [--split report|tune] [--n 10] [--variants dense sparse]
+
+Each apartment (core/synthetic/apartment.py: 4-8 rooms, a corridor, closets, doors, windows, an
+open passage, walls 10-20 cm) is sampled as a wall cloud: both faces of interior walls, the inner
+face of exterior walls, furniture against the walls hiding them, stray points in the rooms.
+Variants: dense (400k points, 1 cm noise, 1% stray), sparse (120k points, 2 cm noise, 3% stray).
+Seeds: `report` (9001, ...) is never used for choosing anything; `tune` (8001, ...) is.
+Scores (core/rooms/evaluation.py): each true room's best IoU; a room is found when a one-to-one
+match gives it IoU >= 0.5; an opening matches one of its kind within 0.3 m (midpoint) and 0.3 m
+(width). Prints markdown tables: per apartment, per room kind, per opening kind.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+from collections import defaultdict
+
+import numpy as np
+
+from perimeter_nodes.core.pipeline import Pipeline
+from perimeter_nodes.core.rooms.evaluation import OpeningTruth, score_layout
+from perimeter_nodes.core.synthetic.apartment import sample_apartment, sample_apartment_cloud
+
+SPLIT_SEEDS = {'tune': 8001, 'report': 9001}
+VARIANTS = {'dense': dict(n_points=400_000, noise_m=0.01, outlier_fraction=0.01),
+            'sparse': dict(n_points=120_000, noise_m=0.02, outlier_fraction=0.03)}
+
+
+def run(seed: int, variant: str) -> dict:
+    apartment = sample_apartment(np.random.default_rng(seed))
+    cloud = sample_apartment_cloud(apartment, np.random.default_rng(seed + 100_000), **VARIANTS[variant])
+    start = time.perf_counter()
+    layout = Pipeline().rooms(cloud.points_n3)
+    seconds = time.perf_counter() - start
+    metrics = score_layout(layout, [r.polygon_n2 for r in apartment.rooms],
+                           [OpeningTruth(o.kind, o.p0_2, o.p1_2) for o in apartment.openings])
+    return {'seed': seed, 'variant': variant, 'seconds': seconds, 'metrics': metrics,
+            'names': [r.name for r in apartment.rooms]}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--split', choices=tuple(SPLIT_SEEDS), default='report')
+    parser.add_argument('--n', type=int, default=10, help='apartments per variant')
+    parser.add_argument('--variants', nargs='+', choices=tuple(VARIANTS), default=list(VARIANTS))
+    args = parser.parse_args()
+    seeds = [SPLIT_SEEDS[args.split] + i for i in range(args.n)]
+    rows = [run(seed, variant) for variant in args.variants for seed in seeds]
+
+    print(f'## Apartments, split {args.split} (seeds {seeds[0]}-{seeds[-1]})\n')
+    print('| variant | seed | rooms true / found / returned | mean best IoU | doors P / R | windows P / R | '
+          'passages P / R | s |')
+    print('|---|---|---|---|---|---|---|---|')
+    for r in rows:
+        m = r['metrics']
+        o = m.openings
+        print(f"| {r['variant']} | {r['seed']} | {m.n_true_rooms} / {m.rooms_found} / {m.n_rooms} | "
+              f"{m.mean_best_iou:.3f} | " + ' | '.join(f"{o[k]['precision']:.2f} / {o[k]['recall']:.2f}"
+                                                        for k in ('door', 'window', 'opening'))
+              + f" | {r['seconds']:.1f} |")
+
+    for variant in args.variants:
+        mine = [r for r in rows if r['variant'] == variant]
+        by_kind = defaultdict(list)
+        for r in mine:
+            for name, iou in zip(r['names'], r['metrics'].best_iou_per_room):
+                by_kind[name].append(iou)
+        n_true = sum(r['metrics'].n_true_rooms for r in mine)
+        found = sum(r['metrics'].rooms_found for r in mine)
+        all_ious = [iou for r in mine for iou in r['metrics'].best_iou_per_room]
+        print(f'\n### {variant}: {found}/{n_true} rooms found, mean best IoU {np.mean(all_ious):.3f}, '
+              f'every room found in {sum(r["metrics"].rooms_found == r["metrics"].n_true_rooms == r["metrics"].n_rooms for r in mine)}'
+              f'/{len(mine)} apartments, median {statistics.median(r["seconds"] for r in mine):.1f} s an apartment\n')
+        print('| room kind | rooms | mean best IoU | min |')
+        print('|---|---|---|---|')
+        for name in sorted(by_kind):
+            print(f'| {name} | {len(by_kind[name])} | {np.mean(by_kind[name]):.3f} | {np.min(by_kind[name]):.3f} |')
+        print('\n| opening kind | true | returned | precision | recall |')
+        print('|---|---|---|---|---|')
+        for kind in ('door', 'window', 'opening'):
+            n_t = sum(r['metrics'].openings[kind]['n_true'] for r in mine)
+            n_p = sum(r['metrics'].openings[kind]['n_pred'] for r in mine)
+            tp_r = sum(r['metrics'].openings[kind]['recall'] * r['metrics'].openings[kind]['n_true'] for r in mine)
+            tp_p = sum(r['metrics'].openings[kind]['precision'] * r['metrics'].openings[kind]['n_pred'] for r in mine)
+            print(f'| {kind} | {n_t} | {n_p} | {tp_p / max(n_p, 1):.3f} | {tp_r / max(n_t, 1):.3f} |')
+    print(f'\nload average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
