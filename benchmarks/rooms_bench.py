@@ -1,12 +1,16 @@
-"""Rooms, doors and windows of synthetic apartment wall clouds (core.rooms through Pipeline.rooms,
-the stage `perimeter from-cloud` runs).
+"""Rooms, doors and windows of synthetic apartments: from wall clouds (core.rooms through
+Pipeline.rooms, the stage `perimeter from-cloud` runs), and from RGB-D scans (Pipeline.fused_rooms,
+the stages the graph runs on a replay, in one process).
 
-    python benchmarks/rooms_bench.py [--split report|tune] [--n 10] [--variants dense sparse]
+    python benchmarks/rooms_bench.py [--split report|tune] [--n 10] [--variants dense sparse rgbd]
+        [--frames 900]
 
 Each apartment (core/synthetic/apartment.py: 4-8 rooms, a corridor, closets, doors, windows, an
 open passage, walls 10-20 cm) is sampled as a wall cloud: both faces of interior walls, the inner
 face of exterior walls, furniture against the walls hiding them, stray points in the rooms.
-Variants: dense (400k points, 1 cm noise, 1% stray), sparse (120k points, 2 cm noise, 3% stray).
+Variants: dense (400k points, 1 cm noise, 1% stray), sparse (120k points, 2 cm noise, 3% stray);
+rgbd: the apartment rendered (320x240, sensor depth, 15 Hz) along its tour of every room squeezed
+into --frames frames (a minute at 15 Hz), fused frame by frame, the rooms of the fused walls.
 Seeds: `report` (9001, ...) is never used for choosing anything; `tune` (8001, ...) is.
 Scores (core/rooms/evaluation.py): each true room's best IoU; a room is found when a one-to-one
 match gives it IoU >= 0.5; an opening matches one of its kind within 0.3 m (midpoint) and 0.3 m
@@ -25,17 +29,27 @@ import numpy as np
 from perimeter_nodes.core.pipeline import Pipeline
 from perimeter_nodes.core.rooms.evaluation import OpeningTruth, score_layout
 from perimeter_nodes.core.synthetic.apartment import sample_apartment, sample_apartment_cloud
+from perimeter_nodes.core.synthetic.recording import sequence_frames
+from perimeter_nodes.core.synthetic.sequence import SynthConfig, generate
 
 SPLIT_SEEDS = {'tune': 8001, 'report': 9001}
 VARIANTS = {'dense': dict(n_points=400_000, noise_m=0.01, outlier_fraction=0.01),
             'sparse': dict(n_points=120_000, noise_m=0.02, outlier_fraction=0.03)}
 
 
-def run(seed: int, variant: str) -> dict:
-    apartment = sample_apartment(np.random.default_rng(seed))
-    cloud = sample_apartment_cloud(apartment, np.random.default_rng(seed + 100_000), **VARIANTS[variant])
-    start = time.perf_counter()
-    layout = Pipeline().rooms(cloud.points_n3)
+def run(seed: int, variant: str, frames: int) -> dict:
+    if variant == 'rgbd':
+        sequence = generate(SynthConfig(seed=seed, kind='apartment', n_frames=frames))
+        apartment, pipeline = sequence.apartment, Pipeline()
+        for frame in sequence_frames(sequence):
+            pipeline.add(frame)
+        start = time.perf_counter()
+        layout = pipeline.fused_rooms()
+    else:
+        apartment = sample_apartment(np.random.default_rng(seed))
+        cloud = sample_apartment_cloud(apartment, np.random.default_rng(seed + 100_000), **VARIANTS[variant])
+        start = time.perf_counter()
+        layout = Pipeline().rooms(cloud.points_n3)
     seconds = time.perf_counter() - start
     metrics = score_layout(layout, [r.polygon_n2 for r in apartment.rooms],
                            [OpeningTruth(o.kind, o.p0_2, o.p1_2) for o in apartment.openings])
@@ -47,10 +61,11 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--split', choices=tuple(SPLIT_SEEDS), default='report')
     parser.add_argument('--n', type=int, default=10, help='apartments per variant')
-    parser.add_argument('--variants', nargs='+', choices=tuple(VARIANTS), default=list(VARIANTS))
+    parser.add_argument('--variants', nargs='+', choices=(*VARIANTS, 'rgbd'), default=list(VARIANTS))
+    parser.add_argument('--frames', type=int, default=900, help='frames of an rgbd scan')
     args = parser.parse_args()
     seeds = [SPLIT_SEEDS[args.split] + i for i in range(args.n)]
-    rows = [run(seed, variant) for variant in args.variants for seed in seeds]
+    rows = [run(seed, variant, args.frames) for variant in args.variants for seed in seeds]
 
     print(f'## Apartments, split {args.split} (seeds {seeds[0]}-{seeds[-1]})\n')
     print('| variant | seed | rooms true / found / returned | mean best IoU | doors P / R | windows P / R | '
@@ -75,7 +90,7 @@ def main() -> int:
         all_ious = [iou for r in mine for iou in r['metrics'].best_iou_per_room]
         print(f'\n### {variant}: {found}/{n_true} rooms found, mean best IoU {np.mean(all_ious):.3f}, '
               f'every room found in {sum(r["metrics"].rooms_found == r["metrics"].n_true_rooms == r["metrics"].n_rooms for r in mine)}'
-              f'/{len(mine)} apartments, median {statistics.median(r["seconds"] for r in mine):.1f} s an apartment\n')
+              f'/{len(mine)} apartments, median {statistics.median(r["seconds"] for r in mine):.1f} s an apartment (the room split)\n')
         print('| room kind | rooms | mean best IoU | min |')
         print('|---|---|---|---|')
         for name in sorted(by_kind):

@@ -1,13 +1,14 @@
-"""Rooms and openings from a wall point cloud (`map`, metres, z up): `find_rooms`.
+"""Rooms and openings from a wall point cloud (`map`, metres, z up): `find_rooms` (docs/rooms.md).
 
 Walls reach the ceiling; doors, windows and furniture do not. So the room split is drawn from the
 wall points in a band just under the wall top (`lintel_band_m`): there the walls are closed over
-every door and window (their lintels), and furniture and clutter are absent. Rooms are the
-connected free regions of that raster inside the outer walls, after the open passages (gaps with
-no lintel between the free ends of two collinear walls) are closed. Each room's outline is then
-fitted to the points of its walls' inner faces (edges near the dominant axes snapped to them),
-and the doors and windows are read from the height profile of the points along each wall
-(core/rooms/openings.py).
+every door and window (their lintels), and furniture and clutter are absent; in a scan that did
+not see a wall's top, from the points that fill enough of its height. Rooms are the connected free
+regions of that raster inside the outer walls, after the doorways and passages the raster leaves
+open (gaps with nothing below door height between the free ends of two collinear walls) are
+closed. Each room's outline is then fitted to the points of its walls' inner faces (edges near the
+dominant axes snapped to them), and the doors and windows are read from the height profile of the
+points along each wall (core/rooms/openings.py).
 """
 from __future__ import annotations
 
@@ -22,16 +23,16 @@ from ..errors import ConfigError, InputError
 from .layout import Opening, Room, RoomLayout, RoomWall
 from .openings import find_openings, merge_openings, rooms_beside
 
-MIN_WALL_TOP_M = 1.5
-AXIS_SNAP_DEG = 10.0
-MIN_CELL_POINTS = 8
-TOP_REACH_M = 1.0
-HEIGHT_BIN_M = 0.25
-TALL_M = 1.25               # walls seen over this much height count where their tops were not seen
-BAND_FLOOR_M = 1.2           # where the wall tops were not seen, the walls above this (most furniture is lower)
+MIN_WALL_TOP_M = 1.5            # a cloud whose walls are lower is refused (wrong up axis or floor)
+AXIS_SNAP_DEG = 10.0            # outline edges this close to the dominant directions are snapped to them
+MIN_CELL_POINTS = 8             # a wall cell of the lintel band holds about this many points (sets the cell)
 MAX_CELL_M = 0.12
-UNSEEN_DOOR_HEAD_M = 2.05        # the head of a door whose lintel a scan did not see
-MAX_CELLS = 4_000_000          # the raster's size, whatever the cloud's extent
+MAX_CELLS = 4_000_000           # the raster's size, whatever the cloud's extent
+TOP_REACH_M = 1.0               # a cell's wall top: the highest point this close (past furniture at a wall)
+BAND_FLOOR_M = 1.2              # where the wall tops were not seen, the walls above this (most furniture is lower)
+HEIGHT_BIN_M = 0.25
+TALL_M = 1.25                   # points over this much height are a wall where its top was not seen
+UNSEEN_DOOR_HEAD_M = 2.05       # the head of a door whose lintel a scan did not see
 
 
 @dataclass(frozen=True)
@@ -261,6 +262,48 @@ def _height_extent(grid: _Grid, uv_n2: np.ndarray, z_n: np.ndarray, top_m: float
     return filled.sum(axis=2) * HEIGHT_BIN_M >= TALL_M
 
 
+@dataclass(frozen=True)
+class _Rasters:
+    """wall: the cells of walls; any_points: cells with wall points at any height; below_door:
+    with points below door height; lintel_z: the lowest point above door height (inf: none);
+    z_max: the highest point (-inf: none)."""
+
+    wall: np.ndarray
+    any_points: np.ndarray
+    below_door: np.ndarray
+    lintel_z: np.ndarray
+    z_max: np.ndarray
+
+
+def _rasters(grid: _Grid, uv_n2: np.ndarray, z_n: np.ndarray, in_walls: np.ndarray, top_m: float,
+             config: RoomsConfig) -> _Rasters:
+    """The rasters of a wall cloud in `grid` (uv metres, heights above the floor)."""
+    # The wall top near each cell (ceilings differ between rooms): the highest point within
+    # TOP_REACH_M, which reaches past furniture standing against a wall; never below BAND_FLOOR_M.
+    rows, cols = grid.cells(uv_n2[in_walls])
+    z_top = np.full(grid.shape, -np.inf, dtype=np.float32)
+    np.maximum.at(z_top, (rows, cols), z_n[in_walls].astype(np.float32))
+    z_top = cv2.dilate(z_top, _disk(int(round(TOP_REACH_M / grid.cell_m))))
+    band_lo = np.maximum(z_top[rows, cols] - config.lintel_band_m, min(BAND_FLOOR_M, top_m - config.lintel_band_m))
+    in_band = np.zeros(len(z_n), dtype=bool)
+    in_band[np.flatnonzero(in_walls)] = z_n[in_walls] > band_lo
+    any_points = _occupied(grid.count(uv_n2[in_walls]))
+    # A wall: points under its top, or, where a scan did not see its top (a camera close to it,
+    # looking down), points over at least TALL_M of height (higher than furniture).
+    unseen_top = np.ones(grid.shape, bool) if config.scan else z_top < top_m - config.lintel_band_m
+    tall = _height_extent(grid, uv_n2, z_n, top_m) & any_points & unseen_top
+    wall = _occupied(grid.count(uv_n2[in_band])) | tall
+    wall = cv2.morphologyEx(wall.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
+    door_z = config.door_min_height_m
+    below_door = _occupied(grid.count(uv_n2[(z_n > 0.05) & (z_n < door_z)]))
+    over = (z_n > door_z) & in_walls
+    lintel_z = np.full(grid.shape, np.inf, dtype=np.float32)
+    np.minimum.at(lintel_z, grid.cells(uv_n2[over]), z_n[over])
+    z_max = np.full(grid.shape, -np.inf, dtype=np.float32)
+    np.maximum.at(z_max, grid.cells(uv_n2[in_walls]), z_n[in_walls])
+    return _Rasters(wall, any_points, below_door, lintel_z, z_max)
+
+
 def _passage_openings(passage: np.ndarray, lintel_z: np.ndarray, z_max: np.ndarray, grid: _Grid, top_m: float,
                       config: RoomsConfig) -> list[Opening]:
     """Each closed gap as an opening (uv metres, from end to end of its cells along its long axis,
@@ -381,33 +424,13 @@ def find_rooms(points_n3: np.ndarray, config: RoomsConfig = RoomsConfig(), floor
     lo = uv_n2.min(axis=0) - 1.0
     grid = _Grid(lo, cell, tuple(np.ceil((uv_n2.max(axis=0) + 1.0 - lo) / cell).astype(int)[::-1]))
 
-    # The wall top near each cell (ceilings differ between rooms): the highest point within
-    # TOP_REACH_M, which reaches past furniture standing against a wall; never below BAND_FLOOR_M.
-    rows, cols = grid.cells(uv_n2[in_walls])
-    z_top = np.full(grid.shape, -np.inf, dtype=np.float32)
-    np.maximum.at(z_top, (rows, cols), z_n[in_walls].astype(np.float32))
-    z_top = cv2.dilate(z_top, _disk(int(round(TOP_REACH_M / cell))))
-    band_lo = np.maximum(z_top[rows, cols] - config.lintel_band_m, min(BAND_FLOOR_M, top_m - config.lintel_band_m))
-    in_band = np.zeros(len(z_n), dtype=bool)
-    in_band[np.flatnonzero(in_walls)] = z_n[in_walls] > band_lo
-    any_points = _occupied(grid.count(uv_n2[in_walls]))
-    # A wall: points under its top, or, where a scan did not see its top (a camera close to it,
-    # looking down), points over at least TALL_M of height (higher than furniture).
-    unseen_top = np.ones(grid.shape, bool) if config.scan else z_top < top_m - config.lintel_band_m
-    wall = _occupied(grid.count(uv_n2[in_band])) | (_height_extent(grid, uv_n2, z_n, top_m) & any_points & unseen_top)
-    wall = cv2.morphologyEx(wall.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
-    door_z = config.door_min_height_m
-    below_door = _occupied(grid.count(uv_n2[(z_n > 0.05) & (z_n < door_z)]))
-    over = (z_n > door_z) & in_walls
-    lintel_z = np.full(grid.shape, np.inf, dtype=np.float32)
-    np.minimum.at(lintel_z, grid.cells(uv_n2[over]), z_n[over])
-    z_max = np.full(grid.shape, -np.inf, dtype=np.float32)
-    np.maximum.at(z_max, grid.cells(uv_n2[in_walls]), z_n[in_walls])
+    rasters = _rasters(grid, uv_n2, z_n, in_walls, top_m, config)
     viewpoints = None
     if viewpoints_n2 is not None and len(viewpoints_n2):
         viewpoints = np.zeros(grid.shape, dtype=bool)
         viewpoints[grid.cells(np.asarray(viewpoints_n2, dtype=np.float64)[:, :2] @ R_22.T)] = True
-    labels, n_labels, passage = _split(wall, any_points, below_door, cell, config, viewpoints)
+    labels, n_labels, passage = _split(rasters.wall, rasters.any_points, rasters.below_door, cell, config,
+                                       viewpoints)
 
     # Rooms: free regions wide and large enough, their outlines fitted to the wall faces.
     distance = cv2.distanceTransform((labels > 0).astype(np.uint8), cv2.DIST_L2, 5)
@@ -428,7 +451,7 @@ def find_rooms(points_n3: np.ndarray, config: RoomsConfig = RoomsConfig(), floor
         room_labels[mask] = len(rooms_uv)
 
     openings_uv = find_openings(rooms_uv, uv_n2, z_n, top_m, config)
-    openings_uv += _passage_openings(passage, lintel_z, z_max, grid, top_m, config)
+    openings_uv += _passage_openings(passage, rasters.lintel_z, rasters.z_max, grid, top_m, config)
     R_back = R_22.T
     openings = []
     for o in merge_openings(openings_uv):

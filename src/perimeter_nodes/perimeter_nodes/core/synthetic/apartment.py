@@ -151,7 +151,26 @@ def _split(rng: np.random.Generator, length_m: float, min_m: float, max_m: float
 
 
 def sample_apartment(rng: np.random.Generator, rotate: bool = True) -> Apartment:
-    """A random apartment of 4-8 rooms (see the module docstring); deterministic for an rng state."""
+    """A random apartment of 4-8 rooms (see the module docstring), every room reachable through
+    doors and passages (drawn again until it is); deterministic for an rng state."""
+    while True:
+        apartment = _draw_apartment(rng, rotate)
+        if _all_reachable(apartment):
+            return apartment
+
+
+def _all_reachable(apartment: Apartment) -> bool:
+    reached = {next(r.id for r in apartment.rooms if r.name == 'living')}
+    doors = [set(o.rooms) for o in apartment.openings if o.kind != 'window' and len(o.rooms) == 2]
+    grown = True
+    while grown:
+        more = set().union(*[d for d in doors if d & reached]) if doors else set()
+        grown = not more <= reached
+        reached |= more
+    return len(reached) == len(apartment.rooms)
+
+
+def _draw_apartment(rng: np.random.Generator, rotate: bool) -> Apartment:
     height_m = float(rng.uniform(*APARTMENT_HEIGHT_RANGE_M))
     b = _Builder(float(rng.uniform(*INTERIOR_THICKNESS_RANGE_M)), float(rng.uniform(*EXTERIOR_THICKNESS_RANGE_M)))
     while True:
