@@ -251,3 +251,14 @@ def test_an_rgbd_scan_of_an_apartment_gives_its_rooms():
     assert metrics.openings['door']['recall'] >= 0.6 and metrics.openings['window']['recall'] >= 0.6, metrics
     truth = sequence.ground_truth()
     assert len(truth['rooms']) == len(sequence.apartment.rooms) and truth['openings']
+
+
+def test_synth_writes_an_apartment_bag_with_its_rooms(tmp_path):
+    from perimeter_nodes.cli import main as cli
+    bag = tmp_path / 'flat.mcap'
+    assert cli(['synth', str(bag), '--kind', 'apartment', '--seed', '3', '--frames', '30', '--width', '96',
+                '--height', '72']) == 0
+    truth = json.loads((tmp_path / 'flat.gt.json').read_text())
+    assert 4 <= len(truth['rooms']) <= 8 and {'name', 'polygon', 'id'} <= set(truth['rooms'][0])
+    assert {o['kind'] for o in truth['openings']} == {'door', 'window', 'opening'}
+    assert cli(['synth', str(bag), '--kind', 'apartment', '--path', 'spin']) == 2      # its own tour only

@@ -31,8 +31,12 @@ MAX_CELLS = 4_000_000           # the raster's size, whatever the cloud's extent
 TOP_REACH_M = 1.0               # a cell's wall top: the highest point this close (past furniture at a wall)
 BAND_FLOOR_M = 1.2              # where the wall tops were not seen, the walls above this (most furniture is lower)
 HEIGHT_BIN_M = 0.25
+WALL_HOLE_M = 0.2               # in a scan, a gap along a wall up to this long is a part not seen, not a doorway
 TALL_M = 1.25                   # points over this much height are a wall where its top was not seen
 UNSEEN_DOOR_HEAD_M = 2.05       # the head of a door whose lintel a scan did not see
+MIN_UNSEEN_DOOR_M = 0.4         # a gap with no lintel is reported as a door from this width (a scan's doorways read narrow)
+DOOR_WIDE_M = 0.85              # in a scan, a gap narrower than this with no lintel seen is a door (doorways read narrow)
+LINTEL_SEEN = 0.2               # a gap with a lintel over this fraction of its length is a door
 
 
 @dataclass(frozen=True)
@@ -53,7 +57,7 @@ class RoomsConfig:
     passage_width_m: tuple = (0.3, 3.0)       # a scan narrows a doorway by its jambs blurring into it
     door_min_height_m: float = setting(1.7, 'a gap from the floor at least this high is a door (m)', (0.5, 3.0),
                                        name='rooms_door_min_height_m')
-    door_width_m: tuple = (0.5, 2.0)
+    door_width_m: tuple = (0.5, 3.0)          # up to a garage door
     window_min_width_m: float = setting(0.3, 'a window is at least this wide and this high (m)', (0.05, 3.0),
                                         name='rooms_window_min_width_m')
     face_band_m: float = setting(0.05, 'a wall face is fitted to the points this close to it (m)', (0.01, 0.3),
@@ -293,12 +297,18 @@ def _rasters(grid: _Grid, uv_n2: np.ndarray, z_n: np.ndarray, in_walls: np.ndarr
     unseen_top = np.ones(grid.shape, bool) if config.scan else z_top < top_m - config.lintel_band_m
     tall = _height_extent(grid, uv_n2, z_n, top_m) & any_points & unseen_top
     wall = _occupied(grid.count(uv_n2[in_band])) | tall
-    wall = cv2.morphologyEx(wall.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
+    wall = cv2.morphologyEx(wall.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    if config.scan:     # holes of up to WALL_HOLE_M along the walls' directions: parts a scan did not see
+        hole = max(int(round(WALL_HOLE_M / grid.cell_m)), 1) + 2
+        wall = (wall | cv2.morphologyEx(wall, cv2.MORPH_CLOSE, np.ones((1, hole), np.uint8))
+                | cv2.morphologyEx(wall, cv2.MORPH_CLOSE, np.ones((hole, 1), np.uint8)))
+    wall = wall.astype(bool)
     door_z = config.door_min_height_m
     below_door = _occupied(grid.count(uv_n2[(z_n > 0.05) & (z_n < door_z)]))
     over = (z_n > door_z) & in_walls
     lintel_z = np.full(grid.shape, np.inf, dtype=np.float32)
     np.minimum.at(lintel_z, grid.cells(uv_n2[over]), z_n[over])
+    lintel_z[~_occupied(grid.count(uv_n2[over]))] = np.inf          # not a stray point
     z_max = np.full(grid.shape, -np.inf, dtype=np.float32)
     np.maximum.at(z_max, grid.cells(uv_n2[in_walls]), z_n[in_walls])
     return _Rasters(wall, any_points, below_door, lintel_z, z_max)
@@ -308,9 +318,11 @@ def _passage_openings(passage: np.ndarray, lintel_z: np.ndarray, z_max: np.ndarr
                       config: RoomsConfig) -> list[Opening]:
     """Each closed gap as an opening (uv metres, from end to end of its cells along its long axis,
     at their middle). lintel_z: the lowest point above door height of each cell (inf: none); z_max:
-    the highest point of each cell. Over most of the gap a lintel: a door up to it. No lintel,
+    the highest point of each cell. A lintel over a fifth of the gap or more (a scan sees a lintel
+    in parts): a door up to it. No lintel,
     and the walls beside the gap seen well above door height: an open passage. No lintel, but the
-    walls beside it not seen that high (a scan that never looked up there): a door, of the usual
+    walls beside it not seen that high (a scan that never looked up there), or in a scan a gap
+    narrower than DOOR_WIDE_M (whose lintel a scan sees in parts at best): a door, of the usual
     head height UNSEEN_DOOR_HEAD_M, since doors are far more common than passages."""
     n_pass, pass_labels = cv2.connectedComponents(passage.astype(np.uint8), connectivity=8)
     out = []
@@ -321,9 +333,10 @@ def _passage_openings(passage: np.ndarray, lintel_z: np.ndarray, z_max: np.ndarr
         p0, p1 = np.zeros(2), np.zeros(2)
         p0[along], p1[along] = centres[:, along].min() - grid.cell_m / 2, centres[:, along].max() + grid.cell_m / 2
         p0[1 - along] = p1[1 - along] = float(np.median(centres[:, 1 - along]))
-        # Over the gap (not its ends, where the jambs are), across the whole wall's thickness.
+        # Over the gap (not its ends, where the jambs and walls meeting it are), across the wall's thickness.
         span, other = (cols, rows) if along == 0 else (rows, cols)
-        inner = (span > span.min() + 1) & (span < span.max() - 1)
+        trim = int(np.ceil(config.max_wall_thickness_m / grid.cell_m)) if np.ptp(span) > 4 * config.max_wall_thickness_m / grid.cell_m else 1
+        inner = (span > span.min() + trim) & (span < span.max() - trim)     # clear of walls meeting the ends
         across = np.clip(other[inner, None] + np.arange(-3, 4), 0, grid.shape[1 - along] - 1)
         heads = (lintel_z[across, span[inner, None]] if along == 0 else lintel_z[span[inner, None], across]).min(axis=1)
         # The jambs: the wall cells just beyond both ends of the gap.
@@ -332,11 +345,11 @@ def _passage_openings(passage: np.ndarray, lintel_z: np.ndarray, z_max: np.ndarr
         line = int(np.median(other))
         jambs = z_max[line, beyond] if along == 0 else z_max[beyond, line]
         jamb_top = float(np.max(jambs)) if len(jambs) else -np.inf
-        if len(heads) and np.isfinite(heads).mean() > 0.5:
+        if len(heads) and np.isfinite(heads).mean() >= LINTEL_SEEN:
             out.append(Opening('door', p0, p1, 0.0, float(np.median(heads[np.isfinite(heads)]))))
-        elif jamb_top > config.door_min_height_m + 0.4:
+        elif jamb_top > config.door_min_height_m + 0.4 and not (config.scan and np.linalg.norm(p1 - p0) < DOOR_WIDE_M):
             out.append(Opening('opening', p0, p1, 0.0, top_m))
-        else:
+        elif np.linalg.norm(p1 - p0) >= MIN_UNSEEN_DOOR_M:       # narrower: a hole in a wall, closed
             out.append(Opening('door', p0, p1, 0.0, min(UNSEEN_DOOR_HEAD_M, top_m)))
     return out
 

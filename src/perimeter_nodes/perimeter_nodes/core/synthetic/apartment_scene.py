@@ -23,10 +23,11 @@ from .apartment import Apartment
 from .furniture import add_furniture, footprint_m2, place_furniture
 from .materials import build_texture_pyramid, sample_palette
 from .mesh import LABEL_WALL, MeshBuilder
-from .rooms import Opening, FloorPlan
-from .scene import Lighting, SynthScene, _add_floor_and_ceiling, _add_outside, _sample_lighting, _Z_3, raycastable
-from .trajectory import _poses, _wobble
+from .rooms import FloorPlan, Opening
+from .scene import Lighting, SynthScene, add_floor_and_ceiling, add_outside, raycastable, sample_lighting
+from .trajectory import poses_from_angles, wobble
 
+UP_3 = np.array([0.0, 0.0, 1.0])
 WALK_SPEED_MPS = (0.8, 1.1)
 LOOK_RATE_DEG_S = (60.0, 80.0)
 EYE_HEIGHT_M = (1.45, 1.7)
@@ -85,8 +86,8 @@ def _add_walls(builder: MeshBuilder, apartment: Apartment, material: int) -> Non
         pieces.append((s_m, length_m, 0.0, h))
         for s0, s1, z0, z1 in pieces:
             if s1 - s0 > 1e-6 and z1 - z0 > 1e-6:
-                corner_3 = start_3 + s0 * along_3 + z1 * _Z_3       # (along, right, down) is right-handed
-                builder.add_box(corner_3, (s1 - s0) * along_3, wall.thickness_m * right_3, -(z1 - z0) * _Z_3,
+                corner_3 = start_3 + s0 * along_3 + z1 * UP_3       # (along, right, down) is right-handed
+                builder.add_box(corner_3, (s1 - s0) * along_3, wall.thickness_m * right_3, -(z1 - z0) * UP_3,
                                 LABEL_WALL, material)
 
 
@@ -99,14 +100,14 @@ def build_apartment_scene(apartment: Apartment, rng: np.random.Generator, clutte
     footprint = Polygon(apartment.outline_n2).buffer(t_ext_m + 0.05, join_style='mitre')
     footprint_n2 = np.asarray(shapely.orient_polygons(footprint, exterior_cw=False).exterior.coords)[:-1]
     outline_plan = FloorPlan(footprint_n2, apartment.height_m, 'apartment')
-    _add_floor_and_ceiling(builder, outline_plan, palette)
-    _add_outside(builder, outline_plan, palette, rng.uniform(1.0, 2.0))
+    add_floor_and_ceiling(builder, outline_plan, palette)
+    add_outside(builder, outline_plan, palette, rng.uniform(1.0, 2.0))
     placed = []
     lights = []
     for plan in room_plans(apartment):
         if clutter and plan.area_m2 > 3.0 and not plan.kind.endswith('corridor'):
             placed += place_furniture(plan, rng)
-        lights.append(_sample_lighting(plan, rng))
+        lights.append(sample_lighting(plan, rng))
     add_furniture(builder, palette, rng, placed)
     lighting = Lighting(lights[0].ambient_3, np.concatenate([li.positions_l3[:1] for li in lights]),
                         np.concatenate([li.colours_l3[:1] for li in lights]), lights[0].falloff_m)
@@ -207,7 +208,7 @@ def apartment_tour(apartment: Apartment, rng: np.random.Generator, n_frames: int
         inside = (t_n >= t0) & (t_n <= t1)
         nod_n[inside] = np.sin(np.pi * (t_n[inside] - t0) / (t1 - t0)) * np.sin(
             2 * np.pi * LOOK_NODS * (t_n[inside] - t0) / (t1 - t0))
-    pitch_n = np.radians(WALK_PITCH_DEG + 3.0 * _wobble(rng, real_t) + LOOK_PITCH_SWING_DEG * nod_n)
-    roll_n = np.radians(1.5 * _wobble(rng, real_t))
+    pitch_n = np.radians(WALK_PITCH_DEG + 3.0 * wobble(rng, real_t) + LOOK_PITCH_SWING_DEG * nod_n)
+    roll_n = np.radians(1.5 * wobble(rng, real_t))
     z_n = eye_m + 0.012 * np.sin(2 * np.pi * 1.8 * real_t)
-    return _poses(np.column_stack([xy_n2, z_n]), yaw_n, pitch_n, roll_n)
+    return poses_from_angles(np.column_stack([xy_n2, z_n]), yaw_n, pitch_n, roll_n)

@@ -79,13 +79,13 @@ def build_scene(plan: FloorPlan, rng: np.random.Generator, clutter: bool = True)
     builder = MeshBuilder(np.array([m.texels_per_m for m in palette.materials]))
     _add_exterior_walls(builder, plan, palette, rng.uniform(*WALL_THICKNESS_RANGE_M))
     _add_partitions(builder, plan, palette)
-    _add_floor_and_ceiling(builder, plan, palette)
-    _add_outside(builder, plan, palette, rng.uniform(*OUTDOOR_EMISSION_RANGE))
+    add_floor_and_ceiling(builder, plan, palette)
+    add_outside(builder, plan, palette, rng.uniform(*OUTDOOR_EMISSION_RANGE))
     placed = place_furniture(plan, rng) if clutter else []
     add_furniture(builder, palette, rng, placed)
     if clutter:
         _add_wall_art(builder, plan, palette, rng)
-    return raycastable(plan, builder.build(), build_texture_pyramid(palette.materials), _sample_lighting(plan, rng),
+    return raycastable(plan, builder.build(), build_texture_pyramid(palette.materials), sample_lighting(plan, rng),
                        tuple(footprint_m2(design, *pose) for design, *pose in placed),
                        tuple(design.height_m for design, *_ in placed))
 
@@ -162,7 +162,7 @@ def _add_partitions(builder: MeshBuilder, plan: FloorPlan, palette: Palette) -> 
                         (plan.height_m - z0_m) * _Z_3, LABEL_WALL, palette.wall)
 
 
-def _add_floor_and_ceiling(builder: MeshBuilder, plan: FloorPlan, palette: Palette) -> None:
+def add_floor_and_ceiling(builder: MeshBuilder, plan: FloorPlan, palette: Palette) -> None:
     """The room polygon triangulated (constrained Delaunay) at z = 0 facing up and at z = height facing down."""
     triangles = shapely.get_parts(shapely.constrained_delaunay_triangles(Polygon(plan.polygon_n2)))
     corners_k32 = np.stack([np.asarray(t.exterior.coords)[:3] for t in triangles])
@@ -176,7 +176,7 @@ def _add_floor_and_ceiling(builder: MeshBuilder, plan: FloorPlan, palette: Palet
     builder.add_triangles(ceiling_k33, LABEL_CEILING, palette.ceiling, x_3, y_3)
 
 
-def _add_outside(builder: MeshBuilder, plan: FloorPlan, palette: Palette, emission: float) -> None:
+def add_outside(builder: MeshBuilder, plan: FloorPlan, palette: Palette, emission: float) -> None:
     """Self-lit ground 2 cm below the floor and an inward-facing backdrop box around the room."""
     cx, cy = plan.polygon_n2.mean(axis=0)
     r, h = OUTSIDE_RADIUS_M, OUTSIDE_HEIGHT_M
@@ -229,7 +229,7 @@ def _add_wall_art(builder: MeshBuilder, plan: FloorPlan, palette: Palette, rng: 
                               exterior_edge=edge)
 
 
-def _sample_lighting(plan: FloorPlan, rng: np.random.Generator) -> Lighting:
+def sample_lighting(plan: FloorPlan, rng: np.random.Generator) -> Lighting:
     """1-3 ceiling lights of warm to cool white inside the room, plus an ambient term."""
     room = Polygon(plan.polygon_n2)
     room = room.buffer(-0.8) if not room.buffer(-0.8).is_empty else room

@@ -122,10 +122,10 @@ def camera_path(plan: FloorPlan, rng: np.random.Generator, n_frames: int, rate_h
     speed_n = np.linalg.norm(np.gradient(xy_n2, axis=0), axis=1) * rate_hz if n_frames > 1 else np.zeros(1)
     eye_m = min(rng.uniform(*style.eye_height_range), plan.height_m - 0.3)
     z_n = eye_m + style.bob_m * np.clip(speed_n / 0.5, 0, 1) * np.sin(2 * np.pi * 1.8 * t_s + rng.uniform(0, 6.3))
-    pitch_n = np.radians(np.clip(rng.uniform(*style.pitch_base_range) + style.pitch_swing_deg * _wobble(rng, t_s),
+    pitch_n = np.radians(np.clip(rng.uniform(*style.pitch_base_range) + style.pitch_swing_deg * wobble(rng, t_s),
                                  -20.0, 20.0))
-    roll_n = np.radians(style.roll_swing_deg * _wobble(rng, t_s))
-    return _poses(np.column_stack([xy_n2, z_n]), yaw_n, pitch_n, roll_n)
+    roll_n = np.radians(style.roll_swing_deg * wobble(rng, t_s))
+    return poses_from_angles(np.column_stack([xy_n2, z_n]), yaw_n, pitch_n, roll_n)
 
 
 def _spin(plan: FloorPlan, rng: np.random.Generator, candidates_c2: np.ndarray, visible_ces: np.ndarray,
@@ -142,17 +142,17 @@ def _spin(plan: FloorPlan, rng: np.random.Generator, candidates_c2: np.ndarray, 
     pitch_n = -np.radians(low + (high - low) * nod_n)
     eye_m = min(rng.uniform(*SPIN_EYE_HEIGHT_M), plan.height_m - 0.3)
     positions_n3 = np.tile([spot_2[0], spot_2[1], eye_m], (n_frames, 1))
-    return _poses(positions_n3, yaw_n, pitch_n, np.zeros(n_frames))
+    return poses_from_angles(positions_n3, yaw_n, pitch_n, np.zeros(n_frames))
 
 
-def _wobble(rng: np.random.Generator, t_s: np.ndarray) -> np.ndarray:
+def wobble(rng: np.random.Generator, t_s: np.ndarray) -> np.ndarray:
     """Slow smooth random signal in about [-1, 1]: two sinusoids of 0.04-0.2 Hz."""
     f_hz = rng.uniform(0.04, 0.2, size=2)
     phase = rng.uniform(0, 2 * np.pi, size=2)
     return 0.6 * np.sin(2 * np.pi * f_hz[0] * t_s + phase[0]) + 0.4 * np.sin(2 * np.pi * f_hz[1] * t_s + phase[1])
 
 
-def _poses(positions_n3: np.ndarray, yaw_n: np.ndarray, pitch_n: np.ndarray, roll_n: np.ndarray) -> np.ndarray:
+def poses_from_angles(positions_n3: np.ndarray, yaw_n: np.ndarray, pitch_n: np.ndarray, roll_n: np.ndarray) -> np.ndarray:
     """world_T_cam (n, 4, 4) of optical frames looking along yaw/pitch (pitch > 0 up), rolled about the view."""
     forward_n3 = np.stack([np.cos(yaw_n) * np.cos(pitch_n), np.sin(yaw_n) * np.cos(pitch_n), np.sin(pitch_n)], axis=1)
     right_n3 = np.stack([np.sin(yaw_n), -np.cos(yaw_n), np.zeros_like(yaw_n)], axis=1)   # forward x up, normalised
