@@ -1,5 +1,6 @@
 """Map state over DDS: ~/save, ~/load, ~/reset of tsdf_fuser and perimeter_estimator, corrupt and
 missing state files, autosave and a restarted fuser that continues from it (one process)."""
+import json
 import threading
 
 import numpy as np
@@ -13,6 +14,7 @@ from visualization_msgs.msg import MarkerArray
 from perimeter_nodes.core.evaluation.metrics import evaluate_polygon
 from perimeter_nodes.core.io import messages as m
 from perimeter_nodes.core.perimeter.estimator import estimate_perimeter
+from perimeter_nodes.core.synthetic.apartment import sample_apartment, sample_apartment_cloud
 from perimeter_nodes.core.synthetic.render import render
 from perimeter_nodes.core.synthetic.rooms import sample_floorplan
 from perimeter_nodes.core.synthetic.scene import build_scene
@@ -192,14 +194,22 @@ def test_save_reset_load_and_bad_state_files(room, graph_factory, wait_for, tmp_
     polygon = g.last_polygon()  # a fresh estimate of them (nothing held after the reset)
     np.testing.assert_allclose(polygon, estimate_perimeter(points).polygon_n2, atol=1e-5)
 
+    # The rooms of a flat's wall cloud (this room's walls are too low for rooms), saved with the perimeter.
+    flat = sample_apartment(np.random.default_rng(3))
+    g.estimator._update_rooms(sample_apartment_cloud(flat, np.random.default_rng(4), n_points=100_000).points_n3,
+                              1, force=True)
     res = g.call('perimeter_estimator', 'save', wait_for)
     assert res.success and (tmp_path / 'state' / 'perimeter_estimator.json').is_file(), res.message
+    saved = json.loads((tmp_path / 'state' / 'perimeter_estimator.json').read_text())
+    assert len(saved['layout']['rooms']) == len(flat.rooms)
     n_polygons = len(g.polygons)
     assert g.call('perimeter_estimator', 'reset', wait_for).success
     assert wait_for(lambda: len(g.polygons) > n_polygons and len(g.last_polygon()) == 0)
+    assert g.estimator.layout is None
     assert g.call('perimeter_estimator', 'load', wait_for).success
     assert wait_for(lambda: len(g.last_polygon()) > 0)
     np.testing.assert_allclose(g.last_polygon(), polygon, atol=1e-6)
+    assert [r.id for r in g.estimator.layout.rooms] == [r['id'] for r in saved['layout']['rooms']]
 
     (tmp_path / 'state' / 'tsdf_fuser.npz').write_bytes(b'PK\x03\x04 not really a zip')
     (tmp_path / 'state' / 'perimeter_estimator.json').write_text('{"format": "perimeter-estimate-1", "polygon": 3}')

@@ -194,7 +194,7 @@ class PerimeterEstimatorNode(GraphNode):
             return
         self._publish_rooms(layout, stamp_ns)
         if self.tracked is not None:        # the markers draw the rooms too
-            self.marker_pub.publish(self._outputs(self.tracked, points_n3, stamp_ns)[1])
+            self.marker_pub.publish(self._markers(self.tracked, points_n3, stamp_ns))
 
     def _publish_rooms(self, layout: RoomLayout, stamp_ns: int) -> None:
         for room in layout.rooms:
@@ -208,14 +208,18 @@ class PerimeterEstimatorNode(GraphNode):
         self.diagnostic_values['openings'] = ', '.join(f'{sum(o.kind == k for o in layout.openings)} {k}s'
                                                        for k in ('door', 'window', 'opening'))
 
+    def _markers(self, tracked: TrackedPerimeter, points_n3: np.ndarray | None, stamp_ns: int) -> bytes:
+        """The serialized markers of a perimeter's support, with the rooms and openings last found."""
+        return messages.serialize(messages.support_markers(
+            tracked.polygon_n2, np.array([w.measured for w in tracked.walls]), [w.describe() for w in tracked.walls],
+            np.array([c.measured for c in tracked.corners]), points_n3, stamp_ns, self.world_frame,
+            viewpoints_n2=self.viewpoints_n2, layout=self.layout))
+
     def _outputs(self, tracked: TrackedPerimeter, points_n3: np.ndarray | None, stamp_ns: int) -> tuple[bytes, ...]:
         """The serialized polygon, markers, grid and keepout mask of a perimeter: all made before any is published,
         so that a failure publishes none of them (InputError)."""
         polygon_raw = messages.serialize(messages.polygon_to_msg(tracked.polygon_n2, stamp_ns, self.world_frame))
-        markers_raw = messages.serialize(messages.support_markers(
-            tracked.polygon_n2, np.array([w.measured for w in tracked.walls]), [w.describe() for w in tracked.walls],
-            np.array([c.measured for c in tracked.corners]), points_n3, stamp_ns, self.world_frame,
-            viewpoints_n2=self.viewpoints_n2, layout=self.layout))
+        markers_raw = self._markers(tracked, points_n3, stamp_ns)
         grid = polygon_to_grid(tracked.polygon_n2, self.grid_resolution_m, wall_thickness_m=self.grid_wall_thickness_m,
                                open_edges_n=np.array([w.open for w in tracked.walls], bool))
         if grid.resolution_m != self.grid_resolution_m:
