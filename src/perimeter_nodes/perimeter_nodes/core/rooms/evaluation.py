@@ -43,23 +43,25 @@ class LayoutMetrics:
                 'openings': self.openings}
 
 
-def _iou(a: Polygon, b: Polygon) -> float:
+def shape_iou(a: Polygon, b: Polygon) -> float:
+    """Intersection over union of two shapely polygons (0 when apart)."""
     if not a.intersects(b):
         return 0.0
     inter = a.intersection(b).area
     return float(inter / (a.area + b.area - inter))
 
 
-def _valid(polygon_n2: np.ndarray) -> Polygon:
+def valid_shape(polygon_n2: np.ndarray) -> Polygon:
+    """The polygon as a shapely shape, repaired (buffer 0) where it is not valid."""
     shape = Polygon(polygon_n2)
     return shape if shape.is_valid else shape.buffer(0)
 
 
 def score_layout(layout: RoomLayout, true_rooms: list[np.ndarray], true_openings: list[OpeningTruth]) -> LayoutMetrics:
     """Room and opening scores of `layout` against true room polygons and openings."""
-    truth = [_valid(p) for p in true_rooms]
-    pred = [_valid(r.polygon_n2) for r in layout.rooms]
-    iou_tp = np.array([[_iou(t, p) for p in pred] for t in truth]).reshape(len(truth), len(pred))
+    truth = [valid_shape(p) for p in true_rooms]
+    pred = [valid_shape(r.polygon_n2) for r in layout.rooms]
+    iou_tp = np.array([[shape_iou(t, p) for p in pred] for t in truth]).reshape(len(truth), len(pred))
     best = iou_tp.max(axis=1) if len(pred) else np.zeros(len(truth))
     found = 0
     if len(pred) and len(truth):

@@ -26,7 +26,8 @@ MERGE_M = 0.4
 FRONT_M = 0.75              # furniture hiding a wall stands this close to it (less than a corridor's width)
 
 
-def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
+def true_runs(flags: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) of each run of True in a 1D bool array."""
     padded = np.concatenate([[False], flags, [False]]).astype(np.int8)
     edges = np.flatnonzero(np.diff(padded))
     return [(int(a), int(b)) for a, b in edges.reshape(-1, 2)]
@@ -78,7 +79,7 @@ def _edge_openings(a_2: np.ndarray, b_2: np.ndarray, uv_n2: np.ndarray, z_n: np.
     first_up = np.where(solid.any(axis=1), solid.argmax(axis=1), n_z)
     lintel = wall.any(axis=1) & (first_up < n_z) & wall[np.arange(n_s), np.minimum(first_up, n_z - 1)]
     is_door = (first_up >= door_bins) & lintel
-    for i0, i1 in _runs(is_door):
+    for i0, i1 in true_runs(is_door):
         if config.door_width_m[0] <= (i1 - i0) * bin_m <= config.door_width_m[1]:
             head = float(z_bins[int(np.median(first_up[i0:i1]))])
             out.append(Opening('door', a_2 + i0 * bin_m * d_2, a_2 + i1 * bin_m * d_2, 0.0, head))
@@ -93,7 +94,7 @@ def _edge_openings(a_2: np.ndarray, b_2: np.ndarray, uv_n2: np.ndarray, z_n: np.
         k = int(np.argmax(gaps))
         if gaps[k] - 1 >= min_bins and wall[i, filled[k + 1]]:
             sill_j[i], head_j[i] = filled[k] + 1, filled[k + 1]
-    for i0, i1 in _runs(sill_j >= 0):
+    for i0, i1 in true_runs(sill_j >= 0):
         sill, head = int(np.median(sill_j[i0:i1])), int(np.median(head_j[i0:i1]))
         if i1 - i0 >= min_bins and head - sill >= min_bins and z_bins[sill] >= WINDOW_MIN_SILL_M:
             out.append(Opening('window', a_2 + i0 * bin_m * d_2, a_2 + i1 * bin_m * d_2,

@@ -21,7 +21,7 @@ from shapely.geometry import Polygon
 from ..config import setting
 from ..errors import ConfigError, InputError
 from .layout import Opening, Room, RoomLayout, RoomWall
-from .openings import find_openings, merge_openings, rooms_beside
+from .openings import find_openings, merge_openings, rooms_beside, true_runs
 
 MIN_WALL_TOP_M = 1.5            # a cloud whose walls are lower is refused (wrong up axis or floor)
 AXIS_SNAP_DEG = 10.0            # outline edges this close to the dominant directions are snapped to them
@@ -133,13 +133,6 @@ def _rotation(angle_rad: float) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
-def _runs(row: np.ndarray) -> np.ndarray:
-    """(k, 2) [start, end) of the True runs of a 1D bool array."""
-    padded = np.concatenate([[False], row, [False]]).astype(np.int8)
-    edges = np.flatnonzero(np.diff(padded))
-    return edges.reshape(-1, 2)
-
-
 def _free_end(wall: np.ndarray, r: int, c0: int, c1: int, near: int, far: int) -> bool:
     """Whether the wall cells [c0, c1) of row r end freely: on at least one side, the rows from
     `near` to `far` away hold no wall at those columns (no wall runs on across the end)."""
@@ -165,7 +158,7 @@ def _passages(wall: np.ndarray, below_door: np.ndarray, cell: float, config: Roo
     for transpose in (False, True):
         w, pts, out = (wall.T, below_door.T, fill.T) if transpose else (wall, below_door, fill)
         for r in range(w.shape[0]):
-            runs = _runs(w[r])
+            runs = true_runs(w[r])
             if len(runs) < 2:
                 continue
             for (s0, e0), (s1, e1) in zip(runs[:-1], runs[1:]):

@@ -10,18 +10,11 @@ import dataclasses
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from shapely.geometry import Polygon
 
+from .evaluation import shape_iou, valid_shape
 from .layout import Room, RoomLayout
 
 MATCH_IOU = 0.3
-
-
-def _iou(a: Polygon, b: Polygon) -> float:
-    if not a.intersects(b):
-        return 0.0
-    inter = a.intersection(b).area
-    return float(inter / (a.area + b.area - inter))
 
 
 class RoomTracker:
@@ -47,9 +40,9 @@ class RoomTracker:
         new_ids = {}
         old = list(self.previous.rooms) if self.previous is not None else []
         if old and layout.rooms:
-            shapes_new = [Polygon(r.polygon_n2).buffer(0) for r in layout.rooms]
-            shapes_old = [Polygon(r.polygon_n2).buffer(0) for r in old]
-            iou = np.array([[_iou(a, b) for b in shapes_old] for a in shapes_new])
+            shapes_new = [valid_shape(r.polygon_n2) for r in layout.rooms]
+            shapes_old = [valid_shape(r.polygon_n2) for r in old]
+            iou = np.array([[shape_iou(a, b) for b in shapes_old] for a in shapes_new])
             rows, cols = linear_sum_assignment(-iou)
             new_ids = {layout.rooms[i].id: old[j].id for i, j in zip(rows, cols) if iou[i, j] >= MATCH_IOU}
         for room in layout.rooms:

@@ -108,9 +108,6 @@ class Apartment:
     outline_n2: np.ndarray
     rotation_rad: float = 0.0
 
-    def room(self, room_id: int) -> ApartmentRoom:
-        return next(r for r in self.rooms if r.id == room_id)
-
 
 class _Builder:
     """Collects axis-aligned walls (centre lines), rooms (cells of the centre-line grid) and
