@@ -1,57 +1,89 @@
-"""Rooms, doors and windows of synthetic apartments: from wall clouds (core.rooms through
+"""Rooms, doors and windows of synthetic apartments and houses: from wall clouds (core.rooms through
 Pipeline.rooms, the stage `perimeter from-cloud` runs), and from RGB-D scans (Pipeline.fused_rooms,
 the stages the graph runs on a replay, in one process).
 
-    python benchmarks/rooms_bench.py [--split report|tune] [--n 10] [--variants dense sparse rgbd]
-        [--frames 900]
+    python benchmarks/rooms_bench.py [--layout apartment|house] [--split report|tune] [--n 10]
+        [--variants dense sparse rough rgbd replay] [--frames 900] [--workdir DIR]
 
-Each apartment (core/synthetic/apartment.py: 4-8 rooms, a corridor, closets, doors, windows, an
-open passage, walls 10-20 cm) is sampled as a wall cloud: both faces of interior walls, the inner
-face of exterior walls, furniture against the walls hiding them, stray points in the rooms.
-Variants: dense (400k points, 1 cm noise, 1% stray), sparse (120k points, 2 cm noise, 3% stray);
-rgbd: the apartment rendered (320x240, sensor depth, 15 Hz) along its tour of every room squeezed
-into --frames frames (a minute at 15 Hz), fused frame by frame, the rooms of the fused walls.
+Each floor, an apartment (core/synthetic/apartment.py: 4-8 rooms, a corridor, closets, doors,
+windows, an open passage, walls 10-20 cm) or with --layout house a house (core/synthetic/house.py:
+10-17 rooms of a random partition, a garage, an open plan, halls, laundry, bathrooms, closets), is
+sampled as a wall cloud: both faces of interior walls, the inner face of exterior walls, furniture
+against the walls hiding them, stray points in the rooms. Variants: dense (400k points, 1 cm
+noise, 1% stray), sparse (120k points, 2 cm noise, 3% stray), rough (200k points, 3 cm noise, 6%
+stray); rgbd: the floor rendered (320x240, sensor depth, 15 Hz) along its tour of every room
+squeezed into --frames frames (a minute at 15 Hz for 900), fused frame by frame, the rooms of the
+fused walls; replay: the same scan written as a bag by `perimeter synth --kind LAYOUT` and
+replayed through the node graph by `perimeter replay` (seeds from the split's first + 10; a bag
+already in --workdir is replayed again), the rooms of its perimeter.json.
 Seeds: `report` (9001, ...) is never used for choosing anything; `tune` (8001, ...) is.
 Scores (core/rooms/evaluation.py): each true room's best IoU; a room is found when a one-to-one
 match gives it IoU >= 0.5; an opening matches one of its kind within 0.3 m (midpoint) and 0.3 m
-(width). Prints markdown tables: per apartment, per room kind, per opening kind.
+(width). Prints markdown tables: per floor, per room kind, per opening kind.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 
 from perimeter_nodes.core.pipeline import Pipeline
 from perimeter_nodes.core.rooms.evaluation import OpeningTruth, score_layout
+from perimeter_nodes.core.rooms.layout import RoomLayout
 from perimeter_nodes.core.synthetic.apartment import sample_apartment, sample_apartment_cloud
+from perimeter_nodes.core.synthetic.house import sample_house
 from perimeter_nodes.core.synthetic.recording import sequence_frames
 from perimeter_nodes.core.synthetic.sequence import SynthConfig, generate
 
 SPLIT_SEEDS = {'tune': 8001, 'report': 9001}
+LAYOUTS = {'apartment': sample_apartment, 'house': sample_house}
 VARIANTS = {'dense': dict(n_points=400_000, noise_m=0.01, outlier_fraction=0.01),
-            'sparse': dict(n_points=120_000, noise_m=0.02, outlier_fraction=0.03)}
+            'sparse': dict(n_points=120_000, noise_m=0.02, outlier_fraction=0.03),
+            'rough': dict(n_points=200_000, noise_m=0.03, outlier_fraction=0.06)}
 
 
-def run(seed: int, variant: str, frames: int) -> dict:
+def replay(layout: str, seed: int, frames: int, workdir: Path) -> dict:
+    """Synthesise the bag, replay it through the graph, score DIR/perimeter.json against gt.json."""
+    bag, out = workdir / f'{layout}_{seed}.mcap', workdir / f'out_{layout}_{seed}'
+    steps = [('replay', str(bag), '--out', str(out), '--no-progress', '--force')]
+    if not bag.with_name(f'{layout}_{seed}.gt.json').exists():       # a bag of an earlier run is replayed again
+        steps.insert(0, ('synth', str(bag), '--kind', layout, '--seed', str(seed), '--frames', str(frames)))
+    for args in steps:
+        done = subprocess.run([sys.executable, '-m', 'perimeter_nodes.cli', *args], capture_output=True, text=True)
+        if done.returncode != 0:
+            raise RuntimeError(f'perimeter {args[0]} exited with {done.returncode}:\n{done.stderr[-2000:]}')
+    truth = json.loads(bag.with_name(f'{layout}_{seed}.gt.json').read_text())
+    found = RoomLayout.from_json(json.loads((out / 'perimeter.json').read_text()))
+    metrics = score_layout(found, [np.asarray(r['polygon']) for r in truth['rooms']],
+                           [OpeningTruth(o['kind'], np.asarray(o['p0']), np.asarray(o['p1'])) for o in truth['openings']])
+    return {'seed': seed, 'variant': 'replay', 'seconds': float('nan'), 'metrics': metrics,
+            'names': [r['name'] for r in truth['rooms']]}
+
+
+def run(layout: str, seed: int, variant: str, frames: int) -> dict:
     if variant == 'rgbd':
-        sequence = generate(SynthConfig(seed=seed, kind='apartment', n_frames=frames))
+        sequence = generate(SynthConfig(seed=seed, kind=layout, n_frames=frames))
         apartment, pipeline = sequence.apartment, Pipeline()
         for frame in sequence_frames(sequence):
             pipeline.add(frame)
         start = time.perf_counter()
-        layout = pipeline.fused_rooms()
+        found = pipeline.fused_rooms()
     else:
-        apartment = sample_apartment(np.random.default_rng(seed))
+        apartment = LAYOUTS[layout](np.random.default_rng(seed))
         cloud = sample_apartment_cloud(apartment, np.random.default_rng(seed + 100_000), **VARIANTS[variant])
         start = time.perf_counter()
-        layout = Pipeline().rooms(cloud.points_n3)
+        found = Pipeline().rooms(cloud.points_n3)
     seconds = time.perf_counter() - start
-    metrics = score_layout(layout, [r.polygon_n2 for r in apartment.rooms],
+    metrics = score_layout(found, [r.polygon_n2 for r in apartment.rooms],
                            [OpeningTruth(o.kind, o.p0_2, o.p1_2) for o in apartment.openings])
     return {'seed': seed, 'variant': variant, 'seconds': seconds, 'metrics': metrics,
             'names': [r.name for r in apartment.rooms]}
@@ -59,15 +91,21 @@ def run(seed: int, variant: str, frames: int) -> dict:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--layout', choices=tuple(LAYOUTS), default='apartment')
     parser.add_argument('--split', choices=tuple(SPLIT_SEEDS), default='report')
-    parser.add_argument('--n', type=int, default=10, help='apartments per variant')
-    parser.add_argument('--variants', nargs='+', choices=(*VARIANTS, 'rgbd'), default=list(VARIANTS))
-    parser.add_argument('--frames', type=int, default=900, help='frames of an rgbd scan')
+    parser.add_argument('--n', type=int, default=10, help='floors per variant')
+    parser.add_argument('--variants', nargs='+', choices=(*VARIANTS, 'rgbd', 'replay'), default=list(VARIANTS))
+    parser.add_argument('--frames', type=int, default=900, help='frames of an rgbd or replay scan')
+    parser.add_argument('--workdir', type=Path, default=None, help='where replay bags go (default: a temporary folder)')
     args = parser.parse_args()
     seeds = [SPLIT_SEEDS[args.split] + i for i in range(args.n)]
-    rows = [run(seed, variant, args.frames) for variant in args.variants for seed in seeds]
+    workdir = args.workdir or Path(tempfile.mkdtemp(prefix='rooms_bench_'))
+    workdir.mkdir(parents=True, exist_ok=True)
+    rows = [replay(args.layout, seed + 10, args.frames, workdir) if variant == 'replay'
+            else run(args.layout, seed, variant, args.frames)
+            for variant in args.variants for seed in seeds]
 
-    print(f'## Apartments, split {args.split} (seeds {seeds[0]}-{seeds[-1]})\n')
+    print(f'## {args.layout}s, split {args.split} (seeds {seeds[0]}-{seeds[-1]})\n')
     print('| variant | seed | rooms true / found / returned | mean best IoU | doors P / R | windows P / R | '
           'passages P / R | s |')
     print('|---|---|---|---|---|---|---|---|')
@@ -90,7 +128,9 @@ def main() -> int:
         all_ious = [iou for r in mine for iou in r['metrics'].best_iou_per_room]
         print(f'\n### {variant}: {found}/{n_true} rooms found, mean best IoU {np.mean(all_ious):.3f}, '
               f'every room found in {sum(r["metrics"].rooms_found == r["metrics"].n_true_rooms == r["metrics"].n_rooms for r in mine)}'
-              f'/{len(mine)} apartments, median {statistics.median(r["seconds"] for r in mine):.1f} s an apartment (the room split)\n')
+              f'/{len(mine)} {args.layout}s' + ('' if variant == 'replay' else
+                                                f', median {statistics.median(r["seconds"] for r in mine):.1f} s '
+                                                f'a {args.layout} (the room split)') + '\n')
         print('| room kind | rooms | mean best IoU | min |')
         print('|---|---|---|---|')
         for name in sorted(by_kind):

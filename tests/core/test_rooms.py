@@ -1,4 +1,5 @@
-"""Rooms, doors, windows and passages from wall clouds (core/rooms), on synthetic apartments."""
+"""Rooms, doors, windows and passages from wall clouds (core/rooms), on synthetic apartments and
+houses."""
 import io
 import json
 
@@ -13,6 +14,7 @@ from perimeter_nodes.core.rooms.layout import RoomLayout
 from perimeter_nodes.core.rooms.segmentation import RoomsConfig, find_rooms
 from perimeter_nodes.core.synthetic.apartment import sample_apartment, sample_apartment_cloud
 from perimeter_nodes.core.synthetic.clouds import sample_room_cloud
+from perimeter_nodes.core.synthetic.house import sample_house
 from perimeter_nodes.core.synthetic.rooms import sample_floorplan
 
 
@@ -49,6 +51,63 @@ def test_the_apartment_generator_makes_joined_rooms_with_openings():
         assert reached == {r.id for r in apartment.rooms}
     a, b = sample_apartment(np.random.default_rng(3)), sample_apartment(np.random.default_rng(3))
     assert np.array_equal(a.outline_n2, b.outline_n2)                  # deterministic
+
+
+def _outside_rooms_and_doorways(floor, xy_n2: np.ndarray) -> np.ndarray:
+    """(n,) bool: the points of xy_n2 that are in no room and no doorway (in a wall)."""
+    rooms = shapely.union_all([Polygon(r.polygon_n2) for r in floor.rooms]).buffer(0.02)
+    doors = shapely.union_all([shapely.LineString([o.p0_2, o.p1_2]).buffer(0.3) for o in floor.openings
+                               if o.kind != 'window'])
+    return ~shapely.contains_xy(rooms, xy_n2[:, 0], xy_n2[:, 1]) & ~shapely.contains_xy(doors, xy_n2[:, 0], xy_n2[:, 1])
+
+
+def test_the_house_generator_makes_a_floor_of_many_joined_rooms():
+    for seed in range(4):
+        house = sample_house(np.random.default_rng(seed))
+        assert 10 <= len(house.rooms) <= 17
+        names = [r.name for r in house.rooms]
+        assert names.count('garage') == names.count('living') == 1 and 'bathroom' in names and 'bedroom' in names
+        shapes = [Polygon(r.polygon_n2) for r in house.rooms]
+        assert all(s.is_valid and s.exterior.is_ccw for s in shapes)
+        for i in range(len(shapes)):
+            for j in range(i + 1, len(shapes)):
+                assert shapes[i].intersection(shapes[j]).area < 1e-6
+        outline = Polygon(house.outline_n2)
+        assert sum(s.area for s in shapes) == pytest.approx(outline.area, rel=0.15)   # the rooms fill the floor
+        garage = names.index('garage')
+        assert any(o.kind == 'door' and o.rooms == (garage,) and o.width_m >= 2.4 for o in house.openings)
+        for o in house.openings:        # each opening lies on its wall, between its ends
+            wall = house.walls[o.wall]
+            for p in (o.p0_2, o.p1_2):
+                along = np.dot(p - wall.start_2, wall.end_2 - wall.start_2) / wall.length_m
+                assert -1e-6 <= along <= wall.length_m + 1e-6
+        doors = [set(o.rooms) for o in house.openings if o.kind != 'window' and len(o.rooms) == 2]
+        reached, frontier = set(), {names.index('living')}
+        while frontier:
+            reached |= frontier
+            frontier = {i for d in doors if d & reached for i in d} - reached
+        assert reached == set(range(len(house.rooms)))
+
+
+def test_every_room_of_a_house_is_found_with_its_doors_and_windows():
+    """A house (an L-shaped footprint, a double garage door, an open plan of several arms, halls,
+    closets; not a corridor with rooms beside it), sampled sparse and noisy: its rooms, doors and
+    windows."""
+    house = sample_house(np.random.default_rng(42))
+    living = next(r for r in house.rooms if r.name == 'living')
+    garage = next(r.id for r in house.rooms if r.name == 'garage')
+    garage_door = next(o for o in house.openings if o.rooms == (garage,) and o.kind == 'door')
+    assert len(house.outline_n2) == 6 and len(living.polygon_n2) >= 8 and garage_door.width_m > 4.0
+    cloud = sample_apartment_cloud(house, np.random.default_rng(32), n_points=150_000, noise_m=0.02,
+                                   outlier_fraction=0.03)
+    layout = find_rooms(cloud.points_n3)
+    metrics = score_layout(layout, *_truth(house))
+    assert metrics.n_rooms == metrics.n_true_rooms == metrics.rooms_found
+    assert min(metrics.best_iou_per_room) >= 0.9 and metrics.mean_best_iou >= 0.97, metrics.best_iou_per_room
+    for kind, least in (('door', 0.9), ('window', 0.8)):       # a small high bathroom window may be missed
+        assert metrics.openings[kind]['precision'] >= least and metrics.openings[kind]['recall'] >= least, metrics
+    assert any(o.kind == 'door' and np.linalg.norm(o.midpoint_2 - garage_door.midpoint_2) < 0.3
+               and abs(o.width_m - garage_door.width_m) < 0.3 for o in layout.openings)
 
 
 def test_every_room_door_window_and_passage_of_an_apartment_is_found(apartment_and_layout):
@@ -228,6 +287,7 @@ def test_the_apartment_tour_walks_through_every_room():
         inside = Polygon(room.polygon_n2).buffer(-0.05)
         assert any(inside.contains(shapely.Point(p)) for p in xy[::3]), room.name
     assert np.all(np.linalg.norm(np.diff(xy, axis=0), axis=1) * 15.0 < 1.5)      # walking speed at 15 Hz
+    assert not _outside_rooms_and_doorways(apartment, xy).any()                  # never inside a wall
     pitch_deg = np.degrees(np.arcsin(poses[:, 2, 2]))
     assert pitch_deg.min() < -20 and pitch_deg.max() > 8       # looks down to the floor line and up to the tops
     assert len(apartment_tour(apartment, np.random.default_rng(52), 300, 15.0)) == 300
@@ -236,6 +296,16 @@ def test_the_apartment_tour_walks_through_every_room():
     assert sum(len(p.openings) for p in plans) >= len(apartment.openings)   # doors counted in both rooms
     scene = build_apartment_scene(apartment, np.random.default_rng(53))
     assert len(scene.lighting.positions_l3) == len(apartment.rooms)
+
+
+def test_tours_walk_round_corners_and_stop_short_in_shallow_closets():
+    """A straight line from a room's middle to its door may cross a wall (an L-shaped room, a closet
+    cut out of a bedroom), and a closet may be shallower than the walk to its door: no tour of
+    these floors (each of which had poses inside walls before) leaves the rooms and doorways."""
+    from perimeter_nodes.core.synthetic.sequence import SynthConfig, generate
+    for kind, seed in (('apartment', 8005), ('apartment', 9014), ('house', 9001), ('house', 9012)):
+        sequence = generate(SynthConfig(seed=seed, kind=kind, n_frames=None))
+        assert not _outside_rooms_and_doorways(sequence.apartment, sequence.poses_n44[:, :2, 3]).any(), (kind, seed)
 
 
 def test_an_rgbd_scan_of_an_apartment_gives_its_rooms():

@@ -1,5 +1,5 @@
-"""`perimeter synth OUT`: render a synthetic posed room (or apartment) into a contract bag plus
-`<name>.gt.json` (an apartment's with its rooms, doors, windows and passages)."""
+"""`perimeter synth OUT`: render a synthetic posed room (or an apartment or house) into a contract
+bag plus `<name>.gt.json` (a floor's with its rooms, doors, windows and passages)."""
 from __future__ import annotations
 
 import argparse
@@ -15,11 +15,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    'with Open3D raycasting, and writes them on the contract topics.')
     p.add_argument('out', type=Path, help='bag path: NAME.mcap (bare MCAP) or a directory (rosbag2)')
     p.add_argument('--kind', choices=SCENE_KINDS, default=None,
-                   help='room shape, or apartment (4-8 rooms walked through by a tour of every room; default: a '
-                        'random room)')
+                   help='room shape, or apartment (4-8 rooms) or house (10-17 rooms, a garage, an open plan), '
+                        'walked through by a tour of every room; default: a random room')
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--frames', type=int, default=None,
-                   help='frames (default 240; an apartment: as long as its tour takes at --rate)')
+                   help='frames (default 240; an apartment or house: as long as its tour takes at --rate)')
     p.add_argument('--width', type=int, default=320)
     p.add_argument('--height', type=int, default=240)
     p.add_argument('--rate', type=float, default=15.0, help='frame rate (Hz)')
@@ -54,8 +54,8 @@ def run(args: argparse.Namespace) -> int:
 
     from ..core.errors import ConfigError
     from ..core.synthetic.recording import write_robot_bag, write_sequence_bag
-    from ..core.synthetic.sequence import SynthConfig, generate
-    n_frames = args.frames if args.frames is not None or args.kind == 'apartment' else 240
+    from ..core.synthetic.sequence import FLOOR_KINDS, SynthConfig, generate
+    n_frames = args.frames if args.frames is not None or args.kind in FLOOR_KINDS else 240
     if (n_frames is not None and n_frames < 1) or args.width < 16 or args.height < 16 or args.rate <= 0:
         raise ConfigError('need --frames >= 1, --width/--height >= 16 and --rate > 0')
     seq = generate(SynthConfig(seed=args.seed, kind=args.kind, n_frames=n_frames, width=args.width,
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
                                  pose_source=args.pose_source, tf_rate_hz=args.tf_rate, compressed=args.compressed,
                                  progress=bar)
     if seq.apartment is not None:
-        print(f'apartment of {len(seq.apartment.rooms)} rooms, {len(seq.apartment.openings)} openings, '
+        print(f'{args.kind} of {len(seq.apartment.rooms)} rooms, {len(seq.apartment.openings)} openings, '
               f'{seq.plan.area_m2:.1f} m2, {len(seq)} frames: {args.out}')
     else:
         print(f'{seq.plan.kind} room, {len(seq.plan.polygon_n2)} corners, {seq.plan.area_m2:.1f} m2: {args.out}')

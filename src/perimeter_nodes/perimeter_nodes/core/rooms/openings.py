@@ -20,10 +20,14 @@ if TYPE_CHECKING:
 
 BIN_RANGE_M = (0.05, 0.15)    # bins of the height profile: finer where the cloud is denser
 BIN_POINTS = 6               # a bin of wall holds about this many points
+BIN_SHARE = 0.25             # a bin holds wall with at least this share of the typical bin's points
 FLOOR_CLEAR_M = 0.1          # the lowest bin read (floor noise below)
 WINDOW_MIN_SILL_M = 0.3      # a gap lower than this over the floor is not a window
 MERGE_M = 0.4
+WINDOW_OPEN = 0.75          # a window's rectangle is seen empty over this share at least (not a crack)
+LINTEL_SEEN = 0.3           # a door's lintel is seen over at least this fraction of its width
 FRONT_M = 0.75              # furniture hiding a wall stands this close to it (less than a corridor's width)
+FRONT_SLAB_M = 0.2          # depth of the slabs in which a surface in front of a wall is looked for
 
 
 def true_runs(flags: np.ndarray) -> list[tuple[int, int]]:
@@ -31,6 +35,14 @@ def true_runs(flags: np.ndarray) -> list[tuple[int, int]]:
     padded = np.concatenate([[False], flags, [False]]).astype(np.int8)
     edges = np.flatnonzero(np.diff(padded))
     return [(int(a), int(b)) for a, b in edges.reshape(-1, 2)]
+
+
+def _bridged(flags: np.ndarray) -> np.ndarray:
+    """flags with each single False between two Trues set (a bin that a sparse or noisy cloud
+    filled by chance does not split an opening)."""
+    out = flags.copy()
+    out[1:-1] |= flags[:-2] & flags[2:]
+    return out
 
 
 def _edge_openings(a_2: np.ndarray, b_2: np.ndarray, uv_n2: np.ndarray, z_n: np.ndarray, top_m: float,
@@ -51,22 +63,30 @@ def _edge_openings(a_2: np.ndarray, b_2: np.ndarray, uv_n2: np.ndarray, z_n: np.
         return []
 
     def occupancy(sel: np.ndarray) -> np.ndarray:
-        """Bins with points: at least 2 and a quarter of the typical bin's count, and a neighbour above
+        """Bins with points: at least 2 and BIN_SHARE of the typical bin's count, and a neighbour above
         or below (stray points, of which a wall cloud has some, make neither)."""
         counts = np.zeros((n_s, n_z), dtype=np.int32)
         i = np.clip((s[sel] / bin_m).astype(int), 0, n_s - 1)
         j = np.clip(((z_n[sel] - FLOOR_CLEAR_M) / bin_m).astype(int), 0, n_z - 1)
         np.add.at(counts, (i, j), 1)
         busy = counts[counts > 0]
-        occ = counts >= max(2.0, 0.25 * float(np.median(busy))) if len(busy) else counts > 0
+        occ = counts >= max(2.0, BIN_SHARE * float(np.median(busy))) if len(busy) else counts > 0
         vertical = np.zeros_like(occ)
         vertical[:, 1:] |= occ[:, :-1]
         vertical[:, :-1] |= occ[:, 1:]
         return occ & vertical
 
+    def span(i0: int, i1: int) -> tuple[np.ndarray, np.ndarray]:
+        """The ends of the opening over bins [i0, i1): the edges lie in the part-open bins beside."""
+        s0, s1 = max((i0 - 0.5) * bin_m, 0.0), min((i1 + 0.5) * bin_m, length)
+        return a_2 + s0 * d_2, a_2 + s1 * d_2
+
     wall = occupancy(in_wall)
-    # A surface standing in front of the wall (furniture) hides it: there the wall is unknown, not open.
-    hidden = occupancy(along & (dist < -0.1) & (dist > -FRONT_M))
+    # A surface standing in front of the wall (furniture) hides it: there the wall is unknown, not
+    # open. A surface: points at one depth (in one of overlapping slabs), where stray points scatter.
+    hidden = np.zeros_like(wall)
+    for near_m in np.arange(0.1, FRONT_M - FRONT_SLAB_M + 1e-6, FRONT_SLAB_M / 2):
+        hidden |= occupancy(along & (dist < -near_m) & (dist > -near_m - FRONT_SLAB_M))
     hidden[:, 1:] |= hidden[:, :-1]
     hidden &= ~wall
     solid = wall | hidden
@@ -75,14 +95,17 @@ def _edge_openings(a_2: np.ndarray, b_2: np.ndarray, uv_n2: np.ndarray, z_n: np.
     min_bins = int(np.ceil(config.window_min_width_m / bin_m))
     out = []
 
-    # Doors: columns open (seen empty) from the floor to at least door_min_height_m, with wall above.
+    # Doors: columns open (seen empty) from the floor to at least door_min_height_m, with wall above
+    # over at least LINTEL_SEEN of them (a sparse cloud leaves some columns of a low lintel empty).
     first_up = np.where(solid.any(axis=1), solid.argmax(axis=1), n_z)
     lintel = wall.any(axis=1) & (first_up < n_z) & wall[np.arange(n_s), np.minimum(first_up, n_z - 1)]
-    is_door = (first_up >= door_bins) & lintel
-    for i0, i1 in true_runs(is_door):
-        if config.door_width_m[0] <= (i1 - i0) * bin_m <= config.door_width_m[1]:
-            head = float(z_bins[int(np.median(first_up[i0:i1]))])
-            out.append(Opening('door', a_2 + i0 * bin_m * d_2, a_2 + i1 * bin_m * d_2, 0.0, head))
+    is_door = np.zeros(n_s, dtype=bool)
+    for i0, i1 in true_runs(_bridged(first_up >= door_bins)):
+        wide_m = (i1 - i0) * bin_m
+        if lintel[i0:i1].mean() >= LINTEL_SEEN and config.door_width_m[0] <= wide_m <= config.door_width_m[1]:
+            is_door[i0:i1] = True
+            head = float(z_bins[int(np.median(first_up[i0:i1][lintel[i0:i1]]))])
+            out.append(Opening('door', *span(i0, i1), 0.0, head))
 
     # Windows: per column, the longest stretch seen empty with wall or hidden wall below and wall above.
     sill_j, head_j = np.full(n_s, -1), np.full(n_s, -1)
@@ -94,10 +117,14 @@ def _edge_openings(a_2: np.ndarray, b_2: np.ndarray, uv_n2: np.ndarray, z_n: np.
         k = int(np.argmax(gaps))
         if gaps[k] - 1 >= min_bins and wall[i, filled[k + 1]]:
             sill_j[i], head_j[i] = filled[k] + 1, filled[k + 1]
-    for i0, i1 in true_runs(sill_j >= 0):
-        sill, head = int(np.median(sill_j[i0:i1])), int(np.median(head_j[i0:i1]))
-        if i1 - i0 >= min_bins and head - sill >= min_bins and z_bins[sill] >= WINDOW_MIN_SILL_M:
-            out.append(Opening('window', a_2 + i0 * bin_m * d_2, a_2 + i1 * bin_m * d_2,
+    for i0, i1 in true_runs(_bridged(sill_j >= 0) & ~is_door):
+        seen = sill_j[i0:i1] >= 0
+        sill, head = int(np.median(sill_j[i0:i1][seen])), int(np.median(head_j[i0:i1][seen]))
+        trim = 1 if i1 - i0 >= 5 else 0                      # the columns at the jambs may hold some
+        open_share = float((~solid[i0 + trim:i1 - trim, sill:head]).mean()) if head > sill else 0.0
+        if (i1 - i0 >= min_bins and head - sill >= min_bins and z_bins[sill] >= WINDOW_MIN_SILL_M
+                and open_share >= WINDOW_OPEN):
+            out.append(Opening('window', *span(i0, i1),
                                float(z_bins[sill]), float(z_bins[head])))
     return out
 

@@ -37,6 +37,9 @@ UNSEEN_DOOR_HEAD_M = 2.05       # the head of a door whose lintel a scan did not
 MIN_UNSEEN_DOOR_M = 0.4         # a gap with no lintel is reported as a door from this width (a scan's doorways read narrow)
 DOOR_WIDE_M = 0.85              # in a scan, a gap narrower than this with no lintel seen is a door (doorways read narrow)
 LINTEL_SEEN = 0.2               # a gap with a lintel over this fraction of its length is a door
+OPEN_PLAN_M = 1.6               # a gap wider than this across a space from wall to wall: an open plan, no corridor
+FACE_BIN_M = 0.025              # bins of the search for a wall face outward of a raster edge
+FACE_MIN_PER_M = 100.0          # points a metre of a wall face at least (stray points are far fewer)
 
 
 @dataclass(frozen=True)
@@ -57,7 +60,7 @@ class RoomsConfig:
     passage_width_m: tuple = (0.3, 3.0)       # a scan narrows a doorway by its jambs blurring into it
     door_min_height_m: float = setting(1.7, 'a gap from the floor at least this high is a door (m)', (0.5, 3.0),
                                        name='rooms_door_min_height_m')
-    door_width_m: tuple = (0.5, 3.0)          # up to a garage door
+    door_width_m: tuple = (0.5, 5.5)          # up to a double garage door
     window_min_width_m: float = setting(0.3, 'a window is at least this wide and this high (m)', (0.05, 3.0),
                                         name='rooms_window_min_width_m')
     face_band_m: float = setting(0.05, 'a wall face is fitted to the points this close to it (m)', (0.01, 0.3),
@@ -133,27 +136,44 @@ def _rotation(angle_rad: float) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
-def _free_end(wall: np.ndarray, r: int, c0: int, c1: int, near: int, far: int) -> bool:
-    """Whether the wall cells [c0, c1) of row r end freely: on at least one side, the rows from
-    `near` to `far` away hold no wall at those columns (no wall runs on across the end)."""
-    rows = wall.shape[0]
+def _walled_sides(wall: np.ndarray, r: int, c0: int, c1: int, near: int, far: int) -> set[int]:
+    """The sides (+1: higher rows, -1: lower) of the wall cells [c0, c1) of row r on which a wall
+    runs on across their end: the rows from `near` to `far` away hold wall at those columns. A
+    wall's free end has at least one side without."""
+    rows, sides = wall.shape[0], set()
     for sign in (1, -1):
         lo, hi = sorted((r + sign * near, r + sign * far))
         lo, hi = max(lo, 0), min(hi + 1, rows)
-        if lo < hi and not wall[lo:hi, c0:c1].any():
-            return True
-    return False
+        if lo >= hi or wall[lo:hi, c0:c1].any():
+            sides.add(sign)
+    return sides
+
+
+def _across(wall: np.ndarray, r: int, c: int) -> int:
+    """How many wall cells of column c run on without a break through row r (a wall's thickness
+    where one runs along the row there)."""
+    column = wall[:, c]
+    if not column[r]:
+        return 0
+    up = np.flatnonzero(~column[r:])
+    down = np.flatnonzero(~column[:r + 1][::-1])
+    return int((up[0] if len(up) else len(column) - r) + (down[0] if len(down) else r + 1) - 1)
 
 
 def _passages(wall: np.ndarray, below_door: np.ndarray, cell: float, config: RoomsConfig) -> np.ndarray:
     """Cells of the doorways and open passages that the wall raster leaves open (a lintel not seen,
     or none): along rows (and, transposed, columns), a gap of passage width with no points below
-    door height between two wall runs of at least min_jamb_m that both end freely."""
+    door height between two wall runs of at least min_jamb_m, each somewhere no thicker across the
+    row than two walls (a wall along the gap, not one across it), that both end freely. Where both
+    jambs turn into walls running off to a side, the gap spans a space from wall to wall: a
+    corridor's end up to OPEN_PLAN_M wide, beyond that one room's open plan (the arm of an L, a
+    kitchen alcove), left open."""
     lo, hi = (int(round(w / cell)) for w in config.passage_width_m)
     min_run = int(round(config.min_jamb_m / cell))
     near = int(np.ceil(config.max_wall_thickness_m / cell)) + 1
     far = near + int(np.ceil(0.3 / cell))
     look = max(2, int(round(0.1 / cell)))
+    alcove = int(round(OPEN_PLAN_M / cell))
     fill = np.zeros_like(wall)
     for transpose in (False, True):
         w, pts, out = (wall.T, below_door.T, fill.T) if transpose else (wall, below_door, fill)
@@ -168,8 +188,16 @@ def _passages(wall: np.ndarray, below_door: np.ndarray, cell: float, config: Roo
                 inside = pts[r, e0 + 2:s1 - 2] if gap > 4 else pts[r, e0:s1]     # the jambs at its ends aside
                 if inside.mean() > 0.1:
                     continue
-                if _free_end(w, r, e0 - look, e0, near, far) and _free_end(w, r, s1, s1 + look, near, far):
-                    out[r, e0:s1] = True
+                if (min(_across(w, r, c) for c in range(s0, e0)) > 2 * near
+                        or min(_across(w, r, c) for c in range(s1, e1)) > 2 * near):
+                    continue                         # a jamb is a wall across the gap (at a corner), not along it
+                left = _walled_sides(w, r, e0 - look, e0, near, far)
+                right = _walled_sides(w, r, s1, s1 + look, near, far)
+                if len(left) == 2 or len(right) == 2:
+                    continue                         # a wall runs on across a jamb: no free end
+                if left and right and gap > alcove:
+                    continue                         # from wall to wall, wider than a corridor: an open plan
+                out[r, e0:s1] = True
     return fill
 
 
@@ -182,11 +210,33 @@ def _snap_direction(d_2: np.ndarray) -> np.ndarray:
     return d_2
 
 
-def _fit_outline(vertices_k2: np.ndarray, face_uv_n2: np.ndarray, config: RoomsConfig) -> np.ndarray:
-    """Move each edge of a ccw raster outline (uv metres) onto the median of the wall points within
-    face_band_m of it (twice, narrowing), directions near the axes snapped; corners where the fitted
-    lines meet. Edges with too few points keep the raster's place."""
+def _face_offset(dist_n: np.ndarray, length_m: float, reach_m: float, band_m: float) -> float | None:
+    """Where the wall face nearest the room lies, outward of a raster edge (m), from the distances
+    of the points along `length_m` of it: the first FACE_BIN_M bin of [-band_m, reach_m] that holds
+    half as many points as the busiest one (the wall's far face, further out, comes after it).
+    None where there are fewer than FACE_MIN_PER_M points a metre there (no wall: a passage, with
+    stray points at most). The raster's edge lies up to a couple of cells inside the face."""
+    window = dist_n[(dist_n > -band_m) & (dist_n < reach_m)]
+    if len(window) < max(10.0, FACE_MIN_PER_M * length_m):
+        return None
+    counts, edges = np.histogram(window, bins=max(int(np.ceil((reach_m + band_m) / FACE_BIN_M)), 1),
+                                 range=(-band_m, reach_m))
+    first = int(np.argmax(counts >= 0.5 * counts.max()))
+    return float(0.5 * (edges[first] + edges[first + 1]))
+
+
+def _fit_reach_m(cell_m: float, config: RoomsConfig) -> float:
+    """How far outward of a raster edge its wall face is looked for (m)."""
+    return 2 * cell_m + 2 * config.face_band_m
+
+
+def _fit_outline(vertices_k2: np.ndarray, face_uv_n2: np.ndarray, cell_m: float, config: RoomsConfig) -> np.ndarray:
+    """Move each edge of a ccw raster outline (uv metres) onto the wall face nearest the room
+    (`_face_offset`), then onto the median of the wall points within face_band_m of it (twice,
+    narrowing), directions near the axes snapped; corners where the fitted lines meet. Edges with
+    too few points keep the raster's place."""
     k = len(vertices_k2)
+    reach_m = _fit_reach_m(cell_m, config)
     lines = []                 # (point on line, unit direction)
     for i in range(k):
         a_2, b_2 = vertices_k2[i], vertices_k2[(i + 1) % k]
@@ -196,8 +246,12 @@ def _fit_outline(vertices_k2: np.ndarray, face_uv_n2: np.ndarray, config: RoomsC
         mid_2 = (a_2 + b_2) / 2.0
         rel = face_uv_n2 - mid_2
         s, dist = rel @ d_2, rel @ n_2
-        along = np.abs(s) < max(length / 2.0 - 0.1, length / 4.0)
-        offset = 0.0
+        half_m = max(length / 2.0 - 0.1, length / 4.0)
+        along = np.abs(s) < half_m
+        offset = _face_offset(dist[along], 2 * half_m, reach_m, 2 * config.face_band_m)
+        if offset is None:
+            lines.append((mid_2, d_2))
+            continue
         for band in (2 * config.face_band_m, config.face_band_m):
             near = along & (np.abs(dist - offset) < band)
             if near.sum() < 10:
@@ -446,12 +500,14 @@ def find_rooms(points_n3: np.ndarray, config: RoomsConfig = RoomsConfig(), floor
         mask = labels == label
         if mask.sum() * cell * cell < config.min_room_m2 or distance[mask].max() < config.min_room_width_m / 2 / cell:
             continue
-        outline = _outline(mask, grid)
+        # A wall cell or two that stray points left against a wall would notch the outline.
+        smooth = (cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) > 0)
+        outline = _outline(smooth & ((labels == 0) | mask), grid)
         if outline is None:
             continue
-        fitted = _fit_outline(outline, face_uv, config)
+        fitted = _fit_outline(outline, face_uv, cell, config)
         shape_fit = Polygon(fitted)
-        if not shape_fit.is_valid or shape_fit.hausdorff_distance(Polygon(outline)) > 3 * config.face_band_m + cell:
+        if not shape_fit.is_valid or shape_fit.hausdorff_distance(Polygon(outline)) > _fit_reach_m(cell, config) * 1.5:
             fitted = outline                     # the fit went astray: keep the raster's outline
         rooms_uv.append(fitted)
         room_labels[mask] = len(rooms_uv)

@@ -109,7 +109,7 @@ class Apartment:
     rotation_rad: float = 0.0
 
 
-class _Builder:
+class LayoutBuilder:
     """Collects axis-aligned walls (centre lines), rooms (cells of the centre-line grid) and
     openings, then cuts the room floors out of the cells with the wall solids."""
 
@@ -132,10 +132,11 @@ class _Builder:
         self.openings.append((kind, wall, s0_m, s0_m + width_m, bottom_m, top_m))
 
 
-def _place(rng: np.random.Generator, lo_m: float, hi_m: float, width_m: float) -> float | None:
-    """Start of a `width_m` span inside [lo_m, hi_m] keeping JAMB_M clear at both ends, or None."""
-    free_m = hi_m - lo_m - 2 * JAMB_M - width_m
-    return None if free_m < 0 else lo_m + JAMB_M + float(rng.uniform(0.0, free_m))
+def place_span(rng: np.random.Generator, lo_m: float, hi_m: float, width_m: float, jamb_m: float = JAMB_M
+           ) -> float | None:
+    """Start of a `width_m` span inside [lo_m, hi_m] keeping jamb_m clear at both ends, or None."""
+    free_m = hi_m - lo_m - 2 * jamb_m - width_m
+    return None if free_m < 0 else lo_m + jamb_m + float(rng.uniform(0.0, free_m))
 
 
 def _split(rng: np.random.Generator, length_m: float, min_m: float, max_m: float) -> list[float]:
@@ -152,11 +153,12 @@ def sample_apartment(rng: np.random.Generator, rotate: bool = True) -> Apartment
     doors and passages (drawn again until it is); deterministic for an rng state."""
     while True:
         apartment = _draw_apartment(rng, rotate)
-        if _all_reachable(apartment):
+        if all_reachable(apartment):
             return apartment
 
 
-def _all_reachable(apartment: Apartment) -> bool:
+def all_reachable(apartment: Apartment) -> bool:
+    """Whether every room can be walked to from the living space through doors and passages."""
     reached = {next(r.id for r in apartment.rooms if r.name == 'living')}
     doors = [set(o.rooms) for o in apartment.openings if o.kind != 'window' and len(o.rooms) == 2]
     grown = True
@@ -169,7 +171,7 @@ def _all_reachable(apartment: Apartment) -> bool:
 
 def _draw_apartment(rng: np.random.Generator, rotate: bool) -> Apartment:
     height_m = float(rng.uniform(*APARTMENT_HEIGHT_RANGE_M))
-    b = _Builder(float(rng.uniform(*INTERIOR_THICKNESS_RANGE_M)), float(rng.uniform(*EXTERIOR_THICKNESS_RANGE_M)))
+    b = LayoutBuilder(float(rng.uniform(*INTERIOR_THICKNESS_RANGE_M)), float(rng.uniform(*EXTERIOR_THICKNESS_RANGE_M)))
     while True:
         band_lo_m, band_hi_m = rng.uniform(2.6, 3.8, size=2)
         corridor_m = float(rng.uniform(*CORRIDOR_WIDTH_RANGE_M))
@@ -199,7 +201,7 @@ def _draw_apartment(rng: np.random.Generator, rotate: bool) -> Apartment:
 
     def door(wall: int, lo_m: float, hi_m: float, widths: tuple[float, float] = DOOR_WIDTH_RANGE_M) -> None:
         w = float(rng.uniform(*widths))
-        s0 = _place(rng, lo_m, hi_m, w)
+        s0 = place_span(rng, lo_m, hi_m, w)
         if s0 is not None:
             b.opening('door', wall, s0, w, 0.0, float(rng.uniform(*DOOR_HEAD_RANGE_M)))
 
@@ -207,7 +209,7 @@ def _draw_apartment(rng: np.random.Generator, rotate: bool) -> Apartment:
         span = (hi_m - lo_m) / max(n, 1)
         for k in range(n):
             w = float(rng.uniform(*widths))
-            s0 = _place(rng, lo_m + k * span, lo_m + (k + 1) * span, w)
+            s0 = place_span(rng, lo_m + k * span, lo_m + (k + 1) * span, w)
             if s0 is not None:
                 b.opening('window', wall, s0, w, float(rng.uniform(*WINDOW_SILL_RANGE_M)),
                           float(min(rng.uniform(*WINDOW_HEAD_RANGE_M), height_m - 0.3)))
@@ -258,13 +260,16 @@ def _draw_apartment(rng: np.random.Generator, rotate: bool) -> Apartment:
     windows(north, 0.0, living_m, int(rng.integers(1, 3)))
     if rng.random() < 0.5:
         windows(west, 0.0, depth_m - y_c1 - 1.0, 1)                  # the north-west bedroom's side window
-    return _finish(b, height_m, (x_l, y_c0, y_c1), rng, rotate)
+    return finish_layout(b, height_m, box(0, 0, width_m, depth_m), rng, rotate, (x_l, y_c0, y_c1))
 
 
-def _finish(b: _Builder, height_m: float, corridor_end: tuple[float, float, float],
-            rng: np.random.Generator, rotate: bool) -> Apartment:
+def finish_layout(b: LayoutBuilder, height_m: float, footprint: Polygon, rng: np.random.Generator, rotate: bool,
+                  corridor_end: tuple[float, float, float] | None = None) -> Apartment:
+    """The Apartment of a builder's walls, cells and openings: room floors cut out of the cells by
+    the wall solids, the outline inside the exterior walls' centre lines (`footprint`), the whole
+    rotated (with `rotate`) and shifted. corridor_end: (x, y0, y1) of an open corridor end across
+    x = x between y0 and y1, the opening of wall index -1."""
     solids = shapely.union_all([w.solid() for w in b.walls])
-    footprint = Polygon(np.array([b.walls[0].start_2, b.walls[1].start_2, b.walls[2].start_2, b.walls[3].start_2]))
     rooms = []
     for name, cell in b.cells:
         floor = cell.difference(solids)

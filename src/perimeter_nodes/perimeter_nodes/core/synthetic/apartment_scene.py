@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 import shapely
-from shapely.geometry import Polygon
+from shapely.geometry import LineString, Polygon
 
 from ..errors import InputError
 from .apartment import Apartment
@@ -34,6 +34,7 @@ EYE_HEIGHT_M = (1.45, 1.7)
 DOOR_APPROACH_M = 0.7            # the tour passes a door straight, from this far before it to this far after
 WALK_PITCH_DEG = -8.0
 LOOK_NODS = 3                     # nods of a look-around turn
+WALL_CLEARANCE_M = 0.4           # a walk around the corner of a room keeps this far from its walls
 LOOK_PITCH_SWING_DEG = 22.0      # each from about 30 degrees down (the floor line) to 14 up (the wall tops)
 
 
@@ -131,36 +132,81 @@ def _tour_waypoints(apartment: Apartment) -> list[tuple[np.ndarray, int | None]]
     """(point, room to look around in or None) of a depth-first walk through the rooms."""
     graph = _room_graph(apartment)
     start = next((r.id for r in apartment.rooms if r.name == 'living'), apartment.rooms[0].id)
-    centre = {r.id: np.asarray(Polygon(r.polygon_n2).representative_point().coords[0]) for r in apartment.rooms}
-    for r in apartment.rooms:           # the middle of the room where it is inside it (L-shaped rooms)
-        c = np.asarray(Polygon(r.polygon_n2).centroid.coords[0])
-        if Polygon(r.polygon_n2).buffer(-0.4).contains(shapely.Point(c)):
-            centre[r.id] = c
+    shapes = {r.id: Polygon(r.polygon_n2) for r in apartment.rooms}
+    centre = {i: np.asarray(shape.representative_point().coords[0]) for i, shape in shapes.items()}
+    for i, shape in shapes.items():     # the middle of the room where it is inside it (L-shaped rooms)
+        c = np.asarray(shape.centroid.coords[0])
+        if shape.buffer(-0.4).contains(shapely.Point(c)):
+            centre[i] = c
     points: list[tuple[np.ndarray, int | None]] = [(centre[start], start)]
     seen = {start}
 
-    def through(o, from_room: int) -> list[np.ndarray]:
+    def reach_m(shape: Polygon, point_2: np.ndarray, n_2: np.ndarray) -> float:
+        """How far along n_2 from a doorway's middle the tour steps into a room: DOOR_APPROACH_M,
+        or less where the room (a shallow closet) ends sooner."""
+        return next((m for m in (DOOR_APPROACH_M, 0.5, 0.35)
+                     if shape.buffer(-0.15).covers(shapely.Point(point_2 + m * n_2))), 0.25)
+
+    def go(room: int, o, other: int) -> None:
+        """From where the tour stands in `room` through door `o` to the middle of `other`, inside the rooms."""
         d = (o.p1_2 - o.p0_2) / o.width_m
         n = np.array([-d[1], d[0]])
-        if np.dot(centre[from_room] - o.midpoint_2, n) < 0:
-            n = -n
-        return [o.midpoint_2 + DOOR_APPROACH_M * n, o.midpoint_2, o.midpoint_2 - DOOR_APPROACH_M * n]
+        here = shapes[room]
+        if here.distance(shapely.Point(o.midpoint_2 + 0.3 * n)) > here.distance(shapely.Point(o.midpoint_2 - 0.3 * n)):
+            n = -n                                   # n points into `room`
+        before = o.midpoint_2 + reach_m(here, o.midpoint_2, n) * n
+        after = o.midpoint_2 - reach_m(shapes[other], o.midpoint_2, -n) * n
+        points.extend((p, None) for p in _walk(here, points[-1][0], before))
+        points.extend([(o.midpoint_2, None), (after, None)])
+        points.extend((p, None) for p in _walk(shapes[other], after, centre[other])[:-1])
 
     def visit(room: int) -> None:
         for other, o in graph[room]:
             if other in seen:
                 continue
             seen.add(other)
-            points.extend((p, None) for p in through(o, room))
+            go(room, o, other)
             points.append((centre[other], other))
             visit(other)
-            points.extend((p, None) for p in through(o, other))
+            go(other, o, room)
             points.append((centre[room], None))
     visit(start)
     if len(seen) < len(apartment.rooms):
         raise InputError(f'rooms {sorted(set(graph) - seen)} cannot be reached through a door: the tour needs '
                          'every room joined to the others')
     return points
+
+
+def _walk(shape: Polygon, a_2: np.ndarray, b_2: np.ndarray) -> list[np.ndarray]:
+    """The points after a_2 up to b_2 of the shortest walk from a_2 to b_2 that keeps WALL_CLEARANCE_M
+    off the walls of the room `shape` (through the corners of the room shrunk by that much; an L
+    or a room with a closet cut out of it is not crossed straight); straight where none is found."""
+    free = shape.buffer(-0.1)
+
+    def clear(p_2, q_2) -> bool:
+        return free.covers(LineString([p_2, q_2]))
+    if clear(a_2, b_2):
+        return [b_2]
+    inset = shape.buffer(-WALL_CLEARANCE_M, join_style='mitre')
+    nodes = [a_2, b_2] + [np.asarray(c) for g in shapely.get_parts(inset) for c in g.exterior.coords[:-1]]
+    dist, prev, done = np.full(len(nodes), np.inf), np.full(len(nodes), -1), np.zeros(len(nodes), bool)
+    dist[0] = 0.0
+    while True:                          # Dijkstra over the corners that see each other
+        u = int(np.argmin(np.where(done, np.inf, dist)))
+        if done[u] or not np.isfinite(dist[u]):
+            return [b_2]
+        if u == 1:
+            break
+        done[u] = True
+        for v in np.flatnonzero(~done):
+            step = dist[u] + float(np.linalg.norm(nodes[v] - nodes[u]))
+            if step < dist[v] and clear(nodes[u], nodes[v]):
+                dist[v], prev[v] = step, u
+    path, u = [], 1
+    while u != 0:
+        path.append(nodes[u])
+        u = int(prev[u])
+    return path[::-1]
 
 
 def apartment_tour(apartment: Apartment, rng: np.random.Generator, n_frames: int | None, rate_hz: float

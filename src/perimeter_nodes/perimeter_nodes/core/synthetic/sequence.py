@@ -1,5 +1,5 @@
-"""A synthetic posed camera sequence of one random room (or a whole apartment: kind 'apartment'),
-rendered lazily frame by frame.
+"""A synthetic posed camera sequence of one random room (or a whole floor: kind 'apartment' or
+'house'), rendered lazily frame by frame.
 
 Everything is drawn from independent random streams of one seed, so a seed gives byte-identical
 frames no matter which frames are rendered or in which order.
@@ -15,6 +15,7 @@ from ..errors import ConfigError
 from ..types import Intrinsics
 from .apartment import Apartment, sample_apartment
 from .apartment_scene import apartment_tour, build_apartment_scene
+from .house import sample_house
 from .render import RenderedView, SensorModel, render
 from .rooms import FLOORPLAN_KINDS, FloorPlan, sample_floorplan
 from .scene import SynthScene, build_scene
@@ -24,14 +25,15 @@ FIRST_STAMP_NS = 1_700_000_000 * 10**9      # stamp of frame 0
 HFOV_RANGE_DEG = (60.0, 70.0)
 OCCLUDER_HEIGHT_M = 1.2                     # furniture taller than this hides the wall behind it
 _PLAN, _SCENE, _PATH, _CAMERA, _NOISE, _DROPS = range(6)     # random stream ids
-SCENE_KINDS = (*FLOORPLAN_KINDS, 'apartment')
+FLOOR_KINDS = {'apartment': sample_apartment, 'house': sample_house}     # floors of many rooms, toured
+SCENE_KINDS = (*FLOORPLAN_KINDS, *FLOOR_KINDS)
 
 
 @dataclass(frozen=True)
 class SynthConfig:
-    """What to generate. kind: floor plan kind, or 'apartment' (4-8 rooms, walked through by a tour
-    of every room squeezed or stretched to n_frames, or as long as it takes at rate_hz with n_frames
-    None; path_kind must be None), None: random room;
+    """What to generate. kind: floor plan kind, or a floor of many rooms ('apartment': 4-8 rooms,
+    'house': 10-17), walked through by a tour of every room squeezed or stretched to n_frames, or as
+    long as it takes at rate_hz with n_frames None (path_kind must be None); None: random room;
     path_kind: one of PATH_KINDS (None: random, mostly walk); hfov_deg: horizontal field of view (None: random in 60-70 degrees);
     rate_hz: frame rate; noise: add sensor noise to the images; dropped_frames: the fraction of the
     n_frames lost by the stream, in bursts of 1-4 frames (the stamps skip them); relocalisation:
@@ -55,13 +57,14 @@ class SynthConfig:
     def __post_init__(self) -> None:
         if self.kind is not None and self.kind not in SCENE_KINDS:
             raise ConfigError(f'unknown floor plan kind {self.kind!r}: use one of {SCENE_KINDS} or None')
-        if self.kind == 'apartment' and self.path_kind is not None:
-            raise ConfigError(f"an apartment is walked by its own tour of the rooms: give no path_kind "
+        if self.kind in FLOOR_KINDS and self.path_kind is not None:
+            raise ConfigError(f"a {self.kind} is walked by its own tour of the rooms: give no path_kind "
                               f"(got {self.path_kind!r})")
         if self.path_kind is not None and self.path_kind not in PATH_KINDS:
             raise ConfigError(f'unknown path kind {self.path_kind!r}: use one of {PATH_KINDS} or None')
-        if self.n_frames is None and self.kind != 'apartment':
-            raise ConfigError('n_frames None (as long as the tour takes) is for kind apartment only: give n_frames')
+        if self.n_frames is None and self.kind not in FLOOR_KINDS:
+            raise ConfigError(f'n_frames None (as long as the tour takes) is for kinds {tuple(FLOOR_KINDS)} only: '
+                              'give n_frames')
         too_few = self.n_frames is not None and self.n_frames < 1
         if too_few or self.width < 8 or self.height < 8 or not self.rate_hz > 0:
             raise ConfigError(f'need n_frames >= 1, an image of at least 8 x 8 and rate_hz > 0, got {self}')
@@ -124,9 +127,9 @@ def generate(config: SynthConfig) -> SynthSequence:
     """Draw the room, scene, camera and path of `config` (no frame is rendered yet)."""
     seed = config.seed
     apartment = None
-    if config.kind == 'apartment':
-        apartment = sample_apartment(_stream(seed, _PLAN))
-        plan = FloorPlan(apartment.outline_n2, apartment.height_m, 'apartment')
+    if config.kind in FLOOR_KINDS:
+        apartment = FLOOR_KINDS[config.kind](_stream(seed, _PLAN))
+        plan = FloorPlan(apartment.outline_n2, apartment.height_m, config.kind)
         scene = build_apartment_scene(apartment, _stream(seed, _SCENE), clutter=config.clutter)
     else:
         plan = sample_floorplan(_stream(seed, _PLAN), config.kind)
