@@ -199,6 +199,31 @@ def test_walls_of_dropped_keyframes_survive_rebuilds_and_saves_and_the_tsdf_foll
         assert covered < 0.08, covered           # every wall of the uncapped map is still there
 
 
+def test_the_places_dropped_keyframes_were_seen_from_are_kept(room, tmp_path):
+    """The viewpoints of a map (the room split tells a room entered from one looked into by them)
+    hold the camera centres of the keyframes the store dropped, one per 0.1 m cell, through a save
+    and a load."""
+    _, views = room
+    walked = []
+    for i, (T, depth, mask) in enumerate(views):
+        T = T.copy()
+        T[0, 3] += 0.25 * i                   # a camera walking along x (the walls move with it: no matter)
+        walked.append((T, depth, mask))
+    capped = WallMap(store_config=KeyframeStoreConfig(max_keyframes=5, replace_translation_m=0.0,
+                                                      replace_rotation_deg=0.0))
+    fill(capped, walked)
+    assert len(capped.store) == 5
+    fresh = WallMap(store_config=capped.store.config)
+    fresh.load(capped.save(tmp_path / 'walked.npz'))
+    centres_n3 = np.array([T[:3, 3] for T, _, _ in walked])
+    for wall_map in (capped, fresh):
+        viewpoints_n3 = wall_map.viewpoints()
+        assert len(viewpoints_n3) == len(walked)
+        assert np.max(np.linalg.norm(viewpoints_n3[:, None] - centres_n3[None], axis=2).min(axis=0)) < 1e-4
+    capped.reset()
+    assert len(capped.viewpoints()) == 0
+
+
 def _after_rebuild(wall_map):
     wall_map.rebuild()
     return wall_map.wall_points()

@@ -166,6 +166,59 @@ def test_a_notch_between_two_wings_is_outside_not_a_room():
     assert len(layout.rooms) == 1 and not [o for o in layout.openings if o.kind == 'opening']
 
 
+def _faces(rng, faces, per_m2=1500):
+    """Points on vertical wall faces: (x0, y0, x1, y1, z0, z1) each."""
+    out = []
+    for x0, y0, x1, y1, z0, z1 in faces:
+        n = int(per_m2 * np.hypot(x1 - x0, y1 - y0) * (z1 - z0))
+        t, z = rng.uniform(0, 1, n), rng.uniform(z0, z1, n)
+        out.append(np.column_stack([x0 + t * (x1 - x0), y0 + t * (y1 - y0), z]))
+    return np.vstack(out) + rng.normal(0, 0.005, (sum(len(o) for o in out), 3))
+
+
+def _two_rooms(rng, second_y1, second_faces):
+    """Room A (0..4 x 0..3) and a room B north of it behind a wall 0.12 m thick (y 3.0 to 3.12),
+    2.6 m high, with a door (x 0.5 to 1.1, head 2.0) through it; A's faces all seen, B's given."""
+    a = [(0, 0, 4, 0, 0, 2.6), (0, 0, 0, 3, 0, 2.6), (4, 0, 4, 3, 0, 2.6),
+         (0, 3, 0.5, 3, 0, 2.6), (1.1, 3, 4, 3, 0, 2.6), (0.5, 3, 1.1, 3, 2.0, 2.6),
+         (0, 3.12, 0, second_y1, 0, 2.6), (0, second_y1, 4, second_y1, 0, 2.6), (4, 3.12, 4, second_y1, 0, 2.6)]
+    return _faces(rng, a + second_faces)
+
+
+def test_a_closet_looked_into_from_its_door_is_set_back_behind_the_wall_seen_from_outside():
+    """A closet's inner face of the wall its door is in is never seen by a camera standing in the
+    door: the face found there is the room's outside. With the cameras given, the closet's edge
+    moves back by a wall's thickness; without them it stays on the face seen."""
+    rng = np.random.default_rng(5)
+    points = _two_rooms(rng, 3.9, [])          # B (the closet) seen from its door: no inner face of y = 3.12
+    closet = Polygon([(0, 3.12), (4, 3.12), (4, 3.9), (0, 3.9)])
+    cameras_n2 = np.array([[2.0, 1.5], [1.0, 2.2], [3.0, 1.0], [0.8, 3.06]])
+    config = RoomsConfig(scan=True)
+
+    def closet_iou(viewpoints_n2):
+        layout = find_rooms(points, config, 0.0, viewpoints_n2)
+        assert len(layout.rooms) == 2
+        found = max((Polygon(r.polygon_n2) for r in layout.rooms), key=lambda q: q.intersection(closet).area)
+        return found.intersection(closet).area / found.union(closet).area
+    assert closet_iou(cameras_n2) > 0.97
+    assert closet_iou(None) < 0.9
+    assert closet_iou(np.vstack([cameras_n2, [[2.0, 3.5]]])) < 0.9      # a camera in it: its own face was not there
+
+
+def test_a_wall_face_not_seen_behind_furniture_is_no_doorway_where_its_other_face_is_seen():
+    """Room B's face of the wall it shares with A is hidden below 1.9 m over 0.8 m (a wardrobe
+    not in the cloud), and seen only up to 2.2 m above it; A's face is whole there: one door (the
+    real one), not two."""
+    rng = np.random.default_rng(6)
+    b = [(0, 3.12, 0.5, 3.12, 0, 2.6), (1.1, 3.12, 2.0, 3.12, 0, 2.6), (2.0, 3.12, 2.8, 3.12, 1.9, 2.2),
+         (2.8, 3.12, 4, 3.12, 0, 2.6), (0.5, 3.12, 1.1, 3.12, 2.0, 2.6)]
+    layout = find_rooms(_two_rooms(rng, 6.0, b), RoomsConfig(scan=True), 0.0,
+                        np.array([[2.0, 1.5], [0.8, 3.06], [2.0, 4.5]]))
+    assert len(layout.rooms) == 2
+    doors = [o for o in layout.openings if o.kind in ('door', 'opening')]
+    assert len(doors) == 1 and abs(doors[0].midpoint_2[0] - 0.8) < 0.15, doors
+
+
 def test_bad_clouds_are_refused_with_a_reason():
     with pytest.raises(InputError, match='at least 100'):
         find_rooms(np.zeros((10, 3)))
@@ -282,10 +335,15 @@ def test_the_apartment_tour_walks_through_every_room():
     from perimeter_nodes.core.synthetic.apartment_scene import apartment_tour, build_apartment_scene, room_plans
     apartment = sample_apartment(np.random.default_rng(51))
     poses = apartment_tour(apartment, np.random.default_rng(52), None, 15.0)
-    xy = poses[:, :2, 3]
+    xy, forward_n2 = poses[:, :2, 3], poses[:, :2, 2]
     for room in apartment.rooms:
-        inside = Polygon(room.polygon_n2).buffer(-0.05)
-        assert any(inside.contains(shapely.Point(p)) for p in xy[::3]), room.name
+        shape = Polygon(room.polygon_n2)
+        inside = shape.buffer(-0.05)
+        entered = any(inside.contains(shapely.Point(p)) for p in xy[::3])
+        # a closet is looked into from its door: the camera in the doorway, looking into the room
+        looked_in = sum(shape.distance(shapely.Point(p)) < 0.15 and inside.contains(shapely.Point(p + 0.4 * f))
+                        for p, f in zip(xy, forward_n2 / np.linalg.norm(forward_n2, axis=1, keepdims=True)))
+        assert entered or (room.name == 'closet' and looked_in >= 15), room.name
     assert np.all(np.linalg.norm(np.diff(xy, axis=0), axis=1) * 15.0 < 1.5)      # walking speed at 15 Hz
     assert not _outside_rooms_and_doorways(apartment, xy).any()                  # never inside a wall
     pitch_deg = np.degrees(np.arcsin(poses[:, 2, 2]))
@@ -298,9 +356,9 @@ def test_the_apartment_tour_walks_through_every_room():
     assert len(scene.lighting.positions_l3) == len(apartment.rooms)
 
 
-def test_tours_walk_round_corners_and_stop_short_in_shallow_closets():
+def test_tours_walk_round_corners_and_look_into_closets():
     """A straight line from a room's middle to its door may cross a wall (an L-shaped room, a closet
-    cut out of a bedroom), and a closet may be shallower than the walk to its door: no tour of
+    cut out of a bedroom), and a room may be shallower than the walk to its door: no tour of
     these floors (each of which had poses inside walls before) leaves the rooms and doorways."""
     from perimeter_nodes.core.synthetic.sequence import SynthConfig, generate
     for kind, seed in (('apartment', 8005), ('apartment', 9014), ('house', 9001), ('house', 9012)):

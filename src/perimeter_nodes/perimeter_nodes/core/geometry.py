@@ -73,3 +73,10 @@ def pixel_rays(K_33: np.ndarray, world_T_cam: np.ndarray, rows_n: np.ndarray,
     pixels_3n = np.stack([np.asarray(cols_n, np.float64), np.asarray(rows_n, np.float64), np.ones(len(cols_n))])
     cam_3n = np.linalg.solve(K_33, pixels_3n)
     return cam_3n, world_T_cam[:3, :3] @ cam_3n
+
+
+def spaced_viewpoints(viewpoints_n3: np.ndarray, spacing_m: float = 0.1) -> np.ndarray:
+    """The first of the camera centres (n, 3) in each spacing_m cell of the floor, in their order:
+    as many as the floor has cells, however long the stream."""
+    _, first = np.unique(np.floor(viewpoints_n3[:, :2] / spacing_m).astype(np.int64), axis=0, return_index=True)
+    return viewpoints_n3[np.sort(first)]

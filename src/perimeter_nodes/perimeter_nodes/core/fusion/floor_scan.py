@@ -35,7 +35,7 @@ import numpy as np
 
 from ..config import setting
 from ..errors import ConfigError, InputError
-from ..geometry import pixel_rays
+from ..geometry import pixel_rays, spaced_viewpoints
 from ..types import LABEL_CEILING, LABEL_FLOOR, LABEL_WALL
 
 CEILING_SAMPLES_KEPT = 20_000
@@ -252,9 +252,7 @@ class FloorScanMap:
         """(k, 3) camera centres of the stored scans, one per spacing_m cell (`map`)."""
         if not self.scans:
             return np.zeros((0, 3))
-        centres_n3 = np.array([scan.world_T_cam[:3, 3] for _, scan in self.scans])
-        _, first = np.unique(np.floor(centres_n3[:, :2] / spacing_m).astype(np.int64), axis=0, return_index=True)
-        return centres_n3[np.sort(first)]
+        return spaced_viewpoints(np.array([scan.world_T_cam[:3, 3] for _, scan in self.scans]), spacing_m)
 
     @property
     def ceiling_z_m(self) -> float | None:

@@ -29,7 +29,7 @@ import open3d as o3d
 
 from ..config import setting
 from ..errors import ConfigError, InputError
-from ..geometry import pixels_to_camera
+from ..geometry import pixels_to_camera, spaced_viewpoints
 from ..state import StateError, atomic_write_bytes, read_state_bytes
 from ..types import Intrinsics
 from .relocalisation import JumpDecision, PoseJumpConfig, View, frame_points, pose_distances
@@ -164,16 +164,19 @@ class KeyframeStore:
 
 
 class RetiredWalls:
-    """The walls of keyframes the store gave up (`map` points, float32, voxel-downsampled), so that
-    a rebuild, a save and a load keep every wall the map holds. At most max_points: beyond it the
-    voxel doubles (a coarser but complete record)."""
+    """The walls of keyframes the store gave up (`map` points, float32, voxel-downsampled) and
+    where those keyframes were taken from (their camera centres, one per 0.1 m cell of the floor:
+    `spaced_viewpoints`), so that a rebuild, a save and a load keep every wall the map holds and every
+    place it was seen from (the room split tells a room entered from one looked into). At most
+    max_points points: beyond it the voxel doubles (a coarser but complete record)."""
 
     def __init__(self, voxel_m: float, max_points: int):
         self.base_voxel_m = self.voxel_m = float(voxel_m)
         self.max_points = int(max_points)
         self.points_n3 = np.zeros((0, 3), np.float32)
+        self.viewpoints_n3 = np.zeros((0, 3), np.float32)
 
-    def add(self, points_n3: np.ndarray) -> None:
+    def add(self, points_n3: np.ndarray, viewpoints_n3: np.ndarray | None = None) -> None:
         cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(
             np.vstack([self.points_n3, points_n3]).astype(np.float64)))
         down = cloud.voxel_down_sample(self.voxel_m)
@@ -181,14 +184,22 @@ class RetiredWalls:
             self.voxel_m *= 2.0
             down = cloud.voxel_down_sample(self.voxel_m)
         self.points_n3 = np.asarray(down.points, np.float32)
+        if viewpoints_n3 is not None and len(viewpoints_n3):
+            self.viewpoints_n3 = spaced_viewpoints(np.vstack([self.viewpoints_n3, viewpoints_n3]).astype(np.float32))
 
     def transform(self, new_T_old: np.ndarray) -> None:
-        self.points_n3 = (self.points_n3 @ new_T_old[:3, :3].T.astype(np.float32)
-                          + new_T_old[:3, 3].astype(np.float32))
+        R, t = new_T_old[:3, :3].T.astype(np.float32), new_T_old[:3, 3].astype(np.float32)
+        self.points_n3 = self.points_n3 @ R + t
+        self.viewpoints_n3 = self.viewpoints_n3 @ R + t
 
     def clear(self) -> None:
         self.voxel_m = self.base_voxel_m
         self.points_n3 = np.zeros((0, 3), np.float32)
+        self.viewpoints_n3 = np.zeros((0, 3), np.float32)
+
+
+def _centres(keyframes: list[Keyframe]) -> np.ndarray:
+    return np.array([k.world_T_cam[:3, 3] for k in keyframes], np.float64).reshape(-1, 3)
 
 
 def keyframe_points(keyframe: Keyframe, stride_px: int = 2) -> np.ndarray:
@@ -290,7 +301,7 @@ class WallMap:
                                          Keyframe.encode_depth_mm(depth_mm_hw)))
         evicted = self.store.take_evicted()
         if evicted:
-            self.retired.add(np.vstack([keyframe_points(k) for k in evicted]))
+            self.retired.add(np.vstack([keyframe_points(k) for k in evicted]), _centres(evicted))
             self._evicted_since_rebuild += len(evicted)
             if self._evicted_since_rebuild >= self.store.config.max_keyframes and self._rebuild is None:
                 self.rebuild()          # the TSDF still holds the dropped frames: bound it by the store
@@ -359,8 +370,9 @@ class WallMap:
         return np.asarray(cloud.voxel_down_sample(self.fuser.config.voxel_size_m).points, np.float64)
 
     def viewpoints(self) -> np.ndarray:
-        """The camera centres (k, 3) of the stored keyframes in `map`, metres (where the camera was)."""
-        return np.array([k.world_T_cam[:3, 3] for k in self.store.keyframes], np.float64).reshape(-1, 3)
+        """The camera centres (k, 3) in `map`, metres, of the retired keyframes (one per
+        0.1 m cell) and of the stored ones (where the camera was)."""
+        return np.vstack([self.retired.viewpoints_n3.astype(np.float64), _centres(self.store.keyframes)])
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | Path, extra_arrays: dict[str, np.ndarray] | None = None) -> Path:
@@ -378,6 +390,7 @@ class WallMap:
                  depth_png=np.frombuffer(b''.join(blobs), np.uint8),
                  depth_png_offsets=np.cumsum([0] + [len(b) for b in blobs]).astype(np.int64),
                  retired_points_n3=self.retired.points_n3, retired_voxel_m=np.array(self.retired.voxel_m),
+                 retired_viewpoints_n3=self.retired.viewpoints_n3,
                  **{f'extra_{k}': v for k, v in (extra_arrays or {}).items()})
         return atomic_write_bytes(path, buf.getvalue())
 
@@ -386,21 +399,25 @@ class WallMap:
         the background; beyond max_keyframes the oldest become retired walls); returns the
         keyframes read. StateError (the map unchanged) when the file is missing or corrupt."""
         path = Path(path).expanduser()
-        keyframes, retired_n3, retired_voxel_m, extra = _read_keyframes(path, read_state_bytes(path))
+        keyframes, retired_n3, retired_voxel_m, retired_viewpoints_n3, extra = _read_keyframes(
+            path, read_state_bytes(path))
         self.reset()
         self.loaded_extra_arrays = extra
         cap = int(self.store.config.max_keyframes)
         self.store.set(keyframes[-cap:])
         self.retired.points_n3, self.retired.voxel_m = retired_n3, max(retired_voxel_m, self.retired.base_voxel_m)
+        self.retired.viewpoints_n3 = retired_viewpoints_n3
         if len(keyframes) > cap:      # saved with a larger max_keyframes: the oldest are retired, not lost
-            self.retired.add(np.vstack([keyframe_points(k) for k in keyframes[:-cap]]))
+            self.retired.add(np.vstack([keyframe_points(k) for k in keyframes[:-cap]]), _centres(keyframes[:-cap]))
         self.rebuild()
         return len(keyframes)
 
 
-def _read_keyframes(path: Path, data: bytes) -> tuple[list[Keyframe], np.ndarray, float, dict[str, np.ndarray]]:
-    """(keyframes, retired wall points (n, 3) float32, their voxel, the extra arrays by name) of a
-    saved map (a map saved before retired walls were kept has none)."""
+def _read_keyframes(path: Path, data: bytes
+                    ) -> tuple[list[Keyframe], np.ndarray, float, np.ndarray, dict[str, np.ndarray]]:
+    """(keyframes, retired wall points (n, 3) float32, their voxel, the retired keyframes' camera
+    centres (k, 3) float32, the extra arrays by name) of a saved map (a map saved before retired
+    walls or their viewpoints were kept has none)."""
     corrupt = f'the state file {path} is corrupt'
     fix = 'delete it (the node then starts empty) or save again'
     try:
@@ -428,9 +445,11 @@ def _read_keyframes(path: Path, data: bytes) -> tuple[list[Keyframe], np.ndarray
             keyframes.append(kf)
         retired_n3 = arrays.get('retired_points_n3', np.zeros((0, 3), np.float32)).astype(np.float32)
         retired_voxel_m = float(arrays.get('retired_voxel_m', 0.0))
-        if retired_n3.ndim != 2 or retired_n3.shape[1] != 3 or not np.isfinite(retired_n3).all():
-            raise InputError(f'retired wall points of shape {retired_n3.shape} (or not finite)')
+        retired_viewpoints_n3 = arrays.get('retired_viewpoints_n3', np.zeros((0, 3), np.float32)).astype(np.float32)
+        for name, array in (('wall points', retired_n3), ('viewpoints', retired_viewpoints_n3)):
+            if array.ndim != 2 or array.shape[1] != 3 or not np.isfinite(array).all():
+                raise InputError(f'retired {name} of shape {array.shape} (or not finite)')
     except (KeyError, ValueError, IndexError, TypeError) as err:  # InputError is a ValueError
         raise StateError(f'{corrupt} ({err}); {fix}') from err
     extra = {k[len('extra_'):]: v for k, v in arrays.items() if k.startswith('extra_')}
-    return keyframes, retired_n3, retired_voxel_m, extra
+    return keyframes, retired_n3, retired_voxel_m, retired_viewpoints_n3, extra

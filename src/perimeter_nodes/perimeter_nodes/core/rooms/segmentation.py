@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import shapely
 from shapely.geometry import Polygon
 
 from ..config import setting
@@ -40,6 +41,10 @@ LINTEL_SEEN = 0.2               # a gap with a lintel over this fraction of its 
 OPEN_PLAN_M = 1.6               # a gap wider than this across a space from wall to wall: an open plan, no corridor
 FACE_BIN_M = 0.025              # bins of the search for a wall face outward of a raster edge
 FACE_MIN_PER_M = 100.0          # points a metre of a wall face at least (stray points are far fewer)
+FACE_SHARE = 0.25               # the face nearest a room: the first bin with this share of the busiest bin
+ONE_FACE_GAP_M = 0.05           # two rooms' outlines closer than this across a wall met on one face of it
+ONE_FACE_THICKNESS_M = 0.12     # the thickness of a wall seen from one side only, where no wall gives one
+FACE_VIEW_M = 0.2               # a camera this far inside a wall's face (or more) could see it
 
 
 @dataclass(frozen=True)
@@ -57,7 +62,7 @@ class RoomsConfig:
                                       (0.05, 5.0), name='rooms_min_room_width_m')
     min_jamb_m: float = setting(0.35, 'a doorway or passage is a gap between two walls at least this long (m)',
                                 (0.05, 5.0), name='rooms_min_jamb_m')
-    passage_width_m: tuple = (0.3, 3.0)       # a scan narrows a doorway by its jambs blurring into it
+    passage_width_m: tuple = (0.2, 3.0)       # a scan narrows a doorway by its jambs, and a lintel seen in part
     door_min_height_m: float = setting(1.7, 'a gap from the floor at least this high is a door (m)', (0.5, 3.0),
                                        name='rooms_door_min_height_m')
     door_width_m: tuple = (0.5, 5.5)          # up to a double garage door
@@ -164,7 +169,9 @@ def _passages(wall: np.ndarray, below_door: np.ndarray, cell: float, config: Roo
     """Cells of the doorways and open passages that the wall raster leaves open (a lintel not seen,
     or none): along rows (and, transposed, columns), a gap of passage width with no points below
     door height between two wall runs of at least min_jamb_m, each somewhere no thicker across the
-    row than two walls (a wall along the gap, not one across it), that both end freely. Where both
+    row than two walls (a wall along the gap, not one across it), that both end freely, and that
+    no row within a wall's thickness closes with points below door height (one face of a wall not
+    seen, the other seen whole; a lintel has none below it). Where both
     jambs turn into walls running off to a side, the gap spans a space from wall to wall: a
     corridor's end up to OPEN_PLAN_M wide, beyond that one room's open plan (the arm of an L, a
     kitchen alcove), left open."""
@@ -174,6 +181,7 @@ def _passages(wall: np.ndarray, below_door: np.ndarray, cell: float, config: Roo
     far = near + int(np.ceil(0.3 / cell))
     look = max(2, int(round(0.1 / cell)))
     alcove = int(round(OPEN_PLAN_M / cell))
+    thick = int(np.ceil(config.max_wall_thickness_m / cell))
     fill = np.zeros_like(wall)
     for transpose in (False, True):
         w, pts, out = (wall.T, below_door.T, fill.T) if transpose else (wall, below_door, fill)
@@ -197,6 +205,9 @@ def _passages(wall: np.ndarray, below_door: np.ndarray, cell: float, config: Roo
                     continue                         # a wall runs on across a jamb: no free end
                 if left and right and gap > alcove:
                     continue                         # from wall to wall, wider than a corridor: an open plan
+                rows = slice(max(r - thick, 0), r + thick + 1)
+                if ((w[rows, e0:s1].mean(axis=1) >= 0.8) & (pts[rows, e0:s1].mean(axis=1) >= 0.5)).any():
+                    continue                         # one face of a wall not seen, its other face seen whole
                 out[r, e0:s1] = True
     return fill
 
@@ -221,7 +232,7 @@ def _face_offset(dist_n: np.ndarray, length_m: float, reach_m: float, band_m: fl
         return None
     counts, edges = np.histogram(window, bins=max(int(np.ceil((reach_m + band_m) / FACE_BIN_M)), 1),
                                  range=(-band_m, reach_m))
-    first = int(np.argmax(counts >= 0.5 * counts.max()))
+    first = int(np.argmax(counts >= FACE_SHARE * counts.max()))
     return float(0.5 * (edges[first] + edges[first + 1]))
 
 
@@ -258,8 +269,15 @@ def _fit_outline(vertices_k2: np.ndarray, face_uv_n2: np.ndarray, cell_m: float,
                 break
             offset = float(np.median(dist[near]))
         lines.append((mid_2 + offset * n_2, d_2))
+    return _corners(lines, vertices_k2)
+
+
+def _corners(lines: list[tuple[np.ndarray, np.ndarray]], vertices_k2: np.ndarray) -> np.ndarray:
+    """The vertices of an outline whose edge i lies on lines[i] (point, unit direction): where
+    consecutive lines meet; between two near-parallel ones, vertex i of `vertices_k2` projected
+    onto both, averaged."""
     out = []
-    for i in range(k):
+    for i in range(len(lines)):
         (p, d), (q, e) = lines[i - 1], lines[i]
         cross = d[0] * e[1] - d[1] * e[0]
         if abs(cross) < np.sin(np.radians(20.0)):
@@ -269,6 +287,69 @@ def _fit_outline(vertices_k2: np.ndarray, face_uv_n2: np.ndarray, cell_m: float,
             t = ((q - p)[0] * e[1] - (q - p)[1] * e[0]) / cross
             out.append(p + t * d)
     return np.array(out)
+
+
+def _facing_edges(outlines: list[np.ndarray], i: int, min_gap_m: float, max_gap_m: float
+                  ) -> dict[int, tuple[int, float]]:
+    """{edge: (other outline, gap in metres)} of the edges of ccw outline i that another outline faces
+    across a wall: the nearest opposite-facing edge min_gap_m < gap <= max_gap_m beyond it (less
+    than 0: overlapping) that overlaps half the shorter of the two."""
+    outline_k2, out = outlines[i], {}
+    for e in range(len(outline_k2)):
+        a_2, b_2 = outline_k2[e], outline_k2[(e + 1) % len(outline_k2)]
+        length = float(np.linalg.norm(b_2 - a_2))
+        d_2 = (b_2 - a_2) / max(length, 1e-9)
+        n_2 = np.array([d_2[1], -d_2[0]])             # outward
+        for k, q in enumerate(outlines):
+            for j in range(len(q) if k != i else 0):
+                c_2, e_2 = q[j], q[(j + 1) % len(q)]
+                other_m = float(np.linalg.norm(e_2 - c_2))
+                if np.dot(d_2, (e_2 - c_2) / max(other_m, 1e-9)) > -0.97:
+                    continue
+                gap = float(np.dot(c_2 - a_2, n_2))
+                s = sorted([np.dot(c_2 - a_2, d_2), np.dot(e_2 - a_2, d_2)])
+                if (min_gap_m < gap <= max_gap_m and min(s[1], length) - max(s[0], 0.0) >= 0.5 * min(length, other_m)
+                        and (e not in out or gap < out[e][1])):
+                    out[e] = (k, gap)
+    return out
+
+
+def _behind_seen_faces(rooms_uv: list[np.ndarray], cameras_uv_n2: np.ndarray, max_thickness_m: float
+                       ) -> list[np.ndarray]:
+    """The outlines with the walls of rooms no camera entered set back by a wall's thickness where
+    no camera saw their inner face.
+
+    A room looked into from its door (a closet) shows the inner faces of its walls but not that of
+    the wall the door is in: the camera stands in that wall's plane. The face found there is the
+    other room's, and the two outlines meet on it. Such an edge (another room's outline closer than
+    ONE_FACE_GAP_M across it, and no camera near the room more than FACE_VIEW_M inside its line)
+    moves into the room by the median thickness of the walls between rooms seen from both sides
+    (ONE_FACE_THICKNESS_M where none was)."""
+    gaps = [gap for i in range(len(rooms_uv))
+            for _, gap in _facing_edges(rooms_uv, i, -0.05, max_thickness_m + 0.1).values()]
+    both_sides = [g for g in gaps if g > ONE_FACE_GAP_M]
+    thickness_m = float(np.median(both_sides)) if both_sides else ONE_FACE_THICKNESS_M
+    cameras = shapely.points(cameras_uv_n2)
+    out = []
+    for i, outline in enumerate(rooms_uv):
+        shape = Polygon(outline)
+        near = shapely.distance(shape, cameras) < 0.5
+        if shapely.contains(shape.buffer(-0.1), cameras).any() or not near.any():
+            out.append(outline)                 # entered, or not seen at all
+            continue
+        lines, moved = [], False
+        shared = _facing_edges(rooms_uv, i, -0.05, ONE_FACE_GAP_M)
+        for e in range(len(outline)):
+            a_2, b_2 = outline[e], outline[(e + 1) % len(outline)]
+            d_2 = (b_2 - a_2) / max(float(np.linalg.norm(b_2 - a_2)), 1e-9)
+            inward_2 = np.array([-d_2[1], d_2[0]])
+            viewed_m = float(np.max((cameras_uv_n2[near] - a_2) @ inward_2))
+            shift = e in shared and viewed_m < FACE_VIEW_M
+            moved |= shift
+            lines.append((a_2 + inward_2 * (thickness_m if shift else 0.0), d_2))
+        shifted = _corners(lines, outline) if moved else outline
+        out.append(shifted if Polygon(shifted).is_valid and Polygon(shifted).area > 0.5 * shape.area else outline)
+    return out
 
 
 def _outline(mask: np.ndarray, grid: _Grid) -> np.ndarray | None:
@@ -459,7 +540,9 @@ def find_rooms(points_n3: np.ndarray, config: RoomsConfig = RoomsConfig(), floor
 
     floor_z_m: the floor's height in `map`; None takes the 0.5th percentile of the points' z.
     viewpoints_n2: where the cameras that saw the walls stood (XY, m), when known: a region
-    behind a doorway to the outside is a room where a camera stood in it.
+    behind a doorway to the outside is a room where a camera stood in it; a room no camera stood
+    in was looked into, and its walls shared with a room seen from there are set back by their
+    thickness (`_behind_seen_faces`).
     """
     points_n3 = np.asarray(points_n3, dtype=np.float64)
     if points_n3.ndim != 2 or points_n3.shape[1] != 3:
@@ -485,10 +568,11 @@ def find_rooms(points_n3: np.ndarray, config: RoomsConfig = RoomsConfig(), floor
     grid = _Grid(lo, cell, tuple(np.ceil((uv_n2.max(axis=0) + 1.0 - lo) / cell).astype(int)[::-1]))
 
     rasters = _rasters(grid, uv_n2, z_n, in_walls, top_m, config)
-    viewpoints = None
+    viewpoints, cameras_uv = None, None
     if viewpoints_n2 is not None and len(viewpoints_n2):
+        cameras_uv = np.asarray(viewpoints_n2, dtype=np.float64)[:, :2] @ R_22.T
         viewpoints = np.zeros(grid.shape, dtype=bool)
-        viewpoints[grid.cells(np.asarray(viewpoints_n2, dtype=np.float64)[:, :2] @ R_22.T)] = True
+        viewpoints[grid.cells(cameras_uv)] = True
     labels, n_labels, passage = _split(rasters.wall, rasters.any_points, rasters.below_door, cell, config,
                                        viewpoints)
 
@@ -511,6 +595,8 @@ def find_rooms(points_n3: np.ndarray, config: RoomsConfig = RoomsConfig(), floor
             fitted = outline                     # the fit went astray: keep the raster's outline
         rooms_uv.append(fitted)
         room_labels[mask] = len(rooms_uv)
+    if cameras_uv is not None and rooms_uv:
+        rooms_uv = _behind_seen_faces(rooms_uv, cameras_uv, config.max_wall_thickness_m)
 
     openings_uv = find_openings(rooms_uv, uv_n2, z_n, top_m, config)
     openings_uv += _passage_openings(passage, rasters.lintel_z, rasters.z_max, grid, top_m, config)
@@ -521,37 +607,15 @@ def find_rooms(points_n3: np.ndarray, config: RoomsConfig = RoomsConfig(), floor
         if beside:
             openings.append(Opening(o.kind, o.p0_2 @ R_back.T, o.p1_2 @ R_back.T, o.bottom_m, o.top_m, beside))
     rooms = [Room(i, outline @ R_back.T) for i, outline in enumerate(rooms_uv)]
-    rooms = [Room(r.id, r.polygon_n2, _room_walls(r, rooms, config.max_wall_thickness_m)) for r in rooms]
+    rooms = [Room(r.id, r.polygon_n2, _room_walls(i, rooms, config.max_wall_thickness_m)) for i, r in enumerate(rooms)]
     return RoomLayout(tuple(rooms), tuple(openings), top_m)
 
 
-def _room_walls(room: Room, rooms: list[Room], max_thickness_m: float) -> tuple[RoomWall, ...]:
-    """Each edge of `room` as a wall, with the room across it: the other room with a parallel,
-    opposite-facing edge at most max_thickness_m + 0.1 m away that overlaps it by half its length."""
-    walls = []
-    poly = room.polygon_n2
-    for i in range(len(poly)):
-        a_2, b_2 = poly[i], poly[(i + 1) % len(poly)]
-        length = float(np.linalg.norm(b_2 - a_2))
-        d_2 = (b_2 - a_2) / max(length, 1e-9)
-        n_2 = np.array([d_2[1], -d_2[0]])
-        best = (None, None)
-        for other in rooms:
-            if other.id == room.id:
-                continue
-            q = other.polygon_n2
-            for j in range(len(q)):
-                c_2, e_2 = q[j], q[(j + 1) % len(q)]
-                f_2 = (e_2 - c_2) / max(float(np.linalg.norm(e_2 - c_2)), 1e-9)
-                if np.dot(d_2, f_2) > -0.97:
-                    continue
-                gap = float(np.dot(c_2 - a_2, n_2))
-                if not 0.0 < gap <= max_thickness_m + 0.1:
-                    continue
-                s = sorted([np.dot(c_2 - a_2, d_2), np.dot(e_2 - a_2, d_2)])
-                overlap = min(s[1], length) - max(s[0], 0.0)
-                if overlap >= 0.5 * min(length, float(np.linalg.norm(e_2 - c_2))):
-                    if best[1] is None or gap < best[1]:
-                        best = (other.id, gap)
-        walls.append(RoomWall(a_2, b_2, best[0], best[1]))
-    return tuple(walls)
+def _room_walls(i: int, rooms: list[Room], max_thickness_m: float) -> tuple[RoomWall, ...]:
+    """Each edge of room i as a wall, with the room across it (`_facing_edges`: at most
+    max_thickness_m + 0.1 m away) and the wall's thickness."""
+    poly = rooms[i].polygon_n2
+    across = _facing_edges([r.polygon_n2 for r in rooms], i, 0.0, max_thickness_m + 0.1)
+    return tuple(RoomWall(poly[e], poly[(e + 1) % len(poly)], *((rooms[across[e][0]].id, across[e][1])
+                                                                if e in across else (None, None)))
+                 for e in range(len(poly)))

@@ -10,9 +10,14 @@ The tour (a person walking the flat with a headset or a phone): from the living 
 the rooms depth first through the doors and passages, coming back the same way. In each room it
 walks to the room's middle and looks around once (yaw 360 degrees, nodding from the floor line up
 to the wall tops three times), then walks on through the next door, facing the way it walks and a
-little down. Eye height 1.45-1.7 m.
+little down. A dead end too narrow to look around in (a closet under 1.1 m across) is looked into
+from its doorway instead, as a person scanning one would: the camera stands in the door and pans
+from one side wall to the other and back, nodding from the floor line up to the wall tops; from
+inside, its walls would be nearer than a depth camera sees. Eye height 1.45-1.7 m.
 """
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 import shapely
@@ -36,6 +41,15 @@ WALK_PITCH_DEG = -8.0
 LOOK_NODS = 3                     # nods of a look-around turn
 WALL_CLEARANCE_M = 0.4           # a walk around the corner of a room keeps this far from its walls
 LOOK_PITCH_SWING_DEG = 22.0      # each from about 30 degrees down (the floor line) to 14 up (the wall tops)
+LOOK_IN_CLEARANCE_M = 0.55       # a dead end with no point this far from its walls is looked into from its door
+LOOK_IN_HALF_DEG = 95.0          # looking into a room from its door: this far each side of straight in
+LOOK_IN_PITCH_DEG = (-5.0, 40.0)  # ... about this pitch, nodding this far each way (walls under a metre away)
+
+
+class _Look(NamedTuple):
+    """How the tour looks where it stands: around once (facing_rad None), or into a room through
+    its door, panning LOOK_IN_HALF_DEG each side of facing_rad (the yaw straight in) and back."""
+    facing_rad: float | None = None
 
 
 def room_plans(apartment: Apartment) -> list[FloorPlan]:
@@ -128,8 +142,8 @@ def _room_graph(apartment: Apartment) -> dict[int, list[tuple[int, object]]]:
     return graph
 
 
-def _tour_waypoints(apartment: Apartment) -> list[tuple[np.ndarray, int | None]]:
-    """(point, room to look around in or None) of a depth-first walk through the rooms."""
+def _tour_waypoints(apartment: Apartment) -> list[tuple[np.ndarray, _Look | None]]:
+    """(point, where to look there or None) of a depth-first walk through the rooms."""
     graph = _room_graph(apartment)
     start = next((r.id for r in apartment.rooms if r.name == 'living'), apartment.rooms[0].id)
     shapes = {r.id: Polygon(r.polygon_n2) for r in apartment.rooms}
@@ -138,7 +152,7 @@ def _tour_waypoints(apartment: Apartment) -> list[tuple[np.ndarray, int | None]]
         c = np.asarray(shape.centroid.coords[0])
         if shape.buffer(-0.4).contains(shapely.Point(c)):
             centre[i] = c
-    points: list[tuple[np.ndarray, int | None]] = [(centre[start], start)]
+    points: list[tuple[np.ndarray, _Look | None]] = [(centre[start], _Look())]
     seen = {start}
 
     def reach_m(shape: Polygon, point_2: np.ndarray, n_2: np.ndarray) -> float:
@@ -147,28 +161,42 @@ def _tour_waypoints(apartment: Apartment) -> list[tuple[np.ndarray, int | None]]
         return next((m for m in (DOOR_APPROACH_M, 0.5, 0.35)
                      if shape.buffer(-0.15).covers(shapely.Point(point_2 + m * n_2))), 0.25)
 
-    def go(room: int, o, other: int) -> None:
-        """From where the tour stands in `room` through door `o` to the middle of `other`, inside the rooms."""
+    def into(room: int, o) -> np.ndarray:
+        """The unit normal of door `o` that points into `room`."""
         d = (o.p1_2 - o.p0_2) / o.width_m
         n = np.array([-d[1], d[0]])
         here = shapes[room]
-        if here.distance(shapely.Point(o.midpoint_2 + 0.3 * n)) > here.distance(shapely.Point(o.midpoint_2 - 0.3 * n)):
-            n = -n                                   # n points into `room`
-        before = o.midpoint_2 + reach_m(here, o.midpoint_2, n) * n
+        return n if here.distance(shapely.Point(o.midpoint_2 + 0.3 * n)) <= here.distance(
+            shapely.Point(o.midpoint_2 - 0.3 * n)) else -n
+
+    def go(room: int, o, other: int) -> None:
+        """From where the tour stands in `room` through door `o` to the middle of `other`, inside the rooms."""
+        n = into(room, o)
+        before = o.midpoint_2 + reach_m(shapes[room], o.midpoint_2, n) * n
         after = o.midpoint_2 - reach_m(shapes[other], o.midpoint_2, -n) * n
-        points.extend((p, None) for p in _walk(here, points[-1][0], before))
+        points.extend((p, None) for p in _walk(shapes[room], points[-1][0], before))
         points.extend([(o.midpoint_2, None), (after, None)])
         points.extend((p, None) for p in _walk(shapes[other], after, centre[other])[:-1])
+
+    def look_in(room: int, o, other: int) -> None:
+        """From `room` to door `o`, look into `other` standing in the door, and step back."""
+        n = into(room, o)
+        before = o.midpoint_2 + reach_m(shapes[room], o.midpoint_2, n) * n
+        points.extend((p, None) for p in _walk(shapes[room], points[-1][0], before))
+        points.extend([(o.midpoint_2, _Look(float(np.arctan2(-n[1], -n[0])))), (before, None)])
 
     def visit(room: int) -> None:
         for other, o in graph[room]:
             if other in seen:
                 continue
             seen.add(other)
-            go(room, o, other)
-            points.append((centre[other], other))
-            visit(other)
-            go(other, o, room)
+            if len(graph[other]) == 1 and shapes[other].buffer(-LOOK_IN_CLEARANCE_M).is_empty:
+                look_in(room, o, other)
+            else:
+                go(room, o, other)
+                points.append((centre[other], _Look()))
+                visit(other)
+                go(other, o, room)
             points.append((centre[room], None))
     visit(start)
     if len(seen) < len(apartment.rooms):
@@ -217,18 +245,29 @@ def apartment_tour(apartment: Apartment, rng: np.random.Generator, n_frames: int
     look_rate = np.radians(float(rng.uniform(*LOOK_RATE_DEG_S)))
     eye_m = float(rng.uniform(*EYE_HEIGHT_M))
     keys_t, keys_xy, keys_yaw = [0.0], [], []
-    looks = []                                     # (t0, t1) of each look-around
+    looks = []                                     # (t0, t1, pitch, nod swing) of each look, degrees
     waypoints = _tour_waypoints(apartment)
     yaw = 0.0
     t = 0.0
     keys_xy.append(waypoints[0][0])
     keys_yaw.append(yaw)
     for (p, look), (q, _) in zip(waypoints, waypoints[1:] + [(waypoints[-1][0], None)]):
-        if look is not None:                       # look around once where we stand
-            looks.append((t, t + 2 * np.pi / look_rate))
+        if look is not None and look.facing_rad is None:         # look around once where we stand
+            looks.append((t, t + 2 * np.pi / look_rate, WALK_PITCH_DEG, LOOK_PITCH_SWING_DEG))
             t += 2 * np.pi / look_rate
             yaw += 2 * np.pi
             keys_t.append(t), keys_xy.append(p), keys_yaw.append(yaw)
+        elif look is not None:                     # turn to one side, pan to the other and back
+            half = np.radians(LOOK_IN_HALF_DEG)
+            turn = (look.facing_rad - half - yaw + np.pi) % (2 * np.pi) - np.pi
+            t += abs(turn) / look_rate
+            yaw += turn
+            keys_t.append(t), keys_xy.append(p), keys_yaw.append(yaw)
+            looks.append((t, t + 4 * half / look_rate, *LOOK_IN_PITCH_DEG))
+            for sweep in (2 * half, -2 * half):
+                t += 2 * half / look_rate
+                yaw += sweep
+                keys_t.append(t), keys_xy.append(p), keys_yaw.append(yaw)
         step = q - p
         dist = float(np.linalg.norm(step))
         if dist < 1e-6:
@@ -247,14 +286,15 @@ def apartment_tour(apartment: Apartment, rng: np.random.Generator, n_frames: int
     xy_n2 = np.column_stack([np.interp(t_n, keys_t, keys_xy[:, 0]), np.interp(t_n, keys_t, keys_xy[:, 1])])
     yaw_n = np.interp(t_n, keys_t, np.asarray(keys_yaw))
     real_t = t_n * (n - 1) / max(rate_hz * keys_t[-1], 1e-9)       # seconds as streamed
-    # Looking around, the camera nods LOOK_NODS times a turn, from the floor line up to the wall
+    # Looking around (or in), the camera nods LOOK_NODS times, from the floor line up to the wall
     # tops; walking, it looks ahead and a little down.
-    nod_n = np.zeros(n)
-    for t0, t1 in looks:
+    look_deg_n = np.zeros(n)
+    for t0, t1, pitch_deg, swing_deg in looks:
         inside = (t_n >= t0) & (t_n <= t1)
-        nod_n[inside] = np.sin(np.pi * (t_n[inside] - t0) / (t1 - t0)) * np.sin(
-            2 * np.pi * LOOK_NODS * (t_n[inside] - t0) / (t1 - t0))
-    pitch_n = np.radians(WALK_PITCH_DEG + 3.0 * wobble(rng, real_t) + LOOK_PITCH_SWING_DEG * nod_n)
+        x = (t_n[inside] - t0) / (t1 - t0)
+        look_deg_n[inside] = np.sin(np.pi * x) * (pitch_deg - WALK_PITCH_DEG
+                                                  + swing_deg * np.sin(2 * np.pi * LOOK_NODS * x))
+    pitch_n = np.radians(WALK_PITCH_DEG + 3.0 * wobble(rng, real_t) + look_deg_n)
     roll_n = np.radians(1.5 * wobble(rng, real_t))
     z_n = eye_m + 0.012 * np.sin(2 * np.pi * 1.8 * real_t)
     return poses_from_angles(np.column_stack([xy_n2, z_n]), yaw_n, pitch_n, roll_n)
