@@ -39,13 +39,11 @@ import numpy as np
 from perimeter_nodes.core.pipeline import Pipeline
 from perimeter_nodes.core.rooms.evaluation import OpeningTruth, score_layout
 from perimeter_nodes.core.rooms.layout import RoomLayout
-from perimeter_nodes.core.synthetic.apartment import sample_apartment, sample_apartment_cloud
-from perimeter_nodes.core.synthetic.house import sample_house
+from perimeter_nodes.core.synthetic.apartment import sample_apartment_cloud
 from perimeter_nodes.core.synthetic.recording import sequence_frames
-from perimeter_nodes.core.synthetic.sequence import SynthConfig, generate
+from perimeter_nodes.core.synthetic.sequence import FLOOR_KINDS, SynthConfig, generate
 
 SPLIT_SEEDS = {'tune': 8001, 'report': 9001}
-LAYOUTS = {'apartment': sample_apartment, 'house': sample_house}
 VARIANTS = {'dense': dict(n_points=400_000, noise_m=0.01, outlier_fraction=0.01),
             'sparse': dict(n_points=120_000, noise_m=0.02, outlier_fraction=0.03),
             'rough': dict(n_points=200_000, noise_m=0.03, outlier_fraction=0.06)}
@@ -78,7 +76,7 @@ def run(layout: str, seed: int, variant: str, frames: int) -> dict:
         start = time.perf_counter()
         found = pipeline.fused_rooms()
     else:
-        apartment = LAYOUTS[layout](np.random.default_rng(seed))
+        apartment = FLOOR_KINDS[layout](np.random.default_rng(seed))
         cloud = sample_apartment_cloud(apartment, np.random.default_rng(seed + 100_000), **VARIANTS[variant])
         start = time.perf_counter()
         found = Pipeline().rooms(cloud.points_n3)
@@ -91,7 +89,7 @@ def run(layout: str, seed: int, variant: str, frames: int) -> dict:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('--layout', choices=tuple(LAYOUTS), default='apartment')
+    parser.add_argument('--layout', choices=tuple(FLOOR_KINDS), default='apartment')
     parser.add_argument('--split', choices=tuple(SPLIT_SEEDS), default='report')
     parser.add_argument('--n', type=int, default=10, help='floors per variant')
     parser.add_argument('--variants', nargs='+', choices=(*VARIANTS, 'rgbd', 'replay'), default=list(VARIANTS))

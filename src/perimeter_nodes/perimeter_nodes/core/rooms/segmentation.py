@@ -224,7 +224,8 @@ def _snap_direction(d_2: np.ndarray) -> np.ndarray:
 def _face_offset(dist_n: np.ndarray, length_m: float, reach_m: float, band_m: float) -> float | None:
     """Where the wall face nearest the room lies, outward of a raster edge (m), from the distances
     of the points along `length_m` of it: the first FACE_BIN_M bin of [-band_m, reach_m] that holds
-    half as many points as the busiest one (the wall's far face, further out, comes after it).
+    FACE_SHARE of the busiest one's points (the wall's far face, further out and perhaps seen far
+    more, comes after it).
     None where there are fewer than FACE_MIN_PER_M points a metre there (no wall: a passage, with
     stray points at most). The raster's edge lies up to a couple of cells inside the face."""
     window = dist_n[(dist_n > -band_m) & (dist_n < reach_m)]
@@ -325,9 +326,8 @@ def _behind_seen_faces(rooms_uv: list[np.ndarray], cameras_uv_n2: np.ndarray, ma
     ONE_FACE_GAP_M across it, and no camera near the room more than FACE_VIEW_M inside its line)
     moves into the room by the median thickness of the walls between rooms seen from both sides
     (ONE_FACE_THICKNESS_M where none was)."""
-    gaps = [gap for i in range(len(rooms_uv))
-            for _, gap in _facing_edges(rooms_uv, i, -0.05, max_thickness_m + 0.1).values()]
-    both_sides = [g for g in gaps if g > ONE_FACE_GAP_M]
+    facing = [_facing_edges(rooms_uv, i, -0.05, max_thickness_m + 0.1) for i in range(len(rooms_uv))]
+    both_sides = [gap for edges in facing for _, gap in edges.values() if gap > ONE_FACE_GAP_M]
     thickness_m = float(np.median(both_sides)) if both_sides else ONE_FACE_THICKNESS_M
     cameras = shapely.points(cameras_uv_n2)
     out = []
@@ -338,7 +338,7 @@ def _behind_seen_faces(rooms_uv: list[np.ndarray], cameras_uv_n2: np.ndarray, ma
             out.append(outline)                 # entered, or not seen at all
             continue
         lines, moved = [], False
-        shared = _facing_edges(rooms_uv, i, -0.05, ONE_FACE_GAP_M)
+        shared = {e for e, (_, gap) in facing[i].items() if gap <= ONE_FACE_GAP_M}   # the nearest face: the one seen
         for e in range(len(outline)):
             a_2, b_2 = outline[e], outline[(e + 1) % len(outline)]
             d_2 = (b_2 - a_2) / max(float(np.linalg.norm(b_2 - a_2)), 1e-9)
