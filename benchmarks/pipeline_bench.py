@@ -3,6 +3,7 @@ the RGB-only path (or RGB-D with --depth) on synthetic rooms rendered in memory.
 
     python benchmarks/pipeline_bench.py [--paths spin walk] [--kinds rectangle L T U] [--split report|tune]
         [--frames 240] [--width 320 --height 240] [--floor-z 0 | --measure-floor] [--depth] [--threads 1]
+        [--seg-input WxH]
 
 Each room is rendered frame by frame and fed to one Pipeline in stream order, as a camera streams
 it; the polygon is estimated once at the end and scored against the room's outline. Seeds: the
@@ -38,7 +39,10 @@ def run_room(kind: str, seed: int, path: str, args: argparse.Namespace) -> dict:
                                     height=args.height))
     defaults = PipelineConfig()
     floor_z_m = float('nan') if args.measure_floor else args.floor_z
-    pipeline = Pipeline(dataclasses.replace(defaults, fusion=dataclasses.replace(defaults.fusion, floor_z_m=floor_z_m)))
+    labeller = dataclasses.replace(defaults.labeller, network=dataclasses.replace(defaults.labeller.network,
+                                                                                  input_wh=args.seg_input))
+    pipeline = Pipeline(dataclasses.replace(defaults, labeller=labeller,
+                                            fusion=dataclasses.replace(defaults.fusion, floor_z_m=floor_z_m)))
     frame_ms = []
     for frame in sequence_frames(sequence):
         if not args.depth:
@@ -73,12 +77,15 @@ def main(argv: list[str] | None = None) -> int:
     floor.add_argument('--measure-floor', action='store_true', help='measure the floor from stereo instead')
     ap.add_argument('--depth', action='store_true', help='feed the rendered depth too (the RGB-D path)')
     ap.add_argument('--threads', type=int, default=1, help='torch threads (default 1: one core of two)')
+    ap.add_argument('--seg-input', type=lambda text: tuple(int(v) for v in text.split('x')),
+                    default=PipelineConfig().labeller.network.input_wh, help="the segmentation network's input WxH")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     seeds = [SPLIT_SEEDS[args.split] + i for i in range(args.seeds_per_kind)]
     print(f'load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; torch threads {args.threads}; '
           f'{args.width}x{args.height}, {args.frames} frames, {"RGB-D" if args.depth else "RGB-only"}, floor '
-          f'{"measured" if args.measure_floor else f"given ({args.floor_z:g} m)"}, split {args.split}\n')
+          f'{"measured" if args.measure_floor else f"given ({args.floor_z:g} m)"}, split {args.split}, segmentation '
+          f'input {args.seg_input[0]}x{args.seg_input[1]}\n')
     print('| path | room | seed | IoU | corner error (m) | F1@0.5 | per frame ms | stereo ms | labels ms '
           '| TSDF ms | floor scan ms | estimate s |')
     print('|---|---|---|---|---|---|---|---|---|---|---|---|')

@@ -1,10 +1,12 @@
 """Wall segmentation benchmark: PSPNet speed for both backbones and wall IoU / F1 on held-out frames.
 
     .venv/bin/python benchmarks/seg_bench.py [--data DIR] [--rooms 10] [--frames-per-room 10] [--skip-accuracy]
+        [--input WxH]
 
-(a) speed: median (and minimum) ms of >= 10 forwards (after 2 warm-up runs) of a 1x3x256x320
-    input with torch.set_num_threads(2) (`--threads`), for both presets (random weights: speed does not depend on them), and
-    of the whole `NetworkSegmenter.segment` call (resize, softmax, labels) with the shipped light model.
+(a) speed: median (and minimum) ms of >= 10 forwards (after 2 warm-up runs) of an input of the
+    network's input size (`--input`, default NetworkSegConfig's) with torch.set_num_threads(2)
+    (`--threads`), for both presets (random weights: speed does not depend on them), and of the
+    whole `NetworkSegmenter.segment` call (resize, softmax, labels) with the shipped light model.
 (b) accuracy of the shipped light model (models/pspnet_r18.pt), dataset-level wall IoU / F1:
     - synthetic: `--rooms` x `--frames-per-room` random views at 320x256 of rooms drawn with seed
       SYNTHETIC_TEST_SEED (training used SYNTHETIC_TRAIN_SEED rooms, model selection
@@ -15,6 +17,10 @@
       decisive).
     Rows: the network alone (RGB only), gated by geometry (RGB-D, as wall_seg with depth), and the
     geometric labeller alone (synthetic only: on real frames it is the reference itself).
+(c) the wall/floor contact of the network's labels on the synthetic frames, column by column, as
+    the RGB-only floor scan reads it (`ContactScorer`): recall within 2 px, median error, and the
+    share of contacts where the reference's floor ends on furniture (the real references, labels
+    of sensor depth, have too few contacts to score: see ContactScorer).
 """
 from __future__ import annotations
 
@@ -32,8 +38,8 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from perimeter_nodes.core.segmentation.data import IGNORE_LABEL, cached_pseudo_labels, synthetic_frames  # noqa: E402
-from perimeter_nodes.core.segmentation.evaluation import WallScorer  # noqa: E402
-from perimeter_nodes.core.segmentation.labeller import Labeller, LabellerConfig  # noqa: E402
+from perimeter_nodes.core.segmentation.evaluation import ContactScorer, WallScorer  # noqa: E402
+from perimeter_nodes.core.segmentation.labeller import Labeller, LabellerConfig, NetworkSegConfig  # noqa: E402
 from perimeter_nodes.core.segmentation.network import NetworkSegmenter  # noqa: E402
 from perimeter_nodes.core.segmentation.pspnet import PRESETS, PSPNet  # noqa: E402
 from perimeter_nodes.core.segmentation.training import SYNTHETIC_TEST_SEED  # noqa: E402
@@ -48,9 +54,9 @@ def default_data_dir() -> Path:
     return Path(os.environ.get('PERIMETER_SHARED_DATA', REPO.parent / 'shared' / 'data'))
 
 
-def forward_ms(model: PSPNet, runs: int) -> tuple[float, float]:
-    """Median and minimum ms of `runs` forwards of a 1x3xHEIGHTxWIDTH input."""
-    rgb_b3hw = torch.randn(1, 3, HEIGHT, WIDTH)
+def forward_ms(model: PSPNet, runs: int, input_wh: tuple[int, int]) -> tuple[float, float]:
+    """Median and minimum ms of `runs` forwards of a 1x3xHxW input."""
+    rgb_b3hw = torch.randn(1, 3, input_wh[1], input_wh[0])
     times_ms = []
     with torch.inference_mode():
         for i in range(runs + 2):
@@ -73,28 +79,36 @@ def segmenter_ms(segmenter: NetworkSegmenter, runs: int) -> float:
     return statistics.median(times_ms)
 
 
-def synthetic_scores(labeller: Labeller, rooms: int, frames_per_room: int) -> dict[str, WallScorer]:
+def synthetic_scores(labeller: Labeller, rooms: int,
+                     frames_per_room: int) -> tuple[dict[str, WallScorer], ContactScorer]:
+    """Wall scores of each labeller and the network's contact scores on the synthetic test rooms."""
     scorers = {mode: WallScorer() for mode in ('network', 'gated', 'geometric')}
+    contacts = ContactScorer()
     for i, frame in enumerate(synthetic_frames(SYNTHETIC_TEST_SEED, rooms, frames_per_room, WIDTH, HEIGHT)):
         if i % frames_per_room == 0:     # a new room: fresh floor/ceiling tracking
             labeller.reset()
         for mode, scorer in scorers.items():
-            scorer.add(labeller.label(mode, frame.rgb_hw3, frame.depth_hw, frame.K_33, frame.world_T_cam),
-                       frame.labels_hw)
-    return scorers
+            labels_hw = labeller.label(mode, frame.rgb_hw3, frame.depth_hw, frame.K_33, frame.world_T_cam)
+            scorer.add(labels_hw, frame.labels_hw)
+            if mode == 'network':
+                contacts.add(labels_hw, frame.labels_hw)
+    return scorers, contacts
 
 
 def real_scores(labeller: Labeller, arrays: dict) -> dict[str, WallScorer]:
+    """Wall scores on a capture's held-out frames, against the geometric labels of its sensor depth."""
     scorers = {mode: WallScorer() for mode in ('network', 'gated')}
     labeller.reset()
-    for rgb_hw3, labels_hw, depth_mm_hw, K_33, world_T_cam in zip(
+    for rgb_hw3, reference_hw, depth_mm_hw, K_33, world_T_cam in zip(
             arrays['test_rgb_nhw3'], arrays['test_labels_nhw'], arrays['test_depth_mm_nhw'], arrays['test_K_n33'],
             arrays['test_world_T_cam_n44']):
-        valid_hw = labels_hw != IGNORE_LABEL
+        valid_hw = reference_hw != IGNORE_LABEL
         depth_hw = depth_mm_hw.astype(np.float32) * np.float32(0.001)
         for mode, scorer in scorers.items():
-            scorer.add(labeller.label(mode, rgb_hw3, depth_hw, K_33, world_T_cam), labels_hw, valid_hw)
+            scorer.add(labeller.label(mode, rgb_hw3, depth_hw, K_33, world_T_cam), reference_hw, valid_hw)
     return scorers
+
+
 
 
 def main() -> int:
@@ -106,24 +120,29 @@ def main() -> int:
     parser.add_argument('--runs', type=int, default=15, help='timed forwards per model (>= 10)')
     parser.add_argument('--threads', type=int, default=2, help='torch CPU threads (the benchmark setting is 2)')
     parser.add_argument('--skip-accuracy', action='store_true')
+    parser.add_argument('--input', type=lambda text: tuple(int(v) for v in text.split('x')),
+                        default=NetworkSegConfig().input_wh, help="the network's input size WxH")
     parser.add_argument('--update-manifest', action='store_true',
                         help="store the accuracy table under metrics.heldout of models/pspnet_r18.manifest.json")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
 
-    print(f'## speed: 1x3x{HEIGHT}x{WIDTH}, torch {torch.__version__}, {args.threads} threads, {args.runs} runs, '
+    print(f'## speed: 1x3x{args.input[1]}x{args.input[0]}, torch {torch.__version__}, {args.threads} threads, '
+          f'{args.runs} runs, '
           f'load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs\n')
     print('| model | backbone | output stride | parameters (M) | forward ms, median | forward ms, min |')
     print('|---|---|---|---|---|---|')
     for name, config in PRESETS.items():
         model = PSPNet(config).eval()
         n_params = sum(p.numel() for p in model.parameters()) / 1e6
-        median_ms, min_ms = forward_ms(model, args.runs)
+        median_ms, min_ms = forward_ms(model, args.runs, args.input)
         print(f'| {name} | {config.backbone} (width {config.base_width}) | {config.output_stride} | {n_params:.1f} | '
               f'{median_ms:.1f} | {min_ms:.1f} |', flush=True)
-    labeller = Labeller(LabellerConfig(segmenter='gated', model_name='pspnet_r18'))
-    print(f'\nNetworkSegmenter.segment (pspnet_r18, 320x256 RGB -> labels): '
+    labeller = Labeller(LabellerConfig(segmenter='gated', model_name='pspnet_r18',
+                                       network=NetworkSegConfig(input_wh=args.input)))
+    print(f'\nNetworkSegmenter.segment (pspnet_r18, {WIDTH}x{HEIGHT} RGB at {args.input[0]}x{args.input[1]} '
+          '-> labels): '
           f'{segmenter_ms(labeller.network, args.runs):.1f} ms median\n', flush=True)
     if args.skip_accuracy:
         return 0
@@ -132,7 +151,7 @@ def main() -> int:
     print('| held-out set | frames | network (RGB) | gated (RGB-D) | geometric (depth) |')
     print('|---|---|---|---|---|')
     heldout = {}
-    scorers = synthetic_scores(labeller, args.rooms, args.frames_per_room)
+    scorers, contacts = synthetic_scores(labeller, args.rooms, args.frames_per_room)
     heldout[f'synthetic_seed{SYNTHETIC_TEST_SEED}'] = {mode: s.scores().as_dict() for mode, s in scorers.items()}
     cells = [f'{s.scores().wall_iou:.3f} / {s.scores().wall_f1:.3f}' for s in scorers.values()]
     print(f'| synthetic, seed {SYNTHETIC_TEST_SEED}, {args.rooms} rooms, vs exact labels | '
@@ -148,6 +167,11 @@ def main() -> int:
         cells = [f'{s.scores().wall_iou:.3f} / {s.scores().wall_f1:.3f}' for s in scorers.values()]
         print(f'| {folder}, second half, vs geometric labels of sensor depth | {scorers["network"].n_frames} | '
               + ' | '.join(cells) + ' | (reference) |', flush=True)
+    c = contacts.scores()
+    heldout[f'synthetic_seed{SYNTHETIC_TEST_SEED}']['network_contacts'] = c.as_dict()
+    print(f'\nThe wall/floor contact of the network (RGB) on the synthetic set, per image column at '
+          f'{WIDTH}x{HEIGHT}: {c.n_reference} contacts, recall within {c.tolerance_px:g} px {c.recall:.3f}, median '
+          f'error {c.median_error_px:.2f} px, false contacts {c.false_rate:.3f}')
     if args.update_manifest:
         manifest_path = default_models_dir() / 'pspnet_r18.manifest.json'
         manifest = json.loads(manifest_path.read_text())

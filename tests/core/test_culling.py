@@ -84,6 +84,22 @@ def test_far_outlier_blob_is_dropped():
     assert not result.keep_mask_n[len(exterior_n2):].any()
 
 
+def test_a_cloud_of_visible_walls_is_not_culled():
+    # The far wall of an arm seen from one spot through its opening, its side walls never seen: a
+    # short isolated segment that alpha culling drops as a stray blob; in a cloud of walls each
+    # seen unhidden from a viewpoint (the RGB-only floor scan's) it is kept.
+    from perimeter_nodes.core.perimeter.estimator import PerimeterConfig, culled_candidates
+    rng = np.random.default_rng(5)
+    exterior_n2 = _ring(rng, RECT_N2, 750)
+    far_wall_n2 = np.column_stack([rng.uniform(1.0, 2.5, 200), np.full(200, RECT_N2[:, 1].max() + 3.0)])
+    points_n3 = np.column_stack([np.vstack([exterior_n2, far_wall_n2]), np.full(3200, 1.0)])
+    points_n3 = np.vstack([points_n3, np.zeros((100, 3))])           # the floor below the wall band
+    _, culled_m = culled_candidates(points_n3, PerimeterConfig())
+    _, kept_m = culled_candidates(points_n3, PerimeterConfig(), visible=True)
+    assert len(kept_m) == 3200 and set(culled_m) < set(kept_m)
+    assert not np.isin(np.arange(3000, 3200), culled_m).any()
+
+
 def test_a_room_seen_in_two_parts_keeps_both(monkeypatch):
     # A T room whose stem walls were not seen for their first 2 m below the bar: the stem is a
     # solid component of its own, as long as the bar's, and must not be culled as an outlier.

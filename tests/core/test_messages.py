@@ -94,6 +94,19 @@ def test_pointcloud_roundtrip_drops_nan_rows():
     assert m.cloud_to_points(m.points_to_cloud(np.zeros((0, 3)), 0)).shape == (0, 3)
 
 
+def test_a_cloud_of_visible_walls_says_so_in_a_field_and_keeps_its_points():
+    pts = np.array([[0, 1, 2], [3.5, -1, 0.25]], np.float64)
+    visible = roundtrip(m.points_to_cloud(pts, 3, visible=True))
+    assert [f.name for f in visible.fields] == ['x', 'y', 'z', 'visible'] and visible.point_step == 16
+    np.testing.assert_allclose(m.cloud_to_points(visible), pts)
+    assert m.cloud_all_visible(visible)
+    assert not m.cloud_all_visible(roundtrip(m.points_to_cloud(pts, 3)))
+    assert not m.cloud_all_visible(roundtrip(m.points_to_cloud(np.zeros((0, 3)), 3, visible=True)))
+    visible.data = visible.data.copy()
+    visible.data[16 + 12] = 0                   # one point not visible: the cloud is not
+    assert not m.cloud_all_visible(visible)
+
+
 def test_polygon_roundtrip():
     poly = np.array([[0, 0], [4, 0], [4, 3], [0, 3.5]])
     np.testing.assert_allclose(m.msg_to_polygon(roundtrip(m.polygon_to_msg(poly, 1))), poly, atol=1e-6)

@@ -1,5 +1,6 @@
 """Wall segmentation network: architecture shapes, weights loader, augmentation, inference, seg-eval CLI."""
 import argparse
+import dataclasses
 import json
 
 import cv2
@@ -37,17 +38,19 @@ def frames():
     return list(synthetic_frames(seed=7, n_rooms=1, frames_per_room=3, width=80, height=64))
 
 
-@pytest.mark.parametrize('name', ['pspnet_r18', 'pspnet_r50'])
+@pytest.mark.parametrize('name', ['pspnet_r18', 'pspnet_r50', 'pspnet_r18_decoder', 'pspnet_r50_decoder'])
 def test_pspnet_shapes_both_backbones(name):
-    config = PRESETS[name]
+    config = PRESETS.get(name) or dataclasses.replace(PRESETS['pspnet_r50'], base_width=16, decoder_channels=16)
     model = PSPNet(config).eval()
     rgb_b3hw = torch.randn(1, 3, 48, 64)
     with torch.inference_mode():
-        features_bchw = model.backbone(rgb_b3hw)
+        low_bchw, features_bchw = model.backbone(rgb_b3hw)
         logits_b4hw = model(rgb_b3hw)
     stride = config.output_stride
     assert features_bchw.shape == (1, model.backbone.out_channels, 48 // stride, 64 // stride)
-    expansion = {'pspnet_r18': 1, 'pspnet_r50': 4}[name]
+    assert low_bchw.shape[-2:] == (48 // 4, 64 // 4)
+    assert (model.decoder is not None) == (config.decoder_channels > 0)
+    expansion = 1 if name.startswith('pspnet_r18') else 4
     assert model.backbone.out_channels == 8 * config.base_width * expansion
     assert logits_b4hw.shape == (1, 4, 48, 64)
 
@@ -124,6 +127,26 @@ def test_flip_is_exact_and_photometric_ops_leave_labels():
     assert out_rgb_hw3.dtype == np.uint8 and not np.array_equal(out_rgb_hw3, rgb_hw3[:, ::-1])
 
 
+@pytest.mark.parametrize('op', ['gamma', 'motion_blur', 'jpeg'])
+def test_each_camera_augmentation_changes_the_image_but_not_its_mean_much(op):
+    """Gamma, motion blur and JPEG alone (the others switched off): the image changes, its labels
+    and its overall brightness stay (a blur and a compression move no content)."""
+    rgb_hw3 = (np.random.default_rng(1).random((64, 80, 3)) * 200 + 20).astype(np.uint8)
+    labels_hw = np.zeros((64, 80), np.uint8)
+    off = {'contrast_range': (1.0, 1.0), 'brightness_range': (0.0, 0.0), 'colour_gain_range': (1.0, 1.0),
+           'noise_sigma_range': (0.0, 0.0), 'blur_sigma_range': (1e-3, 1e-3), 'gamma_range': (1.0, 1.0),
+           'motion_blur_px_range': (1, 1), 'jpeg_quality_range': (100, 100)}
+    on = {'gamma': {'gamma_range': (0.7, 0.7)}, 'motion_blur': {'motion_blur_px_range': (7, 7)},
+          'jpeg': {'jpeg_quality_range': (30, 30)}}[op]
+    config = AugmentConfig(scale_range=(1.0, 1.0), crop_hw=(64, 80), p_flip=0.0, p_photometric=1.0, **{**off, **on})
+    out_rgb_hw3, out_labels_hw = augment(rgb_hw3, labels_hw, np.random.default_rng(0), config)
+    plain_hw3, _ = augment(rgb_hw3, labels_hw, np.random.default_rng(0), AugmentConfig(**{**config.__dict__, **off}))
+    assert np.abs(out_rgb_hw3.astype(int) - plain_hw3).mean() > 3.0
+    assert (out_labels_hw == 0).all()
+    if op != 'gamma':
+        assert abs(float(out_rgb_hw3.mean()) - float(plain_hw3.mean())) < 3.0
+
+
 def test_wall_scorer_counts():
     scorer = WallScorer()
     reference_hw = np.array([[2, 2, 0, 1]], np.uint8)
@@ -192,12 +215,13 @@ def test_training_starts_from_shipped_weights_with_init_from(tmp_path):
     start = PSPNet(PRESETS['pspnet_r18']).eval()
     save_segmentation_model(start, 'pspnet_r18', tmp_path / 'start', command='test', seed=5, metrics={}, training={})
 
-    def trained(init_from, out):
-        config = TrainConfig(run_dir=tmp_path / f'run_{out}', size_wh=(80, 64), synthetic_rooms=1, frames_per_room=2,
+    def trained(init_from, out, model='pspnet_r18'):
+        config = TrainConfig(model=model, run_dir=tmp_path / f'run_{out}', size_wh=(80, 64), synthetic_rooms=1,
+                             frames_per_room=2,
                              val_rooms=1, real_fraction=0.0, iterations=1, batch_size=2, learning_rate=0.0, eval_every=1,
                              augment=AugmentConfig(crop_hw=(48, 64)), init_from=init_from)
         train(config, lambda **kwargs: tqdm(disable=True, **kwargs), 'test', tmp_path / out)
-        return load_segmentation_model('pspnet_r18', tmp_path / out)
+        return load_segmentation_model(model, tmp_path / out)
 
     expected = dict(start.named_parameters())
     continued = trained(tmp_path / 'start' / 'pspnet_r18.pt', 'continued')
@@ -213,6 +237,30 @@ def test_training_starts_from_shipped_weights_with_init_from(tmp_path):
                             training={})
     with pytest.raises(ConfigError, match='--model'):
         trained(tmp_path / 'start' / 'tiny.pt', 'other_architecture')
+    # A network without the decoder starts one with it: all but the decoder (and the old classifier) copied.
+    grown = dict(trained(tmp_path / 'start' / 'pspnet_r18.pt', 'grown', 'pspnet_r18_decoder').named_parameters())
+    plain = start
+    copied = {name: p for name, p in plain.named_parameters() if name in grown}
+    assert all(torch.equal(p, grown[name]) for name, p in copied.items())
+    assert {name for name in grown if name not in copied} == {n for n in grown if n.startswith('decoder.')}
+    assert len(copied) == len(list(plain.parameters())) - 2      # the classifier's weight and bias
+
+
+def test_boundary_weighted_loss_weighs_mistakes_at_class_boundaries():
+    from perimeter_nodes.core.segmentation.training import boundary_weighted_loss
+    labels_bhw = torch.full((1, 8, 12), 2, dtype=torch.int64)
+    labels_bhw[:, 5:] = 1                                        # wall above floor: boundary between rows 4 and 5
+    labels_bhw[:, :, 0] = IGNORE_LABEL
+    right_b4hw = 8.0 * torch.nn.functional.one_hot(labels_bhw.clamp(max=3), 4).permute(0, 3, 1, 2).float()
+    plain = torch.nn.functional.cross_entropy(right_b4hw, labels_bhw, ignore_index=IGNORE_LABEL)
+    assert boundary_weighted_loss(right_b4hw, labels_bhw, 1.0, 2) == pytest.approx(plain.item())
+
+    def wrong_at(row):
+        logits_b4hw = right_b4hw.clone()
+        logits_b4hw[0, :, row, 6] = torch.tensor([0.0, 8.0, 0.0, 0.0]) if row < 5 else torch.tensor([0, 0, 8.0, 0])
+        return boundary_weighted_loss(logits_b4hw, labels_bhw, 3.0, 2).item()
+
+    assert wrong_at(4) > 2.0 * wrong_at(0)       # a mistake at the contact costs more than one far from it
 
 
 def test_pseudo_label_cache_is_rebuilt_when_the_capture_readers_change(tmp_path, monkeypatch):
@@ -233,3 +281,23 @@ def test_pseudo_label_cache_is_rebuilt_when_the_capture_readers_change(tmp_path,
     monkeypatch.setattr(seg_data, 'READER_VERSION', seg_data.READER_VERSION + 1)
     rebuilt = seg_data.cached_pseudo_labels(cache, '7scenes', tmp_path, 8, 6)
     assert len(calls) == 2 and rebuilt['test_rgb_nhw3'][0, 0, 0, 0] == 2
+
+
+def test_contact_scorer_reads_the_wall_foot_like_the_floor_scan():
+    from perimeter_nodes.core.segmentation.evaluation import ContactScorer
+    reference_hw = np.full((40, 30), 2, np.uint8)          # wall above, floor below row 25 in every column
+    reference_hw[25:] = 1
+    reference_hw[20:, 20:] = 0                              # a chest on the floor in columns 20-29
+    reference_hw[35:, 20:] = 1
+    predicted_hw = reference_hw.copy()
+    predicted_hw[24, :10] = 1                               # contact 1 px low in columns 0-9: within tolerance
+    predicted_hw[22:25, 10:20] = 1                          # 3 px low in columns 10-19: missed
+    predicted_hw[20:35, 20:] = 2                            # the chest read as wall: false contacts
+    scorer = ContactScorer(tolerance_px=2.0)
+    scorer.add(predicted_hw, reference_hw)
+    scores = scorer.scores()
+    assert scores.n_reference == 20
+    assert scores.recall == pytest.approx(0.5)
+    assert scores.median_error_px == pytest.approx(2.0)      # ten errors of 1 px, ten of 3 px
+    assert scores.false_rate == pytest.approx(10 / 30)
+

@@ -8,7 +8,7 @@ from perimeter_nodes.core.synthetic.materials import TEXTURE_SIZE, build_texture
 from perimeter_nodes.core.synthetic.mesh import LABEL_CEILING, LABEL_FLOOR, LABEL_OTHER, LABEL_WALL, NO_EDGE
 from perimeter_nodes.core.synthetic.render import cast_view, render
 from perimeter_nodes.core.synthetic.rooms import FLOORPLAN_KINDS, FloorPlan, Opening, sample_floorplan
-from perimeter_nodes.core.synthetic.scene import build_scene
+from perimeter_nodes.core.synthetic.scene import SKIRTING_DEPTH_RANGE_M, build_scene
 from perimeter_nodes.core.types import Intrinsics
 
 BOX_N2 = np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 4.0], [0.0, 4.0]])
@@ -172,3 +172,20 @@ def test_partition_doorway_is_open_below_its_lintel():
         lintel = cast_view(scene, intrinsics, _look([*eye_2, 2.2], forward_3))
         assert lintel.depth_hw[4, 4] == pytest.approx(1.0 - 0.05, abs=1e-4)   # 10 cm slab centred on the line
         assert scene.surfaces.labels_t[lintel.triangle_hw[4, 4]] == LABEL_WALL
+
+
+def test_skirting_boards_stand_at_the_wall_foot_in_most_rooms_and_not_across_doors():
+    door = Opening(edge_index=0, start_m=2.0, width_m=1.0, z_bottom_m=0.0, z_top_m=2.1, kind='door')
+    plan = FloorPlan(BOX_N2, HEIGHT_M, 'rectangle', (door,))
+    intrinsics = _intrinsics(9, 9)
+    with_skirting = 0
+    for seed in range(12):
+        scene = build_scene(plan, np.random.default_rng(seed), clutter=False)
+        foot = cast_view(scene, intrinsics, _look([3.0, 2.0, 0.03], [-1, 0, 0]))     # the foot of edge 3 (x = 0)
+        assert scene.surfaces.labels_t[foot.triangle_hw[4, 4]] == LABEL_WALL
+        depth_m = float(foot.depth_hw[4, 4])
+        assert 3.0 - SKIRTING_DEPTH_RANGE_M[1] - 1e-4 <= depth_m <= 3.0 + 1e-4
+        with_skirting += depth_m < 3.0 - 1e-3
+        through_door = cast_view(scene, intrinsics, _look([2.5, 2.0, 0.03], [0, -1, 0]))
+        assert through_door.depth_hw[4, 4] > 2.5        # the board breaks at the door
+    assert 6 <= with_skirting <= 11

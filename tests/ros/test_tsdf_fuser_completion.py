@@ -4,6 +4,8 @@ import time
 import numpy as np
 from rclpy.parameter import Parameter
 
+from perimeter_nodes.core.io import messages
+
 
 def _completes(node) -> bool:
     node._camera_depth()
@@ -121,6 +123,7 @@ def test_an_rgb_only_camera_publishes_the_visible_floor_scan_walls_instead_of_st
                                                             'pose': sequence.poses_n44[0]}))
             stereo = node.map.wall_points()
             assert len(node.fusion.wall_points()) == len(stereo) > 0       # no floor scan yet: the TSDF's
+            assert not node.fusion.wall_cloud()[1]
             for index in range(0, 40, 2):
                 node._fuse_scan(Matched(int(sequence.stamps_ns[index]), {
                     'labels': sequence.render_frame(index).labels_hw, 'pose': sequence.poses_n44[index]}))
@@ -131,6 +134,11 @@ def test_an_rgb_only_camera_publishes_the_visible_floor_scan_walls_instead_of_st
             node._update_diagnostics()
             assert node.counters['keyframes_replaced'] == 5         # the stage's totals, not summed per call
             assert len(node.fusion.wall_points()) == len(floor) + (len(stereo) if both else 0)
+            published = []
+            node.pub.publish = published.append
+            node.publish_wall_points()
+            # the floor scan's visible cells alone are marked so: the estimator does not cull them
+            assert messages.cloud_all_visible(messages.deserialize(published[0], messages.POINT_CLOUD2)) == (not both)
     finally:
         for node in nodes.values():
             node.destroy_node()

@@ -156,15 +156,15 @@ class Pipeline:
         """The perimeter of what was fused so far. Raises InputError while there are too few walls."""
         with self._timed('wall_points'):
             viewpoints_n3 = self.fusion.viewpoints()
-            points_n3 = self.fusion.wall_points(viewpoints_n3)
+            points_n3, visible = self.fusion.wall_cloud(viewpoints_n3)
         with self._timed('perimeter'):
-            return self.perimeter(points_n3, viewpoints_n3[:, :2] if len(viewpoints_n3) else None, rng)
+            return self.perimeter(points_n3, viewpoints_n3[:, :2] if len(viewpoints_n3) else None, rng, visible)
 
     def perimeter(self, points_n3: np.ndarray, viewpoints_n2: np.ndarray | None = None,
-                  rng: np.random.Generator | None = None) -> PerimeterEstimate:
+                  rng: np.random.Generator | None = None, visible: bool = False) -> PerimeterEstimate:
         """The perimeter stage alone: wall points (n, 3) in `map` and the camera centres (v, 2) that
-        saw them to a closed polygon (`perimeter from-cloud`)."""
-        return estimate_perimeter(points_n3, self.config.perimeter, rng, viewpoints_n2)
+        saw them to a closed polygon (`perimeter from-cloud`); visible: see estimate_perimeter."""
+        return estimate_perimeter(points_n3, self.config.perimeter, rng, viewpoints_n2, visible)
 
     def fused_rooms(self) -> RoomLayout:
         """The rooms of the walls fused so far: a scan's wall points (RoomsConfig.scan), above the

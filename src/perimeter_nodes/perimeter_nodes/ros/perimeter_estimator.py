@@ -2,7 +2,9 @@
 (PolygonStamped in map, counter-clockwise, transient_local) and /perimeter/markers, republished
 whenever it changes by more than `change_tolerance_m`, at most once per `publish_period_s`.
 The latest /perimeter/viewpoints (the fuser's camera centres) keep the room around the camera's
-path: a wall the points miss is placed at least `viewpoint_clearance_m` beyond it.
+path: a wall the points miss is placed at least `viewpoint_clearance_m` beyond it. A cloud whose
+`visible` field is set on every point (the RGB-only floor scan's walls, each seen unhidden from a
+viewpoint) is not alpha-culled (`culling` in /diagnostics).
 
 Walls that the new estimate barely moves and whose support grew little keep their place
 (core/perimeter/tracking.py, `hold_walls`). The markers show each wall's support: measured walls
@@ -150,7 +152,10 @@ class PerimeterEstimatorNode(GraphNode):
             self.frame_done(stamp_ns, FrameStatus.CLEARED)
             return
         try:
-            estimate = estimate_perimeter(points, self.config, viewpoints_n2=self.viewpoints_n2)
+            visible = messages.cloud_all_visible(msg)
+            self.diagnostic_values['culling'] = 'off (visible walls)' if visible else \
+                ('alpha' if self.config.use_culling else 'off')
+            estimate = estimate_perimeter(points, self.config, viewpoints_n2=self.viewpoints_n2, visible=visible)
         except InputError as err:
             self.status_message = f'no polygon yet: {err}'
             self.warn('no_polygon', f'no polygon from {len(points)} wall points: {err}')

@@ -17,7 +17,8 @@ turns), two things use where the walls meet the floor and the ceiling:
 - `floor_scan: auto` (default): every labelled frame with a pose is a virtual laser scan on the
   floor plane (core/fusion/floor_scan.py), fused in a 2D wall-evidence grid; its wall cells that
   a viewpoint sees unhidden by nearer ones are published instead of the TSDF's stereo walls
-  (`floor_scan_with_stereo_walls`: both). It needs the floor height: `floor_z_m` when given
+  (`floor_scan_with_stereo_walls`: both), in a cloud whose `visible` field tells the estimator
+  that no culling is needed. It needs the floor height: `floor_z_m` when given
   (finite), else the one measured from the stereo depth of floor pixels (`/diagnostics` says
   which, and how sure); frames scanned before it is known are kept and fused then. Every such
   frame ends as `fused` (or `skipped` while the floor is unknown), whether or not it had depth.
@@ -208,9 +209,9 @@ class TsdfFuserNode(GraphNode):
         self._camera_depth()
         with self.timed('extraction'):
             viewpoints_n3 = self.fusion.viewpoints()
-            points = self.fusion.wall_points(viewpoints_n3)
+            points, visible = self.fusion.wall_cloud(viewpoints_n3)
             stamp_ns = self.fusion.latest_stamp_ns
-            raw = messages.serialize(messages.points_to_cloud(points, stamp_ns, self.world_frame))
+            raw = messages.serialize(messages.points_to_cloud(points, stamp_ns, self.world_frame, visible))
             viewpoints_raw = messages.serialize(messages.points_to_cloud(viewpoints_n3, stamp_ns, self.world_frame))
         self.viewpoints_pub.publish(viewpoints_raw)     # first: the estimator takes the latest with the cloud
         self.pub.publish(raw)

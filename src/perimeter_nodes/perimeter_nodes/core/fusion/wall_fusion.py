@@ -148,13 +148,19 @@ class WallFusion:
 
     def wall_points(self, viewpoints_n3: np.ndarray | None = None) -> np.ndarray:
         """(n, 3) wall points in `map` (see the module). viewpoints_n3: `viewpoints()`, when the caller has it."""
+        return self.wall_cloud(viewpoints_n3)[0]
+
+    def wall_cloud(self, viewpoints_n3: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+        """(`wall_points`, visible): visible when they are the floor scan's wall cells alone, each
+        seen from a viewpoint unhidden by nearer walls (no wall behind another: the perimeter
+        stage needs no culling of them)."""
         if self.scan_map.floor_z_m is None or not self.scan_map.scans:
-            return self.map.wall_points()
+            return self.map.wall_points(), False
         viewpoints_n3 = self.viewpoints() if viewpoints_n3 is None else viewpoints_n3
         floor_n3 = self.scan_map.visible_wall_points(viewpoints_n3[:, :2])
         if len(floor_n3) and not self.camera_depth and not self.config.floor_scan_with_stereo_walls:
-            return floor_n3     # the TSDF's surface is not extracted at all
-        return np.vstack([self.map.wall_points(), floor_n3])
+            return floor_n3, True     # the TSDF's surface is not extracted at all
+        return np.vstack([self.map.wall_points(), floor_n3]), False
 
     def diagnostics(self) -> tuple[dict[str, str], dict[str, int]]:
         """(values, counters) for /diagnostics."""

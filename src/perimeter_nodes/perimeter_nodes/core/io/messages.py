@@ -428,16 +428,34 @@ def matrix_to_pose(world_T_cam: np.ndarray, stamp_ns: int, frame_id: str = 'map'
 
 # ---------------------------------------------------------------------------------- point clouds
 _PF = 'sensor_msgs/msg/PointField'
+VISIBLE_FIELD = 'visible'
 _PF_DTYPES = {1: 'i1', 2: 'u1', 3: 'i2', 4: 'u2', 5: 'i4', 6: 'u4', 7: 'f4', 8: 'f8'}
 
 
-def points_to_cloud(points_n3: np.ndarray, stamp_ns: int, frame_id: str = 'map') -> Any:
-    """(N, 3) metres -> sensor_msgs/PointCloud2 with float32 x, y, z (dense, little-endian)."""
+def points_to_cloud(points_n3: np.ndarray, stamp_ns: int, frame_id: str = 'map', visible: bool = False) -> Any:
+    """(N, 3) metres -> sensor_msgs/PointCloud2 with float32 x, y, z (dense, little-endian). visible:
+    every point was seen from a camera centre unhidden by nearer walls (the RGB-only floor scan's
+    walls): a uint8 field `visible` of 1s is added (`cloud_all_visible`)."""
     pts = np.ascontiguousarray(np.asarray(points_n3, dtype='<f4').reshape(-1, 3))
     fields = [T[_PF](name=n, offset=4 * i, datatype=7, count=1) for i, n in enumerate('xyz')]
+    rows_nb = pts.view(np.uint8).reshape(len(pts), 12)
+    if visible:     # a uint8 after x, y, z, padded to 16 bytes a point
+        fields.append(T[_PF](name=VISIBLE_FIELD, offset=12, datatype=2, count=1))
+        rows_nb = np.concatenate([rows_nb, np.tile(np.array([1, 0, 0, 0], np.uint8), (len(pts), 1))], axis=1)
+    step = rows_nb.shape[1]
     return T[POINT_CLOUD2](header=make_header(stamp_ns, frame_id), height=1, width=len(pts), fields=fields,
-                           is_bigendian=False, point_step=12, row_step=12 * len(pts),
-                           data=pts.view(np.uint8).reshape(-1), is_dense=True)
+                           is_bigendian=False, point_step=step, row_step=step * len(pts),
+                           data=np.ascontiguousarray(rows_nb).reshape(-1), is_dense=True)
+
+
+def cloud_all_visible(msg: Any) -> bool:
+    """Whether a PointCloud2 has a `visible` field that is non-zero on every point (see points_to_cloud)."""
+    field = next((f for f in msg.fields if f.name == VISIBLE_FIELD), None)
+    n, step = int(msg.width) * int(msg.height), int(msg.point_step)
+    data = np.asarray(msg.data, dtype=np.uint8)
+    if field is None or n == 0 or field.datatype != 2 or field.offset >= step or data.size < n * step:
+        return False
+    return bool(np.all(data[:n * step].reshape(n, step)[:, field.offset]))
 
 
 def cloud_to_points(msg: Any) -> np.ndarray:

@@ -173,15 +173,17 @@ def _distinct_directions(angles_rad: list[float], tolerance_rad: float) -> int:
     return len(distinct)
 
 
-def culled_candidates(points_n3: np.ndarray, config: PerimeterConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(XY (m, 2) metres of the wall band, indices into them of the points alpha culling keeps)."""
+def culled_candidates(points_n3: np.ndarray, config: PerimeterConfig,
+                      visible: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(XY (m, 2) metres of the wall band, indices into them of the points alpha culling keeps; all
+    of them when `visible`: see estimate_perimeter)."""
     band_n3 = wall_band(points_n3, config.z_min_m, config.z_max_m)
     if len(band_n3) < 3:
         raise InputError(f'only {len(band_n3)} wall points between {config.z_min_m} and {config.z_max_m} m above '
                          'the floor: record more of the walls or widen the band (z_min_m / z_max_m)')
     band_n2 = band_n3[:, :2]
     candidates_m = np.arange(len(band_n2))
-    if config.use_culling:
+    if config.use_culling and not visible:
         culled = alpha_cull(band_n2, alpha_per_m=config.alpha_per_m, d_cull_m=config.d_cull_m,
                             voxel_m=config.voxel_m, alpha_fine_per_m=config.alpha_fine_per_m)
         candidates_m = np.flatnonzero(culled.keep_mask_n)
@@ -227,12 +229,16 @@ def room_walls(points_k2: np.ndarray, labels_k: np.ndarray, config: PerimeterCon
 
 def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = PerimeterConfig(),
                        rng: np.random.Generator | None = None,
-                       viewpoints_n2: np.ndarray | None = None) -> PerimeterEstimate:
+                       viewpoints_n2: np.ndarray | None = None, visible: bool = False) -> PerimeterEstimate:
     """Closed counter-clockwise room polygon (metres, `map`) with per-wall support.
 
     points_n3: wall points in `map` (z up, metres); non-finite rows are ignored.
     viewpoints_n2: optional XY (m, 2) of the camera centres that saw the walls (fused frames); the
     room contains them (config.viewpoint_clearance_m), which places walls the points miss.
+    visible: every point was seen from a viewpoint unhidden by nearer walls (the RGB-only floor
+    scan's walls, core.fusion.floor_scan.visible_from): no interior wall or furniture face stands
+    in front of another wall in such a cloud, and alpha culling would only drop the parts of the
+    room seen through a narrow gap (an arm seen from one spot), so it is skipped.
     rng: randomness of subsampling and RANSAC (default: seeded, so results are repeatable).
     timings_ms holds the wall-clock time of 'culling' (band included), 'clustering', 'polygon'
     (the last two summed over config.n_trials).
@@ -249,7 +255,7 @@ def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = Perimete
         viewpoints_n2 = None
 
     start = time.perf_counter()
-    band_n2, candidates_m = culled_candidates(points_n3, config)
+    band_n2, candidates_m = culled_candidates(points_n3, config, visible)
     timings_ms['culling'] = (time.perf_counter() - start) * 1e3
 
     clusterer = make_clusterer(config.clusterer, **dict(config.clusterer_params))

@@ -28,9 +28,8 @@ from ..synthetic.render import SensorModel, render
 from ..synthetic.rooms import sample_floorplan
 from ..synthetic.scene import build_scene
 from ..types import Intrinsics
-from .evaluation import GeometricReferenceConfig, geometric_reference
+from .evaluation import IGNORE_LABEL, GeometricReferenceConfig, geometric_reference
 
-IGNORE_LABEL = 255
 REAL_SPLITS = ('train', 'val', 'test')
 _Z_UP_3 = np.array([0.0, 0.0, 1.0])
 
@@ -214,8 +213,10 @@ def cached_pseudo_labels(cache_path: Path, fmt: str, folder: Path, width: int, h
 class AugmentConfig:
     """scale_range: image resize factor before cropping; crop_hw: training crop (pixels, padded with
     IGNORE_LABEL where the scaled image is smaller); p_flip: horizontal flip; p_photometric: chance of
-    each photometric op, applied in a random order: contrast/brightness (factor ranges), colour gain,
-    Gaussian noise (sigma range, grey levels), Gaussian blur (sigma range, pixels)."""
+    each photometric op, applied in a random order: contrast/brightness (factor ranges), colour gain
+    (white balance), Gaussian noise (sigma range, grey levels), Gaussian blur (sigma range, pixels),
+    gamma (exposure curve), motion blur (a line kernel of so many pixels at any angle), JPEG
+    (quality range): what real cameras and their compression do to an image."""
 
     scale_range: tuple[float, float] = (0.6, 1.25)
     crop_hw: tuple[int, int] = (160, 224)
@@ -226,6 +227,9 @@ class AugmentConfig:
     colour_gain_range: tuple[float, float] = (0.85, 1.15)
     noise_sigma_range: tuple[float, float] = (2.0, 10.0)
     blur_sigma_range: tuple[float, float] = (0.3, 1.5)
+    gamma_range: tuple[float, float] = (0.7, 1.4)
+    motion_blur_px_range: tuple[int, int] = (3, 9)
+    jpeg_quality_range: tuple[int, int] = (30, 95)
 
 
 def augment(rgb_hw3: np.ndarray, labels_hw: np.ndarray, rng: np.random.Generator,
@@ -247,7 +251,7 @@ def augment(rgb_hw3: np.ndarray, labels_hw: np.ndarray, rng: np.random.Generator
     if rng.random() < config.p_flip:
         rgb_hw3, labels_hw = rgb_hw3[:, ::-1], labels_hw[:, ::-1]
     image_hw3 = rgb_hw3.astype(np.float32)
-    for op in rng.permutation(4):
+    for op in rng.permutation(7):
         if rng.random() >= config.p_photometric:
             continue
         if op == 0:
@@ -259,10 +263,30 @@ def augment(rgb_hw3: np.ndarray, labels_hw: np.ndarray, rng: np.random.Generator
         elif op == 2:
             image_hw3 = image_hw3 + rng.normal(0.0, rng.uniform(*config.noise_sigma_range),
                                                image_hw3.shape).astype(np.float32)
-        else:
+        elif op == 3:
             image_hw3 = cv2.GaussianBlur(image_hw3, (0, 0), rng.uniform(*config.blur_sigma_range))
+        elif op == 4:
+            image_hw3 = 255.0 * np.power(np.clip(image_hw3, 0, 255) / 255.0, rng.uniform(*config.gamma_range))
+        elif op == 5:
+            image_hw3 = cv2.filter2D(image_hw3, -1, _line_kernel(int(rng.integers(config.motion_blur_px_range[0],
+                                                                                  config.motion_blur_px_range[1] + 1)),
+                                                                 rng.uniform(0.0, np.pi)))
+        else:
+            quality = int(rng.integers(config.jpeg_quality_range[0], config.jpeg_quality_range[1] + 1))
+            bgr_hw3 = np.ascontiguousarray(np.clip(image_hw3 + 0.5, 0, 255).astype(np.uint8)[..., ::-1])
+            _, encoded = cv2.imencode('.jpg', bgr_hw3, [cv2.IMWRITE_JPEG_QUALITY, quality])
+            image_hw3 = cv2.imdecode(encoded, cv2.IMREAD_COLOR)[..., ::-1].astype(np.float32)
     rgb_hw3 = np.clip(image_hw3 + 0.5, 0, 255).astype(np.uint8)
     return np.ascontiguousarray(rgb_hw3), np.ascontiguousarray(labels_hw)
+
+
+def _line_kernel(length_px: int, angle_rad: float) -> np.ndarray:
+    """(L, L) float32 kernel averaging along a line of length_px pixels through the centre (motion blur)."""
+    kernel_ll = np.zeros((length_px, length_px), np.float32)
+    c = (length_px - 1) / 2.0
+    dx, dy = c * np.cos(angle_rad), c * np.sin(angle_rad)
+    cv2.line(kernel_ll, (round(c - dx), round(c - dy)), (round(c + dx), round(c + dy)), 1.0)
+    return kernel_ll / kernel_ll.sum()
 
 
 def _random_crop(rgb_hw3: np.ndarray, labels_hw: np.ndarray, crop_hw: tuple[int, int],

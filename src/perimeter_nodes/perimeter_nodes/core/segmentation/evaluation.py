@@ -11,8 +11,11 @@ import cv2
 import numpy as np
 
 from ..errors import InputError
+from ..fusion.floor_scan import FloorScanConfig, scan_from_labels
 from ..types import LABEL_WALL, Intrinsics
 from .geometric import GeometricSegConfig, GeometricSegmenter, world_normals
+
+IGNORE_LABEL = 255                  # reference pixels that are not scored
 
 
 @dataclass(frozen=True)
@@ -61,6 +64,62 @@ class WallScorer:
         return WallScores(wall_iou=tp / max(tp + fp + fn, 1), wall_f1=2 * tp / max(2 * tp + fp + fn, 1),
                           precision=tp / max(tp + fp, 1), recall=tp / max(tp + fn, 1),
                           pixel_accuracy=self.correct / self.n_pixels, n_frames=self.n_frames, n_pixels=self.n_pixels)
+
+
+@dataclass(frozen=True)
+class ContactScores:
+    """The wall/floor contact as the floor scan reads it (core.fusion.floor_scan.scan_from_labels),
+    every column: recall, the share of the reference's contacts that the prediction has within
+    tolerance_px rows; median_error_px over the columns where both have one; false_rate, the share
+    of the predicted contacts in columns where the reference's floor ends on something that is not
+    wall (furniture read as wall: a wall reading where there is none); n_reference contacts."""
+
+    recall: float
+    median_error_px: float
+    false_rate: float
+    tolerance_px: float
+    n_reference: int
+
+    def as_dict(self) -> dict:
+        return {'recall': self.recall, 'median_error_px': self.median_error_px, 'false_rate': self.false_rate,
+                'tolerance_px': self.tolerance_px, 'n_reference': self.n_reference}
+
+
+class ContactScorer:
+    """Accumulates ContactScores over frames of exact reference labels (synthetic). A reference
+    made from sensor depth has few contacts to score: the pixels next to the contact are left
+    unlabelled (their normals mix the wall's and the floor's) and short-range sensors miss far
+    wall feet."""
+
+    def __init__(self, tolerance_px: float = 2.0) -> None:
+        self.tolerance_px = tolerance_px
+        self.scan_config = FloorScanConfig(column_stride_px=1)
+        self.errors_px: list[np.ndarray] = []
+        self.n_reference = self.n_predicted = self.n_predicted_off_wall = 0
+
+    def _rows(self, labels_hw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        scan = scan_from_labels(labels_hw, np.eye(3), np.eye(4), self.scan_config)
+        return scan.floor_wall_row_n, scan.floor_free_row_n
+
+    def add(self, predicted_hw: np.ndarray, reference_hw: np.ndarray) -> None:
+        if predicted_hw.shape != reference_hw.shape:
+            raise InputError(f'predicted labels {predicted_hw.shape} and reference {reference_hw.shape} differ in size')
+        predicted_n, _ = self._rows(predicted_hw)
+        reference_n, reference_free_n = self._rows(reference_hw)
+        has_reference_n = np.isfinite(reference_n)
+        self.n_reference += int(has_reference_n.sum())
+        both_n = has_reference_n & np.isfinite(predicted_n)
+        self.errors_px.append(np.abs(predicted_n[both_n] - reference_n[both_n]))
+        off_wall_n = ~has_reference_n & np.isfinite(reference_free_n)
+        self.n_predicted_off_wall += int((np.isfinite(predicted_n) & off_wall_n).sum())
+        self.n_predicted += int(np.isfinite(predicted_n).sum())
+
+    def scores(self) -> ContactScores:
+        errors_px = np.concatenate(self.errors_px) if self.errors_px else np.zeros(0)
+        return ContactScores(recall=float((errors_px <= self.tolerance_px).sum() / max(self.n_reference, 1)),
+                             median_error_px=float(np.median(errors_px)) if len(errors_px) else float('nan'),
+                             false_rate=self.n_predicted_off_wall / max(self.n_predicted, 1),
+                             tolerance_px=self.tolerance_px, n_reference=self.n_reference)
 
 
 @dataclass(frozen=True)

@@ -34,9 +34,31 @@ LABELLER_INPUTS = {'geometric': ('depth', 'pose'), 'gated': ('depth', 'pose', 'i
 
 
 @dataclass(frozen=True)
+class NetworkSegConfig:
+    """input_wh: network input size (width, height): 256x192, the 4:3 of most cameras, costs 0.6 of
+    320x256 and, with the stride-4 decoder, still places the wall/floor contact within a pixel or
+    two (docs/benchmarks.md, "Wall segmentation"); wall_threshold: wall probability that makes a
+    pixel wall without depth; geometric_wall_threshold / geometric_other_threshold: the same where
+    the geometry says wall / neither wall, floor nor ceiling (with depth). The gating thresholds
+    were chosen on the validation splits (synthetic validation rooms, real validation frames)."""
+
+    input_wh: tuple[int, int] = (256, 192)
+    wall_threshold: float = 0.5
+    geometric_wall_threshold: float = 0.2
+    geometric_other_threshold: float = 0.5
+
+    def __post_init__(self) -> None:
+        thresholds = (self.wall_threshold, self.geometric_wall_threshold, self.geometric_other_threshold)
+        if min(self.input_wh) < 32 or not all(0.0 <= t <= 1.0 for t in thresholds):
+            raise InputError(f'network segmentation config {self}: give an input size >= 32 px '
+                             'and thresholds in [0, 1]')
+
+
+@dataclass(frozen=True)
 class LabellerConfig:
     """segmenter: see the module; model_name: models/<model_name>.pt for the network labellers;
-    geometric: the geometric labeller's (and the gating's) settings."""
+    geometric: the geometric labeller's (and the gating's) settings; network: the network's input
+    size and thresholds."""
 
     segmenter: str = setting('auto',
                              'auto (the network alone while the camera publishes no depth, else geometric), '
@@ -45,6 +67,7 @@ class LabellerConfig:
                              choices=SEGMENTERS)
     model_name: str = setting(DEFAULT_SEGMENTATION_MODEL, 'segmentation model in models/', runtime=True)
     geometric: GeometricSegConfig = field(default_factory=GeometricSegConfig)
+    network: NetworkSegConfig = field(default_factory=NetworkSegConfig)
 
     def __post_init__(self) -> None:
         if self.segmenter not in SEGMENTERS:
@@ -69,11 +92,11 @@ class Labeller:
         self.network = None
         self.fallback_reason: str | None = None
         if config.uses_network:
-            from .network import NetworkSegmenter
+            from .network import NetworkSegmenter   # torch only when a network is used
             from .weights import load_segmentation_model
             try:
                 self.network = NetworkSegmenter(load_segmentation_model(config.model_name, models_dir),
-                                                geometric=self.geometric)
+                                                config.network, geometric=self.geometric)
             except ModelError as err:
                 if strict:
                     raise

@@ -1,7 +1,7 @@
 """Inference of the wall segmentation network, optionally gated by the depth geometry.
 
-The network sees the image resized to `input_wh` (320x256 by default); its class probabilities are
-resized back to the image. With depth, K and pose, the geometric labeller also runs and gates the
+The network sees the image resized to `input_wh` (NetworkSegConfig, 256x192 by default); its class
+probabilities are resized back to the image. With depth, K and pose, the geometric labeller also runs and gates the
 network: where the geometry is sure a surface is floor or ceiling it wins, and the network's wall
 probability needs less evidence on surfaces the geometry calls wall and more on the rest.
 """
@@ -16,26 +16,8 @@ import torch
 from ..errors import InputError
 from ..types import LABEL_CEILING, LABEL_FLOOR, LABEL_WALL
 from .geometric import GeometricSegmenter
+from .labeller import NetworkSegConfig
 from .pspnet import PSPNet, normalize_rgb
-
-
-@dataclass(frozen=True)
-class NetworkSegConfig:
-    """input_wh: network input size (width, height); wall_threshold: wall probability that makes a
-    pixel wall without depth; geometric_wall_threshold / geometric_other_threshold: the same where
-    the geometry says wall / neither wall, floor nor ceiling (with depth). The gating thresholds
-    were chosen on the validation splits (synthetic validation rooms, real validation frames)."""
-
-    input_wh: tuple[int, int] = (320, 256)
-    wall_threshold: float = 0.5
-    geometric_wall_threshold: float = 0.2
-    geometric_other_threshold: float = 0.5
-
-    def __post_init__(self) -> None:
-        thresholds = (self.wall_threshold, self.geometric_wall_threshold, self.geometric_other_threshold)
-        if min(self.input_wh) < 32 or not all(0.0 <= t <= 1.0 for t in thresholds):
-            raise InputError(f'network segmentation config {self}: give an input size >= 32 px '
-                             'and thresholds in [0, 1]')
 
 
 @dataclass(frozen=True, eq=False)

@@ -6,6 +6,11 @@ the features, and a 3x3 conv + 1x1 classifier head gives class logits, bilinearl
 input size. DeepPerimeter (supplementary, "Semantic segmentation for walls") uses it with a
 ResNet-50; `resnet18` is a reduced-width variant for live CPU use.
 
+At output stride 16 a logit covers 16x16 pixels, too coarse for the wall/floor contact that the
+RGB-only floor scan reads (one pixel of it is centimetres of range). With `decoder_channels` > 0 a
+light decoder in the manner of DeepLabv3+ (Chen et al. 2018) joins the head's features, upsampled,
+with the backbone's first stage at 1/4 of the input and classifies there.
+
 This module builds the architecture only; `weights.load_segmentation_model` reads the weights.
 """
 from __future__ import annotations
@@ -30,7 +35,8 @@ class PSPNetConfig:
     first stage (64 is the standard ResNet, 32 halves every stage); output_stride: 8 (stages 3 and 4
     dilated by 2 and 4, the paper's setting) or 16 (stage 4 dilated by 2); pyramid_bins: pooled grid
     sizes of the pyramid module; head_channels: width of the 3x3 conv after the pyramid;
-    dropout: before the classifier; num_classes: 4 (other, floor, wall, ceiling)."""
+    dropout: before the classifier; num_classes: 4 (other, floor, wall, ceiling); decoder_channels:
+    width of the stride-4 decoder (0: none, the paper's PSPNet classifies at the output stride)."""
 
     backbone: str = 'resnet18'
     base_width: int = 32
@@ -39,19 +45,22 @@ class PSPNetConfig:
     head_channels: int = 128
     dropout: float = 0.1
     num_classes: int = NUM_CLASSES
+    decoder_channels: int = 0
 
     def __post_init__(self) -> None:
         if self.backbone not in BACKBONES:
             raise ConfigError(f'backbone {self.backbone!r} is unknown: use one of {BACKBONES}')
         if self.output_stride not in (8, 16):
             raise ConfigError(f'output_stride must be 8 or 16, got {self.output_stride}')
-        if self.base_width < 8 or self.head_channels < 8 or self.num_classes < 2 or not self.pyramid_bins:
-            raise ConfigError('need base_width >= 8, head_channels >= 8, num_classes >= 2 and some pyramid_bins')
+        if self.base_width < 8 or self.head_channels < 8 or self.num_classes < 2 or not self.pyramid_bins \
+                or self.decoder_channels < 0:
+            raise ConfigError('need base_width >= 8, head_channels >= 8, num_classes >= 2, some pyramid_bins and '
+                              'decoder_channels >= 0')
 
     def as_dict(self) -> dict:
         return {'backbone': self.backbone, 'base_width': self.base_width, 'output_stride': self.output_stride,
                 'pyramid_bins': list(self.pyramid_bins), 'head_channels': self.head_channels,
-                'dropout': self.dropout, 'num_classes': self.num_classes}
+                'dropout': self.dropout, 'num_classes': self.num_classes, 'decoder_channels': self.decoder_channels}
 
     @classmethod
     def from_dict(cls, values: dict) -> 'PSPNetConfig':
@@ -61,10 +70,13 @@ class PSPNetConfig:
         return cls(**known)
 
 
-# The two shipped variants: the paper's ResNet-50 PSPNet and the light CPU one.
+# The paper's ResNet-50 PSPNet, the light CPU one (shipped), and the light one with the stride-4
+# decoder (trained and measured, not shipped: docs/pipeline.md, "Models").
 PRESETS = {
     'pspnet_r50': PSPNetConfig(backbone='resnet50', base_width=64, output_stride=8, head_channels=512),
     'pspnet_r18': PSPNetConfig(backbone='resnet18', base_width=32, output_stride=16, head_channels=128),
+    'pspnet_r18_decoder': PSPNetConfig(backbone='resnet18', base_width=32, output_stride=16, head_channels=128,
+                                       decoder_channels=48),
 }
 
 
@@ -141,10 +153,13 @@ class DilatedResNet(nn.Module):
             blocks += [block(c_in, c, 1, dilations[i]) for _ in range(n_blocks - 1)]
             stages.append(nn.Sequential(*blocks))
         self.stages = nn.Sequential(*stages)
+        self.low_channels = w * block.expansion
         self.out_channels = c_in
 
-    def forward(self, rgb_b3hw: torch.Tensor) -> torch.Tensor:
-        return self.stages(self.stem(rgb_b3hw))
+    def forward(self, rgb_b3hw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(features of the first stage at 1/4 of the input, features at the output stride)."""
+        low_bchw = self.stages[0](self.stem(rgb_b3hw))
+        return low_bchw, self.stages[1:](low_bchw)
 
 
 class PyramidPooling(nn.Module):
@@ -177,12 +192,38 @@ class PSPNet(nn.Module):
         self.config = config
         self.backbone = DilatedResNet(config)
         self.pyramid = PyramidPooling(self.backbone.out_channels, config.pyramid_bins)
-        self.head = nn.Sequential(_conv_bn_relu(self.pyramid.out_channels, config.head_channels, 3),
-                                  nn.Dropout2d(config.dropout), nn.Conv2d(config.head_channels, config.num_classes, 1))
+        head = [_conv_bn_relu(self.pyramid.out_channels, config.head_channels, 3)]
+        self.decoder = None
+        if config.decoder_channels:
+            self.decoder = Decoder(self.backbone.low_channels, config.head_channels, config.decoder_channels,
+                                   config.dropout, config.num_classes)
+        else:
+            head += [nn.Dropout2d(config.dropout), nn.Conv2d(config.head_channels, config.num_classes, 1)]
+        self.head = nn.Sequential(*head)
 
     def forward(self, rgb_b3hw: torch.Tensor) -> torch.Tensor:
-        logits_bkhw = self.head(self.pyramid(self.backbone(rgb_b3hw)))
+        low_bchw, features_bchw = self.backbone(rgb_b3hw)
+        logits_bkhw = self.head(self.pyramid(features_bchw))
+        if self.decoder is not None:
+            logits_bkhw = self.decoder(low_bchw, logits_bkhw)
         return F.interpolate(logits_bkhw, size=rgb_b3hw.shape[-2:], mode='bilinear', align_corners=False)
+
+
+class Decoder(nn.Module):
+    """The head's features (B, head_channels, h, w), upsampled to the first stage's (B, low_channels,
+    4h', 4w') and joined with them: a 1x1 reduction of each, a 3x3 conv, the classifier -> (B,
+    num_classes, 4h', 4w') logits."""
+
+    def __init__(self, low_channels: int, head_channels: int, channels: int, dropout: float, num_classes: int):
+        super().__init__()
+        self.low = _conv_bn_relu(low_channels, channels // 2, 1)
+        self.join = nn.Sequential(_conv_bn_relu(head_channels + channels // 2, channels, 1),
+                                  _conv_bn_relu(channels, channels, 3), nn.Dropout2d(dropout),
+                                  nn.Conv2d(channels, num_classes, 1))
+
+    def forward(self, low_bchw: torch.Tensor, head_bchw: torch.Tensor) -> torch.Tensor:
+        head_bchw = F.interpolate(head_bchw, size=low_bchw.shape[-2:], mode='bilinear', align_corners=False)
+        return self.join(torch.cat([self.low(low_bchw), head_bchw], dim=1))
 
 
 # Per-channel statistics of the RGB normalisation (the common ImageNet values, in [0, 1] units).

@@ -3,7 +3,8 @@ plus real pseudo-labels.
 
 Each batch mixes augmented crops of the cached synthetic frames with a share of real frames whose
 labels come from the geometric labeller on the sensor depth (train split of each capture).
-Cross-entropy only (IGNORE_LABEL pixels excluded), AdamW with linear warm-up and polynomial decay.
+Cross-entropy (IGNORE_LABEL pixels excluded) weighted up near class boundaries, AdamW with linear
+warm-up and polynomial decay.
 A checkpoint (model + optimizer + iteration) is written to the run folder every few hundred
 iterations and training resumes from it (also with a changed iteration count); the best model on
 the validation frames (synthetic validation rooms and the real validation split) is exported
@@ -12,7 +13,7 @@ without optimizer state.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +43,8 @@ class TrainConfig:
     weight_decay, warmup_iterations: the optimisation; eval_every / checkpoint_every: in iterations;
     threads: torch CPU threads; seed: batch sampling and initialisation; init_from: a weights file
     with its manifest beside it (e.g. models/pspnet_r18.pt) that starts the run instead of a random
-    initialisation (continued training; same architecture as `model`)."""
+    initialisation (continued training; same architecture as `model`, or the same without the
+    decoder); boundary_weight / boundary_radius_px: `boundary_weighted_loss`."""
 
     model: str = 'pspnet_r18'
     run_dir: Path = Path('runs/seg')
@@ -63,6 +65,8 @@ class TrainConfig:
     seed: int = 0
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     init_from: Path | None = None
+    boundary_weight: float = 3.0
+    boundary_radius_px: int = 2
 
     def __post_init__(self) -> None:
         if self.model not in PRESETS:
@@ -127,6 +131,23 @@ class _Pools:
         return torch.from_numpy(np.stack(rgb)), torch.from_numpy(np.stack(labels).astype(np.int64))
 
 
+def boundary_weighted_loss(logits_bkhw: torch.Tensor, labels_bhw: torch.Tensor, weight: float,
+                           radius_px: int) -> torch.Tensor:
+    """Cross-entropy (IGNORE_LABEL pixels excluded) with the pixels within radius_px of a boundary
+    between two classes weighted `weight` times the others: the wall/floor contact that the floor
+    scan reads is such a boundary, and in plain cross-entropy it is a small share of the pixels."""
+    per_pixel_bhw = F.cross_entropy(logits_bkhw, labels_bhw, ignore_index=IGNORE_LABEL, reduction='none')
+    valid_bhw = (labels_bhw != IGNORE_LABEL).float()
+    weight_bhw = valid_bhw
+    if weight != 1.0 and radius_px > 0:
+        classes_k = torch.arange(logits_bkhw.shape[1], device=labels_bhw.device)
+        one_hot_bkhw = (labels_bhw[:, None] == classes_k[None, :, None, None]).float()
+        present_bkhw = F.max_pool2d(one_hot_bkhw, 2 * radius_px + 1, stride=1, padding=radius_px)
+        near_boundary_bhw = (present_bkhw.sum(dim=1) > 1).float()
+        weight_bhw = valid_bhw * (1.0 + (weight - 1.0) * near_boundary_bhw)
+    return (per_pixel_bhw * weight_bhw).sum() / weight_bhw.sum().clamp(min=1.0)
+
+
 def score_network(model: PSPNet, rgb_nhw3: np.ndarray, labels_nhw: np.ndarray) -> WallScores:
     """Wall scores of the network alone (no geometry) on frames with reference labels (IGNORE_LABEL unscored)."""
     segmenter = NetworkSegmenter(model)
@@ -185,7 +206,8 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
             rgb_bhw3, labels_bhw = pools.batch(config, rng)
             set_learning_rate(optimizer, _learning_rate(config, iteration))
             logits_b4hw = model(normalize_rgb(rgb_bhw3.to(device)))
-            loss = F.cross_entropy(logits_b4hw, labels_bhw.to(device), ignore_index=IGNORE_LABEL)
+            loss = boundary_weighted_loss(logits_b4hw, labels_bhw.to(device), config.boundary_weight,
+                                          config.boundary_radius_px)
             if not torch.isfinite(loss):
                 raise ModelError(f'training diverged at iteration {iteration} (loss {loss.item()}): '
                                  'lower --lr and delete the run folder to start over')
@@ -226,12 +248,24 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
 
 
 def _load_initial_weights(model: PSPNet, weights_path: Path) -> None:
-    """Copy the weights of `weights_path` (hash checked against the manifest beside it) into `model`."""
+    """Copy the weights of `weights_path` (hash checked against the manifest beside it) into `model`.
+    A network without the stride-4 decoder starts one with it: backbone, pyramid and head are
+    copied, the decoder starts fresh (the old classifier is not used)."""
     start = load_segmentation_model(weights_path.stem, weights_path.parent)
-    if start.config != model.config:
+    gains_decoder = not start.config.decoder_channels and model.config.decoder_channels \
+        and replace(start.config, decoder_channels=model.config.decoder_channels) == model.config
+    if start.config != model.config and not gains_decoder:
         raise ConfigError(f'{weights_path} holds a {start.config} network, not the {model.config} being trained: '
                           'pass the --model it was trained as')
-    model.load_state_dict(start.state_dict())
+    if not gains_decoder:
+        model.load_state_dict(start.state_dict())
+        return
+    shapes = {name: tensor.shape for name, tensor in model.state_dict().items()}
+    state = {name: tensor for name, tensor in start.state_dict().items() if shapes.get(name) == tensor.shape}
+    missing = model.load_state_dict(state, strict=False).missing_keys
+    if any(not name.startswith('decoder.') for name in missing):
+        raise ConfigError(f'{weights_path} lacks {[n for n in missing if not n.startswith("decoder.")]}: '
+                          'it cannot start this network')
 
 
 def _config_key(config: TrainConfig) -> str:

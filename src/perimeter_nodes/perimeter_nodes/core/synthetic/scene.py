@@ -2,8 +2,10 @@
 
 Exterior walls are slabs extruded outward from the polygon with their doors and windows cut out, so
 rays leave the room through openings and hit an outdoor ground and backdrop. Inside there are the
-floor, the ceiling, interior partitions (with a lintel over their doorway) and, with clutter,
-furniture and posters/pictures hung on the walls.
+floor, the ceiling, interior partitions (with a lintel over their doorway), in most rooms a
+skirting board along the foot of the exterior walls (white, wood or a darker shade of the wall;
+labelled wall: it is where real walls meet the floor) and, with clutter, furniture and
+posters/pictures hung on the walls.
 """
 from __future__ import annotations
 
@@ -15,7 +17,8 @@ import shapely
 from shapely.geometry import Polygon
 
 from .furniture import add_furniture, footprint_m2, place_furniture
-from .materials import Palette, TexturePyramid, build_texture_pyramid, sample_palette
+from .materials import (TEXTURE_SIZE, Material, Palette, TexturePyramid, build_texture_pyramid, paint, random_colour,
+                        sample_palette, wood)
 from .mesh import LABEL_CEILING, LABEL_FLOOR, LABEL_OTHER, LABEL_WALL, MeshBuilder, TriangleSoup
 from .rooms import FloorPlan, interior_angles_deg
 
@@ -26,6 +29,10 @@ MAX_DOORWAY_M = 2.0
 OUTSIDE_RADIUS_M = 25.0          # half side of the outdoor backdrop box around the room
 OUTSIDE_HEIGHT_M = 15.0
 OUTDOOR_EMISSION_RANGE = (1.0, 2.0)
+SKIRTING_FRACTION = 0.75         # rooms with a skirting board
+SKIRTING_HEIGHT_RANGE_M = (0.05, 0.15)
+SKIRTING_DEPTH_RANGE_M = (0.01, 0.025)
+SKIRTING_TILE_M = 1.0
 _Z_3 = np.array([0.0, 0.0, 1.0])
 
 
@@ -76,7 +83,9 @@ def build_scene(plan: FloorPlan, rng: np.random.Generator, clutter: bool = True)
     Deterministic for a given `rng` state.
     """
     palette = sample_palette(rng, n_posters=int(rng.integers(2, 7)) if clutter else 0)
-    builder = MeshBuilder(np.array([m.texels_per_m for m in palette.materials]))
+    # The skirting's material is the last; it is drawn after everything else, so that the rest of a
+    # seed's scene is what it was before skirting boards existed.
+    builder = MeshBuilder(np.array([m.texels_per_m for m in palette.materials] + [TEXTURE_SIZE / SKIRTING_TILE_M]))
     _add_exterior_walls(builder, plan, palette, rng.uniform(*WALL_THICKNESS_RANGE_M))
     _add_partitions(builder, plan, palette)
     add_floor_and_ceiling(builder, plan, palette)
@@ -85,9 +94,39 @@ def build_scene(plan: FloorPlan, rng: np.random.Generator, clutter: bool = True)
     add_furniture(builder, palette, rng, placed)
     if clutter:
         _add_wall_art(builder, plan, palette, rng)
-    return raycastable(plan, builder.build(), build_texture_pyramid(palette.materials), sample_lighting(plan, rng),
+    lighting = sample_lighting(plan, rng)
+    skirting = _skirting_material(rng, palette)
+    if rng.random() < SKIRTING_FRACTION:
+        _add_skirting(builder, plan, len(palette.materials), rng.uniform(*SKIRTING_HEIGHT_RANGE_M),
+                      rng.uniform(*SKIRTING_DEPTH_RANGE_M))
+    return raycastable(plan, builder.build(), build_texture_pyramid(palette.materials + (skirting,)), lighting,
                        tuple(footprint_m2(design, *pose) for design, *pose in placed),
                        tuple(design.height_m for design, *_ in placed))
+
+
+def _skirting_material(rng: np.random.Generator, palette: Palette) -> Material:
+    """White or off-white paint, a wood, or a darker shade of the wall's colour."""
+    choice = rng.random()
+    if choice < 0.5:
+        return paint(rng, random_colour(rng, (0, 360), (0.0, 0.08), (0.85, 0.98)))
+    if choice < 0.8:
+        return wood(rng, random_colour(rng, (15, 40), (0.3, 0.7), (0.3, 0.7)), planks=False)
+    wall_srgb_3 = np.power(palette.materials[palette.wall].albedo_tt3.mean(axis=(0, 1)), 1 / 2.2)
+    return paint(rng, np.clip(wall_srgb_3 * rng.uniform(0.5, 0.85), 0, 1))
+
+
+def _add_skirting(builder: MeshBuilder, plan: FloorPlan, material: int, height_m: float, depth_m: float) -> None:
+    """A board height_m high and depth_m proud of the inner face of every exterior wall, broken at doors."""
+    for edge in range(len(plan.polygon_n2)):
+        p0_3, along_3, outward_3, length_m = _edge_frame(plan, edge)
+        doors = sorted((o.start_m, o.start_m + o.width_m) for o in plan.openings
+                       if o.edge_index == edge and o.z_bottom_m < height_m)
+        s_m = 0.0
+        for s0, s1 in doors + [(length_m, length_m)]:
+            if s0 - s_m > 1e-3:
+                builder.add_box(p0_3 + s_m * along_3 - depth_m * outward_3 + height_m * _Z_3, (s0 - s_m) * along_3,
+                                depth_m * outward_3, -height_m * _Z_3, LABEL_WALL, material, inner_edge=edge)
+            s_m = max(s_m, s1)
 
 
 def raycastable(plan: FloorPlan, surfaces: TriangleSoup, textures: TexturePyramid, lighting: Lighting,
