@@ -35,14 +35,14 @@ LABELLER_INPUTS = {'geometric': ('depth', 'pose'), 'gated': ('depth', 'pose', 'i
 
 @dataclass(frozen=True)
 class NetworkSegConfig:
-    """input_wh: network input size (width, height): 256x192, the 4:3 of most cameras, costs 0.6 of
-    320x256 and, with the stride-4 decoder, still places the wall/floor contact within a pixel or
-    two (docs/benchmarks.md, "Wall segmentation"); wall_threshold: wall probability that makes a
+    """input_wh: network input size (width, height); 256x192 costs 0.6 of 320x256 but the shipped
+    network reads fewer and worse wall/floor contacts there (docs/benchmarks.md, "Wall
+    segmentation"); wall_threshold: wall probability that makes a
     pixel wall without depth; geometric_wall_threshold / geometric_other_threshold: the same where
     the geometry says wall / neither wall, floor nor ceiling (with depth). The gating thresholds
     were chosen on the validation splits (synthetic validation rooms, real validation frames)."""
 
-    input_wh: tuple[int, int] = (256, 192)
+    input_wh: tuple[int, int] = (320, 256)
     wall_threshold: float = 0.5
     geometric_wall_threshold: float = 0.2
     geometric_other_threshold: float = 0.5

@@ -1,6 +1,6 @@
 """Inference of the wall segmentation network, optionally gated by the depth geometry.
 
-The network sees the image resized to `input_wh` (NetworkSegConfig, 256x192 by default); its class
+The network sees the image resized to `input_wh` (NetworkSegConfig, 320x256 by default); its class
 probabilities are resized back to the image. With depth, K and pose, the geometric labeller also runs and gates the
 network: where the geometry is sure a surface is floor or ceiling it wins, and the network's wall
 probability needs less evidence on surfaces the geometry calls wall and more on the rest.
