@@ -19,8 +19,9 @@
     geometric labeller alone (synthetic only: on real frames it is the reference itself).
 (c) the wall/floor contact of the network's labels on the synthetic frames, column by column, as
     the RGB-only floor scan reads it (`ContactScorer`): recall within 2 px, median error, and the
-    share of contacts where the reference's floor ends on furniture (the real references, labels
-    of sensor depth, have too few contacts to score: see ContactScorer).
+    share of contacts where the reference's floor ends on furniture; on the real held-out frames
+    each contact is a range on the floor plane, checked against the sensor depth of the wall above
+    it (`RangeContactScorer`: the share within 10 %, the median relative error, contacts a frame).
 """
 from __future__ import annotations
 
@@ -38,7 +39,8 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from perimeter_nodes.core.segmentation.data import IGNORE_LABEL, cached_pseudo_labels, synthetic_frames  # noqa: E402
-from perimeter_nodes.core.segmentation.evaluation import ContactScorer, WallScorer  # noqa: E402
+from perimeter_nodes.core.segmentation.evaluation import (ContactScorer, RangeContactScorer,  # noqa: E402
+                                                          WallScorer, reference_floor_z)
 from perimeter_nodes.core.segmentation.labeller import Labeller, LabellerConfig, NetworkSegConfig  # noqa: E402
 from perimeter_nodes.core.segmentation.network import NetworkSegmenter  # noqa: E402
 from perimeter_nodes.core.segmentation.pspnet import PRESETS, PSPNet  # noqa: E402
@@ -95,18 +97,25 @@ def synthetic_scores(labeller: Labeller, rooms: int,
     return scorers, contacts
 
 
-def real_scores(labeller: Labeller, arrays: dict) -> dict[str, WallScorer]:
-    """Wall scores on a capture's held-out frames, against the geometric labels of its sensor depth."""
+def real_scores(labeller: Labeller, arrays: dict) -> tuple[dict[str, WallScorer], RangeContactScorer]:
+    """Wall scores on a capture's held-out frames, against the geometric labels of its sensor depth,
+    and the network's wall/floor contacts checked against that depth (the floor where the
+    reference's floor pixels are)."""
     scorers = {mode: WallScorer() for mode in ('network', 'gated')}
+    depth_nhw = arrays['test_depth_mm_nhw'].astype(np.float32) * np.float32(0.001)
+    contacts = RangeContactScorer(reference_floor_z(arrays['test_labels_nhw'], depth_nhw, arrays['test_K_n33'],
+                                                    arrays['test_world_T_cam_n44']))
     labeller.reset()
-    for rgb_hw3, reference_hw, depth_mm_hw, K_33, world_T_cam in zip(
-            arrays['test_rgb_nhw3'], arrays['test_labels_nhw'], arrays['test_depth_mm_nhw'], arrays['test_K_n33'],
+    for rgb_hw3, reference_hw, depth_hw, K_33, world_T_cam in zip(
+            arrays['test_rgb_nhw3'], arrays['test_labels_nhw'], depth_nhw, arrays['test_K_n33'],
             arrays['test_world_T_cam_n44']):
         valid_hw = reference_hw != IGNORE_LABEL
-        depth_hw = depth_mm_hw.astype(np.float32) * np.float32(0.001)
         for mode, scorer in scorers.items():
-            scorer.add(labeller.label(mode, rgb_hw3, depth_hw, K_33, world_T_cam), reference_hw, valid_hw)
-    return scorers
+            labels_hw = labeller.label(mode, rgb_hw3, depth_hw, K_33, world_T_cam)
+            scorer.add(labels_hw, reference_hw, valid_hw)
+            if mode == 'network':
+                contacts.add(labels_hw, depth_hw, K_33, world_T_cam)
+    return scorers, contacts
 
 
 
@@ -150,7 +159,7 @@ def main() -> int:
     print('## accuracy of pspnet_r18: wall IoU / wall F1 (dataset-level pixel counts)\n')
     print('| held-out set | frames | network (RGB) | gated (RGB-D) | geometric (depth) |')
     print('|---|---|---|---|---|')
-    heldout = {}
+    heldout, real_contacts = {}, {}
     scorers, contacts = synthetic_scores(labeller, args.rooms, args.frames_per_room)
     heldout[f'synthetic_seed{SYNTHETIC_TEST_SEED}'] = {mode: s.scores().as_dict() for mode, s in scorers.items()}
     cells = [f'{s.scores().wall_iou:.3f} / {s.scores().wall_f1:.3f}' for s in scorers.values()]
@@ -162,8 +171,9 @@ def main() -> int:
             continue
         arrays = cached_pseudo_labels(args.cache / f'pseudo_{folder}_{WIDTH}x{HEIGHT}.npz', fmt, args.data / folder,
                                       WIDTH, HEIGHT)
-        scorers = real_scores(labeller, arrays)
+        scorers, real_contacts[folder] = real_scores(labeller, arrays)
         heldout[f'real_{folder}_second_half'] = {mode: s.scores().as_dict() for mode, s in scorers.items()}
+        heldout[f'real_{folder}_second_half']['network_contacts'] = real_contacts[folder].scores().as_dict()
         cells = [f'{s.scores().wall_iou:.3f} / {s.scores().wall_f1:.3f}' for s in scorers.values()]
         print(f'| {folder}, second half, vs geometric labels of sensor depth | {scorers["network"].n_frames} | '
               + ' | '.join(cells) + ' | (reference) |', flush=True)
@@ -172,6 +182,12 @@ def main() -> int:
     print(f'\nThe wall/floor contact of the network (RGB) on the synthetic set, per image column at '
           f'{WIDTH}x{HEIGHT}: {c.n_reference} contacts, recall within {c.tolerance_px:g} px {c.recall:.3f}, median '
           f'error {c.median_error_px:.2f} px, false contacts {c.false_rate:.3f}')
+    for folder, scorer in real_contacts.items():
+        r = scorer.scores()
+        print(f'The network\'s wall/floor contacts on {folder} (second half), each a range on the floor plane '
+              f'against the sensor depth on the wall above it: {r.contacts_per_frame:.0f} contacts a frame (of '
+              f'{WIDTH} columns), {r.within_tolerance:.3f} of {r.n_checked} within {r.tolerance:.0%}, median '
+              f'error {r.median_error:.3f}')
     if args.update_manifest:
         manifest_path = default_models_dir() / 'pspnet_r18.manifest.json'
         manifest = json.loads(manifest_path.read_text())

@@ -7,7 +7,7 @@ from perimeter_nodes.core.errors import ConfigError, InputError
 from perimeter_nodes.core.evaluation.metrics import evaluate_polygon
 from perimeter_nodes.core.perimeter.clustering import (RansacLineClusterer, available_clusterers, make_clusterer,
                                                         register_clusterer)
-from perimeter_nodes.core.perimeter.estimator import PerimeterConfig, estimate_perimeter
+from perimeter_nodes.core.perimeter.estimator import PerimeterConfig, estimate_perimeter, without_furniture
 from perimeter_nodes.core.perimeter.lines import angle_between_rad, fit_line, intersect
 from perimeter_nodes.core.perimeter.polygon import corners_from_walls, merge_consecutive, polygon_from_walls, shortest_tour, wall_tour
 from perimeter_nodes.core.perimeter.walls import (dominant_orientation_rad, drop_stubs, fit_wall, merge_overlapping,
@@ -248,6 +248,40 @@ def test_faces_in_front_of_a_wall_are_dropped_but_distant_parallel_walls_kept():
     twice = merge_overlapping([wall, _wall_between([1, 0.05], [5, 0.05], rng)], theta_merge_rad=np.deg2rad(30),
                               e_merge_m=0.3, shadow_m=0.8, trim_m=0.1)
     assert len(twice) == 1 and len(twice[0].points_k2) == 800
+
+
+def _low_cabinet_room(rng):
+    """A 6 x 4 m room with a cabinet 3.6 m long and 0.8 m high standing 0.3 m off the wall y = 4: the
+    wall behind it is seen only above it and in parts (as a headset's sweep sees it)."""
+    room_n2 = np.array([[0, 0], [6.0, 0], [6.0, 4.0], [0, 4.0]])
+    walls_n3 = _wall_cloud(room_n2, rng, n_points=8000)
+    behind_n = (walls_n3[:, 1] > 3.9) & (walls_n3[:, 0] > 1.0) & (walls_n3[:, 0] < 4.6)
+    walls_n3 = walls_n3[~(behind_n & ((walls_n3[:, 2] < 1.6) | (np.abs(walls_n3[:, 0] - 2.8) < 1.3)))]
+    faces = [((1.0, 3.1), (4.6, 3.1)), ((1.0, 3.1), (1.0, 3.7)), ((4.6, 3.1), (4.6, 3.7))]
+    cabinet_n3 = np.vstack([np.column_stack([np.asarray(a) + rng.random((1000, 1)) * np.subtract(b, a),
+                                             rng.uniform(0.0, 0.8, 1000)]) for a, b in faces])
+    viewpoints_n2 = np.column_stack([rng.uniform(1, 5, 50), rng.uniform(1, 2.5, 50)])
+    return room_n2, np.vstack([walls_n3, cabinet_n3 + rng.normal(0, 0.01, cabinet_n3.shape)]), viewpoints_n2
+
+
+def test_low_furniture_is_not_a_wall_where_the_cameras_stood_above_it():
+    rng = np.random.default_rng(12)
+    room_n2, points_n3, viewpoints_n2 = _low_cabinet_room(rng)
+    head = estimate_perimeter(points_n3, rng=np.random.default_rng(0), viewpoints_n2=viewpoints_n2, camera_z_m=1.5)
+    assert len(head.polygon_n2) == 4 and evaluate_polygon(head.polygon_n2, room_n2).iou > 0.99
+    # the cabinet's sides make a notch when the test is off, and when the cameras stood no higher than it
+    # (a robot's camera sees only the foot of a near wall, so low clusters may be walls)
+    for config, camera_z_m in ((PerimeterConfig(furniture_top_m=0.0), 1.5), (PerimeterConfig(), 1.1)):
+        notched = estimate_perimeter(points_n3, config, np.random.default_rng(0), viewpoints_n2, camera_z_m=camera_z_m)
+        assert len(notched.polygon_n2) > 4 and evaluate_polygon(notched.polygon_n2, room_n2).iou < 0.95
+
+
+def test_without_furniture_leaves_low_clusters_out_only_beside_taller_ones():
+    labels_k = np.array([0, 0, 1, 1, -1])
+    heights_k = np.array([2.2, 0.3, 0.7, 0.5, 0.2])
+    assert without_furniture(labels_k, heights_k, 1.0).tolist() == [0, 0, -1, -1, -1]
+    assert without_furniture(labels_k, heights_k, 0.0).tolist() == labels_k.tolist()            # off
+    assert without_furniture(labels_k, np.minimum(heights_k, 1.1), 1.0).tolist() == labels_k.tolist()  # a low band
 
 
 def test_stub_on_the_middle_of_a_wall_is_dropped_and_corner_walls_kept():

@@ -301,3 +301,31 @@ def test_contact_scorer_reads_the_wall_foot_like_the_floor_scan():
     assert scores.median_error_px == pytest.approx(2.0)      # ten errors of 1 px, ten of 3 px
     assert scores.false_rate == pytest.approx(10 / 30)
 
+
+
+def test_range_contact_scorer_checks_each_contact_against_the_sensor_depth():
+    from perimeter_nodes.core.segmentation.evaluation import RangeContactScorer, reference_floor_z
+    # a level camera 1.5 m above the floor looking along world +x at a wall 3 m away (f = 20 px):
+    # rows from 30 down see the floor (the ray meets it nearer than 3 m), rows above see the wall
+    h, w, f, cx, cy = 40, 30, 20.0, 14.5, 19.5
+    K_33 = np.array([[f, 0, cx], [0, f, cy], [0, 0, 1.0]])
+    world_T_cam = np.eye(4)
+    world_T_cam[:3, :3] = np.array([[0, 0, 1.0], [-1.0, 0, 0], [0, -1.0, 0]])    # columns: cam x, y, z in world
+    world_T_cam[:3, 3] = [0, 0, 1.5]
+    rows_h = np.arange(h, dtype=float)
+    depth_hw = np.where(rows_h[:, None] >= 30, 1.5 * f / np.maximum(rows_h[:, None] - cy, 1e-6), 3.0)
+    depth_hw = np.repeat(depth_hw, w, axis=1).astype(np.float32)
+    reference_hw = np.where(rows_h[:, None] >= 30, 1, 2).repeat(w, axis=1).astype(np.uint8)
+    assert reference_floor_z(reference_hw[None], depth_hw[None], K_33[None], world_T_cam[None]) == \
+        pytest.approx(0.0, abs=1e-6)
+    predicted_hw = reference_hw.copy()
+    predicted_hw[28:30, 15:] = 1                            # the contact 2 rows high: 3.75 m, 25 % too far
+    depth_hw[:, 25:] = 0          # no sensor depth in the last five columns (column 25's window reaches 24)
+    scorer = RangeContactScorer(floor_z_m=0.0, tolerance=0.1)
+    scorer.add(predicted_hw, depth_hw, K_33, world_T_cam)
+    scores = scorer.scores()
+    assert scores.n_checked == 26 and scores.contacts_per_frame == 30
+    assert scores.within_tolerance == pytest.approx(15 / 26)
+    assert scores.median_error == pytest.approx(0.0, abs=1e-6)
+    with pytest.raises(InputError, match='sensor depth'):
+        RangeContactScorer(0.0).scores()

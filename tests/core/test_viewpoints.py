@@ -124,3 +124,24 @@ def test_a_measured_wall_moves_when_a_metre_of_the_camera_path_lies_beyond_it():
         stays, _ = enclose_viewpoints(square_n2, supports, few, points_n2,
                                       min_views_beyond_wall=10 if len(few) == 5 else 0, **kwargs)
         np.testing.assert_allclose(stays, square_n2)
+
+
+def test_a_measured_wall_steps_out_where_the_camera_walked_on_past_its_end():
+    """The right wall's points end halfway (y = 2) and the camera walked on beyond the line of the
+    wall past that end (into an alcove): only the part past the points' end moves out, with a step."""
+    square_n2 = np.array([[0, 0], [4.0, 0], [4.0, 4.0], [0, 4.0]])
+    points_n2 = np.concatenate([np.column_stack([np.linspace(0, 4, 200), np.zeros(200)]),
+                                np.column_stack([np.full(100, 4.0), np.linspace(0, 2, 100)])])
+    supports = edge_supports(square_n2, np.ones(4, bool), points_n2, 0.15)
+    path_n2 = np.column_stack([np.full(12, 4.6), np.linspace(2.6, 3.7, 12)])    # 12 cells beyond, past y = 2
+    stepped, stepped_supports = enclose_viewpoints(square_n2, supports, path_n2, points_n2, clearance_m=0.3,
+                                                   min_cover=0.5, support_band_m=0.15, min_views_beyond_wall=10)
+    np.testing.assert_allclose(stepped, [[0, 0], [4.0, 0], [4.0, 2.0], [4.9, 2.0], [4.9, 4.0], [0, 4.0]], atol=0.02)
+    assert [s.measured for s in stepped_supports] == [True, True, False, False, True, True]
+    # the path beyond the middle of the wall (a walk out through a gap in it): the whole wall moves
+    middle_n2 = np.column_stack([np.full(12, 4.6), np.linspace(0.4, 1.5, 12)])
+    points_n2 = np.concatenate([points_n2, np.column_stack([np.full(100, 4.0), np.linspace(2, 4, 100)])])
+    supports = edge_supports(square_n2, np.ones(4, bool), points_n2, 0.15)
+    moved, _ = enclose_viewpoints(square_n2, supports, middle_n2, points_n2, clearance_m=0.3, min_cover=0.5,
+                                  support_band_m=0.15, min_views_beyond_wall=10)
+    np.testing.assert_allclose(moved, [[0, 0], [4.9, 0], [4.9, 4.0], [0, 4.0]], atol=0.02)

@@ -298,6 +298,8 @@ perimeter_estimator:
     weak_edge_cover: 0.5
     # a measured edge moves too with this many 10 cm viewpoint cells beyond it (0: never) [0, 100000]
     min_views_beyond_wall: 10
+    # a wall cluster whose points stay below this height above the floor is furniture, where the cameras stood higher (m; 0: off) [0, 5]
+    furniture_top_m: 1.0
     # an outline part farther than this from every wall point and camera position opens the room (m; 0: always closed) [0, 20]
     open_beyond_m: 1.0
     # an open room's outline is cut back to this distance from the observations (m) [0.01, 5]

@@ -56,15 +56,15 @@ def run(args: argparse.Namespace) -> int:
     config = PerimeterConfig(alpha_per_m=args.alpha, d_cull_m=args.d_cull, n_points=args.n_points,
                              clusterer=args.clusterer, orientation=args.orientation,
                              z_min_m=args.z_min, z_max_m=args.z_max)
-    viewpoints_n2 = None
+    viewpoints_n3 = None
     if args.viewpoints is not None:
-        viewpoints_n2 = read_cloud(args.viewpoints, up=args.up, max_bytes=args.max_bytes)[:, :2]
+        viewpoints_n3 = read_cloud(args.viewpoints, up=args.up, max_bytes=args.max_bytes)
     pipeline = Pipeline(PipelineConfig(perimeter=config))
-    estimate = pipeline.perimeter(points_n3, viewpoints_n2, np.random.default_rng(args.seed))
+    estimate = pipeline.perimeter(points_n3, viewpoints_n3, np.random.default_rng(args.seed))
     layout, rooms_note = None, ''
     if not args.no_rooms:
         try:
-            layout = pipeline.rooms(points_n3, args.floor_z, viewpoints_n2)
+            layout = pipeline.rooms(points_n3, args.floor_z, None if viewpoints_n3 is None else viewpoints_n3[:, :2])
             rooms_note = f', {len(layout.rooms)} rooms, ' + ', '.join(
                 f'{sum(o.kind == k for o in layout.openings)} {k}s' for k in ('door', 'window', 'opening'))
         except InputError as err:

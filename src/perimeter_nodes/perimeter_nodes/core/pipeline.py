@@ -29,7 +29,7 @@ from .depth.sensor import DEFAULT_FUSION_WIDTH_PX, at_fusion_resolution
 from .depth.stereo import StereoConfig, StereoDepth, StereoStatus
 from .errors import ConfigError
 from .fusion.wall_fusion import FusionConfig, WallFusion
-from .perimeter.estimator import PerimeterConfig, estimate_perimeter
+from .perimeter.estimator import PerimeterConfig, estimate_perimeter, split_viewpoints
 from .rooms.layout import RoomLayout
 from .rooms.segmentation import RoomsConfig, find_rooms
 from .segmentation.labeller import LABELLER_INPUTS, Labeller, LabellerConfig
@@ -158,13 +158,14 @@ class Pipeline:
             viewpoints_n3 = self.fusion.viewpoints()
             points_n3, visible = self.fusion.wall_cloud(viewpoints_n3)
         with self._timed('perimeter'):
-            return self.perimeter(points_n3, viewpoints_n3[:, :2] if len(viewpoints_n3) else None, rng, visible)
+            return self.perimeter(points_n3, viewpoints_n3, rng, visible)
 
-    def perimeter(self, points_n3: np.ndarray, viewpoints_n2: np.ndarray | None = None,
+    def perimeter(self, points_n3: np.ndarray, viewpoints_n3: np.ndarray | None = None,
                   rng: np.random.Generator | None = None, visible: bool = False) -> PerimeterEstimate:
-        """The perimeter stage alone: wall points (n, 3) in `map` and the camera centres (v, 2) that
+        """The perimeter stage alone: wall points (n, 3) in `map` and the camera centres (v, 3) that
         saw them to a closed polygon (`perimeter from-cloud`); visible: see estimate_perimeter."""
-        return estimate_perimeter(points_n3, self.config.perimeter, rng, viewpoints_n2, visible)
+        viewpoints_n2, camera_z_m = split_viewpoints(viewpoints_n3)
+        return estimate_perimeter(points_n3, self.config.perimeter, rng, viewpoints_n2, visible, camera_z_m)
 
     def fused_rooms(self) -> RoomLayout:
         """The rooms of the walls fused so far: a scan's wall points (RoomsConfig.scan), above the

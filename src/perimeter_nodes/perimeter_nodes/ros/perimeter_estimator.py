@@ -32,7 +32,7 @@ from visualization_msgs.msg import MarkerArray
 from ..core.errors import InputError
 from ..core.io import messages
 from ..core.navigation.grid import keepout_mask, polygon_to_grid
-from ..core.perimeter.estimator import PerimeterConfig, estimate_perimeter
+from ..core.perimeter.estimator import PerimeterConfig, estimate_perimeter, split_viewpoints
 from ..core.perimeter.tracking import HoldConfig, TrackedPerimeter, track
 from ..core.rooms.layout import RoomLayout
 from ..core.rooms.segmentation import RoomsConfig, find_rooms
@@ -90,6 +90,7 @@ class PerimeterEstimatorNode(GraphNode):
         self.tracked: TrackedPerimeter | None = None
         self.polygon_n2: np.ndarray | None = None  # the polygon last published
         self.viewpoints_n2: np.ndarray | None = None   # XY of the latest viewpoints, None before any
+        self.camera_z_m: float | None = None            # their median height in `map`
         self._pending: bytes | None = None
         self._revision = 0
         self.layout: RoomLayout | None = None     # the rooms last published
@@ -121,7 +122,7 @@ class PerimeterEstimatorNode(GraphNode):
         except InputError as err:
             self.warn('bad_viewpoints', f'keeping the previous viewpoints: {err}')
             return
-        self.viewpoints_n2 = viewpoints_n3[:, :2] if len(viewpoints_n3) else None
+        self.viewpoints_n2, self.camera_z_m = split_viewpoints(viewpoints_n3)
         self.diagnostic_values['viewpoints'] = str(len(viewpoints_n3))
 
     @staticmethod
@@ -155,7 +156,8 @@ class PerimeterEstimatorNode(GraphNode):
             visible = messages.cloud_all_visible(msg)
             self.diagnostic_values['culling'] = 'off (visible walls)' if visible else \
                 ('alpha' if self.config.use_culling else 'off')
-            estimate = estimate_perimeter(points, self.config, viewpoints_n2=self.viewpoints_n2, visible=visible)
+            estimate = estimate_perimeter(points, self.config, viewpoints_n2=self.viewpoints_n2, visible=visible,
+                                          camera_z_m=self.camera_z_m)
         except InputError as err:
             self.status_message = f'no polygon yet: {err}'
             self.warn('no_polygon', f'no polygon from {len(points)} wall points: {err}')

@@ -54,6 +54,12 @@ class PerimeterConfig:
     covered by its points over less than weak_edge_cover of its length), and every edge with at
     least min_views_beyond_wall viewpoints (10 cm cells) outside beyond it, is moved out until the
     viewpoints nearest to it are this far inside (viewpoints.py; 0: off).
+    furniture_top_m: a wall cluster whose points stay below this height above the floor (their 95th
+    percentile) is furniture standing in the room (a desk, a low cabinet, a counter's front), not a
+    wall, and is left out; walls rise above it wherever a camera higher than furniture_top_m +
+    FURNITURE_MARGIN_M saw them. The test is skipped when the cameras stood lower (a robot's
+    camera sees only the foot of a near wall) and when no cluster of the cloud rises above
+    furniture_top_m + FURNITURE_MARGIN_M (a cloud cut to a low band). 0: off.
     open_beyond_m / open_margin_m: an outline part beyond the walls' observed extents that strays
     farther than open_beyond_m from every wall point and viewpoint opens the room: the outline is
     cut back to open_margin_m beyond the observations and closed by open edges (bounding.py;
@@ -108,6 +114,10 @@ class PerimeterConfig:
                                          'a measured edge moves too with this many 10 cm viewpoint cells beyond it '
                                          '(0: never)',
                                          (0, 100000))
+    furniture_top_m: float = setting(1.0,
+                                     'a wall cluster whose points stay below this height above the floor is '
+                                     'furniture, where the cameras stood higher (m; 0: off)',
+                                     (0.0, 5.0))
     open_beyond_m: float = setting(1.0,
                                    'an outline part farther than this from every wall point and camera position '
                                    'opens the room (m; 0: always closed)',
@@ -128,6 +138,8 @@ class PerimeterConfig:
         bad = {k: v for k, v in positive.items() if not v > 0}
         if bad:
             raise ConfigError(f'perimeter parameters must be positive: {bad}')
+        if not self.furniture_top_m >= 0:
+            raise ConfigError(f'furniture_top_m={self.furniture_top_m} must be >= 0 (0: off)')
         if not (self.open_beyond_m >= 0 and 0 < self.open_margin_m <= max(self.open_beyond_m, self.open_margin_m)):
             raise ConfigError(f'open_beyond_m={self.open_beyond_m} must be >= 0 (0: off) and open_margin_m='
                               f'{self.open_margin_m} > 0')
@@ -151,9 +163,13 @@ class PerimeterConfig:
                               f'use one of {", ".join(ORIENTATION_MODES)}')
 
 
-def wall_band(points_n3: np.ndarray, z_min_m: float, z_max_m: float) -> np.ndarray:
-    """The finite points (n, 3) whose height above the floor is in [z_min_m, z_max_m]; the floor
-    is the 1st percentile of z (robust to a few points below it)."""
+FURNITURE_MARGIN_M = 0.2       # see PerimeterConfig.furniture_top_m
+
+
+def _band_heights(points_n3: np.ndarray, z_min_m: float, z_max_m: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """(the finite points (m, 3) whose height above the floor is in [z_min_m, z_max_m], their
+    heights (m,) above the floor, the floor z); the floor is the 1st percentile of z (robust to a
+    few points below it)."""
     points_n3 = np.asarray(points_n3, dtype=np.float64)
     if points_n3.ndim != 2 or points_n3.shape[1] != 3:
         raise InputError(f'wall points must have shape (n, 3), got {points_n3.shape}')
@@ -162,7 +178,27 @@ def wall_band(points_n3: np.ndarray, z_min_m: float, z_max_m: float) -> np.ndarr
         raise InputError('no finite wall point: the cloud is empty')
     floor_z = float(np.percentile(points_n3[:, 2], 1.0))
     height_n = points_n3[:, 2] - floor_z
-    return points_n3[(height_n >= z_min_m) & (height_n <= z_max_m)]
+    in_band_n = (height_n >= z_min_m) & (height_n <= z_max_m)
+    return points_n3[in_band_n], height_n[in_band_n], floor_z
+
+
+def wall_band(points_n3: np.ndarray, z_min_m: float, z_max_m: float) -> np.ndarray:
+    """The finite points (m, 3) whose height above the floor is in [z_min_m, z_max_m]; the floor
+    is the 1st percentile of z (robust to a few points below it)."""
+    return _band_heights(points_n3, z_min_m, z_max_m)[0]
+
+
+def without_furniture(labels_k: np.ndarray, heights_k: np.ndarray, top_m: float) -> np.ndarray:
+    """Cluster labels (k,) with every cluster whose heights above the floor (k,) stay below top_m
+    (95th percentile) set to -1 (noise), when some cluster rises above top_m + FURNITURE_MARGIN_M
+    (PerimeterConfig.furniture_top_m); the labels unchanged otherwise."""
+    clusters = np.unique(labels_k[labels_k >= 0])
+    if top_m <= 0 or len(clusters) == 0:
+        return labels_k
+    tops = np.array([np.percentile(heights_k[labels_k == c], 95) for c in clusters])
+    if tops.max() < top_m + FURNITURE_MARGIN_M:
+        return labels_k
+    return np.where(np.isin(labels_k, clusters[tops < top_m]), -1, labels_k)
 
 
 def _distinct_directions(angles_rad: list[float], tolerance_rad: float) -> int:
@@ -173,11 +209,29 @@ def _distinct_directions(angles_rad: list[float], tolerance_rad: float) -> int:
     return len(distinct)
 
 
+def split_viewpoints(viewpoints_n3: np.ndarray | None) -> tuple[np.ndarray | None, float | None]:
+    """(XY (v, 2), the median z) of camera centres (v, 3) in `map`, as estimate_perimeter takes
+    them; (None, None) for none."""
+    if viewpoints_n3 is None or len(viewpoints_n3) == 0:
+        return None, None
+    viewpoints_n3 = np.asarray(viewpoints_n3, dtype=np.float64)
+    if viewpoints_n3.ndim != 2 or viewpoints_n3.shape[1] != 3:
+        raise InputError(f'viewpoints must have shape (v, 3), got {viewpoints_n3.shape}')
+    return viewpoints_n3[:, :2], float(np.median(viewpoints_n3[:, 2]))
+
+
 def culled_candidates(points_n3: np.ndarray, config: PerimeterConfig,
                       visible: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """(XY (m, 2) metres of the wall band, indices into them of the points alpha culling keeps; all
     of them when `visible`: see estimate_perimeter)."""
-    band_n3 = wall_band(points_n3, config.z_min_m, config.z_max_m)
+    band_n2, candidates_m, _, _ = _culled_band(points_n3, config, visible)
+    return band_n2, candidates_m
+
+
+def _culled_band(points_n3: np.ndarray, config: PerimeterConfig,
+                 visible: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """culled_candidates' two arrays, then the band's heights above the floor (m,) and the floor z."""
+    band_n3, heights_m, floor_z = _band_heights(points_n3, config.z_min_m, config.z_max_m)
     if len(band_n3) < 3:
         raise InputError(f'only {len(band_n3)} wall points between {config.z_min_m} and {config.z_max_m} m above '
                          'the floor: record more of the walls or widen the band (z_min_m / z_max_m)')
@@ -187,7 +241,7 @@ def culled_candidates(points_n3: np.ndarray, config: PerimeterConfig,
         culled = alpha_cull(band_n2, alpha_per_m=config.alpha_per_m, d_cull_m=config.d_cull_m,
                             voxel_m=config.voxel_m, alpha_fine_per_m=config.alpha_fine_per_m)
         candidates_m = np.flatnonzero(culled.keep_mask_n)
-    return band_n2, candidates_m
+    return band_n2, candidates_m, heights_m, floor_z
 
 
 def _most_agreeing(polygons: list[np.ndarray]) -> int:
@@ -229,12 +283,16 @@ def room_walls(points_k2: np.ndarray, labels_k: np.ndarray, config: PerimeterCon
 
 def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = PerimeterConfig(),
                        rng: np.random.Generator | None = None,
-                       viewpoints_n2: np.ndarray | None = None, visible: bool = False) -> PerimeterEstimate:
+                       viewpoints_n2: np.ndarray | None = None, visible: bool = False,
+                       camera_z_m: float | None = None) -> PerimeterEstimate:
     """Closed counter-clockwise room polygon (metres, `map`) with per-wall support.
 
     points_n3: wall points in `map` (z up, metres); non-finite rows are ignored.
     viewpoints_n2: optional XY (m, 2) of the camera centres that saw the walls (fused frames); the
     room contains them (config.viewpoint_clearance_m), which places walls the points miss.
+    camera_z_m: the cameras' typical height in `map` z (the median of the viewpoints'), when known:
+    the furniture test (config.furniture_top_m) is made only where they stood above the furniture
+    it looks for; without it the cloud is taken to sample the walls over their height.
     visible: every point was seen from a viewpoint unhidden by nearer walls (the RGB-only floor
     scan's walls, core.fusion.floor_scan.visible_from): no interior wall or furniture face stands
     in front of another wall in such a cloud, and alpha culling would only drop the parts of the
@@ -255,16 +313,20 @@ def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = Perimete
         viewpoints_n2 = None
 
     start = time.perf_counter()
-    band_n2, candidates_m = culled_candidates(points_n3, config, visible)
+    band_n2, candidates_m, heights_m, floor_z = _culled_band(points_n3, config, visible)
     timings_ms['culling'] = (time.perf_counter() - start) * 1e3
+    furniture_top_m = config.furniture_top_m
+    if camera_z_m is not None and not camera_z_m - floor_z >= furniture_top_m + FURNITURE_MARGIN_M:
+        furniture_top_m = 0.0       # cameras this low see only the foot of a near wall
 
     clusterer = make_clusterer(config.clusterer, **dict(config.clusterer_params))
     timings_ms['clustering'] = timings_ms['polygon'] = 0.0
     trials, refusal = [], None
     for _ in range(config.n_trials):
         start = time.perf_counter()
-        points_k2 = band_n2[subsample_exactly(candidates_m, config.n_points, rng)]
-        labels_k = clusterer.cluster(points_k2, rng)
+        sample_k = subsample_exactly(candidates_m, config.n_points, rng)
+        points_k2 = band_n2[sample_k]
+        labels_k = without_furniture(clusterer.cluster(points_k2, rng), heights_m[sample_k], furniture_top_m)
         timings_ms['clustering'] += (time.perf_counter() - start) * 1e3
 
         start = time.perf_counter()

@@ -12,7 +12,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..fusion.floor_scan import FloorScanConfig, scan_from_labels
-from ..types import LABEL_WALL, Intrinsics
+from ..geometry import pixel_rays
+from ..types import LABEL_FLOOR, LABEL_WALL, Intrinsics
 from .geometric import GeometricSegConfig, GeometricSegmenter, world_normals
 
 IGNORE_LABEL = 255                  # reference pixels that are not scored
@@ -120,6 +121,87 @@ class ContactScorer:
                              median_error_px=float(np.median(errors_px)) if len(errors_px) else float('nan'),
                              false_rate=self.n_predicted_off_wall / max(self.n_predicted, 1),
                              tolerance_px=self.tolerance_px, n_reference=self.n_reference)
+
+
+@dataclass(frozen=True)
+class RangeContactScores:
+    """The wall/floor contacts of predicted labels on real frames, checked against sensor depth:
+    each contact the floor scan reads is a range (its pixel's ray meets the floor plane at the foot
+    of the wall); within_tolerance is the share of those ranges within `tolerance` (relative) of the
+    depth the sensor measured on the wall just above the contact; median_error the median relative
+    error; contacts_per_frame the contacts read per frame (coverage: of the image's columns, how many
+    gave a reading) and n_checked those with sensor depth to check."""
+
+    within_tolerance: float
+    median_error: float
+    contacts_per_frame: float
+    tolerance: float
+    n_checked: int
+
+    def as_dict(self) -> dict:
+        return {'within_tolerance': self.within_tolerance, 'median_error': self.median_error,
+                'contacts_per_frame': self.contacts_per_frame, 'tolerance': self.tolerance,
+                'n_checked': self.n_checked}
+
+
+class RangeContactScorer:
+    """Accumulates RangeContactScores over real frames with sensor depth (metres, 0 where none),
+    the floor at floor_z_m in the frames' world (reference_floor_z). The depth is read in a 3x3
+    window whose bottom row is the wall pixel above the contact (its median), so that neither the
+    floor's depth below the contact nor one missing pixel decides."""
+
+    def __init__(self, floor_z_m: float, tolerance: float = 0.1) -> None:
+        if not np.isfinite(floor_z_m):
+            raise InputError(f'floor height {floor_z_m} is not finite')
+        self.floor_z_m, self.tolerance = float(floor_z_m), tolerance
+        self.errors: list[np.ndarray] = []
+        self.n_frames = self.n_contacts = 0
+
+    def add(self, predicted_hw: np.ndarray, depth_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.ndarray) -> None:
+        if predicted_hw.shape != depth_hw.shape:
+            raise InputError(f'predicted labels {predicted_hw.shape} and depth {depth_hw.shape} differ in size')
+        scan = scan_from_labels(predicted_hw, K_33, world_T_cam, FloorScanConfig(column_stride_px=1))
+        has_n = np.isfinite(scan.floor_wall_row_n)
+        rows_n, cols_n = scan.floor_wall_row_n[has_n], scan.cols_n[has_n].astype(np.float64)
+        self.n_frames += 1
+        self.n_contacts += len(rows_n)
+        _, world_3n = pixel_rays(K_33, world_T_cam, rows_n, cols_n)
+        down_n = world_3n[2] < -1e-6
+        # the camera ray has z = 1, so the ray parameter at the floor is the foot's depth
+        range_n = (self.floor_z_m - world_T_cam[2, 3]) / np.where(down_n, world_3n[2], -1.0)
+        h, w = depth_hw.shape
+        errors = []
+        for row, col, depth_m in zip(rows_n[down_n], cols_n[down_n], range_n[down_n]):
+            bottom, c = int(row - 1.5), int(col)        # the wall pixel above the contact's pixel edge
+            window = depth_hw[max(bottom - 2, 0):max(bottom + 1, 0), max(c - 1, 0):min(c + 2, w)]
+            window = window[window > 0]
+            if depth_m > 0 and len(window):
+                errors.append(abs(float(np.median(window)) - depth_m) / depth_m)
+        self.errors.append(np.asarray(errors))
+
+    def scores(self) -> RangeContactScores:
+        errors = np.concatenate(self.errors) if self.errors else np.zeros(0)
+        if len(errors) == 0:
+            raise InputError('no contact had sensor depth to check it: no frames, or no wall/floor contact read')
+        return RangeContactScores(within_tolerance=float((errors <= self.tolerance).mean()),
+                                  median_error=float(np.median(errors)),
+                                  contacts_per_frame=self.n_contacts / max(self.n_frames, 1),
+                                  tolerance=self.tolerance, n_checked=len(errors))
+
+
+def reference_floor_z(labels_nhw: np.ndarray, depth_nhw: np.ndarray, K_n33: np.ndarray,
+                      world_T_cam_n44: np.ndarray) -> float:
+    """The floor height (m, world z) of real frames: the median z of the pixels their reference
+    labels call floor, back-projected with their sensor depth (metres, 0 where none)."""
+    heights = []
+    for labels_hw, depth_hw, K_33, world_T_cam in zip(labels_nhw, depth_nhw, K_n33, world_T_cam_n44):
+        rows_n, cols_n = np.nonzero((labels_hw == LABEL_FLOOR) & (depth_hw > 0))
+        if len(rows_n):
+            _, world_3n = pixel_rays(K_33, world_T_cam, rows_n, cols_n)
+            heights.append(world_T_cam[2, 3] + world_3n[2] * depth_hw[rows_n, cols_n])
+    if not heights:
+        raise InputError('no floor pixel with depth in the reference: the floor height cannot be measured')
+    return float(np.median(np.concatenate(heights)))
 
 
 @dataclass(frozen=True)
