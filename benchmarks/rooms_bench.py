@@ -15,7 +15,8 @@ stray); rgbd: the floor rendered (320x240, sensor depth, 15 Hz) along its tour o
 squeezed into --frames frames (a minute at 15 Hz for 900), fused frame by frame, the rooms of the
 fused walls; replay: the same scan written as a bag by `perimeter synth --kind LAYOUT` and
 replayed through the node graph by `perimeter replay` (seeds from the split's first + 10; a bag
-already in --workdir is replayed again), the rooms of its perimeter.json.
+already in --workdir is replayed again), the rooms of its perimeter.json. The rooms are split
+inside the perimeter of the same walls, as `from-cloud` and the graph split them.
 Seeds: `report` (9001, ...) is never used for choosing anything; `tune` (8001, ...) is.
 Scores (core/rooms/evaluation.py): each true room's best IoU; a room is found when a one-to-one
 match gives it IoU >= 0.5; an opening matches one of its kind within 0.3 m (midpoint) and 0.3 m
@@ -36,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from perimeter_nodes.core.errors import InputError
 from perimeter_nodes.core.pipeline import Pipeline
 from perimeter_nodes.core.rooms.evaluation import OpeningTruth, score_layout
 from perimeter_nodes.core.rooms.layout import RoomLayout
@@ -67,19 +69,31 @@ def replay(layout: str, seed: int, frames: int, workdir: Path) -> dict:
             'names': [r['name'] for r in truth['rooms']]}
 
 
+def _perimeter_or_none(estimate) -> np.ndarray | None:
+    """The polygon of a perimeter estimate (the outline the rooms are split inside), None where the
+    walls give none."""
+    try:
+        return estimate().polygon_n2
+    except InputError:
+        return None
+
+
 def run(layout: str, seed: int, variant: str, frames: int) -> dict:
     if variant == 'rgbd':
         sequence = generate(SynthConfig(seed=seed, kind=layout, n_frames=frames))
         apartment, pipeline = sequence.apartment, Pipeline()
         for frame in sequence_frames(sequence):
             pipeline.add(frame)
+        outline_n2 = _perimeter_or_none(pipeline.estimate)
         start = time.perf_counter()
-        found = pipeline.fused_rooms()
+        found = pipeline.fused_rooms(outline_n2)
     else:
         apartment = FLOOR_KINDS[layout](np.random.default_rng(seed))
         cloud = sample_apartment_cloud(apartment, np.random.default_rng(seed + 100_000), **VARIANTS[variant])
+        pipeline = Pipeline()
+        outline_n2 = _perimeter_or_none(lambda: pipeline.perimeter(cloud.points_n3))
         start = time.perf_counter()
-        found = Pipeline().rooms(cloud.points_n3)
+        found = pipeline.rooms(cloud.points_n3, outline_n2=outline_n2)     # as `perimeter from-cloud` runs it
     seconds = time.perf_counter() - start
     metrics = score_layout(found, [r.polygon_n2 for r in apartment.rooms],
                            [OpeningTruth(o.kind, o.p0_2, o.p1_2) for o in apartment.openings])

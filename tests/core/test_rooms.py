@@ -219,6 +219,33 @@ def test_a_wall_face_not_seen_behind_furniture_is_no_doorway_where_its_other_fac
     assert len(doors) == 1 and abs(doors[0].midpoint_2[0] - 0.8) < 0.15, doors
 
 
+def test_the_perimeter_closes_a_room_whose_walls_a_scan_saw_in_part():
+    """A 5 x 4 m room whose north wall was seen only over its first metre (x 0 to 1): the walls
+    leave it open, so without its perimeter it is no room; inside the perimeter it is."""
+    rng = np.random.default_rng(7)
+    points = _faces(rng, [(0, 0, 5, 0, 0, 2.6), (0, 0, 0, 4, 0, 2.6), (5, 0, 5, 4, 0, 2.6), (0, 4, 1, 4, 0, 2.6)])
+    room = Polygon([(0, 0), (5, 0), (5, 4), (0, 4)])
+    cameras_n2 = np.array([[2.5, 2.0], [1.5, 1.0], [3.5, 3.0]])
+    assert find_rooms(points, RoomsConfig(scan=True), 0.0, cameras_n2).rooms == ()
+    layout = find_rooms(points, RoomsConfig(scan=True), 0.0, cameras_n2, np.array(room.exterior.coords[:-1]))
+    assert len(layout.rooms) == 1
+    found = Polygon(layout.rooms[0].polygon_n2)
+    assert found.intersection(room).area / found.union(room).area > 0.95
+
+
+def test_a_walled_space_no_camera_entered_and_no_door_leads_into_is_no_room():
+    """Room A with a box 1.2 x 1.5 m walled to the ceiling on all sides against its east wall (a
+    built-in cupboard seen from outside, or furniture read as walls): with the cameras known it is
+    left out; without them (a bare wall cloud) it stays a room."""
+    rng = np.random.default_rng(8)
+    points = _faces(rng, [(0, 0, 5, 0, 0, 2.6), (0, 0, 0, 4, 0, 2.6), (5, 0, 5, 4, 0, 2.6), (0, 4, 5, 4, 0, 2.6),
+                          (3.8, 1.0, 5, 1.0, 0, 2.6), (3.8, 2.5, 5, 2.5, 0, 2.6), (3.8, 1.0, 3.8, 2.5, 0, 2.6)])
+    cameras_n2 = np.array([[2.0, 2.0], [1.0, 1.0], [3.0, 3.5]])
+    with_cameras = find_rooms(points, RoomsConfig(scan=True), 0.0, cameras_n2)
+    assert len(with_cameras.rooms) == 1 and Polygon(with_cameras.rooms[0].polygon_n2).area > 15
+    assert len(find_rooms(points, RoomsConfig(scan=True), 0.0).rooms) == 2
+
+
 def test_bad_clouds_are_refused_with_a_reason():
     with pytest.raises(InputError, match='at least 100'):
         find_rooms(np.zeros((10, 3)))

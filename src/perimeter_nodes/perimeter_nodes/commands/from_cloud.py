@@ -64,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
     layout, rooms_note = None, ''
     if not args.no_rooms:
         try:
-            layout = pipeline.rooms(points_n3, args.floor_z, None if viewpoints_n3 is None else viewpoints_n3[:, :2])
+            layout = pipeline.rooms(points_n3, args.floor_z, None if viewpoints_n3 is None else viewpoints_n3[:, :2],
+                                    estimate.polygon_n2)
             rooms_note = f', {len(layout.rooms)} rooms, ' + ', '.join(
                 f'{sum(o.kind == k for o in layout.openings)} {k}s' for k in ('door', 'window', 'opening'))
         except InputError as err:

@@ -167,22 +167,23 @@ class Pipeline:
         viewpoints_n2, camera_z_m = split_viewpoints(viewpoints_n3)
         return estimate_perimeter(points_n3, self.config.perimeter, rng, viewpoints_n2, visible, camera_z_m)
 
-    def fused_rooms(self) -> RoomLayout:
+    def fused_rooms(self, outline_n2: np.ndarray | None = None) -> RoomLayout:
         """The rooms of the walls fused so far: a scan's wall points (RoomsConfig.scan), above the
-        fusion's floor height (the points' lowest where it is not known yet)."""
+        fusion's floor height (the points' lowest where it is not known yet), inside the scan's
+        perimeter `outline_n2` (estimate()'s polygon) where given."""
         floor_z_m, _ = self.fusion.floor_z()
         with self._timed('wall_points'):
             viewpoints_n3 = self.fusion.viewpoints()
             points_n3 = self.fusion.wall_points(viewpoints_n3)
         with self._timed('rooms'):
             return find_rooms(points_n3, dataclasses.replace(self.config.rooms, scan=True), floor_z_m,
-                              viewpoints_n3[:, :2] if len(viewpoints_n3) else None)
+                              viewpoints_n3[:, :2] if len(viewpoints_n3) else None, outline_n2)
 
-    def rooms(self, points_n3: np.ndarray, floor_z_m: float | None = None,
-              viewpoints_n2: np.ndarray | None = None) -> RoomLayout:
+    def rooms(self, points_n3: np.ndarray, floor_z_m: float | None = None, viewpoints_n2: np.ndarray | None = None,
+              outline_n2: np.ndarray | None = None) -> RoomLayout:
         """The rooms stage alone: the rooms and openings of a wall cloud (n, 3) in `map`, from the
         floor (z = floor_z_m; None: the cloud's lowest points) to the ceiling, with the camera
-        centres (v, 2) where known."""
+        centres (v, 2) and the perimeter (k, 2) of the same cloud where known."""
         with self._timed('rooms'):
-            return find_rooms(points_n3, self.config.rooms, floor_z_m, viewpoints_n2)
+            return find_rooms(points_n3, self.config.rooms, floor_z_m, viewpoints_n2, outline_n2)
 

@@ -14,7 +14,8 @@ wall cloud, which the fuser publishes on its own reset) publishes an empty polyg
 the markers; the grid keeps its last map until the next polygon.
 
 Rooms: at most once per `rooms_period_s`, the wall cloud is split into rooms, doors, windows and
-passages (core/rooms); each room is published on /perimeter/rooms as a PolygonInstanceStamped
+passages (core/rooms), inside the perimeter last published (it closes walls the scan did not see);
+each room is published on /perimeter/rooms as a PolygonInstanceStamped
 (id = room id, stable across updates; transient_local, so a late subscriber gets every room; a
 room that is gone is published once more with an empty polygon), and the rooms, their names and
 the openings are drawn in /perimeter/markers."""
@@ -194,8 +195,9 @@ class PerimeterEstimatorNode(GraphNode):
         self._rooms_due_ns = now_ns + int(self.rooms_period_s * 1e9)
         try:
             with self.timed('rooms'):
-                layout = self.room_tracker.update(find_rooms(points_n3, self.rooms_config,
-                                                             viewpoints_n2=self.viewpoints_n2))
+                layout = self.room_tracker.update(find_rooms(
+                    points_n3, self.rooms_config, viewpoints_n2=self.viewpoints_n2,
+                    outline_n2=None if self.tracked is None else self.tracked.polygon_n2))
         except InputError as err:
             self.warn('no_rooms', f'no rooms from {len(points_n3)} wall points: {err}')
             return

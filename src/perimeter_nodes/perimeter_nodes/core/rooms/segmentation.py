@@ -4,14 +4,15 @@ Walls reach the ceiling; doors, windows and furniture do not. So the room split 
 wall points in a band just under the wall top (`lintel_band_m`): there the walls are closed over
 every door and window (their lintels), and furniture and clutter are absent; in a scan that did
 not see a wall's top, from the points that fill enough of its height. Rooms are the connected free
-regions of that raster inside the outer walls, after the doorways and passages the raster leaves
-open (gaps with nothing below door height between the free ends of two collinear walls) are
-closed. Each room's outline is then fitted to the points of its walls' inner faces (edges near the
+regions of that raster inside the outer walls (and inside the scan's perimeter, where given: it
+closes walls a scan saw only in part), after the doorways and passages the raster leaves open
+(gaps with nothing below door height between the free ends of two collinear walls) are closed. Each room's outline is then fitted to the points of its walls' inner faces (edges near the
 dominant axes snapped to them), and the doors and windows are read from the height profile of the
 points along each wall (core/rooms/openings.py).
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -495,23 +496,30 @@ def _outside(blocked: np.ndarray, cell: float) -> np.ndarray:
 
 
 def _split(wall: np.ndarray, barrier: np.ndarray, below_door: np.ndarray, cell: float, config: RoomsConfig,
-           viewpoints: np.ndarray | None) -> tuple[np.ndarray, int, np.ndarray]:
+           viewpoints: np.ndarray | None, outline: np.ndarray | None = None) -> tuple[np.ndarray, int, np.ndarray]:
     """(free-region labels, their count, passage cells) of the raster inside the outer walls.
 
     Outside is what the raster's border reaches without crossing a `barrier` cell (wall points at
-    any height). Doorways and passages close rooms off. One that opens to the outside closes a
-    room only where a camera stood inside it (`viewpoints`, a bool raster): a notch between two
-    wings of a building looks the same as a room with an open front door. One with the same free
-    region on both sides is left open."""
+    any height), nor, where the `outline` raster (the scan's perimeter) is given, crossing it: the
+    perimeter closes the gaps of walls a scan did not see, so what the walls leave open inside it
+    is inside; what the walls enclose stays inside wherever the perimeter runs. Doorways and
+    passages close rooms off. One that opens to the outside closes a room only where a camera
+    stood inside it (`viewpoints`, a bool raster): a notch between two wings of a building looks
+    the same as a room with an open front door. One with the same free region on both sides is
+    left open."""
+    def outside_of(blocked: np.ndarray) -> np.ndarray:
+        reached = _outside(blocked, cell)
+        return reached if outline is None else reached & _outside(blocked | outline, cell)
+
     ring = np.ones((5, 5), np.uint8)
-    outside = _outside(wall | barrier, cell)
+    outside = outside_of(wall | barrier)
     passage = _passages(wall, below_door, cell, config)
     n_pass, pass_labels = cv2.connectedComponents(passage.astype(np.uint8), connectivity=8)
     touching = np.unique(pass_labels[cv2.dilate(outside.astype(np.uint8), ring) > 0])
     exterior = np.isin(pass_labels, touching[touching > 0])
     if viewpoints is not None and exterior.any():
         # Closed by its exterior doorways, a region outside before is a room where a camera stood in it.
-        closed_outside = _outside(wall | barrier | passage, cell)
+        closed_outside = outside_of(wall | barrier | passage)
         n_parts, parts = cv2.connectedComponents((outside & ~closed_outside & ~wall & ~passage).astype(np.uint8),
                                                  connectivity=4)
         entered = np.unique(parts[viewpoints & (parts > 0)])
@@ -535,14 +543,18 @@ def _split(wall: np.ndarray, barrier: np.ndarray, below_door: np.ndarray, cell: 
 
 
 def find_rooms(points_n3: np.ndarray, config: RoomsConfig = RoomsConfig(), floor_z_m: float | None = None,
-               viewpoints_n2: np.ndarray | None = None) -> RoomLayout:
+               viewpoints_n2: np.ndarray | None = None, outline_n2: np.ndarray | None = None) -> RoomLayout:
     """Rooms and openings of a wall cloud (n, 3) in `map` (see the module docstring).
 
     floor_z_m: the floor's height in `map`; None takes the 0.5th percentile of the points' z.
     viewpoints_n2: where the cameras that saw the walls stood (XY, m), when known: a region
     behind a doorway to the outside is a room where a camera stood in it; a room no camera stood
     in was looked into, and its walls shared with a room seen from there are set back by their
-    thickness (`_behind_seen_faces`).
+    thickness (`_behind_seen_faces`); a room no camera stood in and no door or passage leads into
+    is no room one can enter (furniture whose sides were read as walls, a cavity between walls)
+    and is left out.
+    outline_n2: the scan's perimeter (estimate_perimeter's polygon, (k, 2) XY), when known: it
+    closes the walls a scan did not see (see `_split`), so a room seen in part is still a room.
     """
     points_n3 = np.asarray(points_n3, dtype=np.float64)
     if points_n3.ndim != 2 or points_n3.shape[1] != 3:
@@ -573,8 +585,14 @@ def find_rooms(points_n3: np.ndarray, config: RoomsConfig = RoomsConfig(), floor
         cameras_uv = np.asarray(viewpoints_n2, dtype=np.float64)[:, :2] @ R_22.T
         viewpoints = np.zeros(grid.shape, dtype=bool)
         viewpoints[grid.cells(cameras_uv)] = True
+    outline = None
+    if outline_n2 is not None and len(outline_n2) >= 3:
+        rows, cols = grid.cells(np.asarray(outline_n2, dtype=np.float64)[:, :2] @ R_22.T)
+        outline = np.zeros(grid.shape, np.uint8)
+        cv2.polylines(outline, [np.stack([cols, rows], axis=1).astype(np.int32)], True, 1)
+        outline = outline > 0
     labels, n_labels, passage = _split(rasters.wall, rasters.any_points, rasters.below_door, cell, config,
-                                       viewpoints)
+                                       viewpoints, outline)
 
     # Rooms: free regions wide and large enough, their outlines fitted to the wall faces.
     distance = cv2.distanceTransform((labels > 0).astype(np.uint8), cv2.DIST_L2, 5)
@@ -606,9 +624,26 @@ def find_rooms(points_n3: np.ndarray, config: RoomsConfig = RoomsConfig(), floor
         beside = rooms_beside(o, room_labels, grid.cells, config.max_wall_thickness_m)
         if beside:
             openings.append(Opening(o.kind, o.p0_2 @ R_back.T, o.p1_2 @ R_back.T, o.bottom_m, o.top_m, beside))
+    if cameras_uv is not None:
+        rooms_uv, openings = _enterable(rooms_uv, openings, room_labels, viewpoints)
     rooms = [Room(i, outline @ R_back.T) for i, outline in enumerate(rooms_uv)]
     rooms = [Room(r.id, r.polygon_n2, _room_walls(i, rooms, config.max_wall_thickness_m)) for i, r in enumerate(rooms)]
     return RoomLayout(tuple(rooms), tuple(openings), top_m)
+
+
+def _enterable(rooms_uv: list[np.ndarray], openings: list[Opening], room_labels: np.ndarray,
+               viewpoints: np.ndarray) -> tuple[list[np.ndarray], list[Opening]]:
+    """The rooms (outlines, their ids their indices) a camera stood in or a door or passage leads
+    into, and the openings beside them with the room ids renumbered (see find_rooms)."""
+    entered = set(int(label) - 1 for label in np.unique(room_labels[viewpoints & (room_labels > 0)]))
+    entered |= {i for o in openings if o.kind != 'window' for i in o.rooms}
+    new_id = {old: new for new, old in enumerate(i for i in range(len(rooms_uv)) if i in entered)}
+    kept_openings = []
+    for o in openings:
+        rooms = tuple(new_id[i] for i in o.rooms if i in new_id)
+        if rooms:
+            kept_openings.append(dataclasses.replace(o, rooms=rooms))
+    return [rooms_uv[i] for i in sorted(new_id)], kept_openings
 
 
 def _room_walls(i: int, rooms: list[Room], max_thickness_m: float) -> tuple[RoomWall, ...]:
