@@ -5,6 +5,7 @@ per-frame scores). Pixels outside the reference's valid mask are not scored.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -33,9 +34,7 @@ class WallScores:
     n_pixels: int
 
     def as_dict(self) -> dict:
-        return {'wall_iou': self.wall_iou, 'wall_f1': self.wall_f1, 'precision': self.precision,
-                'recall': self.recall, 'pixel_accuracy': self.pixel_accuracy, 'n_frames': self.n_frames,
-                'n_pixels': self.n_pixels}
+        return dataclasses.asdict(self)
 
 
 class WallScorer:
@@ -82,8 +81,7 @@ class ContactScores:
     n_reference: int
 
     def as_dict(self) -> dict:
-        return {'recall': self.recall, 'median_error_px': self.median_error_px, 'false_rate': self.false_rate,
-                'tolerance_px': self.tolerance_px, 'n_reference': self.n_reference}
+        return dataclasses.asdict(self)
 
 
 class ContactScorer:
@@ -139,9 +137,7 @@ class RangeContactScores:
     n_checked: int
 
     def as_dict(self) -> dict:
-        return {'within_tolerance': self.within_tolerance, 'median_error': self.median_error,
-                'contacts_per_frame': self.contacts_per_frame, 'tolerance': self.tolerance,
-                'n_checked': self.n_checked}
+        return dataclasses.asdict(self)
 
 
 class RangeContactScorer:
