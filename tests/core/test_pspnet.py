@@ -263,6 +263,24 @@ def test_boundary_weighted_loss_weighs_mistakes_at_class_boundaries():
     assert wrong_at(4) > 2.0 * wrong_at(0)       # a mistake at the contact costs more than one far from it
 
 
+def test_class_weights_weigh_each_pixel_by_its_true_class():
+    from perimeter_nodes.core.segmentation.training import boundary_weighted_loss
+    labels_bhw = torch.full((1, 8, 12), 1, dtype=torch.int64)    # floor
+    labels_bhw[:, :, 6:] = 0                                     # furniture on the right half
+    right_b4hw = 8.0 * torch.nn.functional.one_hot(labels_bhw, 4).permute(0, 3, 1, 2).float()
+    weights = (2.0, 1.0, 1.0, 1.0)
+    base = boundary_weighted_loss(right_b4hw, labels_bhw, 1.0, 2, weights).item()
+
+    def extra_cost_of_mistake_at(col, predicted):
+        logits_b4hw = right_b4hw.clone()
+        logits_b4hw[0, :, 2, col] = 8.0 * torch.nn.functional.one_hot(torch.tensor(predicted), 4).float()
+        return boundary_weighted_loss(logits_b4hw, labels_bhw, 1.0, 2, weights).item() - base
+
+    # furniture read as floor costs twice what floor read as furniture does
+    assert extra_cost_of_mistake_at(9, 1) == pytest.approx(2.0 * extra_cost_of_mistake_at(2, 0), rel=1e-4)
+    assert boundary_weighted_loss(right_b4hw, labels_bhw, 1.0, 2, (1.0,) * 4).item() == pytest.approx(
+        boundary_weighted_loss(right_b4hw, labels_bhw, 1.0, 2).item())
+
 def test_pseudo_label_cache_is_rebuilt_when_the_capture_readers_change(tmp_path, monkeypatch):
     calls = []
 

@@ -28,8 +28,19 @@ def _capture(text: str) -> tuple[str, str]:
     return fmt, folder
 
 
+def _weights(text: str) -> tuple[float, float, float, float]:
+    try:
+        weights = tuple(float(v) for v in text.split(','))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f'class weights {text!r} must look like 2,1,1,1') from err
+    if len(weights) != 4:
+        raise argparse.ArgumentTypeError(f'class weights {text!r}: give four (other, floor, wall, ceiling)')
+    return weights
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     from ..core.segmentation.pspnet import PRESETS
+    from ..core.segmentation.training import TrainConfig
     p = subparsers.add_parser('train-seg', help='train the wall segmentation network', description=__doc__)
     p.add_argument('--model', choices=sorted(PRESETS), default='pspnet_r18')
     p.add_argument('--run-dir', type=Path, default=Path('runs/seg'), help='caches and resumable checkpoints')
@@ -48,6 +59,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--eval-every', type=int, default=500)
     p.add_argument('--threads', type=int, default=1, help='torch CPU threads')
     p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--boundary-weight', type=float, default=TrainConfig.boundary_weight,
+                   help='loss weight of the pixels at a boundary between two classes (1: plain cross-entropy)')
+    p.add_argument('--class-weights', type=_weights, default=TrainConfig.class_weights, metavar='O,F,W,C',
+                   help='loss weight of the pixels of each true class: other, floor, wall, ceiling')
     p.add_argument('--init-from', type=Path, default=None, metavar='WEIGHTS',
                    help='start from these weights (e.g. models/pspnet_r18.pt, its manifest beside it) instead of '
                         'random ones')
@@ -70,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
                          real_fraction=args.real_fraction if captures else 0.0, iterations=args.iterations,
                          batch_size=args.batch_size, learning_rate=args.lr, eval_every=args.eval_every,
                          threads=args.threads, seed=args.seed, init_from=args.init_from,
+                         boundary_weight=args.boundary_weight, class_weights=args.class_weights,
                          augment=AugmentConfig(crop_hw=(args.crop[1], args.crop[0])))
     command = 'perimeter train-seg ' + ' '.join(shlex.quote(a) for a in sys.argv[2:])
     result = train(config, lambda **kw: tqdm(mininterval=5.0, **kw), command, args.out)

@@ -44,7 +44,8 @@ class TrainConfig:
     threads: torch CPU threads; seed: batch sampling and initialisation; init_from: a weights file
     with its manifest beside it (e.g. models/pspnet_r18.pt) that starts the run instead of a random
     initialisation (continued training; same architecture as `model`, or the same without the
-    decoder); boundary_weight / boundary_radius_px: `boundary_weighted_loss`."""
+    decoder); boundary_weight / boundary_radius_px / class_weights (other, floor, wall, ceiling):
+    `boundary_weighted_loss`."""
 
     model: str = 'pspnet_r18'
     run_dir: Path = Path('runs/seg')
@@ -67,12 +68,16 @@ class TrainConfig:
     init_from: Path | None = None
     boundary_weight: float = 3.0
     boundary_radius_px: int = 2
+    class_weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
         if self.model not in PRESETS:
             raise ConfigError(f'model {self.model!r} is unknown: use one of {sorted(PRESETS)}')
         if self.iterations < 1 or self.batch_size < 1 or not 0.0 <= self.real_fraction < 1.0:
             raise ConfigError('need iterations >= 1, batch_size >= 1 and 0 <= real_fraction < 1')
+        if len(self.class_weights) != 4 or min(self.class_weights) <= 0 or self.boundary_weight <= 0:
+            raise ConfigError(f'need four class weights > 0 (other, floor, wall, ceiling) and boundary_weight > 0, '
+                              f'got {self.class_weights} and {self.boundary_weight}')
         if self.real_fraction > 0 and not self.real_captures:
             raise ConfigError('real_fraction > 0 needs real_captures (or set real_fraction 0)')
 
@@ -132,12 +137,17 @@ class _Pools:
 
 
 def boundary_weighted_loss(logits_bkhw: torch.Tensor, labels_bhw: torch.Tensor, weight: float,
-                           radius_px: int) -> torch.Tensor:
+                           radius_px: int, class_weights: tuple[float, ...] | None = None) -> torch.Tensor:
     """Cross-entropy (IGNORE_LABEL pixels excluded) with the pixels within radius_px of a boundary
     between two classes weighted `weight` times the others: the wall/floor contact that the floor
-    scan reads is such a boundary, and in plain cross-entropy it is a small share of the pixels."""
+    scan reads is such a boundary, and in plain cross-entropy it is a small share of the pixels.
+    class_weights (one per class) weigh each pixel by its true class besides: furniture taken for
+    floor puts a wall far beyond the real one, a costlier mistake than the other way round."""
     per_pixel_bhw = F.cross_entropy(logits_bkhw, labels_bhw, ignore_index=IGNORE_LABEL, reduction='none')
     valid_bhw = (labels_bhw != IGNORE_LABEL).float()
+    if class_weights is not None:
+        weights_k = torch.tensor(class_weights, dtype=per_pixel_bhw.dtype, device=labels_bhw.device)
+        valid_bhw = valid_bhw * weights_k[labels_bhw.clamp(0, len(class_weights) - 1)]
     weight_bhw = valid_bhw
     if weight != 1.0 and radius_px > 0:
         classes_k = torch.arange(logits_bkhw.shape[1], device=labels_bhw.device)
@@ -207,7 +217,7 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
             set_learning_rate(optimizer, _learning_rate(config, iteration))
             logits_b4hw = model(normalize_rgb(rgb_bhw3.to(device)))
             loss = boundary_weighted_loss(logits_b4hw, labels_bhw.to(device), config.boundary_weight,
-                                          config.boundary_radius_px)
+                                          config.boundary_radius_px, config.class_weights)
             if not torch.isfinite(loss):
                 raise ModelError(f'training diverged at iteration {iteration} (loss {loss.item()}): '
                                  'lower --lr and delete the run folder to start over')
