@@ -246,6 +246,26 @@ def test_training_starts_from_shipped_weights_with_init_from(tmp_path):
     assert len(copied) == len(list(plain.parameters())) - 2      # the classifier's weight and bias
 
 
+def test_a_frozen_backbone_keeps_its_weights_and_statistics(tmp_path):
+    from perimeter_nodes.core.segmentation.training import TrainConfig, train
+    torch.manual_seed(6)
+    start = PSPNet(PRESETS['pspnet_r18']).eval()
+    save_segmentation_model(start, 'pspnet_r18', tmp_path / 'start', command='test', seed=6, metrics={}, training={})
+    config = TrainConfig(run_dir=tmp_path / 'run', size_wh=(80, 64), synthetic_rooms=1, frames_per_room=2, val_rooms=1,
+                         real_fraction=0.0, iterations=2, batch_size=2, learning_rate=1e-2, eval_every=1,
+                         augment=AugmentConfig(crop_hw=(48, 64)), init_from=tmp_path / 'start' / 'pspnet_r18.pt',
+                         freeze_backbone=True)
+    train(config, lambda **kwargs: tqdm(disable=True, **kwargs), 'test', tmp_path / 'out')
+    tuned = load_segmentation_model('pspnet_r18', tmp_path / 'out').state_dict()
+    before = start.state_dict()
+    backbone = [name for name in before if name.startswith('backbone.')]
+    assert any(name.endswith('running_mean') for name in backbone)
+    assert all(torch.equal(tuned[name], before[name]) for name in backbone)       # weights and BN statistics
+    assert not all(torch.equal(tuned[name], before[name]) for name in before if name.startswith('head.'))
+    with pytest.raises(ConfigError, match='init_from'):
+        TrainConfig(freeze_backbone=True)
+
+
 def test_boundary_weighted_loss_weighs_mistakes_at_class_boundaries():
     from perimeter_nodes.core.segmentation.training import boundary_weighted_loss
     labels_bhw = torch.full((1, 8, 12), 2, dtype=torch.int64)

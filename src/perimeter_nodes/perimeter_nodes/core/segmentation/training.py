@@ -69,6 +69,7 @@ class TrainConfig:
     boundary_weight: float = 3.0
     boundary_radius_px: int = 2
     class_weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    freeze_backbone: bool = False
 
     def __post_init__(self) -> None:
         if self.model not in PRESETS:
@@ -78,6 +79,8 @@ class TrainConfig:
         if len(self.class_weights) != 4 or min(self.class_weights) <= 0 or self.boundary_weight <= 0:
             raise ConfigError(f'need four class weights > 0 (other, floor, wall, ceiling) and boundary_weight > 0, '
                               f'got {self.class_weights} and {self.boundary_weight}')
+        if self.freeze_backbone and self.init_from is None:
+            raise ConfigError('freeze_backbone keeps the backbone of init_from: give init_from (--init-from)')
         if self.real_fraction > 0 and not self.real_captures:
             raise ConfigError('real_fraction > 0 needs real_captures (or set real_fraction 0)')
 
@@ -167,10 +170,17 @@ def score_network(model: PSPNet, rgb_nhw3: np.ndarray, labels_nhw: np.ndarray) -
     return scorer.scores()
 
 
-def _validate(model: PSPNet, pools: _Pools) -> dict:
+def _train_mode(model: PSPNet, config: TrainConfig) -> None:
+    """Training mode, a frozen backbone (its batch-norm statistics too) excepted."""
+    model.train()
+    if config.freeze_backbone:
+        model.backbone.eval()
+
+
+def _validate(model: PSPNet, pools: _Pools, config: TrainConfig) -> dict:
     model.eval()
     scores = {name: score_network(model, rgb, labels).as_dict() for name, (rgb, labels) in pools.val.items()}
-    model.train()
+    _train_mode(model, config)
     return scores
 
 
@@ -199,7 +209,10 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
 
     torch.manual_seed(config.seed)
     model = PSPNet(PRESETS[config.model]).to(device)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+    if config.freeze_backbone:
+        model.backbone.requires_grad_(False)
+    optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=config.learning_rate,
+                                  weight_decay=config.weight_decay)
     best_path = run_dir / f'{config.model}_best.pt'
     last = RunCheckpoint(run_dir / f'{config.model}_last.pt', _config_key(config))
     iteration, best = 0, {'iteration': -1, 'score': -1.0, 'val': {}}
@@ -208,7 +221,7 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
         iteration, best = resumed['iteration'], resumed['best']
     elif config.init_from is not None:
         _load_initial_weights(model, Path(config.init_from))
-    model.train()
+    _train_mode(model, config)
     with progress_factory(total=config.iterations, initial=iteration, desc=f'train {config.model}',
                           unit='it') as bar:
         while iteration < config.iterations:
@@ -229,7 +242,7 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
             bar.set_postfix(loss=f'{loss.item():.3f}', lr=f'{optimizer.param_groups[0]["lr"]:.1e}',
                             best=f'{best["score"]:.3f}')
             if iteration % config.eval_every == 0 or iteration == config.iterations:
-                val = _validate(model, pools)
+                val = _validate(model, pools, config)
                 score = _selection_score(val)
                 bar.write(f'iteration {iteration}: ' + ', '.join(f'{k} wall IoU {v["wall_iou"]:.3f}'
                                                                   for k, v in val.items()))
