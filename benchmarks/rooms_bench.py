@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from perimeter_nodes.core.errors import InputError
+from perimeter_nodes.core.io.clouds import vertical_surface_mask
 from perimeter_nodes.core.pipeline import Pipeline
 from perimeter_nodes.core.rooms.evaluation import OpeningTruth, score_layout
 from perimeter_nodes.core.rooms.layout import RoomLayout
@@ -90,10 +91,11 @@ def run(layout: str, seed: int, variant: str, frames: int) -> dict:
     else:
         apartment = FLOOR_KINDS[layout](np.random.default_rng(seed))
         cloud = sample_apartment_cloud(apartment, np.random.default_rng(seed + 100_000), **VARIANTS[variant])
+        points_n3 = cloud.points_n3[vertical_surface_mask(cloud.points_n3)]      # as `perimeter from-cloud` runs it
         pipeline = Pipeline()
-        outline_n2 = _perimeter_or_none(lambda: pipeline.perimeter(cloud.points_n3))
+        outline_n2 = _perimeter_or_none(lambda: pipeline.perimeter(points_n3))
         start = time.perf_counter()
-        found = pipeline.rooms(cloud.points_n3, outline_n2=outline_n2)     # as `perimeter from-cloud` runs it
+        found = pipeline.rooms(points_n3, outline_n2=outline_n2)
     seconds = time.perf_counter() - start
     metrics = score_layout(found, [r.polygon_n2 for r in apartment.rooms],
                            [OpeningTruth(o.kind, o.p0_2, o.p1_2) for o in apartment.openings])

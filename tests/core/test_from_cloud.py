@@ -78,6 +78,11 @@ def _line_cloud(n=5000):
     return np.column_stack([rng.uniform(0, 5, n), rng.normal(0, 0.01, n), rng.uniform(0.2, 2.2, n)])
 
 
+def _floor_cloud(n=5000):
+    rng = np.random.default_rng(2)
+    return np.column_stack([rng.uniform(0, 5, n), rng.uniform(0, 4, n), rng.normal(0, 0.005, n)])
+
+
 @pytest.mark.parametrize('make, extra, message', [
     (lambda p: p.write_bytes(b''), [], 'empty'),
     (lambda p: np.save(p, np.zeros((0, 3))), [], 'no finite point'),
@@ -85,6 +90,7 @@ def _line_cloud(n=5000):
     (lambda p: np.save(p, np.full((10, 3), np.nan)), [], 'no finite point'),
     (lambda p: np.save(p, np.zeros((10, 4))), [], r'shape \(n, 3\)'),
     (lambda p: np.save(p, _line_cloud()), ['--max-bytes', '100'], 'over the limit'),
+    (lambda p: np.save(p, _floor_cloud()), [], 'no point lies on a vertical surface'),
 ])
 def test_bad_clouds_exit_non_zero_with_a_message(tmp_path, capsys, make, extra, message):
     path = tmp_path / 'bad.npy'

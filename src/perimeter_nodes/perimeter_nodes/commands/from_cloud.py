@@ -1,7 +1,8 @@
 """`perimeter from-cloud CLOUD --out DIR [--viewpoints FILE]`: the perimeter, rooms, doors and windows
-of a wall point cloud (.ply, .pcd, .npy, .bin; metres), written to DIR/perimeter.json and
-DIR/perimeter.png. The optional viewpoints (camera centres, the same formats and up axis) place
-walls the cloud misses."""
+of a point cloud (.ply, .pcd, .npy, .bin; metres), written to DIR/perimeter.json and
+DIR/perimeter.png. A whole scan will do: the points on horizontal surfaces (floor, ceiling, table
+tops) are left out first (--keep-horizontal keeps them). The optional viewpoints (camera centres,
+the same formats and up axis) place walls the cloud misses."""
 from __future__ import annotations
 
 import argparse
@@ -10,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import InputError
-from ..core.io.clouds import DEFAULT_MAX_BYTES, read_cloud
+from ..core.io.clouds import DEFAULT_MAX_BYTES, read_cloud, vertical_surface_mask
 from ..core.io.report import plot_topdown, write_perimeter_json
 from ..core.perimeter.clustering import available_clusterers
 from ..core.perimeter.estimator import PerimeterConfig, wall_band
@@ -46,6 +47,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help='camera centres (a cloud file in the same frame): the room contains them')
     parser.add_argument('--floor-z', type=float, default=None, metavar='Z',
                         help="the floor's height in the cloud's frame, m (default: the cloud's lowest points)")
+    parser.add_argument('--keep-horizontal', action='store_true',
+                        help='use every point: do not leave out those on floors, ceilings and table tops')
     parser.add_argument('--no-rooms', action='store_true', help='the outer perimeter only: no rooms and openings')
     parser.add_argument('--seed', type=int, default=0, help='random seed of subsampling and RANSAC')
     parser.set_defaults(func=run)
@@ -53,6 +56,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     points_n3 = read_cloud(args.cloud, up=args.up, max_bytes=args.max_bytes)
+    horizontal_note = ''
+    if not args.keep_horizontal:
+        vertical_n = vertical_surface_mask(points_n3)
+        if vertical_n.sum() < 3:
+            raise InputError(f'{args.cloud}: no point lies on a vertical surface (all {len(points_n3)} are on '
+                             'floors, ceilings or are too few): give the walls, or pass --keep-horizontal')
+        points_n3 = points_n3[vertical_n]
+        horizontal_note = f', {int((~vertical_n).sum())} points on horizontal surfaces left out'
     config = PerimeterConfig(alpha_per_m=args.alpha, d_cull_m=args.d_cull, n_points=args.n_points,
                              clusterer=args.clusterer, orientation=args.orientation,
                              z_min_m=args.z_min, z_max_m=args.z_max)
@@ -79,5 +90,6 @@ def run(args: argparse.Namespace) -> int:
                  layout=layout)
     n_measured = sum(w.measured for w in estimate.walls)
     print(f'{args.out / "perimeter.json"}: {len(estimate.polygon_n2)} corners, {estimate.area_m2:.2f} m2, '
-          f'perimeter {estimate.perimeter_m:.2f} m, {n_measured}/{len(estimate.walls)} walls measured{rooms_note}')
+          f'perimeter {estimate.perimeter_m:.2f} m, {n_measured}/{len(estimate.walls)} walls measured{rooms_note}'
+          f'{horizontal_note}')
     return 0

@@ -116,3 +116,18 @@ def read_cloud(path: str | Path, up: str = 'z', max_bytes: int = DEFAULT_MAX_BYT
     if up == 'y':
         points_n3 = np.column_stack([points_n3[:, 0], -points_n3[:, 2], points_n3[:, 1]])
     return points_n3
+
+
+def vertical_surface_mask(points_n3: np.ndarray, neighbours: int = 30, max_abs_nz: float = 0.9) -> np.ndarray:
+    """(n,) bool: the points that lie on a vertical surface (a wall, a cabinet's side), not on a
+    horizontal one (floor, ceiling, a table top). Each point's normal is fitted to its `neighbours`
+    nearest points (open3d; nearest, not within a radius, so that a sparse wall has its normals too);
+    a point whose normal is within acos(max_abs_nz) (26 degrees) of vertical is on a horizontal
+    surface."""
+    import open3d as o3d
+    points_n3 = np.asarray(points_n3, np.float64)
+    if len(points_n3) < 3:
+        return np.ones(len(points_n3), bool)
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points_n3))
+    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=int(neighbours)))
+    return np.abs(np.asarray(cloud.normals)[:, 2]) <= max_abs_nz
