@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from perimeter_nodes.core.errors import InputError
-from perimeter_nodes.core.io.clouds import vertical_surface_mask
+from perimeter_nodes.core.io.clouds import without_horizontal_surfaces
 from perimeter_nodes.core.pipeline import Pipeline
 from perimeter_nodes.core.rooms.evaluation import OpeningTruth, score_layout
 from perimeter_nodes.core.rooms.layout import RoomLayout
@@ -91,7 +91,7 @@ def run(layout: str, seed: int, variant: str, frames: int) -> dict:
     else:
         apartment = FLOOR_KINDS[layout](np.random.default_rng(seed))
         cloud = sample_apartment_cloud(apartment, np.random.default_rng(seed + 100_000), **VARIANTS[variant])
-        points_n3 = cloud.points_n3[vertical_surface_mask(cloud.points_n3)]      # as `perimeter from-cloud` runs it
+        points_n3, _ = without_horizontal_surfaces(cloud.points_n3)      # as `perimeter from-cloud` runs it
         pipeline = Pipeline()
         outline_n2 = _perimeter_or_none(lambda: pipeline.perimeter(points_n3))
         start = time.perf_counter()

@@ -91,6 +91,8 @@ def _floor_cloud(n=5000):
     (lambda p: np.save(p, np.zeros((10, 4))), [], r'shape \(n, 3\)'),
     (lambda p: np.save(p, _line_cloud()), ['--max-bytes', '100'], 'over the limit'),
     (lambda p: np.save(p, _floor_cloud()), [], 'no point lies on a vertical surface'),
+    (lambda p: np.save(p, 1000.0 * _line_cloud()), [], r'span \d+ m in height.*--scale'),
+    (lambda p: np.save(p, _line_cloud()), ['--scale', '0'], 'positive factor'),
 ])
 def test_bad_clouds_exit_non_zero_with_a_message(tmp_path, capsys, make, extra, message):
     path = tmp_path / 'bad.npy'
@@ -160,3 +162,12 @@ def test_from_cloud_viewpoints_place_a_wall_the_cloud_misses(tmp_path, capsys):
     assert main(['from-cloud', str(tmp_path / 'walls.npy'), '--out', str(tmp_path / 'bad'),
                  '--viewpoints', str(tmp_path / 'missing.npy')]) != 0
     assert 'missing.npy: no such file' in capsys.readouterr().err
+
+
+def test_a_cloud_in_millimetres_reads_with_scale(tmp_path, room, capsys):
+    np.save(tmp_path / 'mm.npy', (1000.0 * room.points_n3).astype(np.float32))
+    assert main(['from-cloud', str(tmp_path / 'mm.npy'), '--out', str(tmp_path / 'out'), '--scale', '0.001',
+                 '--no-rooms']) == 0
+    doc = json.loads((tmp_path / 'out' / 'perimeter.json').read_text())
+    assert len(doc['polygon']) == len(room.plan.polygon_n2)
+    assert np.abs(np.asarray(doc['polygon'])).max() < 100      # metres

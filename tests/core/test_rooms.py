@@ -322,11 +322,12 @@ def test_from_cloud_writes_rooms_that_export_reads(tmp_path):
 
 def test_from_cloud_takes_a_whole_scan_with_floor_and_ceiling(tmp_path):
     """A scan exported whole holds the floor and the ceiling too: they are left out by their normals,
-    so the rooms come out as from the walls alone (with them kept, the ceiling closes every room)."""
+    so the rooms come out as from the walls alone (with them kept, the ceiling closes every room);
+    a wall cloud's few such points are kept."""
     import shapely
     from shapely.geometry import Polygon
     from perimeter_nodes.cli import main as cli
-    from perimeter_nodes.core.io.clouds import vertical_surface_mask
+    from perimeter_nodes.core.io.clouds import vertical_surface_mask, without_horizontal_surfaces
     apartment = sample_apartment(np.random.default_rng(41))
     walls_n3 = sample_apartment_cloud(apartment, np.random.default_rng(42), n_points=200_000).points_n3
     rng = np.random.default_rng(43)
@@ -338,6 +339,7 @@ def test_from_cloud_takes_a_whole_scan_with_floor_and_ceiling(tmp_path):
                                  + rng.normal(0.0, 0.01, len(xy_n2))])
     assert not vertical_surface_mask(levels_n3).any()
     assert vertical_surface_mask(walls_n3).mean() > 0.95
+    assert without_horizontal_surfaces(walls_n3)[1] == 0      # a wall cloud is kept whole
     np.save(tmp_path / 'scan.npy', np.vstack([walls_n3, levels_n3]).astype(np.float32))
     assert cli(['from-cloud', str(tmp_path / 'scan.npy'), '--out', str(tmp_path / 'out')]) == 0
     doc = json.loads((tmp_path / 'out' / 'perimeter.json').read_text())

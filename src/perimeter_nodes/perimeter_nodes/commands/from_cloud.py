@@ -1,8 +1,8 @@
 """`perimeter from-cloud CLOUD --out DIR [--viewpoints FILE]`: the perimeter, rooms, doors and windows
 of a point cloud (.ply, .pcd, .npy, .bin; metres), written to DIR/perimeter.json and
-DIR/perimeter.png. A whole scan will do: the points on horizontal surfaces (floor, ceiling, table
-tops) are left out first (--keep-horizontal keeps them). The optional viewpoints (camera centres,
-the same formats and up axis) place walls the cloud misses."""
+DIR/perimeter.png. A whole scan will do: where a tenth or more of the points lie on horizontal
+surfaces (its floor and ceiling), those are left out first (--keep-horizontal keeps them). The
+optional viewpoints (camera centres, the same formats and up axis) place walls the cloud misses."""
 from __future__ import annotations
 
 import argparse
@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import InputError
-from ..core.io.clouds import DEFAULT_MAX_BYTES, read_cloud, vertical_surface_mask
+from ..core.io.clouds import DEFAULT_MAX_BYTES, read_cloud, without_horizontal_surfaces
 from ..core.io.report import plot_topdown, write_perimeter_json
 from ..core.perimeter.clustering import available_clusterers
 from ..core.perimeter.estimator import PerimeterConfig, wall_band
@@ -19,6 +19,7 @@ from ..core.perimeter.walls import ORIENTATION_MODES
 from ..core.pipeline import Pipeline, PipelineConfig
 
 _DEFAULTS = PerimeterConfig()
+MAX_STOREY_M = 20.0      # a cloud spanning more than this in height is not one storey in metres
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -47,6 +48,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help='camera centres (a cloud file in the same frame): the room contains them')
     parser.add_argument('--floor-z', type=float, default=None, metavar='Z',
                         help="the floor's height in the cloud's frame, m (default: the cloud's lowest points)")
+    parser.add_argument('--scale', type=float, default=1.0,
+                        help='multiply the coordinates by this to get metres (0.001 for millimetres)')
     parser.add_argument('--keep-horizontal', action='store_true',
                         help='use every point: do not leave out those on floors, ceilings and table tops')
     parser.add_argument('--no-rooms', action='store_true', help='the outer perimeter only: no rooms and openings')
@@ -55,21 +58,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    points_n3 = read_cloud(args.cloud, up=args.up, max_bytes=args.max_bytes)
+    if not (np.isfinite(args.scale) and args.scale > 0):
+        raise InputError(f'--scale {args.scale}: give a positive factor (0.001 turns millimetres into metres)')
+    points_n3 = read_cloud(args.cloud, up=args.up, max_bytes=args.max_bytes) * args.scale
+    height_m = float(np.percentile(points_n3[:, 2], 99) - np.percentile(points_n3[:, 2], 1))
+    if height_m > MAX_STOREY_M:
+        raise InputError(f'{args.cloud}: its points span {height_m:.0f} m in height, not one storey in metres: '
+                         'pass --scale (0.001 for millimetres, 0.01 for centimetres) or cut the cloud to one floor')
     horizontal_note = ''
     if not args.keep_horizontal:
-        vertical_n = vertical_surface_mask(points_n3)
-        if vertical_n.sum() < 3:
-            raise InputError(f'{args.cloud}: no point lies on a vertical surface (all {len(points_n3)} are on '
-                             'floors, ceilings or are too few): give the walls, or pass --keep-horizontal')
-        points_n3 = points_n3[vertical_n]
-        horizontal_note = f', {int((~vertical_n).sum())} points on horizontal surfaces left out'
+        points_n3, n_left_out = without_horizontal_surfaces(points_n3)
+        horizontal_note = f', {n_left_out} points on floors and ceilings left out' if n_left_out else ''
     config = PerimeterConfig(alpha_per_m=args.alpha, d_cull_m=args.d_cull, n_points=args.n_points,
                              clusterer=args.clusterer, orientation=args.orientation,
                              z_min_m=args.z_min, z_max_m=args.z_max)
     viewpoints_n3 = None
     if args.viewpoints is not None:
-        viewpoints_n3 = read_cloud(args.viewpoints, up=args.up, max_bytes=args.max_bytes)
+        viewpoints_n3 = read_cloud(args.viewpoints, up=args.up, max_bytes=args.max_bytes) * args.scale
     pipeline = Pipeline(PipelineConfig(perimeter=config))
     estimate = pipeline.perimeter(points_n3, viewpoints_n3, np.random.default_rng(args.seed))
     layout, rooms_note = None, ''

@@ -131,3 +131,21 @@ def vertical_surface_mask(points_n3: np.ndarray, neighbours: int = 30, max_abs_n
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points_n3))
     cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=int(neighbours)))
     return np.abs(np.asarray(cloud.normals)[:, 2]) <= max_abs_nz
+
+
+WHOLE_SCAN_HORIZONTAL_SHARE = 0.1
+
+
+def without_horizontal_surfaces(points_n3: np.ndarray) -> tuple[np.ndarray, int]:
+    """(the points, how many were left out): a whole scan (at least WHOLE_SCAN_HORIZONTAL_SHARE of
+    its points on horizontal surfaces: its floor and ceiling) loses those points, as the stages read
+    walls, and a ceiling would be a wall top everywhere; a wall cloud (a few points on table tops,
+    or normals thrown by noise and stray points) is kept whole."""
+    vertical_n = vertical_surface_mask(points_n3)
+    n_horizontal = int((~vertical_n).sum())
+    if n_horizontal < WHOLE_SCAN_HORIZONTAL_SHARE * len(points_n3):
+        return points_n3, 0
+    if n_horizontal > len(points_n3) - 3:
+        raise InputError(f'no point lies on a vertical surface (all {len(points_n3)} are on floors or ceilings, '
+                         'or too few): give the walls, or pass --keep-horizontal')
+    return points_n3[vertical_n], n_horizontal
