@@ -45,7 +45,8 @@ class TrainConfig:
     with its manifest beside it (e.g. models/pspnet_r18.pt) that starts the run instead of a random
     initialisation (continued training; same architecture as `model`, or the same without the
     decoder); boundary_weight / boundary_radius_px / class_weights (other, floor, wall, ceiling):
-    `boundary_weighted_loss`."""
+    `boundary_weighted_loss`; freeze_backbone: train the pyramid and the head only, the backbone's
+    weights and batch-norm statistics kept as init_from has them."""
 
     model: str = 'pspnet_r18'
     run_dir: Path = Path('runs/seg')
@@ -147,17 +148,17 @@ def boundary_weighted_loss(logits_bkhw: torch.Tensor, labels_bhw: torch.Tensor, 
     class_weights (one per class) weigh each pixel by its true class besides: furniture taken for
     floor puts a wall far beyond the real one, a costlier mistake than the other way round."""
     per_pixel_bhw = F.cross_entropy(logits_bkhw, labels_bhw, ignore_index=IGNORE_LABEL, reduction='none')
-    valid_bhw = (labels_bhw != IGNORE_LABEL).float()
+    class_bhw = (labels_bhw != IGNORE_LABEL).float()
     if class_weights is not None:
         weights_k = torch.tensor(class_weights, dtype=per_pixel_bhw.dtype, device=labels_bhw.device)
-        valid_bhw = valid_bhw * weights_k[labels_bhw.clamp(0, len(class_weights) - 1)]
-    weight_bhw = valid_bhw
+        class_bhw = class_bhw * weights_k[labels_bhw.clamp(0, len(class_weights) - 1)]
+    weight_bhw = class_bhw
     if weight != 1.0 and radius_px > 0:
         classes_k = torch.arange(logits_bkhw.shape[1], device=labels_bhw.device)
         one_hot_bkhw = (labels_bhw[:, None] == classes_k[None, :, None, None]).float()
         present_bkhw = F.max_pool2d(one_hot_bkhw, 2 * radius_px + 1, stride=1, padding=radius_px)
         near_boundary_bhw = (present_bkhw.sum(dim=1) > 1).float()
-        weight_bhw = valid_bhw * (1.0 + (weight - 1.0) * near_boundary_bhw)
+        weight_bhw = class_bhw * (1.0 + (weight - 1.0) * near_boundary_bhw)
     return (per_pixel_bhw * weight_bhw).sum() / weight_bhw.sum().clamp(min=1.0)
 
 
