@@ -3,7 +3,7 @@ Pipeline.rooms, the stage `perimeter from-cloud` runs), and from RGB-D scans (Pi
 the stages the graph runs on a replay, in one process).
 
     python benchmarks/rooms_bench.py [--layout apartment|house] [--split report|tune] [--n 10]
-        [--variants dense sparse rough rgbd replay] [--frames 900] [--workdir DIR]
+        [--variants dense sparse rough scan rgbd replay] [--frames 900] [--workdir DIR]
 
 Each floor, an apartment (core/synthetic/apartment.py: 4-8 rooms, a corridor, closets, doors,
 windows, an open passage, walls 10-20 cm) or with --layout house a house (core/synthetic/house.py:
@@ -11,7 +11,7 @@ windows, an open passage, walls 10-20 cm) or with --layout house a house (core/s
 sampled as a wall cloud: both faces of interior walls, the inner face of exterior walls, furniture
 against the walls hiding them, stray points in the rooms. Variants: dense (400k points, 1 cm
 noise, 1% stray), sparse (120k points, 2 cm noise, 3% stray), rough (200k points, 3 cm noise, 6%
-stray); rgbd: the floor rendered (320x240, sensor depth, 15 Hz) along its tour of every room
+stray), scan (dense, and 320k points more on the floor and ceiling: a whole scan); rgbd: the floor rendered (320x240, sensor depth, 15 Hz) along its tour of every room
 squeezed into --frames frames (a minute at 15 Hz for 900), fused frame by frame, the rooms of the
 fused walls; replay: the same scan written as a bag by `perimeter synth --kind LAYOUT` and
 replayed through the node graph by `perimeter replay` (seeds from the split's first + 10; a bag
@@ -49,7 +49,8 @@ from perimeter_nodes.core.synthetic.sequence import FLOOR_KINDS, SynthConfig, ge
 SPLIT_SEEDS = {'tune': 8001, 'report': 9001}
 VARIANTS = {'dense': dict(n_points=400_000, noise_m=0.01, outlier_fraction=0.01),
             'sparse': dict(n_points=120_000, noise_m=0.02, outlier_fraction=0.03),
-            'rough': dict(n_points=200_000, noise_m=0.03, outlier_fraction=0.06)}
+            'rough': dict(n_points=200_000, noise_m=0.03, outlier_fraction=0.06),
+            'scan': dict(n_points=400_000, noise_m=0.01, outlier_fraction=0.01, levels_fraction=0.8)}
 
 
 def replay(layout: str, seed: int, frames: int, workdir: Path) -> dict:

@@ -324,23 +324,17 @@ def test_from_cloud_takes_a_whole_scan_with_floor_and_ceiling(tmp_path):
     """A scan exported whole holds the floor and the ceiling too: they are left out by their normals,
     so the rooms come out as from the walls alone (with them kept, the ceiling closes every room);
     a wall cloud's few such points are kept."""
-    import shapely
-    from shapely.geometry import Polygon
     from perimeter_nodes.cli import main as cli
-    from perimeter_nodes.core.io.clouds import vertical_surface_mask, without_horizontal_surfaces
+    from perimeter_nodes.core.io.clouds import without_horizontal_surfaces
     apartment = sample_apartment(np.random.default_rng(41))
     walls_n3 = sample_apartment_cloud(apartment, np.random.default_rng(42), n_points=200_000).points_n3
-    rng = np.random.default_rng(43)
-    xy_n2 = rng.uniform(walls_n3[:, :2].min(0), walls_n3[:, :2].max(0), (150_000, 2))
-    rooms = shapely.union_all([Polygon(r.polygon_n2) for r in apartment.rooms])
-    xy_n2 = xy_n2[shapely.contains_xy(rooms, xy_n2[:, 0], xy_n2[:, 1])]
-    floor_z, ceiling_z = np.percentile(walls_n3[:, 2], [0.1, 99.9])
-    levels_n3 = np.column_stack([xy_n2, np.where(np.arange(len(xy_n2)) % 2 == 0, floor_z, ceiling_z)
-                                 + rng.normal(0.0, 0.01, len(xy_n2))])
-    assert not vertical_surface_mask(levels_n3).any()
-    assert vertical_surface_mask(walls_n3).mean() > 0.95
+    scan_n3 = sample_apartment_cloud(apartment, np.random.default_rng(42), n_points=200_000,
+                                     levels_fraction=0.75).points_n3
     assert without_horizontal_surfaces(walls_n3)[1] == 0      # a wall cloud is kept whole
-    np.save(tmp_path / 'scan.npy', np.vstack([walls_n3, levels_n3]).astype(np.float32))
+    kept_n3, n_left_out = without_horizontal_surfaces(scan_n3)
+    assert 0.97 * 150_000 < n_left_out < 150_000 + 0.05 * len(walls_n3)
+    assert len(kept_n3) + n_left_out == len(scan_n3)
+    np.save(tmp_path / 'scan.npy', scan_n3.astype(np.float32))
     assert cli(['from-cloud', str(tmp_path / 'scan.npy'), '--out', str(tmp_path / 'out')]) == 0
     doc = json.loads((tmp_path / 'out' / 'perimeter.json').read_text())
     assert len(doc['rooms']) == len(apartment.rooms)

@@ -381,17 +381,19 @@ def _sample_lines(rng: np.random.Generator, lines, n: int) -> np.ndarray:
 
 
 def sample_apartment_cloud(apartment: Apartment, rng: np.random.Generator, n_points: int = 400_000,
-                           noise_m: float = 0.01, clutter: bool = True, outlier_fraction: float = 0.01
-                           ) -> ApartmentCloud:
+                           noise_m: float = 0.01, clutter: bool = True, outlier_fraction: float = 0.01,
+                           levels_fraction: float = 0.0) -> ApartmentCloud:
     """About `n_points` wall points: both faces of interior walls, the inner face of exterior walls,
     the jambs of openings (each opening cut through its wall over its heights), Gaussian noise.
 
     clutter: furniture boxes against the walls (their faces sampled, the wall behind hidden below
     their tops) and `outlier_fraction` of points scattered through the rooms at random heights.
+    levels_fraction: levels_fraction * n_points more on the rooms' floor and ceiling, half each (a
+    whole scan rather than a wall cloud).
     """
-    if n_points <= 0 or noise_m < 0 or not 0 <= outlier_fraction < 1:
-        raise InputError(f'give n_points > 0, noise_m >= 0 and 0 <= outlier_fraction < 1 (got {n_points}, '
-                         f'{noise_m}, {outlier_fraction})')
+    if n_points <= 0 or noise_m < 0 or not 0 <= outlier_fraction < 1 or levels_fraction < 0:
+        raise InputError(f'give n_points > 0, noise_m >= 0, 0 <= outlier_fraction < 1 and levels_fraction >= 0 '
+                         f'(got {n_points}, {noise_m}, {outlier_fraction}, {levels_fraction})')
     walls = apartment.walls
     solid = shapely.union_all([w.solid() for w in walls])
     t_ext_m = max(w.thickness_m for w in walls if w.exterior)
@@ -423,12 +425,20 @@ def sample_apartment_cloud(apartment: Apartment, rng: np.random.Generator, n_poi
     for (z0, z1, faces), n in zip(slabs, n_slab):
         xy_n2 = _sample_lines(rng, faces, int(n))
         chunks.append(np.column_stack([xy_n2, rng.uniform(z0, z1, size=len(xy_n2))]))
-    if n_outliers:
-        floor = shapely.union_all([Polygon(r.polygon_n2) for r in apartment.rooms])
+    floor = shapely.union_all([Polygon(r.polygon_n2) for r in apartment.rooms])
+
+    def on_floor(n: int) -> np.ndarray:
         lo, hi = np.array(floor.bounds[:2]), np.array(floor.bounds[2:])
-        xy = rng.uniform(lo, hi, size=(4 * n_outliers, 2))
-        xy = xy[shapely.contains_xy(floor, xy[:, 0], xy[:, 1])][:n_outliers]
+        xy = rng.uniform(lo, hi, size=(4 * n, 2))
+        return xy[shapely.contains_xy(floor, xy[:, 0], xy[:, 1])][:n]
+
+    if n_outliers:
+        xy = on_floor(n_outliers)
         chunks.append(np.column_stack([xy, rng.uniform(0.0, h_m, size=len(xy))]))
+    n_levels = int(round(levels_fraction * n_points))
+    if n_levels:
+        xy = on_floor(n_levels)
+        chunks.append(np.column_stack([xy, np.where(np.arange(len(xy)) % 2 == 0, 0.0, h_m)]))
     points_n3 = np.vstack(chunks)
     points_n3 = points_n3 + rng.normal(0.0, noise_m, size=points_n3.shape)
     return ApartmentCloud(points_n3[rng.permutation(len(points_n3))], apartment)
