@@ -12,8 +12,9 @@ sampled as a wall cloud: both faces of interior walls, the inner face of exterio
 against the walls hiding them, stray points in the rooms. Variants: dense (400k points, 1 cm
 noise, 1% stray), sparse (120k points, 2 cm noise, 3% stray), rough (200k points, 3 cm noise, 6%
 stray), scan (dense, and 320k points more on the floor and ceiling: a whole scan); rgbd: the
-floor rendered (320x240, sensor depth, 15 Hz) along its tour of every room squeezed into --frames frames (a minute at 15 Hz for 900), fused frame by frame, the rooms of the
-fused walls; replay: the same scan written as a bag by `perimeter synth --kind LAYOUT` and
+floor rendered (320x240, sensor depth, 15 Hz) along its tour of every room squeezed into
+--frames frames (a minute at 15 Hz for 900), fused frame by frame, the rooms of the fused walls;
+replay: the same scan written as a bag by `perimeter synth --kind LAYOUT` and
 replayed through the node graph by `perimeter replay` (seeds from the split's first + 10; a bag
 already in --workdir is replayed again), the rooms of its perimeter.json. The rooms are split
 inside the perimeter of the same walls, as `from-cloud` and the graph split them.
