@@ -22,6 +22,9 @@
     share of contacts where the reference's floor ends on furniture; on the real held-out frames
     each contact is a range on the floor plane, checked against the sensor depth of the wall above
     it (`RangeContactScorer`: the share within 10 %, the median relative error, contacts a frame).
+    A network with a layout head is scored twice: on its classes alone, and as the floor scan reads
+    it, floor only where the layout (the empty room's floor) agrees (against the synthetic room's
+    labels and layout).
 """
 from __future__ import annotations
 
@@ -50,6 +53,7 @@ from perimeter_nodes.core.segmentation.weights import default_models_dir  # noqa
 REPO = Path(__file__).resolve().parents[1]
 CAPTURES = (('hololens_office', 'hololens'), ('7scenes_redkitchen', '7scenes'))
 WIDTH, HEIGHT = 320, 256
+CONTACT_SOURCES = {'classes': 'its floor and wall classes', 'layout': "its classes, floor where its layout agrees"}
 
 
 def default_data_dir() -> Path:
@@ -82,40 +86,48 @@ def segmenter_ms(segmenter: NetworkSegmenter, runs: int) -> float:
 
 
 def synthetic_scores(labeller: Labeller, rooms: int,
-                     frames_per_room: int) -> tuple[dict[str, WallScorer], ContactScorer]:
-    """Wall scores of each labeller and the network's contact scores on the synthetic test rooms."""
+                     frames_per_room: int) -> tuple[dict[str, WallScorer], dict[str, ContactScorer]]:
+    """Wall scores of each labeller and the network's contact scores on the synthetic test rooms:
+    'classes', its wall/floor labels; 'layout' (a network with a layout head), the same with the
+    floor its layout denies taken out, as the floor scan reads them."""
     scorers = {mode: WallScorer() for mode in ('network', 'gated', 'geometric')}
-    contacts = ContactScorer()
+    contacts = {'classes': ContactScorer(), 'layout': ContactScorer()}
     for i, frame in enumerate(synthetic_frames(SYNTHETIC_TEST_SEED, rooms, frames_per_room, WIDTH, HEIGHT)):
         if i % frames_per_room == 0:     # a new room: fresh floor/ceiling tracking
             labeller.reset()
         for mode, scorer in scorers.items():
-            labels_hw = labeller.label(mode, frame.rgb_hw3, frame.depth_hw, frame.K_33, frame.world_T_cam)
+            labels_hw, layout_hw = labeller.label_with_layout(mode, frame.rgb_hw3, frame.depth_hw, frame.K_33,
+                                                              frame.world_T_cam)
             scorer.add(labels_hw, frame.labels_hw)
             if mode == 'network':
-                contacts.add(labels_hw, frame.labels_hw)
-    return scorers, contacts
+                contacts['classes'].add(labels_hw, frame.labels_hw)
+                if layout_hw is not None:
+                    contacts['layout'].add(labels_hw, frame.labels_hw, layout_hw, frame.layout_hw.astype(bool))
+    return scorers, {name: c for name, c in contacts.items() if c.n_predicted}
 
 
-def real_scores(labeller: Labeller, arrays: dict) -> tuple[dict[str, WallScorer], RangeContactScorer]:
+def real_scores(labeller: Labeller, arrays: dict) -> tuple[dict[str, WallScorer], dict[str, RangeContactScorer]]:
     """Wall scores on a capture's held-out frames, against the geometric labels of its sensor depth,
-    and the network's wall/floor contacts checked against that depth (the floor where the
-    reference's floor pixels are)."""
+    and the network's wall/floor contacts ('classes', and 'layout' for a network with a layout
+    head) checked against that depth (the floor where the reference's floor pixels are)."""
     scorers = {mode: WallScorer() for mode in ('network', 'gated')}
     depth_nhw = arrays['test_depth_mm_nhw'].astype(np.float32) * np.float32(0.001)
-    contacts = RangeContactScorer(reference_floor_z(arrays['test_labels_nhw'], depth_nhw, arrays['test_K_n33'],
-                                                    arrays['test_world_T_cam_n44']))
+    floor_z_m = reference_floor_z(arrays['test_labels_nhw'], depth_nhw, arrays['test_K_n33'],
+                                  arrays['test_world_T_cam_n44'])
+    contacts = {'classes': RangeContactScorer(floor_z_m), 'layout': RangeContactScorer(floor_z_m)}
     labeller.reset()
     for rgb_hw3, reference_hw, depth_hw, K_33, world_T_cam in zip(
             arrays['test_rgb_nhw3'], arrays['test_labels_nhw'], depth_nhw, arrays['test_K_n33'],
             arrays['test_world_T_cam_n44']):
         valid_hw = reference_hw != IGNORE_LABEL
         for mode, scorer in scorers.items():
-            labels_hw = labeller.label(mode, rgb_hw3, depth_hw, K_33, world_T_cam)
+            labels_hw, layout_hw = labeller.label_with_layout(mode, rgb_hw3, depth_hw, K_33, world_T_cam)
             scorer.add(labels_hw, reference_hw, valid_hw)
             if mode == 'network':
-                contacts.add(labels_hw, depth_hw, K_33, world_T_cam)
-    return scorers, contacts
+                contacts['classes'].add(labels_hw, depth_hw, K_33, world_T_cam)
+                if layout_hw is not None:
+                    contacts['layout'].add(labels_hw, depth_hw, K_33, world_T_cam, layout_hw)
+    return scorers, {name: c for name, c in contacts.items() if c.n_frames}
 
 
 
@@ -173,21 +185,25 @@ def main() -> int:
                                       WIDTH, HEIGHT)
         scorers, real_contacts[folder] = real_scores(labeller, arrays)
         heldout[f'real_{folder}_second_half'] = {mode: s.scores().as_dict() for mode, s in scorers.items()}
-        heldout[f'real_{folder}_second_half']['network_contacts'] = real_contacts[folder].scores().as_dict()
+        for name, scorer in real_contacts[folder].items():
+            heldout[f'real_{folder}_second_half'][f'network_contacts_{name}'] = scorer.scores().as_dict()
         cells = [f'{s.scores().wall_iou:.3f} / {s.scores().wall_f1:.3f}' for s in scorers.values()]
         print(f'| {folder}, second half, vs geometric labels of sensor depth | {scorers["network"].n_frames} | '
               + ' | '.join(cells) + ' | (reference) |', flush=True)
-    c = contacts.scores()
-    heldout[f'synthetic_seed{SYNTHETIC_TEST_SEED}']['network_contacts'] = c.as_dict()
-    print(f'\nThe wall/floor contact of the network (RGB) on the synthetic set, per image column at '
-          f'{WIDTH}x{HEIGHT}: {c.n_reference} contacts, recall within {c.tolerance_px:g} px {c.recall:.3f}, median '
-          f'error {c.median_error_px:.2f} px, false contacts {c.false_rate:.3f}')
-    for folder, scorer in real_contacts.items():
-        r = scorer.scores()
-        print(f'The network\'s wall/floor contacts on {folder} (second half), each a range on the floor plane '
-              f'against the sensor depth on the wall above it: {r.contacts_per_frame:.0f} contacts a frame (of '
-              f'{WIDTH} columns), {r.within_tolerance:.3f} of {r.n_checked} within {r.tolerance:.0%}, median '
-              f'error {r.median_error:.3f}')
+    print()
+    for name, scorer in contacts.items():
+        c = scorer.scores()
+        heldout[f'synthetic_seed{SYNTHETIC_TEST_SEED}'][f'network_contacts_{name}'] = c.as_dict()
+        print(f'The wall/floor contact of the network (RGB, {CONTACT_SOURCES[name]}) on the synthetic set, per '
+              f'image column at {WIDTH}x{HEIGHT}: {c.n_reference} contacts, recall within {c.tolerance_px:g} px '
+              f'{c.recall:.3f}, median error {c.median_error_px:.2f} px, false contacts {c.false_rate:.3f}')
+    for folder, scorers in real_contacts.items():
+        for name, scorer in scorers.items():
+            r = scorer.scores()
+            print(f'The network\'s wall/floor contacts ({CONTACT_SOURCES[name]}) on {folder} (second half), each a '
+                  f'range on the floor plane against the sensor depth on the wall above it: '
+                  f'{r.contacts_per_frame:.0f} contacts a frame (of {WIDTH} columns), {r.within_tolerance:.3f} of '
+                  f'{r.n_checked} within {r.tolerance:.0%}, median error {r.median_error:.3f}')
     if args.update_manifest:
         manifest_path = default_models_dir() / 'pspnet_r18.manifest.json'
         manifest = json.loads(manifest_path.read_text())

@@ -53,6 +53,35 @@ def test_a_frame_facing_a_wall_reads_its_foot_and_the_free_floor_before_it():
     assert set(np.round(points_n3[:, 2], 3)) == set(m.config.wall_heights_m)
 
 
+def test_furniture_taken_for_floor_is_not_the_rooms_floor_where_the_layout_says_so():
+    """A sofa (x 2.4-3.0 m, 0.45 m high) against the wall x = 3, before the left half of the
+    image: the network takes all of it for floor, so the labels alone put the wall's foot where
+    the seat meets the wall, seen from 1.5 m up: 4.3 m out. The layout (the empty room's floor)
+    says the seat's far part is not the room's floor: no reading there, the wall where it shows."""
+    K_33, world_T_cam = _level_camera()
+    labels = _wall_at(3.0, K_33, world_T_cam)
+    layout_floor_hw = labels == LABEL_FLOOR
+    rows, cols = np.mgrid[0:120, 0:160]
+    rays_3n = world_T_cam[:3, :3] @ np.linalg.solve(K_33, np.stack([cols.ravel(), rows.ravel(), np.ones(rows.size)]))
+    down_n = rays_3n[2] < 0
+    seat_x_n = rays_3n[0] * (0.45 - 1.5) / np.where(down_n, rays_3n[2], -1)     # where a ray meets the seat's plane
+    front_z_n = 1.5 + rays_3n[2] * 2.4 / rays_3n[0]                             # and the sofa's front
+    sofa_n = (down_n & (seat_x_n >= 2.4) & (seat_x_n <= 3.0) | (front_z_n >= 0) & (front_z_n <= 0.45))
+    labels[(sofa_n & (cols.ravel() < 80)).reshape(120, 160)] = LABEL_FLOOR
+
+    def wall_x(layout):
+        m = FloorScanMap()
+        m.set_floor_z(0.0)
+        for _ in range(4):
+            m.add(scan_from_labels(labels, K_33, world_T_cam, layout_floor_hw=layout))
+        return m.wall_cells()[0][:, 0]
+    assert (wall_x(None) > 4.0).sum() > 10                # the seat's back edge, far beyond the wall
+    with_layout = wall_x(layout_floor_hw)
+    assert len(with_layout) > 10 and np.abs(with_layout - 3.0).max() < 0.03
+    with pytest.raises(InputError, match='differ in size'):
+        scan_from_labels(labels, K_33, world_T_cam, layout_floor_hw=layout_floor_hw[1:])
+
+
 def test_a_wall_mislabel_in_the_room_is_seen_through_by_later_frames():
     K_33, world_T_cam = _level_camera()
     m = FloorScanMap(FloorScanConfig(min_wall_weight=0.5))

@@ -189,3 +189,17 @@ def test_camera_info_of_an_impossible_size_is_refused():
     info.width, info.height = 100_000, 100_000
     with pytest.raises(InputError, match='100000x100000'):
         m.camera_info_to_intrinsics(info)
+
+
+def test_labels_carry_the_layout_in_their_high_bits_and_plain_labels_stay_as_they_are():
+    labels_hw = np.array([[0, 1, 2, 3], [3, 2, 1, 0]], np.uint8)
+    layout_hw = np.array([[False, True, False, True], [True, False, False, False]])
+    msg = m.labels_to_image(labels_hw, 5, 'cam', layout_hw)
+    back, back_layout = m.image_to_labels_and_layout(m.deserialize(m.serialize(msg), m.IMAGE))
+    assert np.array_equal(back, labels_hw) and np.array_equal(back_layout, layout_hw)
+    assert np.array_equal(m.image_to_labels(msg), labels_hw)
+    plain = m.labels_to_image(np.array([[0, 255], [2, 3]], np.uint8), 5, 'cam')     # 255: codes of another tool
+    codes, layout = m.image_to_labels_and_layout(plain)
+    assert layout is None and np.array_equal(codes, [[0, 255], [2, 3]])
+    with pytest.raises(InputError, match='differ in size'):
+        m.labels_to_image(labels_hw, 5, 'cam', layout_hw[:1])

@@ -52,7 +52,7 @@ def test_pspnet_shapes_both_backbones(name):
     assert (model.decoder is not None) == (config.decoder_channels > 0)
     expansion = 1 if name.startswith('pspnet_r18') else 4
     assert model.backbone.out_channels == 8 * config.base_width * expansion
-    assert logits_b4hw.shape == (1, 4, 48, 64)
+    assert logits_b4hw.shape == (1, 4 + config.layout_head, 48, 64) == (1, config.num_outputs, 48, 64)
 
 
 def test_pyramid_pooling_bins_and_channels():
@@ -117,6 +117,11 @@ def test_augmentation_keeps_labels_aligned():
         assert interior.sum() > 300
         assert (np.abs(out_rgb_hw3[..., 0].astype(int) - 60 * out_labels_hw.astype(int))[interior] <= 2).all()
         assert (out_rgb_hw3[~labelled] == 0).all()    # padding is black and unlabelled
+        # a stack of label maps (the classes and the layout) moves as one
+        _, out_maps_hw2 = augment(rgb_hw3, np.stack([labels_hw, 3 - labels_hw], axis=-1),
+                                  np.random.default_rng(seed), config)
+        assert np.array_equal(out_maps_hw2[..., 0], out_labels_hw)
+        assert np.array_equal(out_maps_hw2[..., 1][labelled], 3 - out_labels_hw[labelled])
 
 
 def test_flip_is_exact_and_photometric_ops_leave_labels():
@@ -243,7 +248,38 @@ def test_training_starts_from_shipped_weights_with_init_from(tmp_path):
     copied = {name: p for name, p in plain.named_parameters() if name in grown}
     assert all(torch.equal(p, grown[name]) for name, p in copied.items())
     assert {name for name in grown if name not in copied} == {n for n in grown if n.startswith('decoder.')}
-    assert len(copied) == len(list(plain.parameters())) - 2      # the classifier's weight and bias
+    layout = [name for name, _ in plain.named_parameters() if name.startswith('layout.')]
+    assert len(copied) == len(list(plain.parameters())) - len(layout) - 2      # and the classifier's weight, bias
+    # A network without the layout head starts one: everything copied, the layout head fresh.
+    classes_only = PSPNet(dataclasses.replace(PRESETS['pspnet_r18'], layout_head=False)).eval()
+    save_segmentation_model(classes_only, 'pspnet_r18', tmp_path / 'classes', command='test', seed=5, metrics={},
+                            training={})
+    with_layout = dict(trained(tmp_path / 'classes' / 'pspnet_r18.pt', 'with_layout').named_parameters())
+    old = dict(classes_only.named_parameters())
+    assert all(torch.equal(with_layout[name], p) for name, p in old.items())
+    assert {name for name in with_layout if name not in old} == {n for n in with_layout if n.startswith('layout.')}
+
+
+def test_training_the_layout_head_alone_keeps_the_classes_exactly(tmp_path, frames):
+    from perimeter_nodes.core.segmentation.training import TrainConfig, train
+    torch.manual_seed(8)
+    start = PSPNet(dataclasses.replace(PRESETS['pspnet_r18'], layout_head=False)).eval()
+    save_segmentation_model(start, 'pspnet_r18', tmp_path / 'start', command='test', seed=8, metrics={}, training={})
+    config = TrainConfig(run_dir=tmp_path / 'run', size_wh=(80, 64), synthetic_rooms=1, frames_per_room=2, val_rooms=1,
+                         real_fraction=0.0, iterations=2, batch_size=2, learning_rate=1e-2, eval_every=2,
+                         augment=AugmentConfig(crop_hw=(48, 64)), init_from=tmp_path / 'start' / 'pspnet_r18.pt',
+                         layout_only=True)
+    train(config, lambda **kwargs: tqdm(disable=True, **kwargs), 'test', tmp_path / 'out')
+    tuned = load_segmentation_model('pspnet_r18', tmp_path / 'out')
+    rgb_b3hw = normalize_rgb(torch.from_numpy(frames[0].rgb_hw3)[None])
+    with torch.inference_mode():
+        assert torch.equal(tuned(rgb_b3hw)[:, :4], start(rgb_b3hw))        # the classes, to the bit
+    before = dict(start.state_dict())
+    assert all(torch.equal(t, before[name]) for name, t in tuned.state_dict().items() if not name.startswith('layout.'))
+    with pytest.raises(ConfigError, match='init_from'):
+        TrainConfig(layout_only=True)
+    with pytest.raises(ConfigError, match='lacks'):
+        TrainConfig(layout_only=True, model='pspnet_r50', init_from=tmp_path / 'start' / 'pspnet_r18.pt')
 
 
 def test_a_frozen_backbone_keeps_its_weights_and_statistics(tmp_path):
@@ -264,6 +300,40 @@ def test_a_frozen_backbone_keeps_its_weights_and_statistics(tmp_path):
     assert not all(torch.equal(tuned[name], before[name]) for name in before if name.startswith('head.'))
     with pytest.raises(ConfigError, match='init_from'):
         TrainConfig(freeze_backbone=True)
+
+
+def test_the_layout_loss_counts_known_pixels_and_weighs_the_walls_foot():
+    from perimeter_nodes.core.segmentation.training import layout_loss
+    layout_bhw = torch.zeros(1, 8, 8, dtype=torch.int64)
+    layout_bhw[:, 4:] = 1                              # the empty room's floor: the lower half
+    right = torch.where(layout_bhw == 1, 5.0, -5.0).float()
+    assert layout_loss(right, layout_bhw, 3.0, 1) < 0.01
+    wrong_far = right.clone()
+    wrong_far[:, 7, 0] = -5.0                          # one pixel wrong far from the edge
+    wrong_near = right.clone()
+    wrong_near[:, 4, 0] = -5.0                         # one pixel wrong at the edge
+    assert layout_loss(wrong_near, layout_bhw, 3.0, 1) > 2 * layout_loss(wrong_far, layout_bhw, 3.0, 1)
+    unknown = torch.full_like(layout_bhw, IGNORE_LABEL)
+    assert layout_loss(-right, unknown, 3.0, 1) == 0.0          # real frames: no layout to learn from
+    half_known = layout_bhw.clone()
+    half_known[:, :, 4:] = IGNORE_LABEL
+    assert torch.isclose(layout_loss(right, half_known, 1.0, 0), layout_loss(right[..., :4], layout_bhw[..., :4], 1.0, 0))
+
+
+def test_a_layout_network_gives_the_empty_floor_beside_its_classes(tmp_path, frames):
+    torch.manual_seed(3)
+    save_segmentation_model(PSPNet(dataclasses.replace(TINY, layout_head=True)).eval(), 'tiny_layout', tmp_path,
+                            command='test', seed=0, metrics={}, training={})
+    segmenter = NetworkSegmenter(load_segmentation_model('tiny_layout', tmp_path))
+    frame = frames[0]
+    result = segmenter.segment_full(frame.rgb_hw3)
+    assert result.layout_floor_hw.shape == (64, 80) and result.layout_floor_hw.dtype == bool
+    assert segmenter.probabilities(frame.rgb_hw3).shape == (64, 80, 4)
+    assert np.allclose(segmenter.probabilities(frame.rgb_hw3).sum(axis=-1), 1.0, atol=1e-4)
+    outputs_hw5 = segmenter.outputs(frame.rgb_hw3)
+    assert outputs_hw5.shape == (64, 80, 5) and np.array_equal(result.layout_floor_hw, outputs_hw5[..., 4] > 0.5)
+    assert segmenter.segment_full(frame.rgb_hw3, frame.depth_hw, frame.K_33, frame.world_T_cam).layout_floor_hw \
+        is not None
 
 
 def test_boundary_weighted_loss_weighs_mistakes_at_class_boundaries():

@@ -189,3 +189,36 @@ def test_skirting_boards_stand_at_the_wall_foot_in_most_rooms_and_not_across_doo
         through_door = cast_view(scene, intrinsics, _look([2.5, 2.0, 0.03], [0, -1, 0]))
         assert through_door.depth_hw[4, 4] > 2.5        # the board breaks at the door
     assert 6 <= with_skirting <= 11
+
+
+@pytest.mark.parametrize('kind', ['rectangle', 'L', 'U'])
+def test_the_empty_floor_mask_is_the_rendered_floor_of_the_room_without_furniture(kind):
+    """The layout label: where an empty room shows floor, the mask says floor (pixel for pixel but
+    for doorways, whose floor it leaves to the room beyond); furniture is looked through."""
+    from perimeter_nodes.core.segmentation.data import CameraSampling, synthetic_frames
+    from perimeter_nodes.core.synthetic.render import empty_floor_mask
+    empty = CameraSampling(clutter_fraction=0.0)
+    rng = np.random.default_rng(3)
+    plan = sample_floorplan(rng, kind)
+    scene = build_scene(plan, rng, clutter=False)
+    intrinsics = Intrinsics(100.0, 100.0, 79.5, 59.5, 160, 120)
+    for frame in synthetic_frames(11, 2, 3, 80, 64, empty):
+        assert frame.layout_hw.dtype == np.uint8 and set(np.unique(frame.layout_hw)) <= {0, 1}
+    cluttered = list(synthetic_frames(12, 2, 4, 80, 64, CameraSampling(clutter_fraction=1.0)))
+    floor_shown = sum(int((f.labels_hw == LABEL_FLOOR).sum()) for f in cluttered)
+    floor_in_layout = sum(int(((f.labels_hw == LABEL_FLOOR) & (f.layout_hw == 1)).sum()) for f in cluttered)
+    hidden = sum(int(((f.labels_hw == LABEL_OTHER) & (f.layout_hw == 1)).sum()) for f in cluttered)
+    assert floor_in_layout >= 0.99 * floor_shown and hidden > 0      # furniture stands on the layout's floor
+    from perimeter_nodes.core.segmentation.data import look_pose
+    centre = np.asarray(plan.polygon_n2).mean(axis=0)
+    agree = []
+    for yaw in np.linspace(0, 2 * np.pi, 6, endpoint=False):
+        world_T_cam = look_pose(np.array([*centre, 1.4]), yaw, np.radians(-30), 0.0)
+        if not Polygon(plan.polygon_n2).contains(Point(*centre)):
+            continue
+        labels_hw = render(scene, intrinsics, world_T_cam).labels_hw
+        mask_hw = empty_floor_mask(plan.polygon_n2, intrinsics, world_T_cam)
+        agree.append(((labels_hw == LABEL_FLOOR) == mask_hw).mean())
+    assert agree and min(agree) > 0.99      # the rest: skirting boards' depth and doorways
+    with pytest.raises(InputError, match='outline'):
+        empty_floor_mask(np.zeros((2, 2)), intrinsics, np.eye(4))

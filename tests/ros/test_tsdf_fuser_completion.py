@@ -80,7 +80,7 @@ def test_floor_scan_uses_the_floor_height_given_at_runtime_and_says_where_it_com
     node.frame_done = lambda stamp, status: done.append(status)
     try:
         assert _scans(node) and node.diagnostic_values['floor_scan'] == 'on'     # RGB-only: on
-        first = Matched(int(sequence.stamps_ns[0]), {'labels': sequence.render_frame(0).labels_hw,
+        first = Matched(int(sequence.stamps_ns[0]), {'labels': (sequence.render_frame(0).labels_hw, None),
                                                      'pose': sequence.poses_n44[0]})
         node._fuse_scan(first)                      # before any camera_info: it waits, not dropped
         assert done == [] and len(node._waiting_for_info) == 1
@@ -88,8 +88,8 @@ def test_floor_scan_uses_the_floor_height_given_at_runtime_and_says_where_it_com
         node._scan_waiting()
         assert done == ['skipped'] and not node._waiting_for_info
         for index in range(2, 60, 2):
-            node._fuse_scan(Matched(int(sequence.stamps_ns[index]), {'labels': sequence.render_frame(index).labels_hw,
-                                                                      'pose': sequence.poses_n44[index]}))
+            node._fuse_scan(Matched(int(sequence.stamps_ns[index]), {
+                'labels': (sequence.render_frame(index).labels_hw, None), 'pose': sequence.poses_n44[index]}))
             if index == 20:
                 assert set(done) == {'skipped'} and len(node.fusion.scan_map.wall_points()) == 0
                 assert 'unknown' in node.diagnostic_values['floor_z_source']
@@ -126,7 +126,7 @@ def test_an_rgb_only_camera_publishes_the_visible_floor_scan_walls_instead_of_st
             assert not node.fusion.wall_cloud()[1]
             for index in range(0, 40, 2):
                 node._fuse_scan(Matched(int(sequence.stamps_ns[index]), {
-                    'labels': sequence.render_frame(index).labels_hw, 'pose': sequence.poses_n44[index]}))
+                    'labels': (sequence.render_frame(index).labels_hw, None), 'pose': sequence.poses_n44[index]}))
             floor = node.fusion.scan_map.visible_wall_points(node.fusion.viewpoints()[:, :2])
             assert len(floor) > 300
             node.map.store.replaced = 5

@@ -65,6 +65,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help='loss weight of the pixels of each true class: other, floor, wall, ceiling')
     p.add_argument('--freeze-backbone', action='store_true',
                    help='with --init-from: train the pyramid and the head only, the backbone kept as it is')
+    p.add_argument('--layout-weight', type=float, default=TrainConfig.layout_weight,
+                   help="loss weight of the layout head (the empty room's floor) beside the classes'")
+    p.add_argument('--layout-only', action='store_true',
+                   help='with --init-from: train the layout head alone, the classes kept exactly as they are')
     p.add_argument('--init-from', type=Path, default=None, metavar='WEIGHTS',
                    help='start from these weights (e.g. models/pspnet_r18.pt, its manifest beside it) instead of '
                         'random ones')
@@ -88,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
                          batch_size=args.batch_size, learning_rate=args.lr, eval_every=args.eval_every,
                          threads=args.threads, seed=args.seed, init_from=args.init_from,
                          boundary_weight=args.boundary_weight, class_weights=args.class_weights,
-                         freeze_backbone=args.freeze_backbone,
+                         freeze_backbone=args.freeze_backbone, layout_weight=args.layout_weight,
+                         layout_only=args.layout_only,
                          augment=AugmentConfig(crop_hw=(args.crop[1], args.crop[0])))
     command = 'perimeter train-seg ' + ' '.join(shlex.quote(a) for a in sys.argv[2:])
     result = train(config, lambda **kw: tqdm(mininterval=5.0, **kw), command, args.out)

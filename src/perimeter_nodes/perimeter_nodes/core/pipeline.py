@@ -68,12 +68,14 @@ class PipelineConfig:
 @dataclass(frozen=True)
 class FrameResult:
     """outcome; labels_hw: the frame's labels (None: NO_LABELS); depth_hw: the depth fused (None:
-    none, e.g. an RGB-only frame that is not a keyframe); stereo: the stereo stage's status (RGB-only)."""
+    none, e.g. an RGB-only frame that is not a keyframe); stereo: the stereo stage's status (RGB-only);
+    layout_floor_hw: the empty room's floor the network saw (RGB-only, a network with a layout head)."""
 
     outcome: FrameOutcome
     labels_hw: np.ndarray | None = None
     depth_hw: np.ndarray | None = None
     stereo: StereoStatus | None = None
+    layout_floor_hw: np.ndarray | None = None
 
 
 class Pipeline:
@@ -130,27 +132,30 @@ class Pipeline:
             return FrameResult(FrameOutcome.NO_LABELS, stereo=stereo.status)
         if depth_hw is not None:        # a keyframe: its stereo depth is fused like sensor depth
             result = self._fuse(frame, depth_hw)
-            labels_hw, outcome = result.labels_hw, result.outcome
+            labels_hw, layout_floor_hw, outcome = result.labels_hw, result.layout_floor_hw, result.outcome
         else:
             with self._timed('labels'):
-                labels_hw = self.labeller.label(labeller, frame.rgb_hw3, None, None, frame.world_T_cam)
+                labels_hw, layout_floor_hw = self.labeller.label_with_layout(labeller, frame.rgb_hw3, None, None,
+                                                                             frame.world_T_cam)
             outcome = FrameOutcome.NO_WALLS
         if self.fusion.scans:
             K_33 = frame.intrinsics.scaled(labels_hw.shape[1], labels_hw.shape[0]).K_33
             with self._timed('floor_scan'):
-                floor_known = self.fusion.fuse_scan(frame.stamp_ns, labels_hw, K_33, frame.world_T_cam)
+                floor_known = self.fusion.fuse_scan(frame.stamp_ns, labels_hw, K_33, frame.world_T_cam, layout_floor_hw)
             outcome = FrameOutcome.FUSED if floor_known else FrameOutcome.WAITING
-        return FrameResult(outcome, labels_hw, depth_hw, stereo.status)
+        return FrameResult(outcome, labels_hw, depth_hw, stereo.status, layout_floor_hw)
 
     def _fuse(self, frame: PosedFrame, depth_hw: np.ndarray) -> FrameResult:
         """Label a frame with depth at the fusion resolution and fuse its wall pixels."""
         intrinsics = frame.intrinsics.scaled(depth_hw.shape[1], depth_hw.shape[0])
         labeller = self.labeller.labeller_for(self.camera_depth)
         with self._timed('labels'):
-            labels_hw = self.labeller.label(labeller, frame.rgb_hw3, depth_hw, intrinsics.K_33, frame.world_T_cam)
+            labels_hw, layout_floor_hw = self.labeller.label_with_layout(labeller, frame.rgb_hw3, depth_hw,
+                                                                         intrinsics.K_33, frame.world_T_cam)
         with self._timed('fusion'):
             fused = self.fusion.fuse_depth(frame.stamp_ns, depth_hw, labels_hw, intrinsics, frame.world_T_cam)
-        return FrameResult(FrameOutcome.FUSED if fused.pixels else FrameOutcome.NO_WALLS, labels_hw, depth_hw)
+        return FrameResult(FrameOutcome.FUSED if fused.pixels else FrameOutcome.NO_WALLS, labels_hw, depth_hw,
+                           layout_floor_hw=layout_floor_hw)
 
     def estimate(self, rng: np.random.Generator | None = None) -> PerimeterEstimate:
         """The perimeter of what was fused so far. Raises InputError while there are too few walls."""

@@ -10,6 +10,10 @@ from .errors import InputError
 
 # Semantic label codes of /perimeter/labels and /groundtruth/labels (mono8).
 LABEL_OTHER, LABEL_FLOOR, LABEL_WALL, LABEL_CEILING = 0, 1, 2, 3
+# /perimeter/labels of a network with a layout head also carries the empty room's floor in the
+# high bits: LAYOUT_FLAG on every pixel of such a frame, LAYOUT_FLOOR_FLAG where the pixel would
+# show the floor if the room were empty; the class is the value & LABEL_CLASS_MASK.
+LABEL_CLASS_MASK, LAYOUT_FLAG, LAYOUT_FLOOR_FLAG = 0x0F, 0x40, 0x80
 
 
 @dataclass(frozen=True)

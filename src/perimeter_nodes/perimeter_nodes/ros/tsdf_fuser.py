@@ -105,13 +105,13 @@ class TsdfFuserNode(GraphNode):
     def _on_labels_raw(self, raw: bytes) -> None:
         try:
             msg = messages.deserialize(raw, messages.IMAGE)
-            labels = messages.image_to_labels(msg)
+            labels, layout_floor = messages.image_to_labels_and_layout(msg)
         except InputError as err:
             self.warn('bad_labels', f'skipping labels: {err}')
             return
         stamp_ns = messages.stamp_to_ns(msg.header.stamp)
-        if self._matches_scans():
-            self.handle_frames(*self.scan_matcher.add('labels', stamp_ns, labels), self._fuse_scan)
+        if self._matches_scans():       # a scan's labels: (codes, the empty room's floor or None)
+            self.handle_frames(*self.scan_matcher.add('labels', stamp_ns, (labels, layout_floor)), self._fuse_scan)
         self._handle(*self.matcher.add('labels', stamp_ns, labels))
 
     def _on_pose(self, stamp_ns: int, world_T_cam: np.ndarray) -> None:
@@ -153,7 +153,7 @@ class TsdfFuserNode(GraphNode):
         if not self.fusion.scans:
             self.frame_done(m.stamp_ns, FrameStatus.SKIPPED)
             return
-        labels_hw, world_T_cam = m.items['labels'], m.items['pose']
+        (labels_hw, layout_floor_hw), world_T_cam = m.items['labels'], m.items['pose']
         if self.inputs.intrinsics is None:      # wait for it (bounded): the labels often come first
             self._waiting_for_info.append(m)
             if len(self._waiting_for_info) > MAX_WAITING_FOR_INFO:
@@ -163,7 +163,7 @@ class TsdfFuserNode(GraphNode):
             return
         intr = self.inputs.intrinsics_for(labels_hw.shape, 'labels', resampled=True)
         with self.timed('floor_scan'):
-            floor_known = self.fusion.fuse_scan(m.stamp_ns, labels_hw, intr.K_33, world_T_cam)
+            floor_known = self.fusion.fuse_scan(m.stamp_ns, labels_hw, intr.K_33, world_T_cam, layout_floor_hw)
         self.counters['frames_scanned'] += 1
         self._update_diagnostics()
         self.frame_done(m.stamp_ns, FrameStatus.FUSED if floor_known else FrameStatus.SKIPPED)

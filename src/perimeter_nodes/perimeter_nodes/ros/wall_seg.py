@@ -107,8 +107,10 @@ class WallSegNode(GraphNode):
         depth_hw = m.items.get('depth')
         with self.timed('segmentation'):
             K_33 = None if depth_hw is None else self.inputs.intrinsics_for(depth_hw.shape, 'depth', resampled=True).K_33
-            labels = self.labeller.label(self._labeller, m.items.get('image'), depth_hw, K_33, m.items.get('pose'))
-            raw = messages.serialize(messages.labels_to_image(labels, m.stamp_ns, self.inputs.camera_frame))
+            labels, layout_floor = self.labeller.label_with_layout(self._labeller, m.items.get('image'), depth_hw, K_33,
+                                                                   m.items.get('pose'))
+            raw = messages.serialize(messages.labels_to_image(labels, m.stamp_ns, self.inputs.camera_frame,
+                                                              layout_floor))
         self.pub.publish(raw)
         self.counters['frames_out'] += 1
 

@@ -36,7 +36,7 @@ import numpy as np
 from ..config import setting
 from ..errors import ConfigError, InputError
 from ..geometry import pixel_rays, spaced_viewpoints
-from ..types import LABEL_CEILING, LABEL_FLOOR, LABEL_WALL
+from ..types import LABEL_CEILING, LABEL_FLOOR, LABEL_OTHER, LABEL_WALL
 
 CEILING_SAMPLES_KEPT = 20_000
 SCAN_ROWS = ('floor_wall_row_n', 'floor_free_row_n', 'ceiling_wall_row_n', 'ceiling_free_row_n')
@@ -120,13 +120,22 @@ class Scan:
 
 
 def scan_from_labels(labels_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.ndarray,
-                     config: FloorScanConfig = FloorScanConfig()) -> Scan:
+                     config: FloorScanConfig = FloorScanConfig(), layout_floor_hw: np.ndarray | None = None) -> Scan:
     """The virtual scan of one frame's labels (H, W) uint8 (0 other, 1 floor, 2 wall, 3 ceiling):
     the floor readings from the bottom of each read column up, the ceiling readings from its top
-    down (`_level_readings`)."""
+    down (`_level_readings`).
+
+    layout_floor_hw: (H, W) bool, the empty room's floor (a network's layout head), or None. Where
+    given, a pixel is floor when both the labels and the layout say so: a sofa's seat or a table
+    top taken for floor is not the room's floor (its edge against the wall above would put the
+    wall's foot far beyond the wall), nor is the floor seen through a doorway."""
     labels_hw = np.asarray(labels_hw)
     if labels_hw.ndim != 2:
         raise InputError(f'labels must be (H, W), got shape {labels_hw.shape}')
+    if layout_floor_hw is not None:
+        if layout_floor_hw.shape != labels_hw.shape:
+            raise InputError(f'layout {layout_floor_hw.shape} and labels {labels_hw.shape} differ in size')
+        labels_hw = np.where((labels_hw == LABEL_FLOOR) & ~layout_floor_hw, np.uint8(LABEL_OTHER), labels_hw)
     h, w = labels_hw.shape
     cols_n = np.arange(0, w, int(config.column_stride_px))
     lab_hc = labels_hw[:, cols_n]

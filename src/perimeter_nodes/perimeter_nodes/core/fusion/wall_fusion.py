@@ -123,16 +123,19 @@ class WallFusion:
         self.latest_stamp_ns = max(self.latest_stamp_ns, int(stamp_ns))
         return result
 
-    def fuse_scan(self, stamp_ns: int, labels_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.ndarray) -> bool:
-        """Fuse one labelled frame as a floor scan (K_33 of the labels' grid); returns whether the
-        floor height is known (False: the scan is kept and fused once it is)."""
+    def fuse_scan(self, stamp_ns: int, labels_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.ndarray,
+                  layout_floor_hw: np.ndarray | None = None) -> bool:
+        """Fuse one labelled frame as a floor scan (K_33 of the labels' grid; the empty room's floor
+        where the network gives it: `scan_from_labels`); returns whether the floor height is known
+        (False: the scan is kept and fused once it is)."""
         floor_z, _ = self.floor_z()
         # a given floor is taken as it is, a measured one once it moved by more than the tolerance
         tolerance_m = 0.0 if np.isfinite(self.floor_z_m) else self.scan_map.config.level_tolerance_m
         if floor_z is not None and (self.scan_map.floor_z_m is None
                                     or abs(floor_z - self.scan_map.floor_z_m) > tolerance_m):
             self.scan_map.set_floor_z(floor_z)
-        self.scan_map.add(scan_from_labels(labels_hw, K_33, world_T_cam, self.scan_map.config), stamp_ns)
+        self.scan_map.add(scan_from_labels(labels_hw, K_33, world_T_cam, self.scan_map.config, layout_floor_hw),
+                          stamp_ns)
         self.latest_stamp_ns = max(self.latest_stamp_ns, int(stamp_ns))
         return self.scan_map.floor_z_m is not None
 

@@ -17,7 +17,8 @@ from rosbags.typesys import Stores, get_typestore
 from ..camera import Distortion
 from ..errors import InputError
 from ..geometry import matrix_to_quaternion, pose_matrix, quaternion_to_matrix
-from ..types import LABEL_CEILING, LABEL_FLOOR, LABEL_OTHER, LABEL_WALL, Intrinsics  # noqa: F401 (re-exported)
+from ..types import (LABEL_CEILING, LABEL_CLASS_MASK, LABEL_FLOOR, LABEL_OTHER, LABEL_WALL,  # noqa: F401 (re-exported)
+                     LAYOUT_FLAG, LAYOUT_FLOOR_FLAG, Intrinsics)
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 T = TYPESTORE.types
@@ -162,20 +163,35 @@ def depth_mm_to_image(depth_hw: np.ndarray, stamp_ns: int, frame_id: str) -> Any
                     is_bigendian=0, step=w * 2, data=mm.view(np.uint8).reshape(-1))
 
 
-def labels_to_image(labels_hw: np.ndarray, stamp_ns: int, frame_id: str) -> Any:
-    """(H, W) uint8 label codes -> sensor_msgs/Image mono8."""
+def labels_to_image(labels_hw: np.ndarray, stamp_ns: int, frame_id: str,
+                    layout_floor_hw: np.ndarray | None = None) -> Any:
+    """(H, W) uint8 label codes [+ (H, W) bool empty room's floor, in the high bits: core.types
+    LAYOUT_FLAG] -> sensor_msgs/Image mono8."""
     lab = np.ascontiguousarray(labels_hw, dtype=np.uint8)
+    if layout_floor_hw is not None:
+        if layout_floor_hw.shape != lab.shape:
+            raise InputError(f'layout {layout_floor_hw.shape} and labels {lab.shape} differ in size')
+        lab = lab | np.where(layout_floor_hw, LAYOUT_FLAG | LAYOUT_FLOOR_FLAG, LAYOUT_FLAG).astype(np.uint8)
     h, w = lab.shape
     return T[IMAGE](header=make_header(stamp_ns, frame_id), height=h, width=w, encoding='mono8',
                     is_bigendian=0, step=w, data=lab.reshape(-1))
 
 
 def image_to_labels(msg: Any) -> np.ndarray:
-    """sensor_msgs/Image mono8 of label codes -> (H, W) uint8."""
+    """sensor_msgs/Image mono8 of label codes -> (H, W) uint8 codes (any layout bits dropped)."""
+    return image_to_labels_and_layout(msg)[0]
+
+
+def image_to_labels_and_layout(msg: Any) -> tuple[np.ndarray, np.ndarray | None]:
+    """sensor_msgs/Image mono8 -> ((H, W) uint8 label codes, (H, W) bool empty room's floor, or
+    None where the image carries no layout)."""
     if str(msg.encoding) != 'mono8':
         raise InputError(f"label image must be mono8, got '{msg.encoding}'")
     _check_image_layout(msg, 1)
-    return _rows(msg, np.dtype(np.uint8), 1)[..., 0].copy()
+    raw_hw = _rows(msg, np.dtype(np.uint8), 1)[..., 0]
+    if not raw_hw.size or not ((raw_hw & LAYOUT_FLAG) != 0).all():      # plain codes
+        return raw_hw.copy(), None
+    return raw_hw & np.uint8(LABEL_CLASS_MASK), (raw_hw & LAYOUT_FLOOR_FLAG) != 0
 
 
 def rgb_to_compressed(rgb_hw3: np.ndarray, stamp_ns: int, frame_id: str, fmt: str = 'jpeg',

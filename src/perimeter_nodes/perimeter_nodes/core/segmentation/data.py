@@ -24,13 +24,14 @@ import shapely
 from ..errors import InputError
 from ..io.captures import READER_VERSION, iter_capture
 from ..synthetic.freespace import free_space_parts
-from ..synthetic.render import SensorModel, render
+from ..synthetic.render import SensorModel, empty_floor_mask, render
 from ..synthetic.rooms import sample_floorplan
 from ..synthetic.scene import build_scene
 from ..types import Intrinsics
 from .evaluation import IGNORE_LABEL, GeometricReferenceConfig, geometric_reference
 
 REAL_SPLITS = ('train', 'val', 'test')
+SYNTHETIC_CACHE_ARRAYS = ('rgb_nhw3', 'labels_nhw', 'layout_nhw')
 _Z_UP_3 = np.array([0.0, 0.0, 1.0])
 
 
@@ -49,13 +50,16 @@ class CameraSampling:
 @dataclass(frozen=True, eq=False)
 class LabelledFrame:
     """One training or test frame: rgb_hw3 uint8, labels_hw uint8 (0-3, IGNORE_LABEL = no label),
-    depth_hw float32 metres (0 = none) or None, K_33 and world_T_cam (4x4) of the image."""
+    depth_hw float32 metres (0 = none) or None, K_33 and world_T_cam (4x4) of the image;
+    layout_hw uint8, 1 where the empty room's floor would show (`empty_floor_mask`), 0 elsewhere,
+    or None where it is not known (real frames)."""
 
     rgb_hw3: np.ndarray
     labels_hw: np.ndarray
     depth_hw: np.ndarray | None
     K_33: np.ndarray
     world_T_cam: np.ndarray
+    layout_hw: np.ndarray | None = None
 
 
 def look_pose(eye_3: np.ndarray, yaw_rad: float, pitch_rad: float, roll_rad: float) -> np.ndarray:
@@ -76,7 +80,8 @@ def synthetic_frames(seed: int, n_rooms: int, frames_per_room: int, width: int, 
                      sampling: CameraSampling = CameraSampling()) -> Iterator[LabelledFrame]:
     """Render `frames_per_room` random views of each of `n_rooms` random rooms (deterministic in `seed`).
 
-    Yields LabelledFrame with the exact labels, the rendered depth, and the view's K and pose.
+    Yields LabelledFrame with the exact labels, the rendered depth, the room's floor layout and the
+    view's K and pose.
     """
     if n_rooms < 1 or frames_per_room < 1 or width < 16 or height < 16:
         raise InputError('need n_rooms >= 1, frames_per_room >= 1 and an image of at least 16x16 pixels')
@@ -97,7 +102,8 @@ def synthetic_frames(seed: int, n_rooms: int, frames_per_room: int, width: int, 
             world_T_cam = look_pose(eye_3, rng.uniform(0, 2 * np.pi), pitch_rad,
                                     np.radians(rng.uniform(*sampling.roll_range_deg)))
             view = render(scene, intrinsics, world_T_cam, rng, exposure=float(rng.uniform(0.7, 1.3)), sensor=sensor)
-            yield LabelledFrame(view.rgb_hw3, view.labels_hw, view.depth_hw, intrinsics.K_33, world_T_cam)
+            layout_hw = empty_floor_mask(plan.polygon_n2, intrinsics, world_T_cam).astype(np.uint8)
+            yield LabelledFrame(view.rgb_hw3, view.labels_hw, view.depth_hw, intrinsics.K_33, world_T_cam, layout_hw)
 
 
 def _point_in(parts: list, rng: np.random.Generator) -> np.ndarray:
@@ -114,13 +120,15 @@ def _point_in(parts: list, rng: np.random.Generator) -> np.ndarray:
 
 def write_synthetic_cache(folder: Path, seed: int, n_rooms: int, frames_per_room: int, width: int, height: int,
                           progress=None) -> Path:
-    """Render a synthetic training set into `folder`: rgb_nhw3.npy (uint8), labels_nhw.npy (uint8), meta.json.
+    """Render a synthetic training set into `folder`: rgb_nhw3.npy (uint8), labels_nhw.npy (uint8),
+    layout_nhw.npy (uint8, LabelledFrame.layout_hw), meta.json.
 
     An existing complete cache with the same parameters is kept as is. `progress` (tqdm-like, optional)
     is advanced once per frame. Returns `folder`.
     """
     folder = Path(folder)
-    meta = {'seed': seed, 'n_rooms': n_rooms, 'frames_per_room': frames_per_room, 'width': width, 'height': height}
+    meta = {'seed': seed, 'n_rooms': n_rooms, 'frames_per_room': frames_per_room, 'width': width, 'height': height,
+            'arrays': list(SYNTHETIC_CACHE_ARRAYS)}
     meta_path = folder / 'meta.json'
     if meta_path.is_file() and json.loads(meta_path.read_text()) == meta:
         return folder
@@ -128,24 +136,27 @@ def write_synthetic_cache(folder: Path, seed: int, n_rooms: int, frames_per_room
     n = n_rooms * frames_per_room
     rgb_nhw3 = np.lib.format.open_memmap(folder / 'rgb_nhw3.npy', 'w+', np.uint8, (n, height, width, 3))
     labels_nhw = np.lib.format.open_memmap(folder / 'labels_nhw.npy', 'w+', np.uint8, (n, height, width))
+    layout_nhw = np.lib.format.open_memmap(folder / 'layout_nhw.npy', 'w+', np.uint8, (n, height, width))
     for i, frame in enumerate(synthetic_frames(seed, n_rooms, frames_per_room, width, height)):
         rgb_nhw3[i] = frame.rgb_hw3
         labels_nhw[i] = frame.labels_hw
+        layout_nhw[i] = frame.layout_hw
         if progress is not None:
             progress.update(1)
-    rgb_nhw3.flush()
-    labels_nhw.flush()
+    for array in (rgb_nhw3, labels_nhw, layout_nhw):
+        array.flush()
     meta_path.write_text(json.dumps(meta))
     return folder
 
 
-def read_synthetic_cache(folder: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(rgb_nhw3 uint8, labels_nhw uint8) memory-mapped from a cache written by write_synthetic_cache."""
+def read_synthetic_cache(folder: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rgb_nhw3, labels_nhw, layout_nhw), uint8, memory-mapped from a cache written by write_synthetic_cache."""
     folder = Path(folder)
-    if not (folder / 'meta.json').is_file():
-        raise InputError(f'{folder} holds no complete synthetic cache (meta.json missing): '
+    meta_path = folder / 'meta.json'
+    if not meta_path.is_file() or json.loads(meta_path.read_text()).get('arrays') != list(SYNTHETIC_CACHE_ARRAYS):
+        raise InputError(f'{folder} holds no complete synthetic cache of this version (meta.json missing or older): '
                          'run `perimeter train-seg` to render it')
-    return np.load(folder / 'rgb_nhw3.npy', mmap_mode='r'), np.load(folder / 'labels_nhw.npy', mmap_mode='r')
+    return tuple(np.load(folder / f'{name}.npy', mmap_mode='r') for name in SYNTHETIC_CACHE_ARRAYS)
 
 
 def real_split_of(index: int, n_frames: int) -> str:
@@ -238,11 +249,12 @@ def augment(rgb_hw3: np.ndarray, labels_hw: np.ndarray, rng: np.random.Generator
 
     Args:
         rgb_hw3: (H, W, 3) uint8 RGB.
-        labels_hw: (H, W) uint8 labels (IGNORE_LABEL allowed).
+        labels_hw: (H, W) uint8 labels (IGNORE_LABEL allowed), or (H, W, C) label maps (the classes
+            and the floor layout), each moved as the image is.
     Returns:
-        (crop_h, crop_w, 3) uint8 RGB and (crop_h, crop_w) uint8 labels, pixel-aligned.
+        (crop_h, crop_w, 3) uint8 RGB and (crop_h, crop_w[, C]) uint8 labels, pixel-aligned.
     """
-    h, w = labels_hw.shape
+    h, w = labels_hw.shape[:2]
     scale = rng.uniform(*config.scale_range)
     size_wh = (max(1, round(w * scale)), max(1, round(h * scale)))
     rgb_hw3 = cv2.resize(rgb_hw3, size_wh, interpolation=cv2.INTER_LINEAR)
@@ -293,9 +305,9 @@ def _random_crop(rgb_hw3: np.ndarray, labels_hw: np.ndarray, crop_hw: tuple[int,
                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """A random crop_hw window; where the image is smaller it is padded (black RGB, IGNORE_LABEL)."""
     crop_h, crop_w = crop_hw
-    h, w = labels_hw.shape
+    h, w = labels_hw.shape[:2]
     out_rgb = np.zeros((crop_h, crop_w, 3), np.uint8)
-    out_labels = np.full((crop_h, crop_w), IGNORE_LABEL, np.uint8)
+    out_labels = np.full((crop_h, crop_w) + labels_hw.shape[2:], IGNORE_LABEL, np.uint8)
     y0, x0 = int(rng.integers(0, max(h - crop_h, 0) + 1)), int(rng.integers(0, max(w - crop_w, 0) + 1))
     oy, ox = int(rng.integers(0, max(crop_h - h, 0) + 1)), int(rng.integers(0, max(crop_w - w, 0) + 1))
     ch, cw = min(h, crop_h), min(w, crop_w)

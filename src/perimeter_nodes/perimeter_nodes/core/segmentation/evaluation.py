@@ -96,15 +96,18 @@ class ContactScorer:
         self.errors_px: list[np.ndarray] = []
         self.n_reference = self.n_predicted = self.n_predicted_off_wall = 0
 
-    def _rows(self, labels_hw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        scan = scan_from_labels(labels_hw, np.eye(3), np.eye(4), self.scan_config)
+    def _rows(self, labels_hw: np.ndarray, layout_floor_hw: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        scan = scan_from_labels(labels_hw, np.eye(3), np.eye(4), self.scan_config, layout_floor_hw)
         return scan.floor_wall_row_n, scan.floor_free_row_n
 
-    def add(self, predicted_hw: np.ndarray, reference_hw: np.ndarray) -> None:
+    def add(self, predicted_hw: np.ndarray, reference_hw: np.ndarray, predicted_layout_hw: np.ndarray | None = None,
+            reference_layout_hw: np.ndarray | None = None) -> None:
+        """One frame's labels (H, W); with the layouts (H, W) bool, the contacts the floor scan reads
+        from them (the empty room's, furniture looked through)."""
         if predicted_hw.shape != reference_hw.shape:
             raise InputError(f'predicted labels {predicted_hw.shape} and reference {reference_hw.shape} differ in size')
-        predicted_n, _ = self._rows(predicted_hw)
-        reference_n, reference_free_n = self._rows(reference_hw)
+        predicted_n, _ = self._rows(predicted_hw, predicted_layout_hw)
+        reference_n, reference_free_n = self._rows(reference_hw, reference_layout_hw)
         has_reference_n = np.isfinite(reference_n)
         self.n_reference += int(has_reference_n.sum())
         both_n = has_reference_n & np.isfinite(predicted_n)
@@ -153,10 +156,11 @@ class RangeContactScorer:
         self.errors: list[np.ndarray] = []
         self.n_frames = self.n_contacts = 0
 
-    def add(self, predicted_hw: np.ndarray, depth_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.ndarray) -> None:
+    def add(self, predicted_hw: np.ndarray, depth_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.ndarray,
+            layout_floor_hw: np.ndarray | None = None) -> None:
         if predicted_hw.shape != depth_hw.shape:
             raise InputError(f'predicted labels {predicted_hw.shape} and depth {depth_hw.shape} differ in size')
-        scan = scan_from_labels(predicted_hw, K_33, world_T_cam, FloorScanConfig(column_stride_px=1))
+        scan = scan_from_labels(predicted_hw, K_33, world_T_cam, FloorScanConfig(column_stride_px=1), layout_floor_hw)
         has_n = np.isfinite(scan.floor_wall_row_n)
         rows_n, cols_n = scan.floor_wall_row_n[has_n], scan.cols_n[has_n].astype(np.float64)
         self.n_frames += 1

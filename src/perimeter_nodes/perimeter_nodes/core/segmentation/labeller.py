@@ -40,15 +40,19 @@ class NetworkSegConfig:
     segmentation"); wall_threshold: wall probability that makes a
     pixel wall without depth; geometric_wall_threshold / geometric_other_threshold: the same where
     the geometry says wall / neither wall, floor nor ceiling (with depth). The gating thresholds
-    were chosen on the validation splits (synthetic validation rooms, real validation frames)."""
+    were chosen on the validation splits (synthetic validation rooms, real validation frames).
+    layout_threshold: the layout output's probability that makes a pixel the empty room's floor
+    (a network with a layout head)."""
 
     input_wh: tuple[int, int] = (320, 256)
     wall_threshold: float = 0.5
     geometric_wall_threshold: float = 0.2
     geometric_other_threshold: float = 0.5
+    layout_threshold: float = 0.5
 
     def __post_init__(self) -> None:
-        thresholds = (self.wall_threshold, self.geometric_wall_threshold, self.geometric_other_threshold)
+        thresholds = (self.wall_threshold, self.geometric_wall_threshold, self.geometric_other_threshold,
+                      self.layout_threshold)
         if min(self.input_wh) < 32 or not all(0.0 <= t <= 1.0 for t in thresholds):
             raise InputError(f'network segmentation config {self}: give an input size >= 32 px '
                              'and thresholds in [0, 1]')
@@ -125,6 +129,13 @@ class Labeller:
         Raises:
             InputError: an input the labeller needs is missing or malformed.
         """
+        return self.label_with_layout(labeller, rgb_hw3, depth_hw, K_33, world_T_cam)[0]
+
+    def label_with_layout(self, labeller: str, rgb_hw3: np.ndarray | None = None, depth_hw: np.ndarray | None = None,
+                          K_33: np.ndarray | None = None,
+                          world_T_cam: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """(`label`'s labels, the empty room's floor (H, W) bool): the layout where the labeller is
+        the network alone (the RGB-only path) and the network has a layout head, else None."""
         if labeller not in LABELLER_INPUTS:
             raise ConfigError(f'unknown labeller {labeller!r}: use one of {", ".join(LABELLER_INPUTS)}')
         if labeller in ('gated', 'network') and self.network is None:
@@ -136,11 +147,12 @@ class Labeller:
         if missing:
             raise InputError(f'the {labeller} labeller needs {", ".join(missing)}')
         if labeller == 'all_wall':
-            return np.full(depth_hw.shape, LABEL_WALL, np.uint8)
+            return np.full(depth_hw.shape, LABEL_WALL, np.uint8), None
         if labeller == 'network':
-            return self.network.segment(rgb_hw3)
+            segmentation = self.network.segment_full(rgb_hw3)
+            return segmentation.labels_hw, segmentation.layout_floor_hw
         if labeller == 'gated':
             if rgb_hw3.shape[:2] != depth_hw.shape:
                 rgb_hw3 = cv2.resize(rgb_hw3, depth_hw.shape[::-1], interpolation=cv2.INTER_AREA)
-            return self.network.segment(rgb_hw3, depth_hw, K_33, world_T_cam)
-        return self.geometric.segment(depth_hw, K_33, world_T_cam)
+            return self.network.segment(rgb_hw3, depth_hw, K_33, world_T_cam), None
+        return self.geometric.segment(depth_hw, K_33, world_T_cam), None

@@ -24,11 +24,13 @@ from .pspnet import PSPNet, normalize_rgb
 class Segmentation:
     """labels_hw: (H, W) uint8 codes (0 other, 1 floor, 2 wall, 3 ceiling); wall_probability_hw:
     (H, W) float32 network wall probability; geometric_hw: (H, W) uint8 geometric labels, or None
-    when no depth was given."""
+    when no depth was given; layout_floor_hw: (H, W) bool, the empty room's floor (a network with a
+    layout head; None without one)."""
 
     labels_hw: np.ndarray
     wall_probability_hw: np.ndarray
     geometric_hw: np.ndarray | None
+    layout_floor_hw: np.ndarray | None = None
 
 
 class NetworkSegmenter:
@@ -47,6 +49,11 @@ class NetworkSegmenter:
 
     def probabilities(self, rgb_hw3: np.ndarray) -> np.ndarray:
         """(H, W, 3) uint8 RGB -> (H, W, 4) float32 class probabilities."""
+        return self.outputs(rgb_hw3)[..., :self.model.config.num_classes]
+
+    def outputs(self, rgb_hw3: np.ndarray) -> np.ndarray:
+        """(H, W, 3) uint8 RGB -> (H, W, num_outputs) float32: the class probabilities, then the
+        probability of the empty room's floor where the network has a layout head."""
         rgb_hw3 = np.asarray(rgb_hw3)
         if rgb_hw3.ndim != 3 or rgb_hw3.shape[2] != 3 or rgb_hw3.dtype != np.uint8:
             raise InputError(f'segmentation needs an (H, W, 3) uint8 RGB image, got {rgb_hw3.shape} {rgb_hw3.dtype}')
@@ -55,10 +62,13 @@ class NetworkSegmenter:
             if (w, h) != self.config.input_wh else rgb_hw3
         with torch.inference_mode():
             rgb_b3hw = normalize_rgb(torch.from_numpy(np.require(input_hw3, requirements=('C', 'W')))[None].to(self.device))
-            probs_hw4 = torch.softmax(self.model(rgb_b3hw), dim=1)[0].permute(1, 2, 0).float().cpu().numpy()
+            logits_bkhw = self.model(rgb_b3hw)
+            k = self.model.config.num_classes
+            probs_bkhw = torch.cat([torch.softmax(logits_bkhw[:, :k], dim=1), torch.sigmoid(logits_bkhw[:, k:])], dim=1)
+            probs_hwk = probs_bkhw[0].permute(1, 2, 0).float().cpu().numpy()
         if (w, h) != self.config.input_wh:
-            probs_hw4 = cv2.resize(probs_hw4, (w, h), interpolation=cv2.INTER_LINEAR)
-        return probs_hw4
+            probs_hwk = cv2.resize(probs_hwk, (w, h), interpolation=cv2.INTER_LINEAR)
+        return probs_hwk
 
     def segment_full(self, rgb_hw3: np.ndarray, depth_hw: np.ndarray | None = None, K_33: np.ndarray | None = None,
                      world_T_cam: np.ndarray | None = None) -> Segmentation:
@@ -69,15 +79,17 @@ class NetworkSegmenter:
             depth_hw: optional (H, W) float32 metres (0 = none), registered to the RGB; needs K_33 (3x3)
                 and world_T_cam (4x4, optical -> z-up world) too.
         """
-        probs_hw4 = self.probabilities(rgb_hw3)
-        wall_probability_hw = probs_hw4[..., LABEL_WALL]
-        others_hw3 = probs_hw4.copy()
-        others_hw3[..., LABEL_WALL] = -1.0
-        labels_hw = np.argmax(others_hw3, axis=-1).astype(np.uint8)    # best non-wall class
+        outputs_hwk = self.outputs(rgb_hw3)
         c = self.config
+        k = self.model.config.num_classes
+        layout_floor_hw = outputs_hwk[..., k] > c.layout_threshold if self.model.config.layout_head else None
+        wall_probability_hw = outputs_hwk[..., LABEL_WALL]
+        others_hwk = outputs_hwk[..., :k].copy()
+        others_hwk[..., LABEL_WALL] = -1.0
+        labels_hw = np.argmax(others_hwk, axis=-1).astype(np.uint8)    # best non-wall class
         if depth_hw is None:
             labels_hw[wall_probability_hw > c.wall_threshold] = LABEL_WALL
-            return Segmentation(labels_hw, wall_probability_hw, None)
+            return Segmentation(labels_hw, wall_probability_hw, None, layout_floor_hw)
         if K_33 is None or world_T_cam is None:
             raise InputError('geometry gating needs K_33 and world_T_cam with the depth: pass all three or none')
         if depth_hw.shape != rgb_hw3.shape[:2]:
@@ -91,7 +103,7 @@ class NetworkSegmenter:
         labels_hw[wall_probability_hw > threshold_hw] = LABEL_WALL
         level_hw = has_depth_hw & ((geometric_hw == LABEL_FLOOR) | (geometric_hw == LABEL_CEILING))
         labels_hw[level_hw] = geometric_hw[level_hw]
-        return Segmentation(labels_hw, wall_probability_hw, geometric_hw)
+        return Segmentation(labels_hw, wall_probability_hw, geometric_hw, layout_floor_hw)
 
     def segment(self, rgb_hw3: np.ndarray, depth_hw: np.ndarray | None = None, K_33: np.ndarray | None = None,
                 world_T_cam: np.ndarray | None = None) -> np.ndarray:

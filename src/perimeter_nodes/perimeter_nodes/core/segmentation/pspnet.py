@@ -36,7 +36,12 @@ class PSPNetConfig:
     dilated by 2 and 4, the paper's setting) or 16 (stage 4 dilated by 2); pyramid_bins: pooled grid
     sizes of the pyramid module; head_channels: width of the 3x3 conv after the pyramid;
     dropout: before the classifier; num_classes: 4 (other, floor, wall, ceiling); decoder_channels:
-    width of the stride-4 decoder (0: none, the paper's PSPNet classifies at the output stride)."""
+    width of the stride-4 decoder (0: none, the paper's PSPNet classifies at the output stride);
+    layout_head: a second head on the pyramid's features, as wide as the classes' (a 3x3 conv,
+    dropout, a 1x1 conv), whose one output follows the classes': the logit of the empty room's
+    floor (the floor with the furniture looked through, up to the walls' foot: `empty_floor_mask`).
+    A head of its own, so that it can be trained with everything else frozen and the classes kept
+    exactly (`TrainConfig.layout_only`)."""
 
     backbone: str = 'resnet18'
     base_width: int = 32
@@ -46,6 +51,7 @@ class PSPNetConfig:
     dropout: float = 0.1
     num_classes: int = NUM_CLASSES
     decoder_channels: int = 0
+    layout_head: bool = False
 
     def __post_init__(self) -> None:
         if self.backbone not in BACKBONES:
@@ -60,7 +66,13 @@ class PSPNetConfig:
     def as_dict(self) -> dict:
         return {'backbone': self.backbone, 'base_width': self.base_width, 'output_stride': self.output_stride,
                 'pyramid_bins': list(self.pyramid_bins), 'head_channels': self.head_channels,
-                'dropout': self.dropout, 'num_classes': self.num_classes, 'decoder_channels': self.decoder_channels}
+                'dropout': self.dropout, 'num_classes': self.num_classes, 'decoder_channels': self.decoder_channels,
+                'layout_head': self.layout_head}
+
+    @property
+    def num_outputs(self) -> int:
+        """Output channels: the class logits, then the layout logit where there is one."""
+        return self.num_classes + int(self.layout_head)
 
     @classmethod
     def from_dict(cls, values: dict) -> 'PSPNetConfig':
@@ -74,7 +86,8 @@ class PSPNetConfig:
 # decoder (trained and measured, not shipped: docs/pipeline.md, "Models").
 PRESETS = {
     'pspnet_r50': PSPNetConfig(backbone='resnet50', base_width=64, output_stride=8, head_channels=512),
-    'pspnet_r18': PSPNetConfig(backbone='resnet18', base_width=32, output_stride=16, head_channels=128),
+    'pspnet_r18': PSPNetConfig(backbone='resnet18', base_width=32, output_stride=16, head_channels=128,
+                               layout_head=True),
     'pspnet_r18_decoder': PSPNetConfig(backbone='resnet18', base_width=32, output_stride=16, head_channels=128,
                                        decoder_channels=48),
 }
@@ -182,7 +195,8 @@ class PyramidPooling(nn.Module):
 
 
 class PSPNet(nn.Module):
-    """(B, 3, H, W) normalised RGB -> (B, num_classes, H, W) logits (before softmax).
+    """(B, 3, H, W) normalised RGB -> (B, num_outputs, H, W) logits (before softmax; the layout
+    logit, where there is one, before a sigmoid).
 
     Normalise with `normalize_rgb` (uint8 RGB -> zero-mean unit-range floats).
     """
@@ -200,13 +214,22 @@ class PSPNet(nn.Module):
         else:
             head += [nn.Dropout2d(config.dropout), nn.Conv2d(config.head_channels, config.num_classes, 1)]
         self.head = nn.Sequential(*head)
+        self.layout = nn.Sequential(_conv_bn_relu(self.pyramid.out_channels, config.head_channels, 3),
+                                    nn.Dropout2d(config.dropout), nn.Conv2d(config.head_channels, 1, 1)) \
+            if config.layout_head else None
 
     def forward(self, rgb_b3hw: torch.Tensor) -> torch.Tensor:
         low_bchw, features_bchw = self.backbone(rgb_b3hw)
-        logits_bkhw = self.head(self.pyramid(features_bchw))
+        pooled_bchw = self.pyramid(features_bchw)
+        logits_bkhw = self.head(pooled_bchw)
         if self.decoder is not None:
             logits_bkhw = self.decoder(low_bchw, logits_bkhw)
-        return F.interpolate(logits_bkhw, size=rgb_b3hw.shape[-2:], mode='bilinear', align_corners=False)
+        size = rgb_b3hw.shape[-2:]
+        logits_bkhw = F.interpolate(logits_bkhw, size=size, mode='bilinear', align_corners=False)
+        if self.layout is None:
+            return logits_bkhw
+        layout_b1hw = F.interpolate(self.layout(pooled_bchw), size=size, mode='bilinear', align_corners=False)
+        return torch.cat([logits_bkhw, layout_b1hw], dim=1)
 
 
 class Decoder(nn.Module):

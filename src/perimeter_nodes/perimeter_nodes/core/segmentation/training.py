@@ -3,8 +3,9 @@ plus real pseudo-labels.
 
 Each batch mixes augmented crops of the cached synthetic frames with a share of real frames whose
 labels come from the geometric labeller on the sensor depth (train split of each capture).
-Cross-entropy (IGNORE_LABEL pixels excluded) weighted up near class boundaries, AdamW with linear
-warm-up and polynomial decay.
+Cross-entropy (IGNORE_LABEL pixels excluded) weighted up near class boundaries, and for a network
+with a layout head the binary cross-entropy of the empty room's floor on the synthetic frames
+(`layout_loss`); AdamW with linear warm-up and polynomial decay.
 A checkpoint (model + optimizer + iteration) is written to the run folder every few hundred
 iterations and training resumes from it (also with a changed iteration count); the best model on
 the validation frames (synthetic validation rooms and the real validation split) is exported
@@ -46,7 +47,10 @@ class TrainConfig:
     initialisation (continued training; same architecture as `model`, or the same without the
     decoder); boundary_weight / boundary_radius_px / class_weights (other, floor, wall, ceiling):
     `boundary_weighted_loss`; freeze_backbone: train the pyramid and the head only, the backbone's
-    weights and batch-norm statistics kept as init_from has them."""
+    weights and batch-norm statistics kept as init_from has them; layout_weight: the layout loss
+    (`layout_loss`, synthetic frames only) beside the classes' of a network with a layout head;
+    layout_only: train its layout head alone, all else (batch-norm statistics too) kept as
+    init_from has it, so that the classes come out exactly as they went in."""
 
     model: str = 'pspnet_r18'
     run_dir: Path = Path('runs/seg')
@@ -71,17 +75,24 @@ class TrainConfig:
     boundary_radius_px: int = 2
     class_weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
     freeze_backbone: bool = False
+    layout_weight: float = 1.0
+    layout_only: bool = False
 
     def __post_init__(self) -> None:
         if self.model not in PRESETS:
             raise ConfigError(f'model {self.model!r} is unknown: use one of {sorted(PRESETS)}')
         if self.iterations < 1 or self.batch_size < 1 or not 0.0 <= self.real_fraction < 1.0:
             raise ConfigError('need iterations >= 1, batch_size >= 1 and 0 <= real_fraction < 1')
-        if len(self.class_weights) != 4 or min(self.class_weights) <= 0 or self.boundary_weight <= 0:
-            raise ConfigError(f'need four class weights > 0 (other, floor, wall, ceiling) and boundary_weight > 0, '
-                              f'got {self.class_weights} and {self.boundary_weight}')
-        if self.freeze_backbone and self.init_from is None:
-            raise ConfigError('freeze_backbone keeps the backbone of init_from: give init_from (--init-from)')
+        if len(self.class_weights) != 4 or min(self.class_weights) <= 0 or self.boundary_weight <= 0 \
+                or self.layout_weight <= 0:
+            raise ConfigError(f'need four class weights > 0 (other, floor, wall, ceiling), boundary_weight > 0 and '
+                              f'layout_weight > 0, got {self.class_weights}, {self.boundary_weight} and '
+                              f'{self.layout_weight}')
+        if (self.freeze_backbone or self.layout_only) and self.init_from is None:
+            raise ConfigError('freeze_backbone and layout_only keep the weights of init_from: give init_from '
+                              '(--init-from)')
+        if self.layout_only and not PRESETS[self.model].layout_head:
+            raise ConfigError(f'layout_only trains the layout head, which {self.model} lacks')
         if self.real_fraction > 0 and not self.real_captures:
             raise ConfigError('real_fraction > 0 needs real_captures (or set real_fraction 0)')
 
@@ -107,13 +118,13 @@ class _Pools:
         with progress_factory(total=n, desc='render synthetic train frames', unit='frame') as bar:
             write_synthetic_cache(train_dir, SYNTHETIC_TRAIN_SEED, config.synthetic_rooms, config.frames_per_room,
                                   w, h, bar)
-        self.synthetic_rgb_nhw3, self.synthetic_labels_nhw = read_synthetic_cache(train_dir)
+        self.synthetic_rgb_nhw3, self.synthetic_labels_nhw, self.synthetic_layout_nhw = read_synthetic_cache(train_dir)
         val_dir = run_dir / f'synthetic_s{SYNTHETIC_VAL_SEED}_{w}x{h}'
         with progress_factory(total=config.val_rooms * max(1, config.frames_per_room // 2),
                               desc='render synthetic val frames', unit='frame') as bar:
             write_synthetic_cache(val_dir, SYNTHETIC_VAL_SEED, config.val_rooms, max(1, config.frames_per_room // 2),
                                   w, h, bar)
-        self.val = {'synthetic': read_synthetic_cache(val_dir)}
+        self.val = {'synthetic': read_synthetic_cache(val_dir)[:2]}
         real_rgb, real_labels = [], []
         for fmt, folder in config.real_captures:
             arrays = cached_pseudo_labels(run_dir / f'pseudo_{Path(folder).name}_{w}x{h}.npz', fmt, Path(folder), w, h)
@@ -123,21 +134,25 @@ class _Pools:
         self.real_rgb_nhw3 = np.concatenate(real_rgb) if real_rgb else None
         self.real_labels_nhw = np.concatenate(real_labels) if real_labels else None
 
-    def batch(self, config: TrainConfig, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-        """(B, H, W, 3) uint8 RGB and (B, H, W) int64 labels of augmented crops."""
+    def batch(self, config: TrainConfig, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(B, H, W, 3) uint8 RGB, (B, H, W) int64 labels and (B, H, W) int64 floor layout (1 the
+        empty room's floor, 0 not, IGNORE_LABEL unknown: real frames) of augmented crops."""
         n_real = int(round(config.batch_size * config.real_fraction)) if self.real_rgb_nhw3 is not None else 0
-        rgb, labels = [], []
+        rgb, maps = [], []
         for k in range(config.batch_size):
             if k < n_real:
                 i = int(rng.integers(len(self.real_rgb_nhw3)))
-                frame = (self.real_rgb_nhw3[i], self.real_labels_nhw[i])
+                labels_hw = self.real_labels_nhw[i]
+                rgb_hw3, layout_hw = self.real_rgb_nhw3[i], np.full_like(labels_hw, IGNORE_LABEL)
             else:
                 i = int(rng.integers(len(self.synthetic_rgb_nhw3)))
-                frame = (np.asarray(self.synthetic_rgb_nhw3[i]), np.asarray(self.synthetic_labels_nhw[i]))
-            rgb_hw3, labels_hw = augment(*frame, rng, config.augment)
+                rgb_hw3, labels_hw = np.asarray(self.synthetic_rgb_nhw3[i]), np.asarray(self.synthetic_labels_nhw[i])
+                layout_hw = np.asarray(self.synthetic_layout_nhw[i])
+            rgb_hw3, maps_hw2 = augment(rgb_hw3, np.stack([labels_hw, layout_hw], axis=-1), rng, config.augment)
             rgb.append(rgb_hw3)
-            labels.append(labels_hw)
-        return torch.from_numpy(np.stack(rgb)), torch.from_numpy(np.stack(labels).astype(np.int64))
+            maps.append(maps_hw2)
+        maps_bhw2 = torch.from_numpy(np.stack(maps).astype(np.int64))
+        return torch.from_numpy(np.stack(rgb)), maps_bhw2[..., 0], maps_bhw2[..., 1]
 
 
 def boundary_weighted_loss(logits_bkhw: torch.Tensor, labels_bhw: torch.Tensor, weight: float,
@@ -162,6 +177,22 @@ def boundary_weighted_loss(logits_bkhw: torch.Tensor, labels_bhw: torch.Tensor, 
     return (per_pixel_bhw * weight_bhw).sum() / weight_bhw.sum().clamp(min=1.0)
 
 
+def layout_loss(logits_bhw: torch.Tensor, layout_bhw: torch.Tensor, weight: float, radius_px: int) -> torch.Tensor:
+    """Binary cross-entropy of the layout logit against the empty room's floor (1 / 0; IGNORE_LABEL
+    pixels excluded), the pixels within radius_px of its edge, the walls' foot that the floor scan
+    reads, weighted `weight` times the others."""
+    known_bhw = (layout_bhw != IGNORE_LABEL).float()
+    target_bhw = (layout_bhw == 1).float()
+    per_pixel_bhw = F.binary_cross_entropy_with_logits(logits_bhw, target_bhw, reduction='none')
+    weight_bhw = known_bhw
+    if weight != 1.0 and radius_px > 0:
+        size = 2 * radius_px + 1
+        high_bhw = F.max_pool2d((target_bhw * known_bhw)[:, None], size, stride=1, padding=radius_px)[:, 0]
+        low_bhw = -F.max_pool2d(-(target_bhw + (1 - known_bhw))[:, None], size, stride=1, padding=radius_px)[:, 0]
+        weight_bhw = known_bhw * (1.0 + (weight - 1.0) * (high_bhw != low_bhw).float())
+    return (per_pixel_bhw * weight_bhw).sum() / weight_bhw.sum().clamp(min=1.0)
+
+
 def score_network(model: PSPNet, rgb_nhw3: np.ndarray, labels_nhw: np.ndarray) -> WallScores:
     """Wall scores of the network alone (no geometry) on frames with reference labels (IGNORE_LABEL unscored)."""
     segmenter = NetworkSegmenter(model)
@@ -172,7 +203,11 @@ def score_network(model: PSPNet, rgb_nhw3: np.ndarray, labels_nhw: np.ndarray) -
 
 
 def _train_mode(model: PSPNet, config: TrainConfig) -> None:
-    """Training mode, a frozen backbone (its batch-norm statistics too) excepted."""
+    """Training mode, the frozen parts (their batch-norm statistics too) excepted."""
+    if config.layout_only:
+        model.eval()
+        model.layout.train()
+        return
     model.train()
     if config.freeze_backbone:
         model.backbone.eval()
@@ -212,6 +247,9 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
     model = PSPNet(PRESETS[config.model]).to(device)
     if config.freeze_backbone:
         model.backbone.requires_grad_(False)
+    if config.layout_only:
+        model.requires_grad_(False)
+        model.layout.requires_grad_(True)
     optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=config.learning_rate,
                                   weight_decay=config.weight_decay)
     best_path = run_dir / f'{config.model}_best.pt'
@@ -227,11 +265,16 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
                           unit='it') as bar:
         while iteration < config.iterations:
             rng = np.random.default_rng([config.seed, iteration])
-            rgb_bhw3, labels_bhw = pools.batch(config, rng)
+            rgb_bhw3, labels_bhw, layout_bhw = pools.batch(config, rng)
             set_learning_rate(optimizer, _learning_rate(config, iteration))
-            logits_b4hw = model(normalize_rgb(rgb_bhw3.to(device)))
-            loss = boundary_weighted_loss(logits_b4hw, labels_bhw.to(device), config.boundary_weight,
-                                          config.boundary_radius_px, config.class_weights)
+            logits_bkhw = model(normalize_rgb(rgb_bhw3.to(device)))
+            k = model.config.num_classes
+            loss = torch.zeros((), device=device) if config.layout_only else \
+                boundary_weighted_loss(logits_bkhw[:, :k], labels_bhw.to(device), config.boundary_weight,
+                                       config.boundary_radius_px, config.class_weights)
+            if model.config.layout_head:
+                loss = loss + config.layout_weight * layout_loss(logits_bkhw[:, k], layout_bhw.to(device),
+                                                                 config.boundary_weight, config.boundary_radius_px)
             if not torch.isfinite(loss):
                 raise ModelError(f'training diverged at iteration {iteration} (loss {loss.item()}): '
                                  'lower --lr and delete the run folder to start over')
@@ -274,21 +317,30 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
 def _load_initial_weights(model: PSPNet, weights_path: Path) -> None:
     """Copy the weights of `weights_path` (hash checked against the manifest beside it) into `model`.
     A network without the stride-4 decoder starts one with it: backbone, pyramid and head are
-    copied, the decoder starts fresh (the old classifier is not used)."""
+    copied, the decoder starts fresh (the old classifier is not used). A network without the
+    layout head starts one with it: all is copied, the layout head starts fresh."""
     start = load_segmentation_model(weights_path.stem, weights_path.parent)
     gains_decoder = not start.config.decoder_channels and model.config.decoder_channels \
-        and replace(start.config, decoder_channels=model.config.decoder_channels) == model.config
-    if start.config != model.config and not gains_decoder:
+        and replace(start.config, decoder_channels=model.config.decoder_channels,
+                    layout_head=model.config.layout_head) == model.config
+    gains_layout = not start.config.layout_head and replace(start.config, layout_head=True) == model.config
+    if start.config != model.config and not (gains_decoder or gains_layout):
         raise ConfigError(f'{weights_path} holds a {start.config} network, not the {model.config} being trained: '
                           'pass the --model it was trained as')
+    if gains_layout:
+        missing = model.load_state_dict(start.state_dict(), strict=False).missing_keys
+        if any(not name.startswith('layout.') for name in missing):
+            raise ConfigError(f'{weights_path} lacks {[n for n in missing if not n.startswith("layout.")]}: '
+                              'it cannot start this network')
+        return
     if not gains_decoder:
         model.load_state_dict(start.state_dict())
         return
     shapes = {name: tensor.shape for name, tensor in model.state_dict().items()}
     state = {name: tensor for name, tensor in start.state_dict().items() if shapes.get(name) == tensor.shape}
     missing = model.load_state_dict(state, strict=False).missing_keys
-    if any(not name.startswith('decoder.') for name in missing):
-        raise ConfigError(f'{weights_path} lacks {[n for n in missing if not n.startswith("decoder.")]}: '
+    if any(not name.startswith(('decoder.', 'layout.')) for name in missing):
+        raise ConfigError(f'{weights_path} lacks {[n for n in missing if not n.startswith(("decoder.", "layout."))]}: '
                           'it cannot start this network')
 
 

@@ -114,6 +114,40 @@ def cast_view(scene: SynthScene, intrinsics: Intrinsics, world_T_cam: np.ndarray
     return RayHits(triangle_n.reshape(shape), depth_n.reshape(shape))
 
 
+def empty_floor_mask(outline_n2: np.ndarray, intrinsics: Intrinsics, world_T_cam: np.ndarray,
+                     floor_z_m: float = 0.0) -> np.ndarray:
+    """(H, W) bool: the pixels that would show the floor if the room were empty, the layout of the
+    room's floor. A pixel's ray meets the floor plane z = floor_z_m inside the room before it
+    leaves the outline (a simple polygon (n, 2) in `map` around the camera). Furniture, doors and
+    windows do not count: where a sofa stands against a wall, the mask runs on to the wall's foot
+    behind it, which is what the floor scan needs to place the wall."""
+    outline_n2 = np.asarray(outline_n2, dtype=np.float64)
+    world_T_cam = np.asarray(world_T_cam, dtype=np.float64)
+    if outline_n2.ndim != 2 or outline_n2.shape[0] < 3 or outline_n2.shape[1] != 2:
+        raise InputError(f'the outline must be (n >= 3, 2), got shape {outline_n2.shape}')
+    directions_3n = world_T_cam[:3, :3] @ _camera_rays_3n(intrinsics).astype(np.float64)
+    eye_3 = world_T_cam[:3, 3]
+    down_n = directions_3n[2] < -1e-9
+    horizontal_n = np.hypot(directions_3n[0], directions_3n[1])
+    # horizontal distance from the camera to where each ray meets the floor
+    floor_range_n = np.where(down_n, (floor_z_m - eye_3[2]) / np.where(down_n, directions_3n[2], -1.0), np.inf) \
+        * horizontal_n
+    unit_2n = directions_3n[:2] / np.maximum(horizontal_n, 1e-12)
+    # and to the first outline edge along the ray's bearing (camera + s unit = a + u (b - a), u in [0, 1])
+    wall_range_n = np.full(directions_3n.shape[1], np.inf)
+    for a_2, b_2 in zip(outline_n2, np.roll(outline_n2, -1, axis=0)):
+        edge_2 = b_2 - a_2
+        rel_2 = a_2 - eye_3[:2]
+        det_n = unit_2n[1] * edge_2[0] - unit_2n[0] * edge_2[1]
+        ok_n = np.abs(det_n) > 1e-12
+        det_n = np.where(ok_n, det_n, 1.0)
+        s_n = (rel_2[1] * edge_2[0] - rel_2[0] * edge_2[1]) / det_n
+        u_n = (unit_2n[0] * rel_2[1] - unit_2n[1] * rel_2[0]) / det_n
+        hit_n = ok_n & (s_n > 0) & (u_n >= 0) & (u_n <= 1)
+        wall_range_n = np.where(hit_n & (s_n < wall_range_n), s_n, wall_range_n)
+    return (down_n & (floor_range_n < wall_range_n)).reshape(intrinsics.height, intrinsics.width)
+
+
 def render(scene: SynthScene, intrinsics: Intrinsics, world_T_cam: np.ndarray, rng: np.random.Generator | None = None,
            noise: bool = True, exposure: float = 1.0, sensor: SensorModel = SensorModel()) -> RenderedView:
     """Render the view of a camera at `world_T_cam` (optical frame -> `map`, 4x4).
