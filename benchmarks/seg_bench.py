@@ -103,7 +103,7 @@ def synthetic_scores(labeller: Labeller, rooms: int,
                 contacts['classes'].add(labels_hw, frame.labels_hw)
                 if layout_hw is not None:
                     contacts['layout'].add(labels_hw, frame.labels_hw, layout_hw, frame.layout_hw.astype(bool))
-    return scorers, {name: c for name, c in contacts.items() if c.n_predicted}
+    return scorers, contacts if labeller.network.model.config.layout_head else {'classes': contacts['classes']}
 
 
 def real_scores(labeller: Labeller, arrays: dict) -> tuple[dict[str, WallScorer], dict[str, RangeContactScorer]]:
@@ -127,7 +127,7 @@ def real_scores(labeller: Labeller, arrays: dict) -> tuple[dict[str, WallScorer]
                 contacts['classes'].add(labels_hw, depth_hw, K_33, world_T_cam)
                 if layout_hw is not None:
                     contacts['layout'].add(labels_hw, depth_hw, K_33, world_T_cam, layout_hw)
-    return scorers, {name: c for name, c in contacts.items() if c.n_frames}
+    return scorers, contacts if labeller.network.model.config.layout_head else {'classes': contacts['classes']}
 
 
 

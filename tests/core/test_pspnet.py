@@ -52,7 +52,7 @@ def test_pspnet_shapes_both_backbones(name):
     assert (model.decoder is not None) == (config.decoder_channels > 0)
     expansion = 1 if name.startswith('pspnet_r18') else 4
     assert model.backbone.out_channels == 8 * config.base_width * expansion
-    assert logits_b4hw.shape == (1, 4 + config.layout_head, 48, 64) == (1, config.num_outputs, 48, 64)
+    assert logits_b4hw.shape == (1, 4 + config.layout_head, 48, 64)
 
 
 def test_pyramid_pooling_bins_and_channels():

@@ -52,7 +52,7 @@ class NetworkSegmenter:
         return self.outputs(rgb_hw3)[..., :self.model.config.num_classes]
 
     def outputs(self, rgb_hw3: np.ndarray) -> np.ndarray:
-        """(H, W, 3) uint8 RGB -> (H, W, num_outputs) float32: the class probabilities, then the
+        """(H, W, 3) uint8 RGB -> (H, W, num_classes [+ 1]) float32: the class probabilities, then the
         probability of the empty room's floor where the network has a layout head."""
         rgb_hw3 = np.asarray(rgb_hw3)
         if rgb_hw3.ndim != 3 or rgb_hw3.shape[2] != 3 or rgb_hw3.dtype != np.uint8:

@@ -69,11 +69,6 @@ class PSPNetConfig:
                 'dropout': self.dropout, 'num_classes': self.num_classes, 'decoder_channels': self.decoder_channels,
                 'layout_head': self.layout_head}
 
-    @property
-    def num_outputs(self) -> int:
-        """Output channels: the class logits, then the layout logit where there is one."""
-        return self.num_classes + int(self.layout_head)
-
     @classmethod
     def from_dict(cls, values: dict) -> 'PSPNetConfig':
         known = {k: v for k, v in values.items() if k in cls.__dataclass_fields__}
@@ -195,8 +190,8 @@ class PyramidPooling(nn.Module):
 
 
 class PSPNet(nn.Module):
-    """(B, 3, H, W) normalised RGB -> (B, num_outputs, H, W) logits (before softmax; the layout
-    logit, where there is one, before a sigmoid).
+    """(B, 3, H, W) normalised RGB -> (B, num_classes [+ 1], H, W) logits: the classes' (before
+    softmax), then the layout's where there is a layout head (before a sigmoid).
 
     Normalise with `normalize_rgb` (uint8 RGB -> zero-mean unit-range floats).
     """
