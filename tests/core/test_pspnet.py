@@ -258,6 +258,15 @@ def test_training_starts_from_shipped_weights_with_init_from(tmp_path):
     old = dict(classes_only.named_parameters())
     assert all(torch.equal(with_layout[name], p) for name, p in old.items())
     assert {name for name in with_layout if name not in old} == {n for n in with_layout if n.startswith('layout.')}
+    # ...started as the classes' floor-against-wall log-odds.
+    from perimeter_nodes.core.segmentation.training import _load_initial_weights
+    grown = PSPNet(PRESETS['pspnet_r18'])
+    _load_initial_weights(grown, tmp_path / 'classes' / 'pspnet_r18.pt')
+    rgb_b3hw = torch.randn(1, 3, 64, 80)
+    with torch.inference_mode():
+        logits_b5hw, classes_b4hw = grown.eval()(rgb_b3hw), classes_only(rgb_b3hw)
+    torch.testing.assert_close(logits_b5hw[:, :4], classes_b4hw)
+    torch.testing.assert_close(logits_b5hw[:, 4], classes_b4hw[:, 1] - classes_b4hw[:, 2], atol=1e-4, rtol=1e-4)
 
 
 def test_training_the_layout_head_alone_keeps_the_classes_exactly(tmp_path, frames):
@@ -280,6 +289,50 @@ def test_training_the_layout_head_alone_keeps_the_classes_exactly(tmp_path, fram
         TrainConfig(layout_only=True)
     with pytest.raises(ConfigError, match='lacks'):
         TrainConfig(layout_only=True, model='pspnet_r50', init_from=tmp_path / 'start' / 'pspnet_r18.pt')
+
+
+def test_distillation_loss_is_zero_at_the_teacher_and_pulls_towards_it():
+    from perimeter_nodes.core.segmentation.training import distillation_loss
+    torch.manual_seed(3)
+    teacher_bkhw = torch.randn(2, 4, 5, 6)
+    assert distillation_loss(teacher_bkhw, teacher_bkhw).abs().item() < 1e-6
+    student_bkhw = torch.randn(2, 4, 5, 6, requires_grad=True)
+    loss = distillation_loss(student_bkhw, teacher_bkhw)
+    assert loss.item() > 0.1
+    loss.backward()
+    stepped = distillation_loss(student_bkhw.detach() - 1.0 * student_bkhw.grad, teacher_bkhw)
+    assert stepped.item() < loss.item()
+    # A constant shift of the logits leaves the distribution, and so the loss, unchanged.
+    assert distillation_loss(teacher_bkhw + 3.0, teacher_bkhw).abs().item() < 1e-5
+
+
+def test_distillation_holds_the_classes_while_the_layout_head_learns(tmp_path, frames):
+    from perimeter_nodes.core.segmentation.training import TrainConfig, train
+    torch.manual_seed(9)
+    start = PSPNet(dataclasses.replace(PRESETS['pspnet_r18'], layout_head=False)).eval()
+    save_segmentation_model(start, 'pspnet_r18', tmp_path / 'start', command='test', seed=9, metrics={}, training={})
+    rgb_b3hw = normalize_rgb(torch.from_numpy(frames[0].rgb_hw3)[None])
+    with torch.inference_mode():
+        start_probs = start(rgb_b3hw).softmax(dim=1)
+
+    def class_change(distill_weight: float, name: str) -> float:
+        config = TrainConfig(run_dir=tmp_path / name, size_wh=(80, 64), synthetic_rooms=1, frames_per_room=2,
+                             val_rooms=1, real_fraction=0.0, iterations=8, batch_size=2, learning_rate=3e-2,
+                             eval_every=8, augment=AugmentConfig(crop_hw=(48, 64)),
+                             init_from=tmp_path / 'start' / 'pspnet_r18.pt', distill_weight=distill_weight)
+        train(config, lambda **kwargs: tqdm(disable=True, **kwargs), 'test', tmp_path / name / 'out')
+        tuned = load_segmentation_model('pspnet_r18', tmp_path / name / 'out')
+        with torch.inference_mode():
+            return (tuned(rgb_b3hw)[:, :4].softmax(dim=1) - start_probs).abs().mean().item()
+
+    labels_only, distilled = class_change(0.0, 'labels'), class_change(1.0, 'distilled')
+    assert distilled < 0.5 * labels_only
+    with pytest.raises(ConfigError, match='init_from'):
+        TrainConfig(distill_weight=0.5)
+    with pytest.raises(ConfigError, match=r'\[0, 1\]'):
+        TrainConfig(distill_weight=1.5, init_from=tmp_path / 'start' / 'pspnet_r18.pt')
+    with pytest.raises(ConfigError, match='layout_only'):
+        TrainConfig(distill_weight=0.5, layout_only=True, init_from=tmp_path / 'start' / 'pspnet_r18.pt')
 
 
 def test_a_frozen_backbone_keeps_its_weights_and_statistics(tmp_path):
@@ -435,5 +488,9 @@ def test_range_contact_scorer_checks_each_contact_against_the_sensor_depth():
     assert scores.n_checked == 26 and scores.contacts_per_frame == 30
     assert scores.within_tolerance == pytest.approx(15 / 26)
     assert scores.median_error == pytest.approx(0.0, abs=1e-6)
-    with pytest.raises(InputError, match='sensor depth'):
+    with pytest.raises(InputError, match='no frames'):
         RangeContactScorer(0.0).scores()
+    no_contact = RangeContactScorer(floor_z_m=0.0)
+    no_contact.add(np.full_like(reference_hw, 2), depth_hw, K_33, world_T_cam)     # all wall: nothing read
+    empty = no_contact.scores()
+    assert empty.n_checked == 0 and empty.contacts_per_frame == 0 and np.isnan(empty.within_tolerance)

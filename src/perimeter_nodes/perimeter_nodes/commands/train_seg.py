@@ -69,6 +69,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="loss weight of the layout head (the empty room's floor) beside the classes'")
     p.add_argument('--layout-only', action='store_true',
                    help='with --init-from: train the layout head alone, the classes kept exactly as they are')
+    p.add_argument('--distill-weight', type=float, default=TrainConfig.distill_weight, metavar='D',
+                   help="with --init-from: the classes' loss is (1-D) x the labels' + D x the distillation "
+                        "towards the --init-from network's classes (0: labels only, 1: that network only)")
     p.add_argument('--init-from', type=Path, default=None, metavar='WEIGHTS',
                    help='start from these weights (e.g. models/pspnet_r18.pt, its manifest beside it) instead of '
                         'random ones')
@@ -93,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
                          threads=args.threads, seed=args.seed, init_from=args.init_from,
                          boundary_weight=args.boundary_weight, class_weights=args.class_weights,
                          freeze_backbone=args.freeze_backbone, layout_weight=args.layout_weight,
-                         layout_only=args.layout_only,
+                         layout_only=args.layout_only, distill_weight=args.distill_weight,
                          augment=AugmentConfig(crop_hw=(args.crop[1], args.crop[0])))
     command = 'perimeter train-seg ' + ' '.join(shlex.quote(a) for a in sys.argv[2:])
     result = train(config, lambda **kw: tqdm(mininterval=5.0, **kw), command, args.out)

@@ -180,11 +180,14 @@ class RangeContactScorer:
         self.errors.append(np.asarray(errors))
 
     def scores(self) -> RangeContactScores:
-        errors = np.concatenate(self.errors) if self.errors else np.zeros(0)
-        if len(errors) == 0:
-            raise InputError('no contact had sensor depth to check it: no frames, or no wall/floor contact read')
-        return RangeContactScores(within_tolerance=float((errors <= self.tolerance).mean()),
-                                  median_error=float(np.median(errors)),
+        """The scores so far; within_tolerance and median_error are NaN where no contact had sensor
+        depth to check it (labels that read no wall/floor contact, n_checked 0)."""
+        if self.n_frames == 0:
+            raise InputError('no frames were added: add() frames with sensor depth before scores()')
+        errors = np.concatenate(self.errors)
+        checked = len(errors) > 0
+        return RangeContactScores(within_tolerance=float((errors <= self.tolerance).mean()) if checked else np.nan,
+                                  median_error=float(np.median(errors)) if checked else np.nan,
                                   contacts_per_frame=self.n_contacts / max(self.n_frames, 1),
                                   tolerance=self.tolerance, n_checked=len(errors))
 

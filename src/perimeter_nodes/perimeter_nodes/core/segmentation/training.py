@@ -5,7 +5,8 @@ Each batch mixes augmented crops of the cached synthetic frames with a share of 
 labels come from the geometric labeller on the sensor depth (train split of each capture).
 Cross-entropy (IGNORE_LABEL pixels excluded) weighted up near class boundaries, and for a network
 with a layout head the binary cross-entropy of the empty room's floor on the synthetic frames
-(`layout_loss`); AdamW with linear warm-up and polynomial decay.
+(`layout_loss`); optionally the classes held to the starting network's by distillation
+(`distillation_loss`); AdamW with linear warm-up and polynomial decay.
 A checkpoint (model + optimizer + iteration) is written to the run folder every few hundred
 iterations and training resumes from it (also with a changed iteration count); the best model on
 the validation frames (synthetic validation rooms and the real validation split) is exported
@@ -22,6 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from ..errors import ConfigError, ModelError
+from ..types import LABEL_FLOOR, LABEL_WALL
 from ..training import RunCheckpoint, learning_rate, set_learning_rate, training_device
 from ..weights import load_checkpoint, save_checkpoint, sha256_of
 from .data import (IGNORE_LABEL, AugmentConfig, augment, cached_pseudo_labels, read_synthetic_cache,
@@ -50,7 +52,11 @@ class TrainConfig:
     weights and batch-norm statistics kept as init_from has them; layout_weight: the layout loss
     (`layout_loss`, synthetic frames only) beside the classes' of a network with a layout head;
     layout_only: train its layout head alone, all else (batch-norm statistics too) kept as
-    init_from has it, so that the classes come out exactly as they went in."""
+    init_from has it, so that the classes come out exactly as they went in; distill_weight d in
+    [0, 1]: the classes' loss is (1 - d) x the labels' + d x `distillation_loss` towards init_from's
+    classes on the same crops, so a network learning its layout (which moves the shared features)
+    keeps the classes it started with, where the labels alone would move them too (1: the classes
+    learn from init_from alone)."""
 
     model: str = 'pspnet_r18'
     run_dir: Path = Path('runs/seg')
@@ -77,6 +83,7 @@ class TrainConfig:
     freeze_backbone: bool = False
     layout_weight: float = 1.0
     layout_only: bool = False
+    distill_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if self.model not in PRESETS:
@@ -88,9 +95,13 @@ class TrainConfig:
             raise ConfigError(f'need four class weights > 0 (other, floor, wall, ceiling), boundary_weight > 0 and '
                               f'layout_weight > 0, got {self.class_weights}, {self.boundary_weight} and '
                               f'{self.layout_weight}')
-        if (self.freeze_backbone or self.layout_only) and self.init_from is None:
-            raise ConfigError('freeze_backbone and layout_only keep the weights of init_from: give init_from '
-                              '(--init-from)')
+        if not 0.0 <= self.distill_weight <= 1.0:
+            raise ConfigError(f'distill_weight must lie in [0, 1], got {self.distill_weight}')
+        if (self.freeze_backbone or self.layout_only or self.distill_weight > 0) and self.init_from is None:
+            raise ConfigError('freeze_backbone, layout_only and distill_weight keep to the weights of init_from: '
+                              'give init_from (--init-from)')
+        if self.layout_only and self.distill_weight > 0:
+            raise ConfigError('layout_only keeps the classes exactly: distill_weight has nothing to do, leave it 0')
         if self.layout_only and not PRESETS[self.model].layout_head:
             raise ConfigError(f'layout_only trains the layout head, which {self.model} lacks')
         if self.real_fraction > 0 and not self.real_captures:
@@ -193,6 +204,14 @@ def layout_loss(logits_bhw: torch.Tensor, layout_bhw: torch.Tensor, weight: floa
     return (per_pixel_bhw * weight_bhw).sum() / weight_bhw.sum().clamp(min=1.0)
 
 
+def distillation_loss(logits_bkhw: torch.Tensor, teacher_logits_bkhw: torch.Tensor) -> torch.Tensor:
+    """Mean over pixels of KL(teacher || network) between the class distributions (temperature 1):
+    zero where the network's classes equal the teacher's."""
+    teacher_bkhw = F.softmax(teacher_logits_bkhw, dim=1)
+    kl_bkhw = teacher_bkhw * (F.log_softmax(teacher_logits_bkhw, dim=1) - F.log_softmax(logits_bkhw, dim=1))
+    return kl_bkhw.sum(dim=1).mean()
+
+
 def score_network(model: PSPNet, rgb_nhw3: np.ndarray, labels_nhw: np.ndarray) -> WallScores:
     """Wall scores of the network alone (no geometry) on frames with reference labels (IGNORE_LABEL unscored)."""
     segmenter = NetworkSegmenter(model)
@@ -260,6 +279,10 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
         iteration, best = resumed['iteration'], resumed['best']
     elif config.init_from is not None:
         _load_initial_weights(model, Path(config.init_from))
+    teacher = None
+    if config.distill_weight > 0:
+        teacher = load_segmentation_model(Path(config.init_from).stem, Path(config.init_from).parent).to(device)
+        teacher.eval().requires_grad_(False)
     _train_mode(model, config)
     with progress_factory(total=config.iterations, initial=iteration, desc=f'train {config.model}',
                           unit='it') as bar:
@@ -267,11 +290,18 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
             rng = np.random.default_rng([config.seed, iteration])
             rgb_bhw3, labels_bhw, layout_bhw = pools.batch(config, rng)
             set_learning_rate(optimizer, _learning_rate(config, iteration))
-            logits_bkhw = model(normalize_rgb(rgb_bhw3.to(device)))
+            input_bchw = normalize_rgb(rgb_bhw3.to(device))
+            logits_bkhw = model(input_bchw)
             k = model.config.num_classes
-            loss = torch.zeros((), device=device) if config.layout_only else \
-                boundary_weighted_loss(logits_bkhw[:, :k], labels_bhw.to(device), config.boundary_weight,
-                                       config.boundary_radius_px, config.class_weights)
+            loss = torch.zeros((), device=device)
+            if not config.layout_only and config.distill_weight < 1:
+                loss = (1 - config.distill_weight) * boundary_weighted_loss(
+                    logits_bkhw[:, :k], labels_bhw.to(device), config.boundary_weight, config.boundary_radius_px,
+                    config.class_weights)
+            if teacher is not None:
+                with torch.no_grad():
+                    teacher_bkhw = teacher(input_bchw)[:, :k]
+                loss = loss + config.distill_weight * distillation_loss(logits_bkhw[:, :k], teacher_bkhw)
             if model.config.layout_head:
                 loss = loss + config.layout_weight * layout_loss(logits_bkhw[:, k], layout_bhw.to(device),
                                                                  config.boundary_weight, config.boundary_radius_px)
@@ -318,7 +348,8 @@ def _load_initial_weights(model: PSPNet, weights_path: Path) -> None:
     """Copy the weights of `weights_path` (hash checked against the manifest beside it) into `model`.
     A network without the stride-4 decoder starts one with it: backbone, pyramid and head are
     copied, the decoder starts fresh (the old classifier is not used). A network without the
-    layout head starts one with it: all is copied, the layout head starts fresh."""
+    layout head starts one with it: all is copied, and the layout head starts as the class head's
+    floor-against-wall log-odds (`_start_layout_from_classes`)."""
     start = load_segmentation_model(weights_path.stem, weights_path.parent)
     gains_decoder = not start.config.decoder_channels and model.config.decoder_channels \
         and replace(start.config, decoder_channels=model.config.decoder_channels,
@@ -332,6 +363,7 @@ def _load_initial_weights(model: PSPNet, weights_path: Path) -> None:
         if any(not name.startswith('layout.') for name in missing):
             raise ConfigError(f'{weights_path} lacks {[n for n in missing if not n.startswith("layout.")]}: '
                               'it cannot start this network')
+        _start_layout_from_classes(model)
         return
     if not gains_decoder:
         model.load_state_dict(start.state_dict())
@@ -342,6 +374,21 @@ def _load_initial_weights(model: PSPNet, weights_path: Path) -> None:
     if any(not name.startswith(('decoder.', 'layout.')) for name in missing):
         raise ConfigError(f'{weights_path} lacks {[n for n in missing if not n.startswith(("decoder.", "layout."))]}: '
                           'it cannot start this network')
+
+
+def _start_layout_from_classes(model: PSPNet) -> None:
+    """Start the layout head as a copy of the class head whose output is the floor's logit less the
+    wall's: the layout then begins as "floor rather than wall", true of the empty room's floor
+    wherever the classes see floor, and has only to learn where furniture hides it (a head started
+    at random has to learn the floor itself, and from frozen features learns it poorly). A network
+    with the decoder, whose class head has no classifier of its own, keeps the fresh head."""
+    if model.decoder is not None or model.layout is None:
+        return
+    with torch.no_grad():
+        model.layout[0].load_state_dict(model.head[0].state_dict())
+        classifier, layout = model.head[2], model.layout[2]
+        layout.weight.copy_(classifier.weight[LABEL_FLOOR:LABEL_FLOOR + 1] - classifier.weight[LABEL_WALL:LABEL_WALL + 1])
+        layout.bias.copy_(classifier.bias[LABEL_FLOOR:LABEL_FLOOR + 1] - classifier.bias[LABEL_WALL:LABEL_WALL + 1])
 
 
 def _config_key(config: TrainConfig) -> str:
