@@ -130,8 +130,6 @@ def real_scores(labeller: Labeller, arrays: dict) -> tuple[dict[str, WallScorer]
     return scorers, contacts if labeller.network.model.config.layout_head else {'classes': contacts['classes']}
 
 
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--data', type=Path, default=default_data_dir(), help='folder of the real captures')

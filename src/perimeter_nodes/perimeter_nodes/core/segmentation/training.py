@@ -23,8 +23,8 @@ import torch
 import torch.nn.functional as F
 
 from ..errors import ConfigError, ModelError
-from ..types import LABEL_FLOOR, LABEL_WALL
 from ..training import RunCheckpoint, learning_rate, set_learning_rate, training_device
+from ..types import LABEL_FLOOR, LABEL_WALL
 from ..weights import load_checkpoint, save_checkpoint, sha256_of
 from .data import (IGNORE_LABEL, AugmentConfig, augment, cached_pseudo_labels, read_synthetic_cache,
                    write_synthetic_cache)
@@ -54,9 +54,9 @@ class TrainConfig:
     layout_only: train its layout head alone, all else (batch-norm statistics too) kept as
     init_from has it, so that the classes come out exactly as they went in; distill_weight d in
     [0, 1]: the classes' loss is (1 - d) x the labels' + d x `distillation_loss` towards init_from's
-    classes on the same crops, so a network learning its layout (which moves the shared features)
-    keeps the classes it started with, where the labels alone would move them too (1: the classes
-    learn from init_from alone)."""
+    classes on the same crops, to hold the classes near those it started with while the layout
+    moves the shared features (1: the classes learn from init_from alone; measured in
+    docs/benchmarks.md, it slows their drift on real frames but does not stop it)."""
 
     model: str = 'pspnet_r18'
     run_dir: Path = Path('runs/seg')
