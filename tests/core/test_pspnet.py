@@ -315,11 +315,12 @@ def test_distillation_holds_the_classes_while_the_layout_head_learns(tmp_path, f
     with torch.inference_mode():
         start_probs = start(rgb_b3hw).softmax(dim=1)
 
-    def class_change(distill_weight: float, name: str) -> float:
+    def class_change(distill_weight: float, name: str, freeze_batchnorm: bool = False) -> float:
         config = TrainConfig(run_dir=tmp_path / name, size_wh=(80, 64), synthetic_rooms=1, frames_per_room=2,
                              val_rooms=1, real_fraction=0.0, iterations=8, batch_size=2, learning_rate=3e-2,
                              eval_every=8, augment=AugmentConfig(crop_hw=(48, 64)),
-                             init_from=tmp_path / 'start' / 'pspnet_r18.pt', distill_weight=distill_weight)
+                             init_from=tmp_path / 'start' / 'pspnet_r18.pt', distill_weight=distill_weight,
+                             freeze_batchnorm=freeze_batchnorm)
         train(config, lambda **kwargs: tqdm(disable=True, **kwargs), 'test', tmp_path / name / 'out')
         tuned = load_segmentation_model('pspnet_r18', tmp_path / name / 'out')
         with torch.inference_mode():
@@ -327,6 +328,11 @@ def test_distillation_holds_the_classes_while_the_layout_head_learns(tmp_path, f
 
     labels_only, distilled = class_change(0.0, 'labels'), class_change(1.0, 'distilled')
     assert distilled < 0.5 * labels_only
+    # With the batch-norm statistics frozen too, they come out as they went in.
+    class_change(1.0, 'frozen_statistics', freeze_batchnorm=True)
+    tuned = load_segmentation_model('pspnet_r18', tmp_path / 'frozen_statistics' / 'out').state_dict()
+    statistics = [name for name in start.state_dict() if name.endswith(('running_mean', 'running_var'))]
+    assert statistics and all(torch.equal(tuned[name], start.state_dict()[name]) for name in statistics)
     with pytest.raises(ConfigError, match='init_from'):
         TrainConfig(distill_weight=0.5)
     with pytest.raises(ConfigError, match=r'\[0, 1\]'):

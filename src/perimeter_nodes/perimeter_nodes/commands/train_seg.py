@@ -72,6 +72,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--distill-weight', type=float, default=TrainConfig.distill_weight, metavar='D',
                    help="with --init-from: the classes' loss is (1-D) x the labels' + D x the distillation "
                         "towards the --init-from network's classes (0: labels only, 1: that network only)")
+    p.add_argument('--freeze-batchnorm', action='store_true',
+                   help="with --init-from: every batch-norm layer keeps that network's statistics")
     p.add_argument('--init-from', type=Path, default=None, metavar='WEIGHTS',
                    help='start from these weights (e.g. models/pspnet_r18.pt, its manifest beside it) instead of '
                         'random ones')
@@ -97,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
                          boundary_weight=args.boundary_weight, class_weights=args.class_weights,
                          freeze_backbone=args.freeze_backbone, layout_weight=args.layout_weight,
                          layout_only=args.layout_only, distill_weight=args.distill_weight,
+                         freeze_batchnorm=args.freeze_batchnorm,
                          augment=AugmentConfig(crop_hw=(args.crop[1], args.crop[0])))
     command = 'perimeter train-seg ' + ' '.join(shlex.quote(a) for a in sys.argv[2:])
     result = train(config, lambda **kw: tqdm(mininterval=5.0, **kw), command, args.out)

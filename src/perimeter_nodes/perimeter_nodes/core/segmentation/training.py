@@ -56,7 +56,9 @@ class TrainConfig:
     [0, 1]: the classes' loss is (1 - d) x the labels' + d x `distillation_loss` towards init_from's
     classes on the same crops, to hold the classes near those it started with while the layout
     moves the shared features (1: the classes learn from init_from alone; measured in
-    docs/benchmarks.md, it slows their drift on real frames but does not stop it)."""
+    docs/benchmarks.md, it slows their drift on real frames but does not stop it); freeze_batchnorm:
+    every batch-norm layer keeps init_from's statistics (normalises with them in training too),
+    so the mix of the training batches does not move what the network does on real frames."""
 
     model: str = 'pspnet_r18'
     run_dir: Path = Path('runs/seg')
@@ -84,6 +86,7 @@ class TrainConfig:
     layout_weight: float = 1.0
     layout_only: bool = False
     distill_weight: float = 0.0
+    freeze_batchnorm: bool = False
 
     def __post_init__(self) -> None:
         if self.model not in PRESETS:
@@ -97,9 +100,10 @@ class TrainConfig:
                               f'{self.layout_weight}')
         if not 0.0 <= self.distill_weight <= 1.0:
             raise ConfigError(f'distill_weight must lie in [0, 1], got {self.distill_weight}')
-        if (self.freeze_backbone or self.layout_only or self.distill_weight > 0) and self.init_from is None:
-            raise ConfigError('freeze_backbone, layout_only and distill_weight keep to the weights of init_from: '
-                              'give init_from (--init-from)')
+        if (self.freeze_backbone or self.freeze_batchnorm or self.layout_only or self.distill_weight > 0) \
+                and self.init_from is None:
+            raise ConfigError('freeze_backbone, freeze_batchnorm, layout_only and distill_weight keep to the '
+                              'weights of init_from: give init_from (--init-from)')
         if self.layout_only and self.distill_weight > 0:
             raise ConfigError('layout_only keeps the classes exactly: distill_weight has nothing to do, leave it 0')
         if self.layout_only and not PRESETS[self.model].layout_head:
@@ -230,6 +234,10 @@ def _train_mode(model: PSPNet, config: TrainConfig) -> None:
     model.train()
     if config.freeze_backbone:
         model.backbone.eval()
+    if config.freeze_batchnorm:
+        for module in model.modules():
+            if isinstance(module, torch.nn.BatchNorm2d):
+                module.eval()
 
 
 def _validate(model: PSPNet, pools: _Pools, config: TrainConfig) -> dict:
@@ -387,8 +395,9 @@ def _start_layout_from_classes(model: PSPNet) -> None:
     with torch.no_grad():
         model.layout[0].load_state_dict(model.head[0].state_dict())
         classifier, layout = model.head[2], model.layout[2]
-        layout.weight.copy_(classifier.weight[LABEL_FLOOR:LABEL_FLOOR + 1] - classifier.weight[LABEL_WALL:LABEL_WALL + 1])
-        layout.bias.copy_(classifier.bias[LABEL_FLOOR:LABEL_FLOOR + 1] - classifier.bias[LABEL_WALL:LABEL_WALL + 1])
+        floor, wall = slice(LABEL_FLOOR, LABEL_FLOOR + 1), slice(LABEL_WALL, LABEL_WALL + 1)
+        layout.weight.copy_(classifier.weight[floor] - classifier.weight[wall])
+        layout.bias.copy_(classifier.bias[floor] - classifier.bias[wall])
 
 
 def _config_key(config: TrainConfig) -> str:
