@@ -306,7 +306,7 @@ def test_distillation_loss_is_zero_at_the_teacher_and_pulls_towards_it():
     assert distillation_loss(teacher_bkhw + 3.0, teacher_bkhw).abs().item() < 1e-5
 
 
-def test_distillation_holds_the_classes_while_the_layout_head_learns(tmp_path, frames):
+def test_distillation_keeps_the_classes_closer_to_the_start_than_the_labels_do(tmp_path, frames):
     from perimeter_nodes.core.segmentation.training import TrainConfig, train
     torch.manual_seed(9)
     start = PSPNet(dataclasses.replace(PRESETS['pspnet_r18'], layout_head=False)).eval()
