@@ -2,6 +2,7 @@
 import argparse
 import dataclasses
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -212,21 +213,26 @@ def test_seg_eval_cli_json(tmp_path, tiny_models_dir, frames, capsys, labels):
         assert json.loads(capsys.readouterr().out)['wall_iou'] > 0.5
 
 
+def _tiny_training(run_dir: Path, out_dir: Path, **settings) -> PSPNet:
+    """Train a few steps on one tiny synthetic room (TrainConfig settings override) and load the export."""
+    from perimeter_nodes.core.segmentation.training import TrainConfig, train
+    config = TrainConfig(**{'run_dir': run_dir, 'size_wh': (80, 64), 'synthetic_rooms': 1, 'frames_per_room': 2,
+                            'val_rooms': 1, 'real_fraction': 0.0, 'batch_size': 2,
+                            'augment': AugmentConfig(crop_hw=(48, 64)), **settings})
+    train(config, lambda **kwargs: tqdm(disable=True, **kwargs), 'test', out_dir)
+    return load_segmentation_model(config.model, out_dir)
+
+
 def test_training_starts_from_shipped_weights_with_init_from(tmp_path):
     """--init-from: the run starts at the given weights (at learning rate 0 they come out unchanged),
     not at a fresh random initialisation."""
-    from perimeter_nodes.core.segmentation.training import TrainConfig, train
     torch.manual_seed(5)
     start = PSPNet(PRESETS['pspnet_r18']).eval()
     save_segmentation_model(start, 'pspnet_r18', tmp_path / 'start', command='test', seed=5, metrics={}, training={})
 
     def trained(init_from, out, model='pspnet_r18'):
-        config = TrainConfig(model=model, run_dir=tmp_path / f'run_{out}', size_wh=(80, 64), synthetic_rooms=1,
-                             frames_per_room=2,
-                             val_rooms=1, real_fraction=0.0, iterations=1, batch_size=2, learning_rate=0.0, eval_every=1,
-                             augment=AugmentConfig(crop_hw=(48, 64)), init_from=init_from)
-        train(config, lambda **kwargs: tqdm(disable=True, **kwargs), 'test', tmp_path / out)
-        return load_segmentation_model(model, tmp_path / out)
+        return _tiny_training(tmp_path / f'run_{out}', tmp_path / out, model=model, iterations=1, learning_rate=0.0,
+                              eval_every=1, init_from=init_from)
 
     expected = dict(start.named_parameters())
     continued = trained(tmp_path / 'start' / 'pspnet_r18.pt', 'continued')
@@ -270,16 +276,12 @@ def test_training_starts_from_shipped_weights_with_init_from(tmp_path):
 
 
 def test_training_the_layout_head_alone_keeps_the_classes_exactly(tmp_path, frames):
-    from perimeter_nodes.core.segmentation.training import TrainConfig, train
+    from perimeter_nodes.core.segmentation.training import TrainConfig
     torch.manual_seed(8)
     start = PSPNet(dataclasses.replace(PRESETS['pspnet_r18'], layout_head=False)).eval()
     save_segmentation_model(start, 'pspnet_r18', tmp_path / 'start', command='test', seed=8, metrics={}, training={})
-    config = TrainConfig(run_dir=tmp_path / 'run', size_wh=(80, 64), synthetic_rooms=1, frames_per_room=2, val_rooms=1,
-                         real_fraction=0.0, iterations=2, batch_size=2, learning_rate=1e-2, eval_every=2,
-                         augment=AugmentConfig(crop_hw=(48, 64)), init_from=tmp_path / 'start' / 'pspnet_r18.pt',
-                         layout_only=True)
-    train(config, lambda **kwargs: tqdm(disable=True, **kwargs), 'test', tmp_path / 'out')
-    tuned = load_segmentation_model('pspnet_r18', tmp_path / 'out')
+    tuned = _tiny_training(tmp_path / 'run', tmp_path / 'out', iterations=2, learning_rate=1e-2, eval_every=2,
+                           init_from=tmp_path / 'start' / 'pspnet_r18.pt', layout_only=True)
     rgb_b3hw = normalize_rgb(torch.from_numpy(frames[0].rgb_hw3)[None])
     with torch.inference_mode():
         assert torch.equal(tuned(rgb_b3hw)[:, :4], start(rgb_b3hw))        # the classes, to the bit
@@ -307,7 +309,7 @@ def test_distillation_loss_is_zero_at_the_teacher_and_pulls_towards_it():
 
 
 def test_distillation_keeps_the_classes_closer_to_the_start_than_the_labels_do(tmp_path, frames):
-    from perimeter_nodes.core.segmentation.training import TrainConfig, train
+    from perimeter_nodes.core.segmentation.training import TrainConfig
     torch.manual_seed(9)
     start = PSPNet(dataclasses.replace(PRESETS['pspnet_r18'], layout_head=False)).eval()
     save_segmentation_model(start, 'pspnet_r18', tmp_path / 'start', command='test', seed=9, metrics={}, training={})
@@ -316,13 +318,9 @@ def test_distillation_keeps_the_classes_closer_to_the_start_than_the_labels_do(t
         start_probs = start(rgb_b3hw).softmax(dim=1)
 
     def class_change(distill_weight: float, name: str, freeze_batchnorm: bool = False) -> float:
-        config = TrainConfig(run_dir=tmp_path / name, size_wh=(80, 64), synthetic_rooms=1, frames_per_room=2,
-                             val_rooms=1, real_fraction=0.0, iterations=8, batch_size=2, learning_rate=3e-2,
-                             eval_every=8, augment=AugmentConfig(crop_hw=(48, 64)),
-                             init_from=tmp_path / 'start' / 'pspnet_r18.pt', distill_weight=distill_weight,
-                             freeze_batchnorm=freeze_batchnorm)
-        train(config, lambda **kwargs: tqdm(disable=True, **kwargs), 'test', tmp_path / name / 'out')
-        tuned = load_segmentation_model('pspnet_r18', tmp_path / name / 'out')
+        tuned = _tiny_training(tmp_path / name, tmp_path / name / 'out', iterations=8, learning_rate=3e-2,
+                               eval_every=8, init_from=tmp_path / 'start' / 'pspnet_r18.pt',
+                               distill_weight=distill_weight, freeze_batchnorm=freeze_batchnorm)
         with torch.inference_mode():
             return (tuned(rgb_b3hw)[:, :4].softmax(dim=1) - start_probs).abs().mean().item()
 
@@ -342,16 +340,12 @@ def test_distillation_keeps_the_classes_closer_to_the_start_than_the_labels_do(t
 
 
 def test_a_frozen_backbone_keeps_its_weights_and_statistics(tmp_path):
-    from perimeter_nodes.core.segmentation.training import TrainConfig, train
+    from perimeter_nodes.core.segmentation.training import TrainConfig
     torch.manual_seed(6)
     start = PSPNet(PRESETS['pspnet_r18']).eval()
     save_segmentation_model(start, 'pspnet_r18', tmp_path / 'start', command='test', seed=6, metrics={}, training={})
-    config = TrainConfig(run_dir=tmp_path / 'run', size_wh=(80, 64), synthetic_rooms=1, frames_per_room=2, val_rooms=1,
-                         real_fraction=0.0, iterations=2, batch_size=2, learning_rate=1e-2, eval_every=1,
-                         augment=AugmentConfig(crop_hw=(48, 64)), init_from=tmp_path / 'start' / 'pspnet_r18.pt',
-                         freeze_backbone=True)
-    train(config, lambda **kwargs: tqdm(disable=True, **kwargs), 'test', tmp_path / 'out')
-    tuned = load_segmentation_model('pspnet_r18', tmp_path / 'out').state_dict()
+    tuned = _tiny_training(tmp_path / 'run', tmp_path / 'out', iterations=2, learning_rate=1e-2, eval_every=1,
+                           init_from=tmp_path / 'start' / 'pspnet_r18.pt', freeze_backbone=True).state_dict()
     before = start.state_dict()
     backbone = [name for name in before if name.startswith('backbone.')]
     assert any(name.endswith('running_mean') for name in backbone)

@@ -188,7 +188,7 @@ class RangeContactScorer:
         checked = len(errors) > 0
         return RangeContactScores(within_tolerance=float((errors <= self.tolerance).mean()) if checked else np.nan,
                                   median_error=float(np.median(errors)) if checked else np.nan,
-                                  contacts_per_frame=self.n_contacts / max(self.n_frames, 1),
+                                  contacts_per_frame=self.n_contacts / self.n_frames,
                                   tolerance=self.tolerance, n_checked=len(errors))
 
 

@@ -390,7 +390,7 @@ def _start_layout_from_classes(model: PSPNet) -> None:
     wherever the classes see floor, and has only to learn where furniture hides it (a head started
     at random has to learn the floor itself, and from frozen features learns it poorly). A network
     with the decoder, whose class head has no classifier of its own, keeps the fresh head."""
-    if model.decoder is not None or model.layout is None:
+    if model.decoder is not None:
         return
     with torch.no_grad():
         model.layout[0].load_state_dict(model.head[0].state_dict())
