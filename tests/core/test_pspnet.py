@@ -20,7 +20,7 @@ from perimeter_nodes.core.segmentation.evaluation import WallScorer
 from perimeter_nodes.core.segmentation.network import NetworkSegmenter
 from perimeter_nodes.core.segmentation.pspnet import PRESETS, PSPNet, PSPNetConfig, PyramidPooling, normalize_rgb
 from perimeter_nodes.core.segmentation.weights import load_segmentation_model, save_segmentation_model
-from perimeter_nodes.core.types import Intrinsics
+from perimeter_nodes.core.types import Intrinsics, PosedFrame
 
 TINY = PSPNetConfig(backbone='resnet18', base_width=8, output_stride=16, head_channels=8)
 
@@ -439,9 +439,30 @@ def test_pseudo_label_cache_is_rebuilt_when_the_capture_readers_change(tmp_path,
     again = seg_data.cached_pseudo_labels(cache, '7scenes', tmp_path, 8, 6)
     assert len(calls) == 1 and again.keys() == first.keys()
     assert np.array_equal(again['test_rgb_nhw3'], first['test_rgb_nhw3'])
+    assert (again['train_layout_nhw'] == IGNORE_LABEL).all()       # no layout: not known
     monkeypatch.setattr(seg_data, 'READER_VERSION', seg_data.READER_VERSION + 1)
     rebuilt = seg_data.cached_pseudo_labels(cache, '7scenes', tmp_path, 8, 6)
     assert len(calls) == 2 and rebuilt['test_rgb_nhw3'][0, 0, 0, 0] == 2
+    monkeypatch.setattr(seg_data, 'PSEUDO_CACHE_VERSION', seg_data.PSEUDO_CACHE_VERSION + 1)
+    seg_data.cached_pseudo_labels(cache, '7scenes', tmp_path, 8, 6)
+    assert len(calls) == 3
+
+
+def test_real_frames_get_the_layout_of_the_room_their_first_half_closes(monkeypatch):
+    """A capture's layout target comes from its own RGB-D perimeter: on a synthetic room posing as
+    a capture, it is the room's true empty floor wherever it is known."""
+    true = list(synthetic_frames(41, 1, 48, 160, 128))
+    capture = [PosedFrame(i * 33_000_000, f.rgb_hw3, Intrinsics.from_K(f.K_33, 160, 128), f.world_T_cam, f.depth_hw)
+               for i, f in enumerate(true)]
+    monkeypatch.setattr(seg_data, 'iter_capture', lambda fmt, folder: iter(capture))
+    splits = seg_data.pseudo_labelled_capture('7scenes', Path('room'), 160, 128)
+    held_out = [f for i, f in enumerate(true) if seg_data.real_split_of(i, len(true)) == 'test']
+    known = agree = 0
+    for frame, truth in zip(splits['test'], held_out):
+        known_hw = frame.layout_hw != IGNORE_LABEL
+        known += int(known_hw.sum())
+        agree += int((frame.layout_hw == truth.layout_hw)[known_hw].sum())
+    assert known > 0.8 * len(held_out) * 160 * 128 and agree > 0.97 * known
 
 
 def test_contact_scorer_reads_the_wall_foot_like_the_floor_scan():
@@ -494,3 +515,30 @@ def test_range_contact_scorer_checks_each_contact_against_the_sensor_depth():
     no_contact.add(np.full_like(reference_hw, 2), depth_hw, K_33, world_T_cam)     # all wall: nothing read
     empty = no_contact.scores()
     assert empty.n_checked == 0 and empty.contacts_per_frame == 0 and np.isnan(empty.within_tolerance)
+
+
+def test_training_batches_carry_the_real_frames_layout(tmp_path, monkeypatch):
+    """Real crops bring their capture's layout target to the layout loss, not an unknown one."""
+    from perimeter_nodes.core.segmentation import training
+    h, w = 64, 80
+
+    def pseudo(cache_path, fmt, folder, width, height):
+        arrays = {}
+        for split in ('train', 'val'):
+            arrays[f'{split}_rgb_nhw3'] = np.full((2, h, w, 3), 90, np.uint8)
+            arrays[f'{split}_labels_nhw'] = np.full((2, h, w), 3, np.uint8)       # all ceiling: tells them apart
+            arrays[f'{split}_layout_nhw'] = np.zeros((2, h, w), np.uint8)
+            arrays[f'{split}_layout_nhw'][:, h // 2:] = 1
+        return arrays
+
+    monkeypatch.setattr(training, 'cached_pseudo_labels', pseudo)
+    config = training.TrainConfig(run_dir=tmp_path, size_wh=(w, h), synthetic_rooms=1, frames_per_room=2, val_rooms=1,
+                                  real_captures=(('7scenes', str(tmp_path / 'capture')),), real_fraction=0.5,
+                                  batch_size=4, augment=AugmentConfig(crop_hw=(48, 64)))
+    pools = training._Pools(config, lambda **kwargs: tqdm(disable=True, **kwargs))
+    _, labels_bhw, layout_bhw = pools.batch(config, np.random.default_rng(0))
+    real_b = ((labels_bhw == 3) | (labels_bhw == IGNORE_LABEL)).flatten(1).all(dim=1)
+    assert real_b.sum() == 2
+    for labels_hw, layout_hw in zip(labels_bhw[real_b], layout_bhw[real_b]):
+        seen_hw = labels_hw != IGNORE_LABEL
+        assert {0, 1} <= set(layout_hw[seen_hw].unique().tolist()) <= {0, 1}

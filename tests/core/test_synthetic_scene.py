@@ -222,3 +222,31 @@ def test_the_empty_floor_mask_is_the_rendered_floor_of_the_room_without_furnitur
     assert agree and min(agree) > 0.99      # the rest: skirting boards' depth and doorways
     with pytest.raises(InputError, match='outline'):
         empty_floor_mask(np.zeros((2, 2)), intrinsics, np.eye(4))
+
+
+def test_the_floor_layout_is_not_known_beyond_an_edge_no_wall_was_seen_on():
+    """A real room's outline may close a gap the camera never saw a wall in (an open edge): floor
+    beyond it may go on, so those pixels are not known; nor is any pixel of a camera outside."""
+    from perimeter_nodes.core.segmentation.data import look_pose
+    from perimeter_nodes.core.synthetic.render import empty_floor_layout, empty_floor_mask
+    square_n2 = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]])
+    intrinsics = Intrinsics(60.0, 60.0, 39.5, 29.5, 80, 60)
+    towards_x = look_pose(np.array([2.0, 2.0, 1.4]), 0.0, np.radians(-15), 0.0)     # edge 1 is x = 4
+    floor_hw, known_hw = empty_floor_layout(square_n2, intrinsics, towards_x, 0.0)
+    assert known_hw.all() and np.array_equal(floor_hw, empty_floor_mask(square_n2, intrinsics, towards_x))
+    assert 0.1 < floor_hw.mean() < 0.9
+    open_n = np.array([False, True, False, False])
+    floor_open_hw, known_open_hw = empty_floor_layout(square_n2, intrinsics, towards_x, 0.0, open_n)
+    assert np.array_equal(floor_open_hw, floor_hw)
+    # rays that meet the floor beyond x = 4, having crossed it between its corners: unknown
+    rows_hw, cols_hw = np.mgrid[0:60, 0:80]
+    rays_3n = towards_x[:3, :3] @ np.stack([(cols_hw.ravel() - 39.5) / 60.0, (rows_hw.ravel() - 29.5) / 60.0,
+                                            np.ones(80 * 60)])
+    reach_n = np.where(rays_3n[2] < 0, -1.4 / np.minimum(rays_3n[2], -1e-9), 0.0)
+    crossing_y_n = 2.0 + rays_3n[1] * (2.0 / np.maximum(rays_3n[0], 1e-9))
+    beyond_hw = ((2.0 + reach_n * rays_3n[0] > 4.0) & (crossing_y_n > 0) & (crossing_y_n < 4)).reshape(60, 80)
+    assert beyond_hw.any() and not known_open_hw[beyond_hw].any() and known_open_hw[~beyond_hw].all()
+    outside = look_pose(np.array([6.0, 2.0, 1.4]), np.pi, np.radians(-15), 0.0)
+    assert not empty_floor_layout(square_n2, intrinsics, outside, 0.0)[1].any()
+    with pytest.raises(InputError, match='one flag per outline edge'):
+        empty_floor_layout(square_n2, intrinsics, towards_x, 0.0, np.zeros(3, bool))

@@ -6,7 +6,8 @@
   the pose's gravity; pixels where the geometry is not decisive (no depth, depth edges, normals
   neither vertical nor horizontal) are IGNORE_LABEL.
   Each capture is split in frame order: even-indexed frames of the first half train, odd-indexed
-  frames of the first half validate, the second half is held out for measurement.
+  frames of the first half validate, the second half is held out for measurement. Their layout
+  target is the empty floor of the RGB-D perimeter of the first half.
 - Augmentations of the paper: random scaling and cropping, horizontal flips, then a random
   sequence of contrast, Gaussian noise and Gaussian blur (plus a per-channel colour gain).
 """
@@ -14,7 +15,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -24,14 +25,16 @@ import shapely
 from ..errors import InputError
 from ..io.captures import READER_VERSION, iter_capture
 from ..synthetic.freespace import free_space_parts
-from ..synthetic.render import SensorModel, empty_floor_mask, render
+from ..synthetic.render import SensorModel, empty_floor_layout, empty_floor_mask, render
 from ..synthetic.rooms import sample_floorplan
 from ..synthetic.scene import build_scene
-from ..types import Intrinsics
-from .evaluation import IGNORE_LABEL, GeometricReferenceConfig, geometric_reference
+from ..types import Intrinsics, PosedFrame
+from .evaluation import IGNORE_LABEL, GeometricReferenceConfig, geometric_reference, reference_floor_z
+from .labeller import LabellerConfig
 
 REAL_SPLITS = ('train', 'val', 'test')
 SYNTHETIC_CACHE_ARRAYS = ('rgb_nhw3', 'labels_nhw', 'layout_nhw')
+PSEUDO_CACHE_VERSION = 2            # of the arrays cached_pseudo_labels keeps (2: the layout)
 _Z_UP_3 = np.array([0.0, 0.0, 1.0])
 
 
@@ -52,7 +55,7 @@ class LabelledFrame:
     """One training or test frame: rgb_hw3 uint8, labels_hw uint8 (0-3, IGNORE_LABEL = no label),
     depth_hw float32 metres (0 = none) or None, K_33 and world_T_cam (4x4) of the image;
     layout_hw uint8, 1 where the empty room's floor would show (`empty_floor_mask`), 0 elsewhere,
-    or None where it is not known (real frames)."""
+    IGNORE_LABEL where that is not known, or None where none of it is."""
 
     rgb_hw3: np.ndarray
     labels_hw: np.ndarray
@@ -175,7 +178,12 @@ def pseudo_labelled_capture(fmt: str, folder: Path, width: int, height: int,
     The geometric labeller runs over every frame in order (it tracks the floor and ceiling heights)
     on the sensor depth (see `geometric_reference`); pixels where it is not decisive are IGNORE_LABEL.
     Frames are resized to width x height: RGB with area averaging, labels and depth with nearest
-    neighbours, K scaled to match.
+    neighbours, K scaled to match. Each frame's layout_hw is the empty room's floor
+    (`empty_floor_layout`) of the perimeter that the RGB-D pipeline (sensor depth, geometric labels)
+    gives for the capture's first half, at the height of that half's floor pseudo-labels, and
+    IGNORE_LABEL where the floor runs on beyond an edge no wall was seen on; the second half is
+    held out, so it has no say in the room. Where the first half's walls give no perimeter (a
+    corner seen from one side), layout_hw is None: not known.
     """
     frames = list(iter_capture(fmt, folder))
     segmenter = reference.segmenter()
@@ -191,21 +199,55 @@ def pseudo_labelled_capture(fmt: str, folder: Path, width: int, height: int,
             cv2.resize(labels_hw, (width, height), interpolation=cv2.INTER_NEAREST),
             cv2.resize(frame.depth_hw, (width, height), interpolation=cv2.INTER_NEAREST),
             frame.intrinsics.scaled(width, height).K_33, frame.world_T_cam))
-    return splits
+    outline = _room_outline(frames[:len(frames) // 2])
+    if outline is None:
+        return splits
+    first_half = splits['train'] + splits['val']
+    floor_z_m = reference_floor_z(*(np.stack([getattr(f, name) for f in first_half])
+                                    for name in ('labels_hw', 'depth_hw', 'K_33', 'world_T_cam')))
+    return {split: [replace(f, layout_hw=_layout(outline, Intrinsics.from_K(f.K_33, width, height), f.world_T_cam,
+                                                 floor_z_m))
+                    for f in split_frames]
+            for split, split_frames in splits.items()}
+
+
+def _room_outline(frames: list[PosedFrame]) -> tuple[np.ndarray, np.ndarray] | None:
+    """The perimeter of RGB-D frames, (n, 2) corners and (n,) bool open edges, or None where their
+    walls give none."""
+    from ..pipeline import Pipeline, PipelineConfig     # the whole pipeline, only to label a capture
+    pipeline = Pipeline(PipelineConfig(depth_source='sensor', labeller=LabellerConfig(segmenter='geometric')),
+                        camera_depth=True)
+    for frame in frames:
+        pipeline.add(frame)
+    try:
+        estimate = pipeline.estimate(np.random.default_rng(0))
+    except InputError:
+        return None
+    return np.asarray(estimate.polygon_n2), np.array([wall.open for wall in estimate.walls], bool)
+
+
+def _layout(outline: tuple[np.ndarray, np.ndarray], intrinsics: Intrinsics, world_T_cam: np.ndarray,
+            floor_z_m: float) -> np.ndarray:
+    """(H, W) uint8 layout of one real frame: 1 floor, 0 not, IGNORE_LABEL beyond an open edge."""
+    floor_hw, known_hw = empty_floor_layout(outline[0], intrinsics, world_T_cam, floor_z_m, outline[1])
+    return np.where(known_hw, floor_hw, IGNORE_LABEL).astype(np.uint8)
 
 
 def cached_pseudo_labels(cache_path: Path, fmt: str, folder: Path, width: int, height: int) -> dict[str, np.ndarray]:
     """Arrays of `pseudo_labelled_capture` kept in an .npz (labelling a capture takes minutes).
 
     Returns, for every split s: 's_rgb_nhw3' uint8, 's_labels_nhw' uint8 (IGNORE_LABEL = unscored),
-    's_depth_mm_nhw' uint16 millimetres (0 = none), 's_K_n33' float64, 's_world_T_cam_n44' float64.
-    A cache written by another version of the capture readers (`READER_VERSION`) is rebuilt.
+    's_depth_mm_nhw' uint16 millimetres (0 = none), 's_K_n33' float64, 's_world_T_cam_n44' float64,
+    's_layout_nhw' uint8 (LabelledFrame.layout_hw, IGNORE_LABEL = not known).
+    A cache written by another version of the capture readers (`READER_VERSION`) or of these arrays
+    (`PSEUDO_CACHE_VERSION`) is rebuilt.
     """
     cache_path = Path(cache_path)
     if cache_path.is_file():
         with np.load(cache_path) as cached:
             arrays = dict(cached)
-        if int(arrays.pop('reader_version', -1)) == READER_VERSION:
+        if int(arrays.pop('reader_version', -1)) == READER_VERSION \
+                and int(arrays.pop('cache_version', -1)) == PSEUDO_CACHE_VERSION:
             return arrays
     arrays = {}
     for split, frames in pseudo_labelled_capture(fmt, folder, width, height).items():
@@ -215,8 +257,12 @@ def cached_pseudo_labels(cache_path: Path, fmt: str, folder: Path, width: int, h
                                                     for f in frames]).reshape(-1, height, width)
         arrays[f'{split}_K_n33'] = np.stack([f.K_33 for f in frames]).reshape(-1, 3, 3)
         arrays[f'{split}_world_T_cam_n44'] = np.stack([f.world_T_cam for f in frames]).reshape(-1, 4, 4)
+        arrays[f'{split}_layout_nhw'] = np.stack([np.full((height, width), IGNORE_LABEL, np.uint8)
+                                                  if f.layout_hw is None else f.layout_hw
+                                                  for f in frames]).reshape(-1, height, width)
     cache_path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(cache_path, reader_version=np.int64(READER_VERSION), **arrays)
+    np.savez(cache_path, reader_version=np.int64(READER_VERSION), cache_version=np.int64(PSEUDO_CACHE_VERSION),
+             **arrays)
     return arrays
 
 

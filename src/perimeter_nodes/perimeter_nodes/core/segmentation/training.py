@@ -140,25 +140,26 @@ class _Pools:
             write_synthetic_cache(val_dir, SYNTHETIC_VAL_SEED, config.val_rooms, max(1, config.frames_per_room // 2),
                                   w, h, bar)
         self.val = {'synthetic': read_synthetic_cache(val_dir)[:2]}
-        real_rgb, real_labels = [], []
+        real_rgb, real_labels, real_layout = [], [], []
         for fmt, folder in config.real_captures:
             arrays = cached_pseudo_labels(run_dir / f'pseudo_{Path(folder).name}_{w}x{h}.npz', fmt, Path(folder), w, h)
             real_rgb.append(arrays['train_rgb_nhw3'])
             real_labels.append(arrays['train_labels_nhw'])
+            real_layout.append(arrays['train_layout_nhw'])
             self.val[f'real_{Path(folder).name}'] = (arrays['val_rgb_nhw3'], arrays['val_labels_nhw'])
         self.real_rgb_nhw3 = np.concatenate(real_rgb) if real_rgb else None
         self.real_labels_nhw = np.concatenate(real_labels) if real_labels else None
+        self.real_layout_nhw = np.concatenate(real_layout) if real_layout else None
 
     def batch(self, config: TrainConfig, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(B, H, W, 3) uint8 RGB, (B, H, W) int64 labels and (B, H, W) int64 floor layout (1 the
-        empty room's floor, 0 not, IGNORE_LABEL unknown: real frames) of augmented crops."""
+        empty room's floor, 0 not, IGNORE_LABEL unknown) of augmented crops."""
         n_real = int(round(config.batch_size * config.real_fraction)) if self.real_rgb_nhw3 is not None else 0
         rgb, maps = [], []
         for k in range(config.batch_size):
             if k < n_real:
                 i = int(rng.integers(len(self.real_rgb_nhw3)))
-                labels_hw = self.real_labels_nhw[i]
-                rgb_hw3, layout_hw = self.real_rgb_nhw3[i], np.full_like(labels_hw, IGNORE_LABEL)
+                rgb_hw3, labels_hw, layout_hw = self.real_rgb_nhw3[i], self.real_labels_nhw[i], self.real_layout_nhw[i]
             else:
                 i = int(rng.integers(len(self.synthetic_rgb_nhw3)))
                 rgb_hw3, labels_hw = np.asarray(self.synthetic_rgb_nhw3[i]), np.asarray(self.synthetic_labels_nhw[i])

@@ -121,10 +121,22 @@ def empty_floor_mask(outline_n2: np.ndarray, intrinsics: Intrinsics, world_T_cam
     leaves the outline (a simple polygon (n, 2) in `map` around the camera). Furniture, doors and
     windows do not count: where a sofa stands against a wall, the mask runs on to the wall's foot
     behind it, which is what the floor scan needs to place the wall."""
+    return empty_floor_layout(outline_n2, intrinsics, world_T_cam, floor_z_m)[0]
+
+
+def empty_floor_layout(outline_n2: np.ndarray, intrinsics: Intrinsics, world_T_cam: np.ndarray,
+                       floor_z_m: float = 0.0, open_n: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """`empty_floor_mask` of an outline some of whose edges were not seen: (floor_hw, known_hw), (H, W)
+    bool each. open_n (n,) bool marks edge i (vertex i to i + 1) as open, a gap the walls seen were
+    closed across: a pixel whose ray meets the floor beyond an open edge is not known (it may be
+    more floor), nor is any pixel of a camera outside the outline."""
     outline_n2 = np.asarray(outline_n2, dtype=np.float64)
     world_T_cam = np.asarray(world_T_cam, dtype=np.float64)
     if outline_n2.ndim != 2 or outline_n2.shape[0] < 3 or outline_n2.shape[1] != 2:
         raise InputError(f'the outline must be (n >= 3, 2), got shape {outline_n2.shape}')
+    open_n = np.zeros(len(outline_n2), bool) if open_n is None else np.asarray(open_n, bool)
+    if open_n.shape != (len(outline_n2),):
+        raise InputError(f'open_n must have one flag per outline edge ({len(outline_n2)}), got shape {open_n.shape}')
     directions_3n = world_T_cam[:3, :3] @ _camera_rays_3n(intrinsics).astype(np.float64)
     eye_3 = world_T_cam[:3, 3]
     down_n = directions_3n[2] < -1e-9
@@ -135,7 +147,9 @@ def empty_floor_mask(outline_n2: np.ndarray, intrinsics: Intrinsics, world_T_cam
     unit_2n = directions_3n[:2] / np.maximum(horizontal_n, 1e-12)
     # and to the first outline edge along the ray's bearing (camera + s unit = a + u (b - a), u in [0, 1])
     wall_range_n = np.full(directions_3n.shape[1], np.inf)
-    for a_2, b_2 in zip(outline_n2, np.roll(outline_n2, -1, axis=0)):
+    wall_open_n = np.zeros(directions_3n.shape[1], bool)
+    crossings_n = np.zeros(directions_3n.shape[1], np.int64)
+    for a_2, b_2, edge_open in zip(outline_n2, np.roll(outline_n2, -1, axis=0), open_n):
         edge_2 = b_2 - a_2
         rel_2 = a_2 - eye_3[:2]
         det_n = unit_2n[1] * edge_2[0] - unit_2n[0] * edge_2[1]
@@ -143,9 +157,17 @@ def empty_floor_mask(outline_n2: np.ndarray, intrinsics: Intrinsics, world_T_cam
         det_n = np.where(ok_n, det_n, 1.0)
         s_n = (rel_2[1] * edge_2[0] - rel_2[0] * edge_2[1]) / det_n
         u_n = (unit_2n[0] * rel_2[1] - unit_2n[1] * rel_2[0]) / det_n
-        hit_n = ok_n & (s_n > 0) & (u_n >= 0) & (u_n <= 1)
-        wall_range_n = np.where(hit_n & (s_n < wall_range_n), s_n, wall_range_n)
-    return (down_n & (floor_range_n < wall_range_n)).reshape(intrinsics.height, intrinsics.width)
+        hit_n = ok_n & (s_n > 0) & (u_n >= 0) & (u_n < 1)
+        crossings_n += hit_n
+        first_n = hit_n & (s_n < wall_range_n)
+        wall_range_n = np.where(first_n, s_n, wall_range_n)
+        wall_open_n = np.where(first_n, edge_open, wall_open_n)
+    floor_n = down_n & (floor_range_n < wall_range_n)
+    # a camera inside a simple polygon sees each bearing cross its outline an odd number of times
+    inside = np.median(crossings_n[horizontal_n > 1e-9] % 2) == 1 if np.any(horizontal_n > 1e-9) else False
+    known_n = ~(down_n & ~floor_n & wall_open_n) if inside else np.zeros_like(floor_n)
+    shape = (intrinsics.height, intrinsics.width)
+    return floor_n.reshape(shape), known_n.reshape(shape)
 
 
 def render(scene: SynthScene, intrinsics: Intrinsics, world_T_cam: np.ndarray, rng: np.random.Generator | None = None,
