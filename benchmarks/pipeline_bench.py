@@ -1,7 +1,7 @@
 """The pipeline in one process (core.pipeline.Pipeline, no DDS): accuracy and per-frame cost of
 the RGB-only path (or RGB-D with --depth) on synthetic rooms rendered in memory.
 
-    python benchmarks/pipeline_bench.py [--paths spin walk] [--kinds rectangle L T U] [--split report|tune]
+    python benchmarks/pipeline_bench.py [--paths spin walk] [--kinds rectangle L T U small] [--split report|tune]
         [--frames 240] [--width 320 --height 240] [--floor-z 0 | --measure-floor] [--depth] [--threads 1]
         [--seg-input WxH]
 
@@ -66,7 +66,7 @@ def run_room(kind: str, seed: int, path: str, args: argparse.Namespace) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--paths', nargs='+', default=['spin', 'walk'])
-    ap.add_argument('--kinds', nargs='+', default=['rectangle', 'L', 'T', 'U'])
+    ap.add_argument('--kinds', nargs='+', default=['rectangle', 'L', 'T', 'U', 'small'])
     ap.add_argument('--split', choices=tuple(SPLIT_SEEDS), default='report')
     ap.add_argument('--seeds-per-kind', type=int, default=2)
     ap.add_argument('--frames', type=int, default=240)

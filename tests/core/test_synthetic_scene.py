@@ -96,12 +96,13 @@ def test_cluttered_scenes_keep_furniture_inside_and_clear_of_each_other(kind):
     scene = build_scene(plan, np.random.default_rng(12))
     room = Polygon(plan.polygon_n2)
     footprints = [Polygon(f) for f in scene.furniture_footprints_m2]
-    assert len(footprints) >= 1
+    assert len(footprints) >= (0 if kind == 'small' else 1)          # a closet may be bare
     for i, footprint in enumerate(footprints):
         assert room.contains(footprint)
         assert all(not footprint.intersects(other) for other in footprints[i + 1:])
     labels = set(np.unique(scene.surfaces.labels_t))
-    assert labels == {LABEL_OTHER, LABEL_FLOOR, LABEL_WALL, LABEL_CEILING}
+    assert {LABEL_FLOOR, LABEL_WALL, LABEL_CEILING} <= labels <= {LABEL_OTHER, LABEL_FLOOR, LABEL_WALL, LABEL_CEILING}
+    assert LABEL_OTHER in labels or not footprints
     # every floor triangle lies inside the room
     centroids_t2 = scene.surfaces.vertices_t33[scene.surfaces.labels_t == LABEL_FLOOR].mean(axis=1)[:, :2]
     assert all(room.buffer(1e-6).contains(Point(c)) for c in centroids_t2)

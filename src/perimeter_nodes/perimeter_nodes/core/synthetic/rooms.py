@@ -16,8 +16,9 @@ from ..errors import InputError
 
 # Kinds that sample_floorplan(kind=None) draws from; fixed, so that every seed keeps its room.
 RANDOM_FLOORPLAN_KINDS = ('rectangle', 'L', 'T', 'U', 'angled45', 'free', 'two_rooms')
-# Every kind; those after the random ones are drawn only when named ('chain': 10-16 walls).
-FLOORPLAN_KINDS = (*RANDOM_FLOORPLAN_KINDS, 'chain')
+# Every kind; those after the random ones are drawn only when named ('chain': 10-16 walls; 'small':
+# a closet, bathroom or laundry room).
+FLOORPLAN_KINDS = (*RANDOM_FLOORPLAN_KINDS, 'chain', 'small')
 OPENING_KINDS = ('door', 'window')
 
 HEIGHT_RANGE_M = (2.3, 3.2)
@@ -116,7 +117,8 @@ def interior_angles_deg(polygon_n2: np.ndarray) -> np.ndarray:
 
 
 def sample_floorplan(rng: np.random.Generator, kind: str | None = None, rotate: bool = True) -> FloorPlan:
-    """Draw a random room of `kind` (one of FLOORPLAN_KINDS), about 3-9 m across (chains up to 12 m).
+    """Draw a random room of `kind` (one of FLOORPLAN_KINDS), about 3-9 m across (chains up to 12 m,
+    'small' rooms 1.4-3 m).
 
     kind None draws one of RANDOM_FLOORPLAN_KINDS (the original seven kinds, not 'chain'), with the
     same draws as before 'chain' existed, so a seed gives the same room as it always did.
@@ -154,6 +156,12 @@ def _no_walls() -> np.ndarray:
 
 def _rectangle(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     w, d = rng.uniform(3.0, 8.0, size=2)
+    return np.array([[0, 0], [w, 0], [w, d], [0, d]], dtype=np.float64), _no_walls()
+
+
+def _small(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A closet, bathroom or laundry room: a box 1.4-3 m a side."""
+    w, d = rng.uniform(1.4, 3.0, size=2)
     return np.array([[0, 0], [w, 0], [w, d], [0, d]], dtype=np.float64), _no_walls()
 
 
@@ -275,7 +283,8 @@ def _chain(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
 
 
 _SHAPE_SAMPLERS = {'rectangle': _rectangle, 'L': _l_shape, 'T': _t_shape, 'U': _u_shape,
-                   'angled45': _angled45, 'free': _free, 'two_rooms': _two_rooms, 'chain': _chain}
+                   'angled45': _angled45, 'free': _free, 'two_rooms': _two_rooms, 'chain': _chain,
+                   'small': _small}
 
 
 def _well_formed(polygon_n2: np.ndarray) -> bool:
