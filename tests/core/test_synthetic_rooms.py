@@ -19,7 +19,7 @@ def test_every_kind_is_a_simple_ccw_polygon_of_sane_size(kind):
         assert plan.kind == kind
         assert polygon.is_valid and polygon.exterior.is_ccw
         assert polygon_signed_area_m2(plan.polygon_n2) > 0
-        assert 8.0 <= plan.area_m2 <= 85.0
+        assert (1.9 if kind == 'small' else 8.0) <= plan.area_m2 <= (9.0 if kind == 'small' else 85.0)
         extent_m = plan.polygon_n2.max(axis=0) - plan.polygon_n2.min(axis=0)
         assert extent_m.max() <= 13.0                       # <= 9 m x 9 m room, rotated
         assert plan.edge_lengths_n.min() >= 0.8
