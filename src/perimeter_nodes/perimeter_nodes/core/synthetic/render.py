@@ -145,7 +145,8 @@ def empty_floor_layout(outline_n2: np.ndarray, intrinsics: Intrinsics, world_T_c
     floor_range_n = np.where(down_n, (floor_z_m - eye_3[2]) / np.where(down_n, directions_3n[2], -1.0), np.inf) \
         * horizontal_n
     unit_2n = directions_3n[:2] / np.maximum(horizontal_n, 1e-12)
-    # and to the first outline edge along the ray's bearing (camera + s unit = a + u (b - a), u in [0, 1])
+    # and to the first outline edge along the ray's bearing (camera + s unit = a + u (b - a), u in [0, 1): a
+    # ray through a corner crosses the outline once)
     wall_range_n = np.full(directions_3n.shape[1], np.inf)
     wall_open_n = np.zeros(directions_3n.shape[1], bool)
     crossings_n = np.zeros(directions_3n.shape[1], np.int64)
