@@ -5,8 +5,8 @@ import shapely
 from shapely.geometry import LineString, Polygon
 
 from perimeter_nodes.core.errors import InputError
-from perimeter_nodes.core.synthetic.rooms import (FLOORPLAN_KINDS, RANDOM_FLOORPLAN_KINDS, FloorPlan, Opening,
-                                                  interior_angles_deg, polygon_signed_area_m2, sample_floorplan)
+from perimeter_nodes.core.synthetic.rooms import (FLOORPLAN_KINDS, RANDOM_FLOORPLAN_KINDS, SMALL_SIDE_RANGE_M,
+                                                  FloorPlan, Opening, interior_angles_deg, polygon_signed_area_m2, sample_floorplan)
 
 SEEDS = range(40)
 
@@ -19,7 +19,8 @@ def test_every_kind_is_a_simple_ccw_polygon_of_sane_size(kind):
         assert plan.kind == kind
         assert polygon.is_valid and polygon.exterior.is_ccw
         assert polygon_signed_area_m2(plan.polygon_n2) > 0
-        assert (1.9 if kind == 'small' else 8.0) <= plan.area_m2 <= (9.0 if kind == 'small' else 85.0)
+        low_m2, high_m2 = np.square(SMALL_SIDE_RANGE_M) if kind == 'small' else (8.0, 85.0)
+        assert low_m2 <= plan.area_m2 <= high_m2
         extent_m = plan.polygon_n2.max(axis=0) - plan.polygon_n2.min(axis=0)
         assert extent_m.max() <= 13.0                       # <= 9 m x 9 m room, rotated
         assert plan.edge_lengths_n.min() >= 0.8

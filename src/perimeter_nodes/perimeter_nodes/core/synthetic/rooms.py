@@ -7,6 +7,7 @@ interior partition walls (e.g. between two joined rooms).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 import shapely
@@ -22,6 +23,8 @@ FLOORPLAN_KINDS = (*RANDOM_FLOORPLAN_KINDS, 'chain', 'small')
 OPENING_KINDS = ('door', 'window')
 
 HEIGHT_RANGE_M = (2.3, 3.2)
+RECTANGLE_SIDE_RANGE_M = (3.0, 8.0)
+SMALL_SIDE_RANGE_M = (1.4, 3.0)     # 'small': a closet, bathroom or laundry room, a box this size a side
 OFFSET_RANGE_M = 3.0            # the room is shifted by up to this much in x and y
 MIN_EDGE_M = 0.8                # no exterior wall is shorter
 MIN_ANGLE_DEG = 60.0            # no interior angle is sharper
@@ -154,14 +157,9 @@ def _no_walls() -> np.ndarray:
     return np.zeros((0, 2, 2))
 
 
-def _rectangle(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    w, d = rng.uniform(3.0, 8.0, size=2)
-    return np.array([[0, 0], [w, 0], [w, d], [0, d]], dtype=np.float64), _no_walls()
-
-
-def _small(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """A closet, bathroom or laundry room: a box 1.4-3 m a side."""
-    w, d = rng.uniform(1.4, 3.0, size=2)
+def _rectangle(rng: np.random.Generator, side_range_m: tuple[float, float] = RECTANGLE_SIDE_RANGE_M
+               ) -> tuple[np.ndarray, np.ndarray]:
+    w, d = rng.uniform(*side_range_m, size=2)
     return np.array([[0, 0], [w, 0], [w, d], [0, d]], dtype=np.float64), _no_walls()
 
 
@@ -284,7 +282,7 @@ def _chain(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
 
 _SHAPE_SAMPLERS = {'rectangle': _rectangle, 'L': _l_shape, 'T': _t_shape, 'U': _u_shape,
                    'angled45': _angled45, 'free': _free, 'two_rooms': _two_rooms, 'chain': _chain,
-                   'small': _small}
+                   'small': partial(_rectangle, side_range_m=SMALL_SIDE_RANGE_M)}
 
 
 def _well_formed(polygon_n2: np.ndarray) -> bool:
