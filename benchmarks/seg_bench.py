@@ -23,8 +23,8 @@
     each contact is a range on the floor plane, checked against the sensor depth of the wall above
     it (`RangeContactScorer`: the share within 10 %, the median relative error, contacts a frame).
     A network with a layout head is scored twice: on its classes alone, and as the floor scan reads
-    it, floor only where the layout (the empty room's floor) agrees (against the synthetic room's
-    labels and layout).
+    it, each contact only where the layout (the empty room's floor) lets it stand (against the
+    synthetic room's labels and layout).
 """
 from __future__ import annotations
 
@@ -53,7 +53,7 @@ from perimeter_nodes.core.segmentation.weights import default_models_dir  # noqa
 REPO = Path(__file__).resolve().parents[1]
 CAPTURES = (('hololens_office', 'hololens'), ('7scenes_redkitchen', '7scenes'))
 WIDTH, HEIGHT = 320, 256
-CONTACT_SOURCES = {'classes': 'its floor and wall classes', 'layout': "its classes, floor where its layout agrees"}
+CONTACT_SOURCES = {'classes': 'its floor and wall classes', 'layout': "its classes, where its layout lets them stand"}
 
 
 def default_data_dir() -> Path:
@@ -89,7 +89,7 @@ def synthetic_scores(labeller: Labeller, rooms: int,
                      frames_per_room: int) -> tuple[dict[str, WallScorer], dict[str, ContactScorer]]:
     """Wall scores of each labeller and the network's contact scores on the synthetic test rooms:
     'classes', its wall/floor labels; 'layout' (a network with a layout head), the same with the
-    floor its layout denies taken out, as the floor scan reads them."""
+    contacts its layout denies taken out, as the floor scan reads them."""
     scorers = {mode: WallScorer() for mode in ('network', 'gated', 'geometric')}
     contacts = {'classes': ContactScorer(), 'layout': ContactScorer()}
     for i, frame in enumerate(synthetic_frames(SYNTHETIC_TEST_SEED, rooms, frames_per_room, WIDTH, HEIGHT)):
@@ -102,7 +102,8 @@ def synthetic_scores(labeller: Labeller, rooms: int,
             if mode == 'network':
                 contacts['classes'].add(labels_hw, frame.labels_hw)
                 if layout_hw is not None:
-                    contacts['layout'].add(labels_hw, frame.labels_hw, layout_hw, frame.layout_hw.astype(bool))
+                    contacts['layout'].add(labels_hw, frame.labels_hw, layout_hw, frame.layout_hw.astype(bool),
+                                           camera=(frame.K_33, frame.world_T_cam, 0.0))   # the synthetic floor: z = 0
     return scorers, contacts if labeller.network.model.config.layout_head else {'classes': contacts['classes']}
 
 

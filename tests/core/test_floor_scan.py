@@ -82,6 +82,27 @@ def test_furniture_taken_for_floor_is_not_the_rooms_floor_where_the_layout_says_
         scan_from_labels(labels, K_33, world_T_cam, layout_floor_hw=layout_floor_hw[1:])
 
 
+def test_the_layout_edge_counts_in_metres_on_the_floor_so_a_coarse_edge_keeps_a_near_walls_foot():
+    """The layout's edge is coarse: before a wall 1.2 m away it stops 5 cm (some 3 px) short of
+    the foot. The labels' contact is within layout_tolerance_m of it on the floor and stands; a
+    layout that ends half a metre short denies it."""
+    K_33, world_T_cam = _level_camera(pitch_deg=-40.0)
+    labels = _wall_at(1.2, K_33, world_T_cam)
+
+    def wall_x(layout_x_m):
+        m = FloorScanMap()
+        m.set_floor_z(0.0)
+        layout_floor_hw = _wall_at(layout_x_m, K_33, world_T_cam) == LABEL_FLOOR
+        for _ in range(4):
+            m.add(scan_from_labels(labels, K_33, world_T_cam, layout_floor_hw=layout_floor_hw))
+        return m.wall_cells()[0][:, 0]
+    short_rows = (_wall_at(1.15, K_33, world_T_cam) == LABEL_WALL).sum(0) - (labels == LABEL_WALL).sum(0)
+    assert short_rows.min() >= 2                         # a pixel veto would drop every contact
+    near = wall_x(1.15)
+    assert len(near) > 10 and np.abs(near - 1.2).max() < 0.03
+    assert len(wall_x(0.7)) == 0
+
+
 def test_a_wall_mislabel_in_the_room_is_seen_through_by_later_frames():
     K_33, world_T_cam = _level_camera()
     m = FloorScanMap(FloorScanConfig(min_wall_weight=0.5))

@@ -509,6 +509,13 @@ def test_range_contact_scorer_checks_each_contact_against_the_sensor_depth():
     assert scores.n_checked == 26 and scores.contacts_per_frame == 30
     assert scores.within_tolerance == pytest.approx(15 / 26)
     assert scores.median_error == pytest.approx(0.0, abs=1e-6)
+    # the layout's floor reaches 2.73 m in columns 0-9 (the 3 m contacts there are more than 0.1 m
+    # beyond it) and 3 m elsewhere (the 3.75 m contacts of columns 15-29 are too): 10-14 stand
+    layout_hw = np.repeat(rows_h[:, None] >= 31, w, axis=1)
+    layout_hw[30, 10:] = True
+    with_layout = RangeContactScorer(floor_z_m=0.0, tolerance=0.1)
+    with_layout.add(predicted_hw, depth_hw, K_33, world_T_cam, layout_hw)
+    assert with_layout.scores().contacts_per_frame == 5 and with_layout.scores().within_tolerance == 1.0
     with pytest.raises(InputError, match='no frames'):
         RangeContactScorer(0.0).scores()
     no_contact = RangeContactScorer(floor_z_m=0.0)

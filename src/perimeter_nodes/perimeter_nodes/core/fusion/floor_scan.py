@@ -53,7 +53,9 @@ class FloorScanConfig:
     this many pixels of range error short of a reading. min_wall_weight / min_wall_fraction: the
     wall test of a cell in frames (module docstring). max_cells: the grid never grows beyond this many
     cells (readings beyond are dropped and counted). max_scans: readings of so many frames are
-    kept for rebuilds (oldest dropped). use_ceiling: also read walls where they meet the ceiling,
+    kept for rebuilds (oldest dropped). layout_tolerance_m: a floor reading stands where it is at
+    most this much farther than the layout's floor edge in its column (`scan_from_labels`).
+    use_ceiling: also read walls where they meet the ceiling,
     at the ceiling height measured by min_ceiling_samples columns that show a wall from floor to
     ceiling (re-fused when that height moves by more than level_tolerance_m). wall_heights_m: heights above the floor at which each wall
     cell gives a point (the estimator's wall band). visibility_*: `visible_from` (a wall cell
@@ -75,6 +77,7 @@ class FloorScanConfig:
                                      (0.01, 1000.0), name='floor_scan_min_wall_weight')
     min_wall_fraction: float = 0.5
     max_cells: int = 4_000_000
+    layout_tolerance_m: float = 0.1
     max_scans: int = setting(4000,
                              'frames of readings kept to re-fuse the grid when the floor height or the map frame '
                              'changes',
@@ -90,9 +93,9 @@ class FloorScanConfig:
 
     def __post_init__(self) -> None:
         if not (self.cell_m > 0 and self.max_range_m > 0 and self.range_sigma_ref_m > 0 and self.min_wall_weight > 0
-                and 0 < self.min_wall_fraction <= 1 and self.free_margin_px >= 0):
+                and 0 < self.min_wall_fraction <= 1 and self.free_margin_px >= 0 and self.layout_tolerance_m >= 0):
             raise ConfigError(f'floor scan config {self}: lengths and min_wall_weight must be > 0, '
-                              'min_wall_fraction in (0, 1], free_margin_px >= 0')
+                              'min_wall_fraction in (0, 1], free_margin_px and layout_tolerance_m >= 0')
         if min(int(self.column_stride_px), int(self.min_run_px), int(self.max_cells), int(self.max_scans),
                int(self.visibility_bearings), int(self.visibility_viewpoints)) < 1 \
                 or not self.wall_heights_m or self.visibility_tolerance_m < 0:
@@ -107,7 +110,8 @@ class Scan:
     run; ceiling_wall_row_n / ceiling_free_row_n the same for the ceiling (edges below). With the
     pose and K they become rays on any floor and ceiling plane (`FloorScanMap._plane_readings`). spans_n:
     the column's wall runs unbroken between its ceiling and floor contacts (it measures the ceiling
-    height)."""
+    height). layout_free_row_n: the edge above the farthest floor pixel of the layout's floor run
+    (NaN: no layout floor in the column), or None without a layout."""
 
     cols_n: np.ndarray
     floor_wall_row_n: np.ndarray
@@ -117,6 +121,7 @@ class Scan:
     spans_n: np.ndarray
     K_33: np.ndarray
     world_T_cam: np.ndarray
+    layout_free_row_n: np.ndarray | None = None
 
 
 def scan_from_labels(labels_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.ndarray,
@@ -126,18 +131,24 @@ def scan_from_labels(labels_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.nd
     down (`_level_readings`).
 
     layout_floor_hw: (H, W) bool, the empty room's floor (a network's layout head), or None. Where
-    given, a pixel is floor when both the labels and the layout say so: a sofa's seat or a table
-    top taken for floor is not the room's floor (its edge against the wall above would put the
-    wall's foot far beyond the wall), nor is the floor seen through a doorway."""
+    given, the labels' floor ends, on the floor plane, layout_tolerance_m beyond the layout's floor
+    edge in each column (applied when the scan is fused, where the floor height is known): a sofa's
+    seat or a table top taken for floor is not the room's floor (its edge against the wall above
+    would put the wall's foot far beyond the wall), nor is the floor seen through a doorway. The
+    tolerance is in metres, not pixels, because the layout's edge is coarse (the network sees it at
+    1/16 of its input): a few centimetres of floor before a near wall span many pixels, while at a
+    far wall one pixel spans a decimetre or more."""
     labels_hw = np.asarray(labels_hw)
     if labels_hw.ndim != 2:
         raise InputError(f'labels must be (H, W), got shape {labels_hw.shape}')
+    h, w = labels_hw.shape
+    cols_n = np.arange(0, w, int(config.column_stride_px))
+    layout_free_row_n = None
     if layout_floor_hw is not None:
         if layout_floor_hw.shape != labels_hw.shape:
             raise InputError(f'layout {layout_floor_hw.shape} and labels {labels_hw.shape} differ in size')
-        labels_hw = np.where((labels_hw == LABEL_FLOOR) & ~layout_floor_hw, np.uint8(LABEL_OTHER), labels_hw)
-    h, w = labels_hw.shape
-    cols_n = np.arange(0, w, int(config.column_stride_px))
+        layout_hc = np.where(layout_floor_hw[:, cols_n], np.uint8(LABEL_FLOOR), np.uint8(LABEL_OTHER))
+        layout_free_row_n = h - _level_readings(layout_hc[::-1], LABEL_FLOOR, int(config.min_run_px))[1] - 0.5
     lab_hc = labels_hw[:, cols_n]
     floor_wall_n, floor_free_n = _level_readings(lab_hc[::-1], LABEL_FLOOR, int(config.min_run_px))
     ceiling_wall_n, ceiling_free_n = _level_readings(lab_hc, LABEL_CEILING, int(config.min_run_px))
@@ -149,7 +160,7 @@ def scan_from_labels(labels_hw: np.ndarray, K_33: np.ndarray, world_T_cam: np.nd
         top, bottom = int(ceiling_wall_row_n[j] + 0.5), int(floor_wall_row_n[j] + 0.5)
         spans_n[j] = bottom > top and (lab_hc[top:bottom, j] == LABEL_WALL).mean() >= 0.95
     return Scan(cols_n, floor_wall_row_n, h - floor_free_n - 0.5, ceiling_wall_row_n, ceiling_free_n - 0.5, spans_n,
-                np.asarray(K_33, np.float64), np.asarray(world_T_cam, np.float64))
+                np.asarray(K_33, np.float64), np.asarray(world_T_cam, np.float64), layout_free_row_n)
 
 
 def _level_readings(lab_hc: np.ndarray, level_label: int, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -182,6 +193,36 @@ def _level_readings(lab_hc: np.ndarray, level_label: int, k: int) -> tuple[np.nd
     wall = has_level_n & followed_by_wall_n
     wall_edge_n[wall] = top_n[wall] + 1.0
     return wall_edge_n, free_edge_n
+
+
+def _on_plane(scan: Scan, rows_n: np.ndarray, level_z_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(offsets (n, 2) from the camera to where the rays through the scan's rows_n meet the plane
+    z = level_z_m, their lengths (n,), whether the ray meets it (n,) bool; NaN rows: no)."""
+    origin_z = scan.world_T_cam[2, 3]
+    _, ray_3n = pixel_rays(scan.K_33, scan.world_T_cam, np.nan_to_num(rows_n, nan=0.0), scan.cols_n)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        t_n = (level_z_m - origin_z) / ray_3n[2]
+    ok = np.isfinite(rows_n) & np.isfinite(t_n) & (t_n > 0)
+    ground_n2 = ray_3n[:2].T * np.where(ok, t_n, 0.0)[:, None]
+    range_n = np.linalg.norm(ground_n2, axis=1)
+    return ground_n2, range_n, ok & (range_n > 1e-6)
+
+
+def layout_range_limit(scan: Scan, floor_z_m: float, config: FloorScanConfig = FloorScanConfig()) -> np.ndarray:
+    """(n,) m: how far from the camera along each read column the scan's floor may reach on the
+    floor plane z = floor_z_m: layout_tolerance_m beyond the layout's floor edge, 0 where the layout
+    shows no floor, inf for a scan without a layout (`scan_from_labels`)."""
+    if scan.layout_free_row_n is None:
+        return np.full(len(scan.cols_n), np.inf)
+    _, range_n, ok = _on_plane(scan, scan.layout_free_row_n, floor_z_m)
+    return np.where(ok, range_n + config.layout_tolerance_m, 0.0)
+
+
+def within_layout(scan: Scan, floor_z_m: float, config: FloorScanConfig = FloorScanConfig()) -> np.ndarray:
+    """(n,) bool: the read columns whose floor contact the scan's layout lets stand on the floor
+    plane z = floor_z_m (`layout_range_limit`); every column of a scan without a layout."""
+    _, range_n, _ = _on_plane(scan, scan.floor_wall_row_n, floor_z_m)
+    return range_n <= layout_range_limit(scan, floor_z_m, config)
 
 
 def _run_starts(mask_hc: np.ndarray, k: int) -> np.ndarray:
@@ -295,10 +336,12 @@ class FloorScanMap:
     def n_cells(self) -> int:
         return self._wall_w.size
 
-    def _plane_readings(self, scan: Scan, wall_row_n: np.ndarray, free_row_n: np.ndarray, level_z_m: float):
+    def _plane_readings(self, scan: Scan, wall_row_n: np.ndarray, free_row_n: np.ndarray, level_z_m: float,
+                        with_layout: bool = False):
         """(wall_xy_n2 (NaN: none), wall_sigma_n (m), free_range_n (m, 0: none), dir_n2) of a scan's
         level readings on the plane z = level_z_m; free ranges end free_margin_px of range error
-        short of the wall reading and at max_range_m."""
+        short of the wall reading and at max_range_m. with_layout (the floor): readings end where
+        the scan's layout lets them (`layout_range_limit`)."""
         c = self.config
         origin_3 = scan.world_T_cam[:3, 3]
         height_m = abs(origin_3[2] - level_z_m)
@@ -307,20 +350,16 @@ class FloorScanMap:
             return np.full((n, 2), np.nan), np.full(n, np.inf), np.zeros(n), np.zeros((n, 2))
         focal_px = float(scan.K_33[1, 1])
         dir_n2 = np.zeros((len(scan.cols_n), 2))
-        out = []
-        for rows_n in (wall_row_n, free_row_n):
-            _, ray_3n = pixel_rays(scan.K_33, scan.world_T_cam, np.nan_to_num(rows_n, nan=0.0), scan.cols_n)
-            with np.errstate(divide='ignore', invalid='ignore'):
-                t_n = (level_z_m - origin_3[2]) / ray_3n[2]
-            ok = np.isfinite(rows_n) & np.isfinite(t_n) & (t_n > 0)
-            ground_n2 = ray_3n[:2].T * np.where(ok, t_n, 0.0)[:, None]
-            range_n = np.linalg.norm(ground_n2, axis=1)
-            ok &= range_n > 1e-6
+        (wall_g, wall_r, wall_ok), (free_g, free_r, free_ok) = (_on_plane(scan, wall_row_n, level_z_m),
+                                                                _on_plane(scan, free_row_n, level_z_m))
+        for ground_n2, range_n, ok in ((wall_g, wall_r, wall_ok), (free_g, free_r, free_ok)):
             dir_n2[ok] = ground_n2[ok] / range_n[ok, None]
-            out.append((ground_n2, range_n, ok))
-        (wall_g, wall_r, wall_ok), (_, free_r, free_ok) = out
         sigma_n = (height_m ** 2 + wall_r ** 2) / (height_m * focal_px)
         wall_ok &= wall_r <= c.max_range_m
+        if with_layout:
+            limit_n = layout_range_limit(scan, level_z_m, c)
+            wall_ok &= wall_r <= limit_n
+            free_r = np.minimum(free_r, limit_n)
         wall_xy_n2 = np.where(wall_ok[:, None], origin_3[:2] + wall_g, np.nan)
         free_range_n = np.where(free_ok, np.minimum(free_r, c.max_range_m), 0.0)
         free_range_n = np.where(wall_ok, np.minimum(free_range_n, wall_r), free_range_n)
@@ -332,7 +371,8 @@ class FloorScanMap:
         floor contact gives the wall's distance, the ceiling contact's ray its height there."""
         if self.floor_z_m is None or not scan.spans_n.any():
             return
-        wall_xy_n2, _, _, _ = self._plane_readings(scan, scan.floor_wall_row_n, scan.floor_free_row_n, self.floor_z_m)
+        wall_xy_n2, _, _, _ = self._plane_readings(scan, scan.floor_wall_row_n, scan.floor_free_row_n, self.floor_z_m,
+                                                   with_layout=True)
         j = np.flatnonzero(scan.spans_n & np.isfinite(wall_xy_n2[:, 0]))
         if not len(j):
             return
@@ -344,13 +384,14 @@ class FloorScanMap:
 
     def _fuse(self, scan: Scan) -> None:
         c = self.config
-        levels = [(scan.floor_wall_row_n, scan.floor_free_row_n, self.floor_z_m)]
+        levels = [(scan.floor_wall_row_n, scan.floor_free_row_n, self.floor_z_m, True)]
         if self.ceiling_z_m is not None:
-            levels.append((scan.ceiling_wall_row_n, scan.ceiling_free_row_n, self.ceiling_z_m))
+            levels.append((scan.ceiling_wall_row_n, scan.ceiling_free_row_n, self.ceiling_z_m, False))
         origin_2 = scan.world_T_cam[:2, 3]
         free_cells, wall_cells, wall_weights, wall_xys = [], [], [], []
-        for wall_row_n, free_row_n, level_z_m in levels:
-            wall_xy_n2, sigma_n, free_range_n, dir_n2 = self._plane_readings(scan, wall_row_n, free_row_n, level_z_m)
+        for wall_row_n, free_row_n, level_z_m, with_layout in levels:
+            wall_xy_n2, sigma_n, free_range_n, dir_n2 = self._plane_readings(scan, wall_row_n, free_row_n, level_z_m,
+                                                                             with_layout)
             # free space: samples every half cell along each ray
             steps_n = np.floor(free_range_n / (0.5 * c.cell_m)).astype(np.int64)
             if steps_n.sum() > 0:

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 
 from ..errors import InputError
-from ..fusion.floor_scan import FloorScanConfig, scan_from_labels
+from ..fusion.floor_scan import FloorScanConfig, scan_from_labels, within_layout
 from ..geometry import pixel_rays
 from ..types import LABEL_FLOOR, LABEL_WALL, Intrinsics
 from .geometric import GeometricSegConfig, GeometricSegmenter, world_normals
@@ -96,18 +96,25 @@ class ContactScorer:
         self.errors_px: list[np.ndarray] = []
         self.n_reference = self.n_predicted = self.n_predicted_off_wall = 0
 
-    def _rows(self, labels_hw: np.ndarray, layout_floor_hw: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        scan = scan_from_labels(labels_hw, np.eye(3), np.eye(4), self.scan_config, layout_floor_hw)
-        return scan.floor_wall_row_n, scan.floor_free_row_n
+    def _rows(self, labels_hw: np.ndarray, layout_floor_hw: np.ndarray | None,
+              camera: tuple[np.ndarray, np.ndarray, float] | None) -> tuple[np.ndarray, np.ndarray]:
+        K_33, world_T_cam, floor_z_m = camera if camera is not None else (np.eye(3), np.eye(4), 0.0)
+        scan = scan_from_labels(labels_hw, K_33, world_T_cam, self.scan_config, layout_floor_hw)
+        return (np.where(within_layout(scan, floor_z_m, self.scan_config), scan.floor_wall_row_n, np.nan),
+                scan.floor_free_row_n)
 
     def add(self, predicted_hw: np.ndarray, reference_hw: np.ndarray, predicted_layout_hw: np.ndarray | None = None,
-            reference_layout_hw: np.ndarray | None = None) -> None:
-        """One frame's labels (H, W); with the layouts (H, W) bool, the contacts the floor scan reads
-        from them (the empty room's, furniture looked through)."""
+            reference_layout_hw: np.ndarray | None = None,
+            camera: tuple[np.ndarray, np.ndarray, float] | None = None) -> None:
+        """One frame's labels (H, W); with the layouts (H, W) bool and the camera (K_33,
+        world_T_cam, floor_z_m) the layouts need, the contacts the floor scan reads from them (the
+        empty room's, furniture looked through: `floor_scan.layout_range_limit`)."""
         if predicted_hw.shape != reference_hw.shape:
             raise InputError(f'predicted labels {predicted_hw.shape} and reference {reference_hw.shape} differ in size')
-        predicted_n, _ = self._rows(predicted_hw, predicted_layout_hw)
-        reference_n, reference_free_n = self._rows(reference_hw, reference_layout_hw)
+        if camera is None and (predicted_layout_hw is not None or reference_layout_hw is not None):
+            raise InputError('a layout is read on the floor plane: pass camera=(K_33, world_T_cam, floor_z_m) with it')
+        predicted_n, _ = self._rows(predicted_hw, predicted_layout_hw, camera)
+        reference_n, reference_free_n = self._rows(reference_hw, reference_layout_hw, camera)
         has_reference_n = np.isfinite(reference_n)
         self.n_reference += int(has_reference_n.sum())
         both_n = has_reference_n & np.isfinite(predicted_n)
@@ -160,9 +167,11 @@ class RangeContactScorer:
             layout_floor_hw: np.ndarray | None = None) -> None:
         if predicted_hw.shape != depth_hw.shape:
             raise InputError(f'predicted labels {predicted_hw.shape} and depth {depth_hw.shape} differ in size')
-        scan = scan_from_labels(predicted_hw, K_33, world_T_cam, FloorScanConfig(column_stride_px=1), layout_floor_hw)
-        has_n = np.isfinite(scan.floor_wall_row_n)
-        rows_n, cols_n = scan.floor_wall_row_n[has_n], scan.cols_n[has_n].astype(np.float64)
+        config = FloorScanConfig(column_stride_px=1)
+        scan = scan_from_labels(predicted_hw, K_33, world_T_cam, config, layout_floor_hw)
+        wall_row_n = np.where(within_layout(scan, self.floor_z_m, config), scan.floor_wall_row_n, np.nan)
+        has_n = np.isfinite(wall_row_n)
+        rows_n, cols_n = wall_row_n[has_n], scan.cols_n[has_n].astype(np.float64)
         self.n_frames += 1
         self.n_contacts += len(rows_n)
         _, world_3n = pixel_rays(K_33, world_T_cam, rows_n, cols_n)
