@@ -221,6 +221,8 @@ def layout_range_limit(scan: Scan, floor_z_m: float, config: FloorScanConfig = F
 def within_layout(scan: Scan, floor_z_m: float, config: FloorScanConfig = FloorScanConfig()) -> np.ndarray:
     """(n,) bool: the read columns whose floor contact the scan's layout lets stand on the floor
     plane z = floor_z_m (`layout_range_limit`); every column of a scan without a layout."""
+    if scan.layout_free_row_n is None:
+        return np.ones(len(scan.cols_n), bool)
     _, range_n, _ = _on_plane(scan, scan.floor_wall_row_n, floor_z_m)
     return range_n <= layout_range_limit(scan, floor_z_m, config)
 
