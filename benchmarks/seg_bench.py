@@ -5,8 +5,9 @@
 
 (a) speed: median (and minimum) ms of >= 10 forwards (after 2 warm-up runs) of an input of the
     network's input size (`--input`, default NetworkSegConfig's) with torch.set_num_threads(2)
-    (`--threads`), for both presets (random weights: speed does not depend on them), and of the
-    whole `NetworkSegmenter.segment` call (resize, softmax, labels) with the shipped light model.
+    (`--threads`), for every preset (random weights: speed does not depend on them), as trained and
+    as `inference_copy` (what NetworkSegmenter runs) taking turns, and of the whole
+    `NetworkSegmenter.segment` call (resize, softmax, labels) with the shipped light model.
 (b) accuracy of the shipped light model (models/pspnet_r18.pt), dataset-level wall IoU / F1:
     - synthetic: `--rooms` x `--frames-per-room` random views at 320x256 of rooms drawn with seed
       SYNTHETIC_TEST_SEED (training used SYNTHETIC_TRAIN_SEED rooms, model selection
@@ -46,7 +47,7 @@ from perimeter_nodes.core.segmentation.evaluation import (ContactScorer, RangeCo
                                                           WallScorer, reference_floor_z)
 from perimeter_nodes.core.segmentation.labeller import Labeller, LabellerConfig, NetworkSegConfig  # noqa: E402
 from perimeter_nodes.core.segmentation.network import NetworkSegmenter  # noqa: E402
-from perimeter_nodes.core.segmentation.pspnet import PRESETS, PSPNet  # noqa: E402
+from perimeter_nodes.core.segmentation.pspnet import PRESETS, PSPNet, inference_copy  # noqa: E402
 from perimeter_nodes.core.segmentation.training import SYNTHETIC_TEST_SEED  # noqa: E402
 from perimeter_nodes.core.segmentation.weights import default_models_dir  # noqa: E402
 
@@ -60,17 +61,19 @@ def default_data_dir() -> Path:
     return Path(os.environ.get('PERIMETER_SHARED_DATA', REPO.parent / 'shared' / 'data'))
 
 
-def forward_ms(model: PSPNet, runs: int, input_wh: tuple[int, int]) -> tuple[float, float]:
-    """Median and minimum ms of `runs` forwards of a 1x3xHxW input."""
+def forward_ms(models: dict[str, PSPNet], runs: int, input_wh: tuple[int, int]) -> dict[str, tuple[float, float]]:
+    """Median and minimum ms of `runs` forwards of a 1x3xHxW input by each model, the models taking
+    turns (so that a machine's drift weighs on each alike)."""
     rgb_b3hw = torch.randn(1, 3, input_wh[1], input_wh[0])
-    times_ms = []
+    times_ms = {name: [] for name in models}
     with torch.inference_mode():
         for i in range(runs + 2):
-            start = time.perf_counter()
-            model(rgb_b3hw)
-            if i >= 2:
-                times_ms.append(1000.0 * (time.perf_counter() - start))
-    return statistics.median(times_ms), min(times_ms)
+            for name, model in models.items():
+                start = time.perf_counter()
+                model(rgb_b3hw)
+                if i >= 2:
+                    times_ms[name].append(1000.0 * (time.perf_counter() - start))
+    return {name: (statistics.median(t), min(t)) for name, t in times_ms.items()}
 
 
 def segmenter_ms(segmenter: NetworkSegmenter, runs: int) -> float:
@@ -151,14 +154,16 @@ def main() -> int:
     print(f'## speed: 1x3x{args.input[1]}x{args.input[0]}, torch {torch.__version__}, {args.threads} threads, '
           f'{args.runs} runs, '
           f'load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs\n')
-    print('| model | backbone | output stride | parameters (M) | forward ms, median | forward ms, min |')
+    print('| model | backbone | output stride | parameters (M) | forward ms, median (min) | '
+          'inference copy (batch norms folded, channels-last): median (min) |')
     print('|---|---|---|---|---|---|')
     for name, config in PRESETS.items():
         model = PSPNet(config).eval()
         n_params = sum(p.numel() for p in model.parameters()) / 1e6
-        median_ms, min_ms = forward_ms(model, args.runs, args.input)
+        times = forward_ms({'plain': model, 'copy': inference_copy(model)}, args.runs, args.input)
         print(f'| {name} | {config.backbone} (width {config.base_width}) | {config.output_stride} | {n_params:.1f} | '
-              f'{median_ms:.1f} | {min_ms:.1f} |', flush=True)
+              f'{times["plain"][0]:.1f} ({times["plain"][1]:.1f}) | {times["copy"][0]:.1f} ({times["copy"][1]:.1f}) |',
+              flush=True)
     labeller = Labeller(LabellerConfig(segmenter='gated', model_name='pspnet_r18',
                                        network=NetworkSegConfig(input_wh=args.input)))
     print(f'\nNetworkSegmenter.segment (pspnet_r18, {WIDTH}x{HEIGHT} RGB at {args.input[0]}x{args.input[1]} '

@@ -18,7 +18,8 @@ from perimeter_nodes.core.segmentation import data as seg_data
 from perimeter_nodes.core.segmentation.data import IGNORE_LABEL, AugmentConfig, LabelledFrame, augment, synthetic_frames
 from perimeter_nodes.core.segmentation.evaluation import WallScorer
 from perimeter_nodes.core.segmentation.network import NetworkSegmenter
-from perimeter_nodes.core.segmentation.pspnet import PRESETS, PSPNet, PSPNetConfig, PyramidPooling, normalize_rgb
+from perimeter_nodes.core.segmentation.pspnet import (PRESETS, PSPNet, PSPNetConfig, PyramidPooling, inference_copy,
+                                                      normalize_rgb)
 from perimeter_nodes.core.segmentation.weights import load_segmentation_model, save_segmentation_model
 from perimeter_nodes.core.types import Intrinsics, PosedFrame
 
@@ -54,6 +55,29 @@ def test_pspnet_shapes_both_backbones(name):
     expansion = 1 if name.startswith('pspnet_r18') else 4
     assert model.backbone.out_channels == 8 * config.base_width * expansion
     assert logits_b4hw.shape == (1, 4 + config.layout_head, 48, 64)
+
+
+@pytest.mark.parametrize('name', ['pspnet_r18', 'pspnet_r50_decoder'])
+def test_the_inference_copy_gives_the_models_outputs_without_batch_norms_and_leaves_the_model(name):
+    torch.manual_seed(0)
+    config = PRESETS.get(name) or dataclasses.replace(PRESETS['pspnet_r50'], base_width=16, decoder_channels=16)
+    model = PSPNet(config)
+    for module in model.modules():    # batch norms with statistics of their own, not the identity's
+        if isinstance(module, torch.nn.BatchNorm2d):
+            module.running_mean.uniform_(-0.5, 0.5)
+            module.running_var.uniform_(0.5, 2.0)
+            module.weight.data.uniform_(0.5, 1.5)
+    before = {key: value.clone() for key, value in model.state_dict().items()}
+    copy = inference_copy(model)
+    assert not any(isinstance(module, torch.nn.BatchNorm2d) for module in copy.modules())
+    assert model.training and any(isinstance(module, torch.nn.BatchNorm2d) for module in model.modules())
+    assert all(torch.equal(before[key], value) for key, value in model.state_dict().items())
+    rgb_b3hw = torch.randn(1, 3, 64, 96)
+    with torch.inference_mode():
+        expected = model.eval()(rgb_b3hw)
+        got = copy(rgb_b3hw)
+    assert got.shape == expected.shape
+    assert torch.allclose(got, expected, atol=1e-4 * float(expected.abs().max()))
 
 
 def test_pyramid_pooling_bins_and_channels():

@@ -17,7 +17,7 @@ from ..errors import InputError
 from ..types import LABEL_CEILING, LABEL_FLOOR, LABEL_WALL
 from .geometric import GeometricSegmenter
 from .labeller import NetworkSegConfig
-from .pspnet import PSPNet, normalize_rgb
+from .pspnet import PSPNet, inference_copy, normalize_rgb
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,12 +37,14 @@ class NetworkSegmenter:
     """Floor/wall/ceiling/other labels of RGB frames from a trained PSPNet (see weights.load_segmentation_model).
 
     `geometric` is the depth labeller used for gating (a default one when None); it keeps floor and
-    ceiling heights between frames, so feed one stream's frames in order.
+    ceiling heights between frames, so feed one stream's frames in order. The segmenter runs its own
+    `inference_copy` of the model (batch norms folded, channels-last), so the model passed in is
+    left as it is and may go on training.
     """
 
     def __init__(self, model: PSPNet, config: NetworkSegConfig = NetworkSegConfig(),
                  geometric: GeometricSegmenter | None = None):
-        self.model = model.eval()
+        self.model = inference_copy(model)
         self.config = config
         self.geometric = GeometricSegmenter() if geometric is None else geometric
         self.device = next(model.parameters()).device
@@ -62,6 +64,7 @@ class NetworkSegmenter:
             if (w, h) != self.config.input_wh else rgb_hw3
         with torch.inference_mode():
             rgb_b3hw = normalize_rgb(torch.from_numpy(np.require(input_hw3, requirements=('C', 'W')))[None].to(self.device))
+            rgb_b3hw = rgb_b3hw.contiguous(memory_format=torch.channels_last)
             logits_bkhw = self.model(rgb_b3hw)
             k = self.model.config.num_classes
             probs_bkhw = torch.cat([torch.softmax(logits_bkhw[:, :k], dim=1), torch.sigmoid(logits_bkhw[:, k:])], dim=1)

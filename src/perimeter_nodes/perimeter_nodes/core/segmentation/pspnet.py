@@ -17,9 +17,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import copy
+
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from ..errors import ConfigError
 from ..types import LABEL_CEILING
@@ -242,6 +245,26 @@ class Decoder(nn.Module):
     def forward(self, low_bchw: torch.Tensor, head_bchw: torch.Tensor) -> torch.Tensor:
         head_bchw = F.interpolate(head_bchw, size=low_bchw.shape[-2:], mode='bilinear', align_corners=False)
         return self.join(torch.cat([self.low(low_bchw), head_bchw], dim=1))
+
+
+def inference_copy(model: PSPNet) -> PSPNet:
+    """A copy of `model` for inference only (its outputs equal the model's in eval mode to float
+    rounding): every batch norm folded into the convolution before it and the weights in channels-last
+    order. On a CPU both cut the time of a frame (the narrow stem's convolutions most), measured by
+    benchmarks/seg_bench.py --speed. The copy cannot be trained (its batch norms are gone); the model
+    is left as it was."""
+    folded = copy.deepcopy(model).eval()
+    for module in folded.modules():
+        if isinstance(module, nn.Sequential):
+            for i in range(len(module) - 1):
+                if isinstance(module[i], nn.Conv2d) and isinstance(module[i + 1], nn.BatchNorm2d):
+                    module[i], module[i + 1] = fuse_conv_bn_eval(module[i], module[i + 1]), nn.Identity()
+        for j in (1, 2, 3):    # BasicBlock's and Bottleneck's convN / bnN pairs
+            conv, norm = getattr(module, f'conv{j}', None), getattr(module, f'bn{j}', None)
+            if isinstance(conv, nn.Conv2d) and isinstance(norm, nn.BatchNorm2d):
+                setattr(module, f'conv{j}', fuse_conv_bn_eval(conv, norm))
+                setattr(module, f'bn{j}', nn.Identity())
+    return folded.to(memory_format=torch.channels_last)
 
 
 # Per-channel statistics of the RGB normalisation (the common ImageNet values, in [0, 1] units).
