@@ -50,6 +50,23 @@ def test_rgb_only_pipeline_recovers_a_room_seen_by_a_camera_turning_on_the_spot(
     assert metrics.iou > 0.8, metrics
 
 
+@pytest.mark.parametrize('floor_z_m', [0.0, float('nan')])
+def test_rgb_only_stereo_runs_only_while_its_depth_is_of_use(floor_z_m):
+    """A walk (a stereo baseline): with the floor given, stereo stops once the floor scan has
+    walls; with the floor measured from stereo it never stops."""
+    seq = generate(SynthConfig(seed=35, kind='rectangle', n_frames=60, path_kind='walk', width=160, height=120))
+    pipeline = Pipeline(PipelineConfig(fusion=dataclasses.replace(PipelineConfig().fusion, floor_z_m=floor_z_m)))
+    statuses = []
+    for frame in sequence_frames(seq):
+        had_walls = pipeline.fusion.scan_map.has_walls()
+        statuses.append(pipeline.add(dataclasses.replace(frame, depth_hw=None, labels_hw=None)).stereo)
+        assert (statuses[-1] is StereoStatus.NOT_NEEDED) == (had_walls and np.isfinite(floor_z_m))
+    if np.isfinite(floor_z_m):
+        assert statuses[-1] is StereoStatus.NOT_NEEDED
+    else:
+        assert StereoStatus.DEPTH in statuses and StereoStatus.NOT_NEEDED not in statuses
+
+
 def test_pipeline_segmenters():
     seq = generate_sequence(seed=32, kind='rectangle', n_frames=3, width=80, height=60, rate_hz=15.0)
     frame = next(iter(sequence_frames(seq)))

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .depth.sensor import DEFAULT_FUSION_WIDTH_PX, at_fusion_resolution
-from .depth.stereo import StereoConfig, StereoDepth, StereoStatus
+from .depth.stereo import StereoConfig, StereoDepth, StereoResult, StereoStatus
 from .errors import ConfigError
 from .fusion.wall_fusion import FusionConfig, WallFusion
 from .perimeter.estimator import PerimeterConfig, estimate_perimeter, split_viewpoints
@@ -124,7 +124,8 @@ class Pipeline:
             return self._fuse(frame, depth_hw)
         with self._timed('depth'):
             stereo = self.stereo.process(PosedFrame(frame.stamp_ns, frame.rgb_hw3, frame.intrinsics,
-                                                    frame.world_T_cam))
+                                                    frame.world_T_cam)) \
+                if self.fusion.needs_stereo else StereoResult(StereoStatus.NOT_NEEDED)
         depth_hw = None if stereo.status is not StereoStatus.DEPTH else \
             at_fusion_resolution(stereo.depth_hw, frame.rgb_hw3.shape, self.config.fusion_width_px)
         labeller = self.labeller.labeller_for(camera_depth=False)

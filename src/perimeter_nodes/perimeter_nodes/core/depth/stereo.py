@@ -35,6 +35,7 @@ class StereoStatus(StrEnum):
     NOT_KEYFRAME = 'not_keyframe'       # too little motion since the last keyframe
     NO_NEIGHBOURS = 'no_neighbours'     # a keyframe with no stored frame of enough parallax
     FAILED = 'mvs_failed'               # the estimator refused the frame (InputError)
+    NOT_NEEDED = 'not_needed'           # not offered: nothing downstream uses stereo depth now (Pipeline)
 
 
 @dataclass(frozen=True)

@@ -527,6 +527,10 @@ class FloorScanMap:
         weight_k = wall_w[is_wall]
         return self._wall_xy[is_wall] / self._wall_sum_w[is_wall][:, None], weight_k
 
+    def has_walls(self) -> bool:
+        """Whether some cell passes the wall test (`wall_cells` is not empty)."""
+        return bool(len(self.wall_cells()[0]))
+
     def wall_points(self) -> np.ndarray:
         """(k * len(wall_heights_m), 3) float64 points in `map`: each wall cell's centroid at the
         configured heights above the floor; (0, 3) while the floor height is unknown."""

@@ -97,6 +97,19 @@ class WallFusion:
         mode = self.config.wall_completion
         return mode == 'on' or (mode == 'auto' and not self.camera_depth)
 
+    @property
+    def needs_stereo(self) -> bool:
+        """Whether stereo depth of a camera without depth of its own is of use: the TSDF of its walls
+        is what the map publishes (no floor scans, or `floor_scan_with_stereo_walls`), the floor
+        height is measured from it (`floor_z_m` not given), or the floor scan has no wall yet (the
+        TSDF's walls stand in for it, `wall_cloud`). Otherwise a keyframe's depth would cost its
+        stereo (a few hundred ms on a CPU) and change nothing."""
+        if self.camera_depth:
+            return False
+        if not self.scans or self.config.floor_scan_with_stereo_walls or not np.isfinite(self.floor_z_m):
+            return True
+        return not self.scan_map.has_walls()
+
     def floor_z(self) -> tuple[float | None, str]:
         """The floor height to scan on and where it comes from."""
         if np.isfinite(self.floor_z_m):
