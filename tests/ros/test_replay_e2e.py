@@ -118,6 +118,21 @@ def test_an_rgb_only_camera_turning_on_the_spot_gives_the_room(tmp_path):
     assert 'floor_z_m: 0.0' in params
 
 
+def test_an_rgb_only_walk_with_the_floor_given_skips_stereo_once_the_floor_scan_has_walls(tmp_path):
+    """With the floor given, stereo depth is of use only until the floor scan finds walls
+    (tsdf_fuser says so on /perimeter/stereo_wanted); mvs_depth then gives keyframes none, and
+    the walls still come from the floor scan."""
+    bag = tmp_path / 'walk.mcap'
+    assert cli(['synth', str(bag), '--kind', 'rectangle', '--seed', '36', '--frames', '120', '--path', 'walk',
+                '--depth', 'none']) == 0
+    out = tmp_path / 'out'
+    assert cli(['replay', str(bag), '--out', str(out), '--floor-z', '0', '--no-progress']) == 0
+    assert 'the fusion has no use for stereo depth now' in (out / 'logs' / 'mvs_depth.log').read_text()
+    result = json.loads((out / 'perimeter.json').read_text())
+    metrics = evaluate_polygon(np.asarray(result['polygon']), read_polygon_json(tmp_path / 'walk.gt.json'))
+    assert metrics.iou >= 0.7, metrics
+
+
 @pytest.mark.slow
 def test_the_kitchen_corner_is_an_open_result_without_invented_corners(tmp_path):
     """The real 7-Scenes kitchen (two walls of a corner seen), replayed with its sensor depth: the

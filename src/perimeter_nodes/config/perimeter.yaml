@@ -23,6 +23,8 @@ mvs_depth:
     depth_grace_s: 1.0
     # auto mode: stream time without a sensor depth image after which the node falls back to multi-view stereo (until depth comes back) (s) [0.1, 600]
     depth_timeout_s: 2.0
+    # tsdf_fuser's word on whether stereo depth is of use now: while it says false, keyframes get no stereo (none said: they do)
+    stereo_wanted_topic: /perimeter/stereo_wanted
     # largest neighbour distance to the reference (m) [0.01, 5]
     max_translation_m: 0.3
     # largest neighbour rotation to the reference (deg) [0.1, 180]
@@ -217,6 +219,8 @@ tsdf_fuser:
     viewpoints_topic: /perimeter/viewpoints
     # labels input
     labels_topic: /perimeter/labels
+    # whether the fusion has use for stereo depth now (latched Bool, read by mvs_depth)
+    stereo_wanted_topic: /perimeter/stereo_wanted
     # period of wall-point publication (s) [0.05, 60]
     publish_period_s: 1.0
     # reliability of camera subscriptions one of ['best_effort', 'reliable']

@@ -43,6 +43,8 @@ from .qos import latched_qos, overridable
 
 FRAME_DONE_TOPIC = '/perimeter/frame_done'
 FRAME_DONE_HISTORY = 100
+# tsdf_fuser's latched std_msgs/Bool: whether the fusion has use for stereo depth now (WallFusion.needs_stereo)
+STEREO_WANTED_TOPIC = '/perimeter/stereo_wanted'
 READ_ONLY_NOTE = ' [read-only at runtime: set it in the params file]'     # ends a read-only parameter's description
 
 

@@ -20,7 +20,9 @@ first keyframe's depth is all 0). The classical thresholds follow each keyframe'
 (`low_noise_sigma`; the choice is `classical_thresholds` in diagnostics). Stereo depth is an extra
 for an RGB-only frame, not its end: every such frame is labelled and fused (as a floor scan) by
 the nodes downstream, which report its end; here each gets frame_done `depth_done` once its stereo
-is finished (depth published, or none: not a keyframe, no neighbour yet, MVS failed). Sensor depth
+is finished (depth published, or none: not a keyframe, no neighbour yet, MVS failed, or no use for
+it: while tsdf_fuser says on `stereo_wanted_topic` that its fusion has none, e.g. the floor height
+given and the floor scan walls, keyframes get no stereo, which costs a few hundred ms each). Sensor depth
 frames are reported downstream, or `dropped` here.
 """
 from __future__ import annotations
@@ -30,7 +32,7 @@ from dataclasses import replace
 
 import numpy as np
 from sensor_msgs.msg import Image
-from std_msgs.msg import Header
+from std_msgs.msg import Bool, Header
 
 from ..core.depth import NetworkDepthConfig
 from ..core.depth.classical import ClassicalConfig
@@ -42,7 +44,8 @@ from ..core.errors import ModelError
 from ..core.io import messages
 from ..core.sync import FrameGate, StampMatcher
 from ..core.types import PosedFrame
-from .base import FRAME_DONE_HISTORY, FRAME_DONE_TOPIC, FrameRejected, FrameStatus, GraphNode, frame_end, run
+from .base import (FRAME_DONE_HISTORY, FRAME_DONE_TOPIC, STEREO_WANTED_TOPIC, FrameRejected, FrameStatus, GraphNode,
+                   frame_end, run)
 from .inputs import CameraInputs, sensor_depth_published
 from .qos import latched_qos, stream_qos
 
@@ -70,6 +73,9 @@ class MvsDepthNode(GraphNode):
         self.depth_timeout_ns = int(1e9 * self.param(
             'depth_timeout_s', 2.0, 'auto mode: stream time without a sensor depth image after which the node '
             'falls back to multi-view stereo (until depth comes back) (s)', (0.1, 600.0)))
+        self.stereo_wanted_topic = self.param('stereo_wanted_topic', STEREO_WANTED_TOPIC,
+                                              "tsdf_fuser's word on whether stereo depth is of use now: while it "
+                                              'says false, keyframes get no stereo (none said: they do)')
         self.neighbour_config = self.declare_config(NeighbourConfig)
         self.mvs_config = self.declare_config(ClassicalConfig)
         self.network_config = self.declare_config(NetworkDepthConfig)
@@ -94,6 +100,8 @@ class MvsDepthNode(GraphNode):
         self._using_mvs: bool | None = None
         self._first_image_ns: int | None = None
         self.subscribe(Header, FRAME_DONE_TOPIC, self._on_frame_done, latched_qos(FRAME_DONE_HISTORY))
+        self._stereo_wanted = True
+        self.subscribe(Bool, self.stereo_wanted_topic, self._on_stereo_wanted, latched_qos())
         self.inputs.subscribe()
         import torch
         torch.set_num_threads(int(self.get_parameter('torch_threads').value))
@@ -173,7 +181,20 @@ class MvsDepthNode(GraphNode):
         if stamp_ns is not None:
             self._pass_admitted(self.gate.ended(stamp_ns))
 
+    def _on_stereo_wanted(self, raw: bytes) -> None:
+        wanted = bool(messages.deserialize(raw, messages.BOOL).data)
+        if wanted != self._stereo_wanted:
+            self.get_logger().info('stereo depth is of use again: estimating keyframes' if wanted else
+                                   'the fusion has no use for stereo depth now (floor given, floor scan walls): '
+                                   'keyframes get none')
+        self._stereo_wanted = wanted
+        self.diagnostic_values['stereo_wanted'] = str(wanted).lower()
+
     def _mvs_frame(self, m) -> None:
+        if not self._stereo_wanted:
+            self.counters['stereo_not_needed'] += 1
+            self.frame_done(m.stamp_ns, FrameStatus.DEPTH_DONE)
+            return
         rgb_hw3 = m.items['image']
         intr = self.inputs.intrinsics_for(rgb_hw3.shape, 'image')
         with self.timed('depth'):

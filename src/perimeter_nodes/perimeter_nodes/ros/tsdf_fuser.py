@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 from sensor_msgs.msg import Image, PointCloud2
+from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from ..core.errors import InputError
@@ -43,7 +44,7 @@ from ..core.fusion.tsdf import TsdfConfig
 from ..core.fusion.wall_fusion import FusionConfig, WallFusion
 from ..core.io import messages
 from ..core.sync import StampMatcher
-from .base import FrameRejected, FrameStatus, GraphNode, run
+from .base import STEREO_WANTED_TOPIC, FrameRejected, FrameStatus, GraphNode, run
 from .inputs import CameraInputs, sensor_depth_published
 from .qos import latched_qos, stream_qos
 from .state_services import StateServices
@@ -68,7 +69,10 @@ class TsdfFuserNode(GraphNode):
             'output': self.param('output_topic', '/perimeter/wall_points', 'wall point cloud output'),
             'viewpoints': self.param('viewpoints_topic', '/perimeter/viewpoints',
                                      'camera centres of the fused keyframes, published with each wall cloud'),
-            'labels': self.param('labels_topic', '/perimeter/labels', 'labels input')}
+            'labels': self.param('labels_topic', '/perimeter/labels', 'labels input'),
+            'stereo_wanted': self.param('stereo_wanted_topic', STEREO_WANTED_TOPIC,
+                                        'whether the fusion has use for stereo depth now (latched Bool, read by '
+                                        'mvs_depth)')}
         self.publish_period_s = self.param('publish_period_s', 1.0, 'period of wall-point publication (s)',
                                            (0.05, 60.0))
         self.inputs = CameraInputs(self, on_pose=self._on_pose, on_depth=self._on_depth,
@@ -90,6 +94,8 @@ class TsdfFuserNode(GraphNode):
         self._waiting_for_info: deque = deque()
         self.pub = self.create_publisher(PointCloud2, self.topics['output'], latched_qos())
         self.viewpoints_pub = self.create_publisher(PointCloud2, self.topics['viewpoints'], latched_qos())
+        self.stereo_wanted_pub = self.create_publisher(Bool, self.topics['stereo_wanted'], latched_qos())
+        self._stereo_wanted: bool | None = None
         self.subscribe(Image, self.topics['labels'], self._on_labels_raw, stream_qos())
         self.inputs.subscribe()
         self.create_timer(self.publish_period_s, self._publish_if_new)
@@ -187,7 +193,17 @@ class TsdfFuserNode(GraphNode):
         self._update_diagnostics()
         self.frame_done(m.stamp_ns, FrameStatus.FUSED)
 
+    def _say_stereo_wanted(self, again: bool = False) -> None:
+        """Publish whether the fusion has use for stereo depth: when that changes, and `again` (each
+        publication period, for an mvs_depth that was not active when the latched one came)."""
+        self._camera_depth()
+        if self.fusion.needs_stereo != self._stereo_wanted or again:
+            self._stereo_wanted = self.fusion.needs_stereo
+            self.stereo_wanted_pub.publish(messages.serialize(messages.bool_message(self._stereo_wanted)))
+            self.diagnostic_values['stereo_wanted'] = str(self._stereo_wanted).lower()
+
     def _update_diagnostics(self) -> None:
+        self._say_stereo_wanted()
         values, counters = self.fusion.diagnostics()
         self.diagnostic_values.update(values)
         for name, count in counters.items():   # totals of the stage: set, not added (Counter.update adds)
@@ -202,6 +218,8 @@ class TsdfFuserNode(GraphNode):
         except InputError as err:
             self.warn('rebuild_failed', str(err))
         self.diagnostic_values['rebuilding'] = str(self.map.rebuilding).lower()
+        if self.is_active:
+            self._say_stereo_wanted(again=True)
         if self.fusion.revision != self._published_revision and not self.map.rebuilding and self.is_active:
             self.publish_wall_points()
 

@@ -34,6 +34,7 @@ MARKER_ARRAY = 'visualization_msgs/msg/MarkerArray'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 OCCUPANCY_GRID = 'nav_msgs/msg/OccupancyGrid'
 HEADER = 'std_msgs/msg/Header'
+BOOL = 'std_msgs/msg/Bool'
 TF_MESSAGE = 'tf2_msgs/msg/TFMessage'
 ODOMETRY = 'nav_msgs/msg/Odometry'
 POSE_WITH_COVARIANCE_STAMPED = 'geometry_msgs/msg/PoseWithCovarianceStamped'
@@ -70,6 +71,10 @@ def stamp_to_ns(stamp: Any) -> int:
 def make_header(stamp_ns: int, frame_id: str) -> Any:
     sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
     return T[HEADER](stamp=T['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec), frame_id=frame_id)
+
+
+def bool_message(value: bool) -> Any:
+    return T[BOOL](data=bool(value))
 
 
 def restamp(raw: bytes, msgtype: str, stamp_ns: int) -> bytes:
