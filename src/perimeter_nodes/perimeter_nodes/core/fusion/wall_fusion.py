@@ -99,14 +99,15 @@ class WallFusion:
 
     @property
     def needs_stereo(self) -> bool:
-        """Whether stereo depth of a camera without depth of its own is of use: the TSDF of its walls
-        is what the map publishes (no floor scans, or `floor_scan_with_stereo_walls`), the floor
-        height is measured from it (`floor_z_m` not given), or the floor scan has no wall yet (the
-        TSDF's walls stand in for it, `wall_cloud`). Otherwise a keyframe's depth would cost its
-        stereo (a few hundred ms on a CPU) and change nothing."""
-        if self.camera_depth:
-            return False
-        if not self.scans or self.config.floor_scan_with_stereo_walls or not np.isfinite(self.floor_z_m):
+        """Whether stereo depth is of use: always for a camera with depth of its own (its depth is
+        fused whatever made it, and mvs_depth's stereo stands in when the sensor's stops); for one
+        without, while the TSDF of its walls is what the map publishes (no floor scans, or
+        `floor_scan_with_stereo_walls`), the floor height is measured from it (`floor_z_m` not
+        given), or the floor scan has no wall yet (the TSDF's walls stand in for it, `wall_cloud`).
+        Otherwise a keyframe's depth would cost its stereo (a few hundred ms on a CPU) and change
+        nothing."""
+        if self.camera_depth or not self.scans or self.config.floor_scan_with_stereo_walls \
+                or not np.isfinite(self.floor_z_m):
             return True
         return not self.scan_map.has_walls()
 

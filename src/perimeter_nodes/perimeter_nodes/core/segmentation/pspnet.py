@@ -15,9 +15,8 @@ This module builds the architecture only; `weights.load_segmentation_model` read
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import copy
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -250,8 +249,8 @@ class Decoder(nn.Module):
 def inference_copy(model: PSPNet) -> PSPNet:
     """A copy of `model` for inference only (its outputs equal the model's in eval mode to float
     rounding): every batch norm folded into the convolution before it and the weights in channels-last
-    order. On a CPU both cut the time of a frame (the narrow stem's convolutions most), measured by
-    benchmarks/seg_bench.py --speed. The copy cannot be trained (its batch norms are gone); the model
+    order. On a CPU both cut the time of a frame (the narrow stem's convolutions most; the speed
+    table of benchmarks/seg_bench.py times both forms). The copy cannot be trained (its batch norms are gone); the model
     is left as it was."""
     folded = copy.deepcopy(model).eval()
     for module in folded.modules():
