@@ -311,6 +311,14 @@ def test_training_the_layout_head_alone_keeps_the_classes_exactly(tmp_path, fram
         assert torch.equal(tuned(rgb_b3hw)[:, :4], start(rgb_b3hw))        # the classes, to the bit
     before = dict(start.state_dict())
     assert all(torch.equal(t, before[name]) for name, t in tuned.state_dict().items() if not name.startswith('layout.'))
+    # the classes' score cannot move, so the run is judged by its layout: the export is the best one
+    manifest = json.loads((tmp_path / 'out' / 'pspnet_r18.manifest.json').read_text())
+    layout_iou = manifest['metrics']['validation']['synthetic']['layout_iou']
+    assert 0.0 <= layout_iou <= 1.0
+    from perimeter_nodes.core.segmentation.data import read_synthetic_cache
+    from perimeter_nodes.core.segmentation.training import SYNTHETIC_VAL_SEED, score_layout
+    rgb_nhw3, _, layout_nhw = read_synthetic_cache(tmp_path / 'run' / f'synthetic_s{SYNTHETIC_VAL_SEED}_80x64')
+    assert score_layout(tuned, rgb_nhw3, layout_nhw) == pytest.approx(layout_iou)
     with pytest.raises(ConfigError, match='init_from'):
         TrainConfig(layout_only=True)
     with pytest.raises(ConfigError, match='lacks'):

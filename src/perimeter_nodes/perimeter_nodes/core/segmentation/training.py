@@ -139,7 +139,8 @@ class _Pools:
                               desc='render synthetic val frames', unit='frame') as bar:
             write_synthetic_cache(val_dir, SYNTHETIC_VAL_SEED, config.val_rooms, max(1, config.frames_per_room // 2),
                                   w, h, bar)
-        self.val = {'synthetic': read_synthetic_cache(val_dir)[:2]}
+        val_rgb_nhw3, val_labels_nhw, self.val_layout_nhw = read_synthetic_cache(val_dir)
+        self.val = {'synthetic': (val_rgb_nhw3, val_labels_nhw)}
         real_rgb, real_labels, real_layout = [], [], []
         for fmt, folder in config.real_captures:
             arrays = cached_pseudo_labels(run_dir / f'pseudo_{Path(folder).name}_{w}x{h}.npz', fmt, Path(folder), w, h)
@@ -241,15 +242,33 @@ def _train_mode(model: PSPNet, config: TrainConfig) -> None:
                 module.eval()
 
 
+def score_layout(model: PSPNet, rgb_nhw3: np.ndarray, layout_nhw: np.ndarray) -> float:
+    """IoU of the network's empty-room floor against the reference layout (1 floor, 0 not;
+    IGNORE_LABEL unscored), pixel counts over all frames."""
+    segmenter = NetworkSegmenter(model)
+    inter = union = 0
+    for rgb_hw3, layout_hw in zip(rgb_nhw3, layout_nhw):
+        predicted_hw = segmenter.segment_full(np.asarray(rgb_hw3)).layout_floor_hw
+        known_hw, true_hw = layout_hw != IGNORE_LABEL, layout_hw == 1
+        inter += int(np.sum(predicted_hw & true_hw & known_hw))
+        union += int(np.sum((predicted_hw | true_hw) & known_hw))
+    return inter / max(union, 1)
+
+
 def _validate(model: PSPNet, pools: _Pools, config: TrainConfig) -> dict:
     model.eval()
     scores = {name: score_network(model, rgb, labels).as_dict() for name, (rgb, labels) in pools.val.items()}
+    if model.config.layout_head:
+        scores['synthetic']['layout_iou'] = score_layout(model, pools.val['synthetic'][0], pools.val_layout_nhw)
     _train_mode(model, config)
     return scores
 
 
-def _selection_score(val_scores: dict) -> float:
-    """Mean wall IoU of the synthetic and the real validation sets (real captures averaged first)."""
+def _selection_score(val_scores: dict, config: TrainConfig) -> float:
+    """Mean wall IoU of the synthetic and the real validation sets (real captures averaged first);
+    for `layout_only`, whose classes do not move, the synthetic layout IoU."""
+    if config.layout_only:
+        return val_scores['synthetic']['layout_iou']
     real = [s['wall_iou'] for name, s in val_scores.items() if name.startswith('real_')]
     synthetic = val_scores['synthetic']['wall_iou']
     return synthetic if not real else 0.5 * (synthetic + float(np.mean(real)))
@@ -326,9 +345,11 @@ def train(config: TrainConfig, progress_factory, command: str, models_dir: Path 
                             best=f'{best["score"]:.3f}')
             if iteration % config.eval_every == 0 or iteration == config.iterations:
                 val = _validate(model, pools, config)
-                score = _selection_score(val)
+                score = _selection_score(val, config)
+                layout = f', synthetic layout IoU {val["synthetic"]["layout_iou"]:.3f}' \
+                    if 'layout_iou' in val['synthetic'] else ''
                 bar.write(f'iteration {iteration}: ' + ', '.join(f'{k} wall IoU {v["wall_iou"]:.3f}'
-                                                                  for k, v in val.items()))
+                                                                  for k, v in val.items()) + layout)
                 if score > best['score']:
                     best = {'iteration': iteration, 'score': score, 'val': val}
                     save_checkpoint({'model': model.state_dict(), 'best': best}, best_path)
