@@ -52,7 +52,8 @@ class TrainConfig:
     weights and batch-norm statistics kept as init_from has them; layout_weight: the layout loss
     (`layout_loss`, synthetic frames only) beside the classes' of a network with a layout head;
     layout_only: train its layout head alone, all else (batch-norm statistics too) kept as
-    init_from has it, so that the classes come out exactly as they went in; distill_weight d in
+    init_from has it, so that the classes come out exactly as they went in (the export is the
+    evaluation of best synthetic validation layout IoU, `score_layout`); distill_weight d in
     [0, 1]: the classes' loss is (1 - d) x the labels' + d x `distillation_loss` towards init_from's
     classes on the same crops, to hold the classes near those it started with while the layout
     moves the shared features (1: the classes learn from init_from alone; measured in
