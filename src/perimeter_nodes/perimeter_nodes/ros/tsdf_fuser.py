@@ -194,13 +194,14 @@ class TsdfFuserNode(GraphNode):
         self.frame_done(m.stamp_ns, FrameStatus.FUSED)
 
     def _say_stereo_wanted(self, again: bool = False) -> None:
-        """Publish whether the fusion has use for stereo depth: when that changes, and `again` (each
-        publication period, for an mvs_depth that was not active when the latched one came)."""
-        self._camera_depth()
-        if self.fusion.needs_stereo != self._stereo_wanted or again:
-            self._stereo_wanted = self.fusion.needs_stereo
-            self.stereo_wanted_pub.publish(messages.serialize(messages.bool_message(self._stereo_wanted)))
-            self.diagnostic_values['stereo_wanted'] = str(self._stereo_wanted).lower()
+        """Publish whether the fusion has use for stereo depth (camera depth as the last frame found
+        it): when that changes, and `again` (each publication period, for an mvs_depth that was not
+        active when the latched one came)."""
+        wanted = self.fusion.needs_stereo
+        if wanted != self._stereo_wanted or again:
+            self._stereo_wanted = wanted
+            self.stereo_wanted_pub.publish(messages.serialize(messages.bool_message(wanted)))
+            self.diagnostic_values['stereo_wanted'] = str(wanted).lower()
 
     def _update_diagnostics(self) -> None:
         self._say_stereo_wanted()

@@ -519,17 +519,20 @@ class FloorScanMap:
         self._wall_w, self._wall_sum_w, self._free_w = (np.array(g, np.float64) for g in grids)
         self._wall_xy = np.array(arrays['wall_xy'], np.float64)
 
-    def wall_cells(self) -> tuple[np.ndarray, np.ndarray]:
-        """(xy_k2 centroids of the wall readings of the wall cells, their wall weight (k,))."""
+    def _is_wall(self) -> np.ndarray:
+        """(ny, nx) bool: the cells that pass the wall test (module docstring)."""
         c = self.config
         wall_w, free_w = self._wall_w, self._free_w
-        is_wall = (wall_w >= c.min_wall_weight) & (wall_w >= c.min_wall_fraction * (wall_w + free_w))
-        weight_k = wall_w[is_wall]
-        return self._wall_xy[is_wall] / self._wall_sum_w[is_wall][:, None], weight_k
+        return (wall_w >= c.min_wall_weight) & (wall_w >= c.min_wall_fraction * (wall_w + free_w))
+
+    def wall_cells(self) -> tuple[np.ndarray, np.ndarray]:
+        """(xy_k2 centroids of the wall readings of the wall cells, their wall weight (k,))."""
+        is_wall = self._is_wall()
+        return self._wall_xy[is_wall] / self._wall_sum_w[is_wall][:, None], self._wall_w[is_wall]
 
     def has_walls(self) -> bool:
         """Whether some cell passes the wall test (`wall_cells` is not empty)."""
-        return bool(len(self.wall_cells()[0]))
+        return bool(self._is_wall().any())
 
     def wall_points(self) -> np.ndarray:
         """(k * len(wall_heights_m), 3) float64 points in `map`: each wall cell's centroid at the
