@@ -3,7 +3,7 @@ the RGB-only path (or RGB-D with --depth) on synthetic rooms rendered in memory.
 
     python benchmarks/pipeline_bench.py [--paths spin walk] [--kinds rectangle L T U small] [--split report|tune]
         [--frames 240] [--width 320 --height 240] [--floor-z 0 | --measure-floor] [--depth] [--threads 1]
-        [--seg-input WxH]
+        [--seg-input WxH] [--labels network|true]
 
 Each room is rendered frame by frame and fed to one Pipeline in stream order, as a camera streams
 it; the polygon is estimated once at the end and scored against the room's outline. Seeds: the
@@ -11,6 +11,10 @@ it; the polygon is estimated once at the end and scored against the room's outli
 Per-stage times are medians over the frames of each stage's calls (the 'per frame' column is the
 median of each frame's sum of stages; stereo runs on keyframes only, so its median may be 0 ms of
 a frame that was not one). Prints a markdown table and the machine's load.
+
+`--labels true` is the geometry's own bound: the renderer's exact labels go to the floor scan in
+place of the network's (no layout, no stereo, the floor given), so the gap between the two runs is
+what the segmentation costs.
 """
 from __future__ import annotations
 
@@ -42,13 +46,17 @@ def run_room(kind: str, seed: int, path: str, args: argparse.Namespace) -> dict:
     labeller = dataclasses.replace(defaults.labeller, network=dataclasses.replace(defaults.labeller.network,
                                                                                   input_wh=args.seg_input))
     pipeline = Pipeline(dataclasses.replace(defaults, labeller=labeller,
-                                            fusion=dataclasses.replace(defaults.fusion, floor_z_m=floor_z_m)))
+                                            fusion=dataclasses.replace(defaults.fusion, floor_z_m=floor_z_m)),
+                        camera_depth=False if args.labels == 'true' else None)
     frame_ms = []
     for frame in sequence_frames(sequence):
-        if not args.depth:
-            frame = dataclasses.replace(frame, depth_hw=None, labels_hw=None)
         before = {stage: len(pipeline.timings_ms[stage]) for stage in FRAME_STAGES}
-        pipeline.add(frame)
+        if args.labels == 'true':
+            start = time.perf_counter()
+            pipeline.fusion.fuse_scan(frame.stamp_ns, frame.labels_hw, frame.intrinsics.K_33, frame.world_T_cam)
+            pipeline.timings_ms['floor_scan'].append(1e3 * (time.perf_counter() - start))
+        else:
+            pipeline.add(frame if args.depth else dataclasses.replace(frame, depth_hw=None, labels_hw=None))
         frame_ms.append(sum(sum(pipeline.timings_ms[stage][before[stage]:]) for stage in FRAME_STAGES))
     start = time.perf_counter()
     try:
@@ -79,13 +87,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--threads', type=int, default=1, help='torch threads (default 1: one core of two)')
     ap.add_argument('--seg-input', type=lambda text: tuple(int(v) for v in text.split('x')),
                     default=PipelineConfig().labeller.network.input_wh, help="the segmentation network's input WxH")
+    ap.add_argument('--labels', choices=('network', 'true'), default='network',
+                    help="true: the renderer's labels in place of the network's, straight to the floor scan "
+                         '(RGB-only, the floor given): what the geometry alone reads')
     args = ap.parse_args(argv)
+    if args.labels == 'true' and (args.depth or args.measure_floor):
+        ap.error('--labels true reads the floor scan alone: it takes neither --depth nor --measure-floor')
     torch.set_num_threads(args.threads)
     seeds = [SPLIT_SEEDS[args.split] + i for i in range(args.seeds_per_kind)]
     print(f'load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; torch threads {args.threads}; '
           f'{args.width}x{args.height}, {args.frames} frames, {"RGB-D" if args.depth else "RGB-only"}, floor '
-          f'{"measured" if args.measure_floor else f"given ({args.floor_z:g} m)"}, split {args.split}, segmentation '
-          f'input {args.seg_input[0]}x{args.seg_input[1]}\n')
+          f'{"measured" if args.measure_floor else f"given ({args.floor_z:g} m)"}, split {args.split}, '
+          + ('true labels\n' if args.labels == 'true' else
+             f'segmentation input {args.seg_input[0]}x{args.seg_input[1]}\n'))
     print('| path | room | seed | IoU | corner error (m) | F1@0.5 | per frame ms | stereo ms | labels ms '
           '| TSDF ms | floor scan ms | estimate s |')
     print('|---|---|---|---|---|---|---|---|---|---|---|---|')
