@@ -316,9 +316,9 @@ def test_training_the_layout_head_alone_keeps_the_classes_exactly(tmp_path, fram
     layout_iou = manifest['metrics']['validation']['synthetic']['layout_iou']
     assert 0.0 <= layout_iou <= 1.0
     from perimeter_nodes.core.segmentation.data import read_synthetic_cache
-    from perimeter_nodes.core.segmentation.training import SYNTHETIC_VAL_SEED, score_layout
-    rgb_nhw3, _, layout_nhw = read_synthetic_cache(tmp_path / 'run' / f'synthetic_s{SYNTHETIC_VAL_SEED}_80x64')
-    assert score_layout(tuned, rgb_nhw3, layout_nhw) == pytest.approx(layout_iou)
+    from perimeter_nodes.core.segmentation.training import SYNTHETIC_VAL_SEED, score_network
+    rgb_nhw3, labels_nhw, layout_nhw = read_synthetic_cache(tmp_path / 'run' / f'synthetic_s{SYNTHETIC_VAL_SEED}_80x64')
+    assert score_network(tuned, rgb_nhw3, labels_nhw, layout_nhw)[1] == pytest.approx(layout_iou)
     with pytest.raises(ConfigError, match='init_from'):
         TrainConfig(layout_only=True)
     with pytest.raises(ConfigError, match='lacks'):

@@ -53,7 +53,7 @@ class TrainConfig:
     (`layout_loss`, synthetic frames only) beside the classes' of a network with a layout head;
     layout_only: train its layout head alone, all else (batch-norm statistics too) kept as
     init_from has it, so that the classes come out exactly as they went in (the export is the
-    evaluation of best synthetic validation layout IoU, `score_layout`); distill_weight d in
+    evaluation of best synthetic validation layout IoU, `score_network`); distill_weight d in
     [0, 1]: the classes' loss is (1 - d) x the labels' + d x `distillation_loss` towards init_from's
     classes on the same crops, to hold the classes near those it started with while the layout
     moves the shared features (1: the classes learn from init_from alone; measured in
@@ -219,13 +219,24 @@ def distillation_loss(logits_bkhw: torch.Tensor, teacher_logits_bkhw: torch.Tens
     return kl_bkhw.sum(dim=1).mean()
 
 
-def score_network(model: PSPNet, rgb_nhw3: np.ndarray, labels_nhw: np.ndarray) -> WallScores:
-    """Wall scores of the network alone (no geometry) on frames with reference labels (IGNORE_LABEL unscored)."""
+def score_network(model: PSPNet, rgb_nhw3: np.ndarray, labels_nhw: np.ndarray,
+                  layout_nhw: np.ndarray | None = None) -> tuple[WallScores, float | None]:
+    """Wall scores of the network alone (no geometry) on frames with reference labels (IGNORE_LABEL
+    unscored) and, given their reference layouts (1 floor, 0 not, IGNORE_LABEL unscored), the IoU
+    of the network's empty-room floor from pixel counts over all frames (None without), in one pass."""
     segmenter = NetworkSegmenter(model)
     scorer = WallScorer()
-    for rgb_hw3, labels_hw in zip(rgb_nhw3, labels_nhw):
-        scorer.add(segmenter.segment(np.asarray(rgb_hw3)), np.asarray(labels_hw), np.asarray(labels_hw) != IGNORE_LABEL)
-    return scorer.scores()
+    inter = union = 0
+    for i, (rgb_hw3, labels_hw) in enumerate(zip(rgb_nhw3, labels_nhw)):
+        segmentation = segmenter.segment_full(np.asarray(rgb_hw3))
+        labels_hw = np.asarray(labels_hw)
+        scorer.add(segmentation.labels_hw, labels_hw, labels_hw != IGNORE_LABEL)
+        if layout_nhw is not None:
+            predicted_hw, layout_hw = segmentation.layout_floor_hw, np.asarray(layout_nhw[i])
+            known_hw, true_hw = layout_hw != IGNORE_LABEL, layout_hw == 1
+            inter += int(np.sum(predicted_hw & true_hw & known_hw))
+            union += int(np.sum((predicted_hw | true_hw) & known_hw))
+    return scorer.scores(), None if layout_nhw is None else inter / max(union, 1)
 
 
 def _train_mode(model: PSPNet, config: TrainConfig) -> None:
@@ -243,24 +254,13 @@ def _train_mode(model: PSPNet, config: TrainConfig) -> None:
                 module.eval()
 
 
-def score_layout(model: PSPNet, rgb_nhw3: np.ndarray, layout_nhw: np.ndarray) -> float:
-    """IoU of the network's empty-room floor against the reference layout (1 floor, 0 not;
-    IGNORE_LABEL unscored), pixel counts over all frames."""
-    segmenter = NetworkSegmenter(model)
-    inter = union = 0
-    for rgb_hw3, layout_hw in zip(rgb_nhw3, layout_nhw):
-        predicted_hw = segmenter.segment_full(np.asarray(rgb_hw3)).layout_floor_hw
-        known_hw, true_hw = layout_hw != IGNORE_LABEL, layout_hw == 1
-        inter += int(np.sum(predicted_hw & true_hw & known_hw))
-        union += int(np.sum((predicted_hw | true_hw) & known_hw))
-    return inter / max(union, 1)
-
-
 def _validate(model: PSPNet, pools: _Pools, config: TrainConfig) -> dict:
     model.eval()
-    scores = {name: score_network(model, rgb, labels).as_dict() for name, (rgb, labels) in pools.val.items()}
-    if model.config.layout_head:
-        scores['synthetic']['layout_iou'] = score_layout(model, pools.val['synthetic'][0], pools.val_layout_nhw)
+    scores = {}
+    for name, (rgb_nhw3, labels_nhw) in pools.val.items():
+        layout_nhw = pools.val_layout_nhw if name == 'synthetic' and model.config.layout_head else None
+        wall_scores, layout_iou = score_network(model, rgb_nhw3, labels_nhw, layout_nhw)
+        scores[name] = wall_scores.as_dict() | ({} if layout_iou is None else {'layout_iou': layout_iou})
     _train_mode(model, config)
     return scores
 
