@@ -19,11 +19,12 @@ def look(position_3, yaw_rad, pitch_rad=-0.15):
 
 def room_views(seed: int, step_deg: float, kind: str = 'rectangle') -> tuple[FloorPlan, list[tuple[np.ndarray, RenderedView]]]:
     """A clutter-free room of `kind` (rng seed) and its (world_T_cam, view) from 1.5 m above a point
-    inside it, one view per step_deg of yaw."""
+    inside it, one view per step_deg of yaw. Its doors open onto the outdoors (no halls), so every
+    wall the views show is the room's."""
     rng = np.random.default_rng(seed)
     plan = sample_floorplan(rng, kind)
     centre = np.array(Polygon(plan.polygon_n2).representative_point().coords[0])
-    scene = build_scene(plan, rng, clutter=False)
+    scene = build_scene(plan, rng, clutter=False, halls=False)
     views = []
     for yaw in np.radians(np.arange(0.0, 360.0, step_deg)):
         world_T_cam = look([centre[0], centre[1], 1.5], yaw)

@@ -159,7 +159,8 @@ def test_turning_on_the_spot_gives_the_room_without_any_baseline(seed, kind):
     m.set_floor_z(0.0)
     for i in range(len(seq)):
         m.add(scan_from_labels(seq.render_frame(i).labels_hw, seq.intrinsics.K_33, seq.poses_n44[i]), i)
-    estimate = estimate_perimeter(m.wall_points(), viewpoints_n2=m.viewpoints()[:, :2])
+    viewpoints_n2 = m.viewpoints()[:, :2]
+    estimate = estimate_perimeter(m.visible_wall_points(viewpoints_n2), viewpoints_n2=viewpoints_n2, visible=True)
     metrics = evaluate_polygon(estimate.polygon_n2, seq.plan.polygon_n2)
     assert metrics.iou >= 0.9, metrics        # what furniture hides from the spot is not seen
 
@@ -186,13 +187,50 @@ def test_the_map_saves_to_plain_arrays_and_loads_back_exactly():
     np.testing.assert_array_equal(loaded.wall_points(), m.wall_points())      # unchanged by the refusals
 
 
+def test_what_is_seen_only_through_a_doorway_is_no_wall_of_the_room():
+    """A room 4 x 5 m with a 0.9 m door in its wall y = 0, a hall beyond it (its far wall 2 m
+    out, its sides), seen from inside: the hall's walls are hidden behind the door's line, the
+    room's walls, corners included, all stay; with the doorways left open (doorway_max_m 0), or
+    through an opening wider than doorway_max_m, the hall stays."""
+    from perimeter_nodes.core.fusion.floor_scan import FloorScanConfig, visible_from
+
+    def segment(a, b, step=0.02):
+        t = np.arange(0.0, 1.0, step / np.linalg.norm(np.subtract(b, a)))[:, None]
+        return np.asarray(a) + t * (np.asarray(b) - np.asarray(a))
+
+    def room_and_hall(door_lo, door_hi):
+        room = np.vstack([segment((0, 0), (door_lo, 0)), segment((door_hi, 0), (4, 0)), segment((4, 0), (4, 5)),
+                          segment((4, 5), (0, 5)), segment((0, 5), (0, 0))])
+        hall = np.vstack([segment((door_lo - 1.0, -2.2), (door_hi + 1.0, -2.2)),
+                          segment((door_lo - 1.0, -0.2), (door_lo - 1.0, -2.2)),
+                          segment((door_hi + 1.0, -0.2), (door_hi + 1.0, -2.2))])
+        return room, hall
+
+    viewpoints = np.array([[2.0, 2.5], [1.2, 3.5], [3.0, 1.5]])
+    room, hall = room_and_hall(1.5, 2.4)
+    points = np.vstack([room, hall])
+    keep = visible_from(points, points, viewpoints)
+    assert keep[:len(room)].all() and keep[len(room):].mean() < 0.05
+    assert visible_from(points, points, viewpoints, FloorScanConfig(doorway_max_m=0.0))[len(room):].mean() > 0.3
+    # a hall whose walls were read only in part: through the door's left part nothing is seen, and
+    # the first wall seen again (the hall's) is not the door's other end
+    part = segment((1.8, -2.2), (3.4, -2.2))
+    points = np.vstack([room, part])
+    keep = visible_from(points, points, viewpoints)
+    assert keep[:len(room)].all() and keep[len(room):].mean() < 0.05
+    room, hall = room_and_hall(1.0, 2.6)         # 1.6 m: an opening onto the next space, not a door
+    points = np.vstack([room, hall])
+    keep = visible_from(points, points, viewpoints)
+    assert keep[:len(room)].all() and keep[len(room):].mean() > 0.3
+
+
 def test_walls_hidden_behind_nearer_walls_from_every_viewpoint_are_not_walls():
-    # From the origin: a wall at x = 2 with a door gap at y 0.4-0.9, a cluster of misplaced
-    # readings 0.8 m behind it, a wall at x = 4 seen through the gap, and a lone speck at x = 1
-    # in front of the wall (it hides nothing).
+    # From the origin: a wall at x = 2 with an opening at y 0.4-1.9 (wider than a door), a cluster
+    # of misplaced readings 0.8 m behind it, a wall at x = 4 seen through the opening, and a lone
+    # speck at x = 1 in front of the wall (it hides nothing).
     from perimeter_nodes.core.fusion.floor_scan import visible_from
-    ys = np.arange(-1.0, 1.0, 0.02)
-    near = np.column_stack([np.full(len(ys), 2.0), ys])[(ys < 0.4) | (ys > 0.9)]
+    ys = np.arange(-1.0, 2.5, 0.02)
+    near = np.column_stack([np.full(len(ys), 2.0), ys])[(ys < 0.4) | (ys > 1.9)]
     behind = np.column_stack([np.full(16, 2.8), np.linspace(-0.3, 0.3, 16)])
     through_gap = np.column_stack([np.full(6, 4.0), np.linspace(1.3, 1.5, 6)])
     behind_speck = np.array([[3.0, -0.9]])

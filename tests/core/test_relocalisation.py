@@ -24,8 +24,10 @@ def fuse(config: SynthConfig, jumps: PoseJumpConfig = PoseJumpConfig()) -> tuple
 
 
 def fast(kind: str, seed: int, **kwargs) -> SynthConfig:
+    """A fast camera path in a room whose doors open onto the outdoors: the IoU then measures the
+    map's frame alone (what a hall seen through a door costs is the benchmarks' business)."""
     return SynthConfig(seed=seed, kind=kind, n_frames=240, width=160, height=120, path_kind='fast',
-                       dropped_frames=0.1, **kwargs)
+                       dropped_frames=0.1, halls=False, **kwargs)
 
 
 @pytest.mark.parametrize('kind, seed', [('L', 11), ('U', 12)])

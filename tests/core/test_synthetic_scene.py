@@ -1,6 +1,7 @@
 """Synthetic scene and renderer: geometry, depth convention, labels, openings, textures."""
 import numpy as np
 import pytest
+import shapely
 from shapely.geometry import Point, Polygon
 
 from perimeter_nodes.core.errors import InputError
@@ -8,7 +9,8 @@ from perimeter_nodes.core.synthetic.materials import TEXTURE_SIZE, build_texture
 from perimeter_nodes.core.synthetic.mesh import LABEL_CEILING, LABEL_FLOOR, LABEL_OTHER, LABEL_WALL, NO_EDGE
 from perimeter_nodes.core.synthetic.render import cast_view, render
 from perimeter_nodes.core.synthetic.rooms import FLOORPLAN_KINDS, FloorPlan, Opening, sample_floorplan
-from perimeter_nodes.core.synthetic.scene import SKIRTING_DEPTH_RANGE_M, build_scene
+from perimeter_nodes.core.synthetic.scene import (HALL_DEPTH_RANGE_M, SKIRTING_DEPTH_RANGE_M, WALL_THICKNESS_RANGE_M,
+                                                  build_scene)
 from perimeter_nodes.core.types import Intrinsics
 
 BOX_N2 = np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 4.0], [0.0, 4.0]])
@@ -103,9 +105,10 @@ def test_cluttered_scenes_keep_furniture_inside_and_clear_of_each_other(kind):
     labels = set(np.unique(scene.surfaces.labels_t))
     assert {LABEL_FLOOR, LABEL_WALL, LABEL_CEILING} <= labels <= {LABEL_OTHER, LABEL_FLOOR, LABEL_WALL, LABEL_CEILING}
     assert LABEL_OTHER in labels or not footprints
-    # every floor triangle lies inside the room
-    centroids_t2 = scene.surfaces.vertices_t33[scene.surfaces.labels_t == LABEL_FLOOR].mean(axis=1)[:, :2]
-    assert all(room.buffer(1e-6).contains(Point(c)) for c in centroids_t2)
+    # every floor triangle lies inside the room, or outside it in a hall beyond a door
+    for triangle_33 in scene.surfaces.vertices_t33[scene.surfaces.labels_t == LABEL_FLOOR]:
+        part = Polygon(triangle_33[:, :2])
+        assert room.buffer(1e-6).contains(part) or part.intersection(room).area < 1e-6
 
 
 def test_scene_is_deterministic():
@@ -192,6 +195,61 @@ def test_skirting_boards_stand_at_the_wall_foot_in_most_rooms_and_not_across_doo
     assert 6 <= with_skirting <= 11
 
 
+def test_most_doors_open_onto_a_hall_whose_floor_is_floor_but_not_the_rooms():
+    """Seen through a door, a hall's floor is labelled floor and its walls wall, as in a home, while
+    the room's layout (the empty room's floor) stops at the door; other doors open onto the outdoors."""
+    from perimeter_nodes.core.synthetic.render import empty_floor_mask
+    door = Opening(edge_index=0, start_m=2.0, width_m=1.0, z_bottom_m=0.0, z_top_m=2.1, kind='door')
+    plan = FloorPlan(BOX_N2, HEIGHT_M, 'rectangle', (door,))
+    intrinsics = _intrinsics(9, 9, hfov_deg=5.0)
+    # a ray out through the door onto the floor just beyond the thickest wall, and one level through it
+    down_T = _look([2.5, 1.0, 1.4], [0.0, -1.0 - WALL_THICKNESS_RANGE_M[1] - 0.1, -1.4])
+    level_T = _look([2.5, 1.0, 1.0], [0.0, -1.0, 0.0])
+    halls = 0
+    for seed in range(20):
+        scene = build_scene(plan, np.random.default_rng(seed), clutter=False)
+        down, level = render(scene, intrinsics, down_T), render(scene, intrinsics, level_T)
+        assert not empty_floor_mask(plan.polygon_n2, intrinsics, down_T)[4, 4]
+        if down.labels_hw[4, 4] == LABEL_FLOOR:
+            halls += 1
+            assert level.labels_hw[4, 4] == LABEL_WALL      # the hall's far wall
+            assert 1.0 + HALL_DEPTH_RANGE_M[0] < level.depth_hw[4, 4] < 1.0 + HALL_DEPTH_RANGE_M[1] + 0.3
+        else:
+            assert down.labels_hw[4, 4] == level.labels_hw[4, 4] == LABEL_OTHER     # the outdoors
+    assert 9 <= halls <= 19
+
+
+@pytest.mark.parametrize('kind', ['L', 'T', 'U'])
+def test_halls_stay_outside_the_room_and_leave_the_rest_of_the_scene_as_it_was(kind):
+    n_halls = 0
+    for seed in range(12):
+        plan = sample_floorplan(np.random.default_rng([seed, 1]), kind)
+        room = Polygon(plan.polygon_n2)
+        scene = build_scene(plan, np.random.default_rng(seed), clutter=True)
+        floors_t33 = scene.surfaces.vertices_t33[scene.surfaces.labels_t == LABEL_FLOOR]
+        for triangle_33 in floors_t33:
+            part = Polygon(triangle_33[:, :2])
+            if not room.buffer(1e-6).contains(part):
+                n_halls += 1
+                assert part.intersection(room).area < 1e-6     # a hall's floor never lies in the room
+        # without halls, the scene's other draws are the same
+        bare = build_scene(plan, np.random.default_rng(seed), clutter=True, halls=False)
+        a_t33, b_t33 = scene.surfaces.vertices_t33, bare.surfaces.vertices_t33
+        k = next((i for i in range(len(b_t33)) if not np.array_equal(a_t33[i], b_t33[i])), len(b_t33))
+        extra = len(a_t33) - len(b_t33)      # the hall's triangles, inserted in one place
+        assert extra >= 0 and np.array_equal(a_t33[k + extra:], b_t33[k:])
+    assert n_halls > 0
+
+
+def _in_room(depth_hw, intrinsics, world_T_cam, plan):
+    """(H, W) bool: the pixel's surface point lies inside the room's outline (not in a hall beyond a door)."""
+    v_hw, u_hw = np.mgrid[:intrinsics.height, :intrinsics.width]
+    cam_3n = np.stack([(u_hw - intrinsics.cx) / intrinsics.fx, (v_hw - intrinsics.cy) / intrinsics.fy,
+                       np.ones_like(depth_hw)]).reshape(3, -1) * depth_hw.reshape(1, -1)
+    xy_n2 = (world_T_cam[:2, :3] @ cam_3n + world_T_cam[:2, 3:]).T
+    return shapely.contains_xy(Polygon(plan.polygon_n2).buffer(1e-3), xy_n2[:, 0], xy_n2[:, 1]).reshape(depth_hw.shape)
+
+
 @pytest.mark.parametrize('kind', ['rectangle', 'L', 'U'])
 def test_the_empty_floor_mask_is_the_rendered_floor_of_the_room_without_furniture(kind):
     """The layout label: where an empty room shows floor, the mask says floor (pixel for pixel but
@@ -217,10 +275,11 @@ def test_the_empty_floor_mask_is_the_rendered_floor_of_the_room_without_furnitur
         world_T_cam = look_pose(np.array([*centre, 1.4]), yaw, np.radians(-30), 0.0)
         if not Polygon(plan.polygon_n2).contains(Point(*centre)):
             continue
-        labels_hw = render(scene, intrinsics, world_T_cam).labels_hw
+        view = render(scene, intrinsics, world_T_cam)
         mask_hw = empty_floor_mask(plan.polygon_n2, intrinsics, world_T_cam)
-        agree.append(((labels_hw == LABEL_FLOOR) == mask_hw).mean())
-    assert agree and min(agree) > 0.99      # the rest: skirting boards' depth and doorways
+        agree.append(((view.labels_hw == LABEL_FLOOR) & _in_room(view.depth_hw, intrinsics, world_T_cam, plan)
+                      == mask_hw).mean())
+    assert agree and min(agree) > 0.99      # the rest: skirting boards' depth
     with pytest.raises(InputError, match='outline'):
         empty_floor_mask(np.zeros((2, 2)), intrinsics, np.eye(4))
 

@@ -207,6 +207,8 @@ tsdf_fuser:
     floor_scan_min_wall_weight: 2.0
     # frames of readings kept to re-fuse the grid when the floor height or the map frame changes [1, 100000]
     floor_scan_max_scans: 4000
+    # a gap in a wall at most this wide, the wall running on in line on both sides, is a doorway: what is seen only through it is not a wall of the room (m; 0: off) [0, 5]
+    floor_scan_doorway_max_m: 1.2
     # auto: the camera's own depth topic (no publisher: RGB-only)
     camera_depth_topic: /camera/depth/image_raw
     # largest stamp difference matched (ms) [0, 1000]

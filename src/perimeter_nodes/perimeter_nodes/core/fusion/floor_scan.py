@@ -24,7 +24,9 @@ floor height changes (an estimate that settles, or a new `floor_z_m`) or the map
 A wall is only a wall where the camera could have seen it. A contact labelled a few pixels too
 high lands far beyond the wall it belongs to, and free space cannot erase it (nothing sees past the
 wall); so `visible_wall_points` keeps only the wall cells that some viewpoint of the scan sees
-unhidden by the grid's wall cells nearer to it: `visible_from`.
+unhidden by the grid's wall cells nearer to it: `visible_from`. A doorway hides too: the floor and
+walls of a hall seen through an open door are read like the room's, and are not the room's
+(`close_doorways`).
 """
 from __future__ import annotations
 
@@ -62,7 +64,8 @@ class FloorScanConfig:
     counts when it is at most visibility_tolerance_m behind the nearest occluder a viewpoint
     sees along its bearing, one of visibility_bearings; at most visibility_viewpoints viewpoints;
     an occluder cell needs visibility_min_neighbours occupied cells in its 3x3 block, itself
-    included, so that a lone speck hides nothing)."""
+    included, so that a lone speck hides nothing). doorway_max_m / doorway_line_tolerance_m:
+    `close_doorways` (0: off)."""
 
     cell_m: float = setting(0.05, 'cell edge of the floor-scan wall grid (m)', (0.01, 0.5), name='floor_scan_cell_m')
     column_stride_px: int = 2
@@ -90,12 +93,18 @@ class FloorScanConfig:
     visibility_bearings: int = 1024
     visibility_viewpoints: int = 48
     visibility_min_neighbours: int = 3
+    doorway_max_m: float = setting(1.2,
+                                   'a gap in a wall at most this wide, the wall running on in line on both sides, is '
+                                   'a doorway: what is seen only through it is not a wall of the room (m; 0: off)',
+                                   (0.0, 5.0), name='floor_scan_doorway_max_m')
+    doorway_line_tolerance_m: float = 0.08
 
     def __post_init__(self) -> None:
         if not (self.cell_m > 0 and self.max_range_m > 0 and self.range_sigma_ref_m > 0 and self.min_wall_weight > 0
-                and 0 < self.min_wall_fraction <= 1 and self.free_margin_px >= 0 and self.layout_tolerance_m >= 0):
+                and 0 < self.min_wall_fraction <= 1 and self.free_margin_px >= 0 and self.layout_tolerance_m >= 0
+                and self.doorway_max_m >= 0 and self.doorway_line_tolerance_m > 0):
             raise ConfigError(f'floor scan config {self}: lengths and min_wall_weight must be > 0, '
-                              'min_wall_fraction in (0, 1], free_margin_px and layout_tolerance_m >= 0')
+                              'min_wall_fraction in (0, 1], free_margin_px, layout_tolerance_m and doorway_max_m >= 0')
         if min(int(self.column_stride_px), int(self.min_run_px), int(self.max_cells), int(self.max_scans),
                int(self.visibility_bearings), int(self.visibility_viewpoints)) < 1 \
                 or not self.wall_heights_m or self.visibility_tolerance_m < 0:
@@ -559,7 +568,8 @@ def visible_from(points_n2: np.ndarray, occluders_k2: np.ndarray, viewpoints_v2:
     """(n,) bool: the points that at least one viewpoint sees, i.e. that lie at most
     `visibility_tolerance_m` beyond the nearest occluder on their bearing from it, within
     max_range_m. Occluders are rasterised at cell_m; a cell occludes when it and its 3x3 block hold
-    `visibility_min_neighbours` occupied cells, and it covers every bearing bin its extent spans.
+    `visibility_min_neighbours` occupied cells, and it covers every bearing bin its extent spans;
+    with doorway_max_m > 0 each viewpoint's doorways are closed first (`close_doorways`).
     Viewpoints farther apart than 0.25 m are used, at most `visibility_viewpoints` of them. With
     no viewpoints every point is kept."""
     c = config
@@ -587,11 +597,77 @@ def visible_from(points_n2: np.ndarray, occluders_k2: np.ndarray, viewpoints_v2:
         n_k = np.floor((theta_k + half_k) / bin_rad).astype(np.int64) - lo_k + 1
         bins = (np.repeat(lo_k, n_k) + np.arange(n_k.sum()) - np.repeat(np.cumsum(n_k) - n_k, n_k)) % n_bins
         np.minimum.at(first, bins, np.repeat(r_k[near] - half_m, n_k))
+        if c.doorway_max_m > 0:
+            first = close_doorways(first, c.doorway_max_m, c.doorway_line_tolerance_m, c.visibility_tolerance_m)
         d_n2 = points_n2 - v_2
         r_n = np.linalg.norm(d_n2, axis=1)
         b_n = np.floor(np.arctan2(d_n2[:, 1], d_n2[:, 0]) / bin_rad).astype(np.int64) % n_bins
         keep |= (r_n <= c.max_range_m) & (r_n <= first[b_n] + c.visibility_tolerance_m)
     return keep
+
+
+DOORWAY_SIDE_M = (0.1, 0.2, 0.3)     # the wall must run on in line at these arc lengths beyond each side of a doorway
+DOORWAY_REVEAL_M = 0.3               # a doorway's ends may lie this far beyond that line (the jambs' faces)
+
+
+def close_doorways(first_b: np.ndarray, max_gap_m: float, line_tolerance_m: float, jump_m: float) -> np.ndarray:
+    """A viewpoint's nearest-occluder range per bearing bin, (n,) metres (inf: none; bin b spans
+    the bearings [b, b + 1) 2 pi / n from the viewpoint), with its doorways closed. A doorway is a
+    run of bins whose range jumps out by more than jump_m (or to nothing) between two ends at most
+    max_gap_m apart, where the wall runs on in one line on both sides: the profile at
+    DOORWAY_SIDE_M beyond each end lies within line_tolerance_m of a line fitted to it, and the
+    ends within DOORWAY_REVEAL_M of that line. Its bins get the range of that line. A corner of
+    the room seen across a short chord is no doorway: the walls either side of it are not in one
+    line. So what is seen only through a door (the far wall of a hall, a room beyond) is hidden,
+    as a wall with a door in it hides what is behind it."""
+    n = len(first_b)
+    finite_b = np.isfinite(first_b)
+    if finite_b.sum() < 4:
+        return first_b
+    bin_rad = 2 * np.pi / n
+    theta_b = (np.arange(n) + 0.5) * bin_rad
+    unit_b2 = np.column_stack([np.cos(theta_b), np.sin(theta_b)])
+    points_b2 = np.where(finite_b[:, None], first_b[:, None] * unit_b2, np.nan)
+    rising = np.flatnonzero(finite_b & ~(np.roll(first_b, -1) <= first_b + jump_m))
+    falling = np.flatnonzero(finite_b & ~(np.roll(first_b, 1) <= first_b + jump_m))
+    out_b = first_b.copy()
+    for i in rising:
+        # the gap's far end: a falling edge after i within the bearings a gap of max_gap_m spans at
+        # this range, the nearest that closes a doorway (a hall's far wall may come first)
+        span = int(np.ceil(2 * np.arcsin(min(1.0, max_gap_m / (2 * first_b[i]))) / bin_rad)) + 1
+        ahead = np.sort((falling - i) % n)
+        for step in ahead[(ahead >= 2) & (ahead <= span)]:
+            gap_b = _doorway(i, (i + int(step)) % n, first_b, points_b2, unit_b2, max_gap_m, line_tolerance_m, jump_m)
+            if gap_b is not None:
+                out_b[(i + np.arange(1, int(step))) % n] = gap_b
+                break
+    return out_b
+
+
+def _doorway(i: int, j: int, first_b: np.ndarray, points_b2: np.ndarray, unit_b2: np.ndarray, max_gap_m: float,
+             line_tolerance_m: float, jump_m: float) -> np.ndarray | None:
+    """The ranges on the wall's line of the bins between ends i and j of a doorway (`close_doorways`),
+    or None where i and j are no doorway's ends."""
+    n = len(first_b)
+    if not np.linalg.norm(points_b2[j] - points_b2[i]) <= max_gap_m:
+        return None
+    bin_rad = 2 * np.pi / n
+    sides = [(end + sign * max(1, int(round(side_m / (first_b[end] * bin_rad))))) % n
+             for end, sign in ((i, -1), (j, 1)) for side_m in DOORWAY_SIDE_M]
+    side_k2 = points_b2[sides]
+    if not np.isfinite(side_k2).all():
+        return None
+    centre_2 = side_k2.mean(axis=0)
+    normal_2 = np.linalg.svd(side_k2 - centre_2)[2][1]        # total least squares line through both sides
+    offset_m = float(normal_2 @ centre_2)
+    if not (np.abs(side_k2 @ normal_2 - offset_m).max() <= line_tolerance_m
+            and np.abs(points_b2[[i, j]] @ normal_2 - offset_m).max() <= DOORWAY_REVEAL_M):
+        return None
+    gap = (i + np.arange(1, int((j - i) % n))) % n
+    along_g = unit_b2[gap] @ normal_2
+    with np.errstate(divide='ignore', invalid='ignore'):
+        on_line_g = np.where(along_g * offset_m > 0, offset_m / along_g, np.inf)
+    return on_line_g if np.all(first_b[gap] > on_line_g + jump_m) else None
 
 
 def _spread(points_n2: np.ndarray, spacing_m: float, cap: int) -> np.ndarray:

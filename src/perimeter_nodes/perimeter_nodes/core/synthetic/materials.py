@@ -229,19 +229,23 @@ class Palette:
     ground: int
 
 
+def floor_material(rng: np.random.Generator) -> Material:
+    """A wood (planks), carpet or tile floor of a random colour."""
+    floor_kind = rng.choice(['wood', 'carpet', 'tile'])
+    if floor_kind == 'wood':
+        return wood(rng, random_colour(rng, (15, 40), (0.35, 0.7), (0.35, 0.8)), planks=True)
+    if floor_kind == 'carpet':
+        return carpet(rng, random_colour(rng, (0, 360), (0.05, 0.5), (0.25, 0.7)))
+    return tile(rng, random_colour(rng, (0, 360), (0.0, 0.3), (0.4, 0.95)))
+
+
 def sample_palette(rng: np.random.Generator, n_posters: int) -> Palette:
     """Random materials for one scene: wall paint (sometimes wallpaper), a white-ish ceiling, a wood,
     carpet or tile floor, furniture woods and paints, upholstery, `n_posters` posters."""
     wall_colour = random_colour(rng, (0, 360), (0.0, 0.25), (0.65, 0.95))
     materials = [wallpaper(rng, wall_colour) if rng.random() < 0.2 else paint(rng, wall_colour),
                  paint(rng, random_colour(rng, (0, 360), (0.0, 0.06), (0.85, 0.97)))]
-    floor_kind = rng.choice(['wood', 'carpet', 'tile'])
-    if floor_kind == 'wood':
-        materials.append(wood(rng, random_colour(rng, (15, 40), (0.35, 0.7), (0.35, 0.8)), planks=True))
-    elif floor_kind == 'carpet':
-        materials.append(carpet(rng, random_colour(rng, (0, 360), (0.05, 0.5), (0.25, 0.7))))
-    else:
-        materials.append(tile(rng, random_colour(rng, (0, 360), (0.0, 0.3), (0.4, 0.95))))
+    materials.append(floor_material(rng))
     furniture = []
     for _ in range(3):
         if rng.random() < 0.6:

@@ -1,7 +1,9 @@
 """The 3D world of a floor plan, ready for ray casting (Open3D CPU `RaycastingScene`, `map` frame).
 
 Exterior walls are slabs extruded outward from the polygon with their doors and windows cut out, so
-rays leave the room through openings and hit an outdoor ground and backdrop. Inside there are the
+rays leave the room through openings and hit an outdoor ground and backdrop; most doors open onto a
+hall instead (floor, walls and ceiling beyond the door, as in a home: the floor seen through a door
+is floor, but not the room's). Inside there are the
 floor, the ceiling, interior partitions (with a lintel over their doorway), in most rooms a
 skirting board along the foot of the exterior walls (white, wood or a darker shade of the wall;
 labelled wall: it is where real walls meet the floor) and, with clutter, furniture and
@@ -9,6 +11,7 @@ posters/pictures hung on the walls.
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,8 +20,8 @@ import shapely
 from shapely.geometry import Polygon
 
 from .furniture import add_furniture, footprint_m2, place_furniture
-from .materials import (TEXTURE_SIZE, Material, Palette, TexturePyramid, build_texture_pyramid, paint, random_colour,
-                        sample_palette, wood)
+from .materials import (TEXTURE_SIZE, Material, Palette, TexturePyramid, build_texture_pyramid, floor_material, paint,
+                        random_colour, sample_palette, wood)
 from .mesh import LABEL_CEILING, LABEL_FLOOR, LABEL_OTHER, LABEL_WALL, MeshBuilder, TriangleSoup
 from .rooms import FloorPlan, interior_angles_deg
 
@@ -33,6 +36,11 @@ SKIRTING_FRACTION = 0.75         # rooms with a skirting board
 SKIRTING_HEIGHT_RANGE_M = (0.05, 0.15)
 SKIRTING_DEPTH_RANGE_M = (0.01, 0.025)
 SKIRTING_TILE_M = 1.0
+HALL_FRACTION = 0.7              # doors that open onto a hall; the others open onto the outdoors
+HALL_DEPTH_RANGE_M = (1.0, 4.0)  # from the wall's outer face to the hall's far wall
+HALL_SIDE_RANGE_M = (0.0, 2.0)   # how far the hall runs on beyond each side of its door
+HALL_SAME_FLOOR_FRACTION = 0.5   # halls whose floor is the room's (one floor through the home)
+HALL_SAME_WALL_FRACTION = 0.6    # and whose walls are the room's paint
 _Z_3 = np.array([0.0, 0.0, 1.0])
 
 
@@ -77,19 +85,30 @@ class SynthScene:
     furniture_heights_m: tuple[float, ...]
 
 
-def build_scene(plan: FloorPlan, rng: np.random.Generator, clutter: bool = True) -> SynthScene:
-    """Mesh `plan` with random materials and lights; with `clutter`, add furniture and wall posters.
+def build_scene(plan: FloorPlan, rng: np.random.Generator, clutter: bool = True, halls: bool = True) -> SynthScene:
+    """Mesh `plan` with random materials and lights; with `clutter`, add furniture and wall posters;
+    with `halls`, a hall behind most doors (`_add_halls`; without, every door opens onto the outdoors).
 
     Deterministic for a given `rng` state.
     """
+    # The halls are drawn from their own stream, so that a seed's room, furniture and camera path
+    # are what they were before halls existed; it depends on the room too, so that rooms of other
+    # kinds drawn with the same seed get their own halls.
+    hall_rng = _side_stream(rng, np.asarray(plan.polygon_n2, np.float64).tobytes())
     palette = sample_palette(rng, n_posters=int(rng.integers(2, 7)) if clutter else 0)
-    # The skirting's material is the last; it is drawn after everything else, so that the rest of a
-    # seed's scene is what it was before skirting boards existed.
-    builder = MeshBuilder(np.array([m.texels_per_m for m in palette.materials] + [TEXTURE_SIZE / SKIRTING_TILE_M]))
-    _add_exterior_walls(builder, plan, palette, rng.uniform(*WALL_THICKNESS_RANGE_M))
+    # The skirting's material follows the palette's and the halls' follow it; the skirting is drawn
+    # after everything else, so that the rest of a seed's scene is what it was before skirting boards existed.
+    hall_materials = (floor_material(hall_rng),
+                      paint(hall_rng, random_colour(hall_rng, (0, 360), (0.0, 0.2), (0.7, 0.97))))
+    builder = MeshBuilder(np.array([m.texels_per_m for m in palette.materials] + [TEXTURE_SIZE / SKIRTING_TILE_M]
+                                   + [m.texels_per_m for m in hall_materials]))
+    thickness_m = rng.uniform(*WALL_THICKNESS_RANGE_M)
+    _add_exterior_walls(builder, plan, palette, thickness_m)
     _add_partitions(builder, plan, palette)
     add_floor_and_ceiling(builder, plan, palette)
     add_outside(builder, plan, palette, rng.uniform(*OUTDOOR_EMISSION_RANGE))
+    if halls:
+        _add_halls(builder, plan, palette, thickness_m, hall_rng, len(palette.materials) + 1)
     placed = place_furniture(plan, rng) if clutter else []
     add_furniture(builder, palette, rng, placed)
     if clutter:
@@ -99,9 +118,62 @@ def build_scene(plan: FloorPlan, rng: np.random.Generator, clutter: bool = True)
     if rng.random() < SKIRTING_FRACTION:
         _add_skirting(builder, plan, len(palette.materials), rng.uniform(*SKIRTING_HEIGHT_RANGE_M),
                       rng.uniform(*SKIRTING_DEPTH_RANGE_M))
-    return raycastable(plan, builder.build(), build_texture_pyramid(palette.materials + (skirting,)), lighting,
+    return raycastable(plan, builder.build(), build_texture_pyramid(palette.materials + (skirting, *hall_materials)),
+                       lighting,
                        tuple(footprint_m2(design, *pose) for design, *pose in placed),
                        tuple(design.height_m for design, *_ in placed))
+
+
+def _side_stream(rng: np.random.Generator, salt: bytes) -> np.random.Generator:
+    """A generator seeded from `rng`'s state and `salt`, without drawing from `rng`."""
+    digest = hashlib.sha256(repr(rng.bit_generator.state).encode() + salt).digest()
+    return np.random.default_rng(int.from_bytes(digest[:16], 'little'))
+
+
+def _add_halls(builder: MeshBuilder, plan: FloorPlan, palette: Palette, thickness_m: float,
+               rng: np.random.Generator, hall_materials: int) -> None:
+    """Behind HALL_FRACTION of the doors a hall: a box beyond the exterior wall, HALL_DEPTH_RANGE_M
+    deep, running on HALL_SIDE_RANGE_M beyond each side of the door, with a floor (from the wall's
+    inner face, so that it covers the threshold), walls and a ceiling facing into it. Its floor is
+    the room's or the material `hall_materials`, its walls the room's paint or the material after it.
+    A hall that would reach the room or another hall shrinks, and is left out when it still does."""
+    room_outside = Polygon(plan.polygon_n2).buffer(thickness_m + 0.05, join_style='mitre')
+    placed = []
+    h_m = plan.height_m
+    for opening in plan.openings:
+        if opening.kind != 'door' or rng.random() >= HALL_FRACTION:
+            continue
+        depth_m, left_m, right_m = rng.uniform(*HALL_DEPTH_RANGE_M), *rng.uniform(*HALL_SIDE_RANGE_M, size=2)
+        floor = palette.floor if rng.random() < HALL_SAME_FLOOR_FRACTION else hall_materials
+        wall = palette.wall if rng.random() < HALL_SAME_WALL_FRACTION else hall_materials + 1
+        p0_3, along_3, outward_3, _ = _edge_frame(plan, opening.edge_index)
+        for _ in range(4):
+            s0, s1 = opening.start_m - left_m, opening.start_m + opening.width_m + right_m
+            near, far = thickness_m, thickness_m + depth_m
+            footprint = Polygon([(p0_3 + s * along_3 + o * outward_3)[:2]
+                                 for s, o in ((s0 - 0.1, near + 0.1), (s1 + 0.1, near + 0.1), (s1 + 0.1, far + 0.1),
+                                              (s0 - 0.1, far + 0.1))])
+            if not footprint.intersects(room_outside) and not any(footprint.intersects(p) for p in placed):
+                break
+            depth_m, left_m, right_m = 0.6 * depth_m, 0.5 * left_m, 0.5 * right_m
+        else:
+            continue
+        placed.append(footprint)
+        # the floor under the door's threshold and the hall's, both in the world's texture frame (so
+        # that one floor runs on seamlessly), and the hall's ceiling
+        x_3, y_3, up_3 = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), h_m * _Z_3
+        for (a0, a1), (b0, b1) in (((opening.start_m, opening.start_m + opening.width_m), (0.0, near)),
+                                   ((s0, s1), (near, far))):
+            quad_43 = np.array([p0_3 + s * along_3 + o * outward_3
+                                for s, o in ((a0, b0), (a0, b1), (a1, b1), (a1, b0))])
+            builder.add_triangles(quad_43[[[0, 1, 2], [0, 2, 3]]], LABEL_FLOOR, floor, x_3, y_3)    # faces up
+            if b0 > 0:
+                builder.add_triangles(quad_43[[[0, 2, 1], [0, 3, 2]]] + up_3, LABEL_CEILING, palette.ceiling, x_3, y_3)
+        width_3, depth_3 = (s1 - s0) * along_3, (far - near) * outward_3
+        near_3, far_3 = p0_3 + s0 * along_3 + near * outward_3, p0_3 + s0 * along_3 + far * outward_3
+        builder.add_quad(far_3 + width_3, -width_3, up_3, LABEL_WALL, wall)     # the far wall, facing the door
+        builder.add_quad(far_3, -depth_3, up_3, LABEL_WALL, wall)               # the sides, facing each other
+        builder.add_quad(near_3 + width_3, depth_3, up_3, LABEL_WALL, wall)
 
 
 def _skirting_material(rng: np.random.Generator, palette: Palette) -> Material:

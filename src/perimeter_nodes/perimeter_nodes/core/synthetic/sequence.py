@@ -39,7 +39,8 @@ class SynthConfig:
     n_frames lost by the stream, in bursts of 1-4 frames (the stamps skip them); relocalisation:
     (dx_m, dy_m, yaw_deg) of a map frame that the poses of the first half of the stream are given in
     (a localiser that corrects its map frame half-way; the images and the ground truth are in the
-    true frame), or None."""
+    true frame), or None; halls: a single room's doors mostly open onto a hall (`scene.build_scene`),
+    else all onto the outdoors."""
 
     seed: int = 0
     kind: str | None = None
@@ -53,6 +54,7 @@ class SynthConfig:
     noise: bool = True
     dropped_frames: float = 0.0
     relocalisation: tuple[float, float, float] | None = None
+    halls: bool = True
 
     def __post_init__(self) -> None:
         if self.kind is not None and self.kind not in SCENE_KINDS:
@@ -133,7 +135,7 @@ def generate(config: SynthConfig) -> SynthSequence:
         scene = build_apartment_scene(apartment, _stream(seed, _SCENE), clutter=config.clutter)
     else:
         plan = sample_floorplan(_stream(seed, _PLAN), config.kind)
-        scene = build_scene(plan, _stream(seed, _SCENE), clutter=config.clutter)
+        scene = build_scene(plan, _stream(seed, _SCENE), clutter=config.clutter, halls=config.halls)
     camera_rng = _stream(seed, _CAMERA)
     hfov_deg = config.hfov_deg if config.hfov_deg is not None else camera_rng.uniform(*HFOV_RANGE_DEG)
     focal_px = 0.5 * config.width / np.tan(np.radians(hfov_deg) / 2.0)
