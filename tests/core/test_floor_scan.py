@@ -187,41 +187,63 @@ def test_the_map_saves_to_plain_arrays_and_loads_back_exactly():
     np.testing.assert_array_equal(loaded.wall_points(), m.wall_points())      # unchanged by the refusals
 
 
+def _segment(a, b, step=0.02):
+    t = np.arange(0.0, 1.0, step / np.linalg.norm(np.subtract(b, a)))[:, None]
+    return np.asarray(a) + t * (np.asarray(b) - np.asarray(a))
+
+
+def _room_and_hall(door_lo, door_hi):
+    """The walls of a room 4 x 5 m with a door [door_lo, door_hi] in its wall y = 0, and of a hall
+    beyond it (its far wall 2.2 m out, its sides 1 m beyond the door's)."""
+    room = np.vstack([_segment((0, 0), (door_lo, 0)), _segment((door_hi, 0), (4, 0)), _segment((4, 0), (4, 5)),
+                      _segment((4, 5), (0, 5)), _segment((0, 5), (0, 0))])
+    hall = np.vstack([_segment((door_lo - 1.0, -2.2), (door_hi + 1.0, -2.2)),
+                      _segment((door_lo - 1.0, -0.2), (door_lo - 1.0, -2.2)),
+                      _segment((door_hi + 1.0, -0.2), (door_hi + 1.0, -2.2))])
+    return room, hall
+
+
+ROOM_VIEWPOINTS = np.array([[2.0, 2.5], [1.2, 3.5], [3.0, 1.5]])
+
+
 def test_what_is_seen_only_through_a_doorway_is_no_wall_of_the_room():
-    """A room 4 x 5 m with a 0.9 m door in its wall y = 0, a hall beyond it (its far wall 2 m
-    out, its sides), seen from inside: the hall's walls are hidden behind the door's line, the
-    room's walls, corners included, all stay; with the doorways left open (doorway_max_m 0), or
-    through an opening wider than doorway_max_m, the hall stays."""
+    """A room with a 0.9 m door, a hall beyond it, seen from inside: the hall's walls are hidden
+    behind the door's line, the room's walls, corners included, all stay; with the doorways left
+    open (doorway_max_m 0), or through an opening wider than doorway_max_m, the hall stays."""
     from perimeter_nodes.core.fusion.floor_scan import FloorScanConfig, visible_from
-
-    def segment(a, b, step=0.02):
-        t = np.arange(0.0, 1.0, step / np.linalg.norm(np.subtract(b, a)))[:, None]
-        return np.asarray(a) + t * (np.asarray(b) - np.asarray(a))
-
-    def room_and_hall(door_lo, door_hi):
-        room = np.vstack([segment((0, 0), (door_lo, 0)), segment((door_hi, 0), (4, 0)), segment((4, 0), (4, 5)),
-                          segment((4, 5), (0, 5)), segment((0, 5), (0, 0))])
-        hall = np.vstack([segment((door_lo - 1.0, -2.2), (door_hi + 1.0, -2.2)),
-                          segment((door_lo - 1.0, -0.2), (door_lo - 1.0, -2.2)),
-                          segment((door_hi + 1.0, -0.2), (door_hi + 1.0, -2.2))])
-        return room, hall
-
-    viewpoints = np.array([[2.0, 2.5], [1.2, 3.5], [3.0, 1.5]])
-    room, hall = room_and_hall(1.5, 2.4)
+    viewpoints = ROOM_VIEWPOINTS
+    room, hall = _room_and_hall(1.5, 2.4)
     points = np.vstack([room, hall])
     keep = visible_from(points, points, viewpoints)
     assert keep[:len(room)].all() and keep[len(room):].mean() < 0.05
     assert visible_from(points, points, viewpoints, FloorScanConfig(doorway_max_m=0.0))[len(room):].mean() > 0.3
     # a hall whose walls were read only in part: through the door's left part nothing is seen, and
     # the first wall seen again (the hall's) is not the door's other end
-    part = segment((1.8, -2.2), (3.4, -2.2))
+    part = _segment((1.8, -2.2), (3.4, -2.2))
     points = np.vstack([room, part])
     keep = visible_from(points, points, viewpoints)
     assert keep[:len(room)].all() and keep[len(room):].mean() < 0.05
-    room, hall = room_and_hall(1.0, 2.6)         # 1.6 m: an opening onto the next space, not a door
+    room, hall = _room_and_hall(1.0, 2.6)         # 1.6 m: an opening onto the next space, not a door
     points = np.vstack([room, hall])
     keep = visible_from(points, points, viewpoints)
     assert keep[:len(room)].all() and keep[len(room):].mean() > 0.3
+
+
+def test_a_sensor_cloud_loses_the_walls_seen_only_through_a_doorway_and_keeps_hidden_ones():
+    """The TSDF's walls (`seen_only_through_doorways`): a hall's walls seen through the door go,
+    the room's stay, and so does a wall no viewpoint sees (behind a partition, say); seen from in
+    the hall too, the hall's walls are walls."""
+    from perimeter_nodes.core.fusion.floor_scan import FloorScanConfig, seen_only_through_doorways
+    room, hall = _room_and_hall(1.5, 2.4)
+    hidden = _segment((3.6, -1.0), (3.95, -1.0))
+    points = np.vstack([room, hall, hidden])
+    k = np.cumsum([len(room), len(hall)])
+    flagged = seen_only_through_doorways(points, ROOM_VIEWPOINTS)
+    assert not flagged[:k[0]].any() and flagged[k[0]:k[1]].mean() > 0.4 and not flagged[k[1]:].any()
+    assert not seen_only_through_doorways(points, ROOM_VIEWPOINTS, FloorScanConfig(doorway_max_m=0.0)).any()
+    from_the_hall = seen_only_through_doorways(points, np.vstack([ROOM_VIEWPOINTS, [[2.0, -1.2]]]))
+    assert from_the_hall[k[0]:k[1]].mean() < 0.1
+    assert not seen_only_through_doorways(points, np.zeros((0, 2))).any()
 
 
 def test_walls_hidden_behind_nearer_walls_from_every_viewpoint_are_not_walls():

@@ -572,11 +572,34 @@ def visible_from(points_n2: np.ndarray, occluders_k2: np.ndarray, viewpoints_v2:
     with doorway_max_m > 0 each viewpoint's doorways are closed first (`close_doorways`).
     Viewpoints farther apart than 0.25 m are used, at most `visibility_viewpoints` of them. With
     no viewpoints every point is kept."""
+    seen = _seen_from(points_n2, occluders_k2, viewpoints_v2, config)
+    if seen is None:
+        return np.ones(len(np.asarray(points_n2).reshape(-1, 2)), bool)
+    return seen[1 if config.doorway_max_m > 0 else 0]
+
+
+def seen_only_through_doorways(points_n2: np.ndarray, viewpoints_v2: np.ndarray,
+                               config: FloorScanConfig = FloorScanConfig()) -> np.ndarray:
+    """(n,) bool: the points (their own occluders) that some viewpoint sees, but none with its
+    doorways closed (`visible_from`): the walls of a hall or of the next room, seen through an open
+    door. A point hidden from every viewpoint is not one of them (a sensor's cloud holds walls
+    behind interior partitions and furniture, which are walls all the same). None without
+    viewpoints or with doorway_max_m 0."""
+    seen = _seen_from(points_n2, points_n2, viewpoints_v2, config) if config.doorway_max_m > 0 else None
+    if seen is None:
+        return np.zeros(len(np.asarray(points_n2).reshape(-1, 2)), bool)
+    return seen[0] & ~seen[1]
+
+
+def _seen_from(points_n2: np.ndarray, occluders_k2: np.ndarray, viewpoints_v2: np.ndarray,
+               config: FloorScanConfig) -> tuple[np.ndarray, np.ndarray] | None:
+    """((n,) bool seen by some viewpoint, (n,) bool seen by some viewpoint with its doorways
+    closed) for `visible_from`; None with no points or no viewpoints."""
     c = config
     points_n2 = np.asarray(points_n2, np.float64).reshape(-1, 2)
     viewpoints_v2 = _spread(np.asarray(viewpoints_v2, np.float64).reshape(-1, 2), 0.25, c.visibility_viewpoints)
     if not len(points_n2) or not len(viewpoints_v2):
-        return np.ones(len(points_n2), bool)
+        return None
     occluders_k2 = np.asarray(occluders_k2, np.float64).reshape(-1, 2)
     reach = (occluders_k2 >= viewpoints_v2.min(axis=0) - c.max_range_m) \
         & (occluders_k2 <= viewpoints_v2.max(axis=0) + c.max_range_m)
@@ -585,7 +608,7 @@ def visible_from(points_n2: np.ndarray, occluders_k2: np.ndarray, viewpoints_v2:
     half_m = 0.5 * np.sqrt(2.0) * c.cell_m
     n_bins = int(c.visibility_bearings)
     bin_rad = 2 * np.pi / n_bins
-    keep = np.zeros(len(points_n2), bool)
+    seen, seen_closed = np.zeros(len(points_n2), bool), np.zeros(len(points_n2), bool)
     for v_2 in viewpoints_v2:
         first = np.full(n_bins, np.inf)
         d_k2 = centres_k2 - v_2
@@ -597,13 +620,15 @@ def visible_from(points_n2: np.ndarray, occluders_k2: np.ndarray, viewpoints_v2:
         n_k = np.floor((theta_k + half_k) / bin_rad).astype(np.int64) - lo_k + 1
         bins = (np.repeat(lo_k, n_k) + np.arange(n_k.sum()) - np.repeat(np.cumsum(n_k) - n_k, n_k)) % n_bins
         np.minimum.at(first, bins, np.repeat(r_k[near] - half_m, n_k))
-        if c.doorway_max_m > 0:
-            first = close_doorways(first, c.doorway_max_m, c.doorway_line_tolerance_m, c.visibility_tolerance_m)
         d_n2 = points_n2 - v_2
         r_n = np.linalg.norm(d_n2, axis=1)
         b_n = np.floor(np.arctan2(d_n2[:, 1], d_n2[:, 0]) / bin_rad).astype(np.int64) % n_bins
-        keep |= (r_n <= c.max_range_m) & (r_n <= first[b_n] + c.visibility_tolerance_m)
-    return keep
+        in_range_n = r_n <= c.max_range_m
+        seen |= in_range_n & (r_n <= first[b_n] + c.visibility_tolerance_m)
+        if c.doorway_max_m > 0:
+            closed = close_doorways(first, c.doorway_max_m, c.doorway_line_tolerance_m, c.visibility_tolerance_m)
+            seen_closed |= in_range_n & (r_n <= closed[b_n] + c.visibility_tolerance_m)
+    return seen, seen_closed
 
 
 DOORWAY_SIDE_M = (0.1, 0.2, 0.3)     # the wall must run on in line at these arc lengths beyond each side of a doorway

@@ -9,7 +9,8 @@ were seen from) out, in `map`.
   virtual laser scan on the floor plane (core/fusion/floor_scan.py), fused in a 2D wall-evidence
   grid. It needs the floor height: `floor_z_m` when given (finite), else the one measured from
   stereo depth of floor pixels; frames scanned before it is known are kept and fused then.
-- The wall points are the TSDF's surface and, once the floor scan has walls, its wall cells that a
+- The wall points are the TSDF's surface (less the walls seen only through a doorway: a hall's,
+  through an open door) and, once the floor scan has walls, its wall cells that a
   viewpoint sees unhidden by nearer ones; for a camera without depth the floor scan's alone
   (`floor_scan_with_stereo_walls`: both), since a plain camera's stereo walls are a diffuse cloud.
 
@@ -27,7 +28,7 @@ from ..config import setting
 from ..errors import ConfigError, InputError
 from ..types import LABEL_WALL, Intrinsics
 from .completion import CompletionConfig, WallCompleter
-from .floor_scan import FloorScanConfig, FloorScanMap, scan_from_labels
+from .floor_scan import FloorScanConfig, FloorScanMap, scan_from_labels, seen_only_through_doorways
 from .map_store import FuseResult, KeyframeStoreConfig, WallMap
 from .relocalisation import PoseJumpConfig
 from .tsdf import TsdfConfig
@@ -171,13 +172,19 @@ class WallFusion:
         """(`wall_points`, visible): visible when they are the floor scan's wall cells alone, each
         seen from a viewpoint unhidden by nearer walls (no wall behind another: the perimeter
         stage needs no culling of them)."""
-        if self.scan_map.floor_z_m is None or not self.scan_map.scans:
-            return self.map.wall_points(), False
         viewpoints_n3 = self.viewpoints() if viewpoints_n3 is None else viewpoints_n3
+        if self.scan_map.floor_z_m is None or not self.scan_map.scans:
+            return self._tsdf_walls(viewpoints_n3), False
         floor_n3 = self.scan_map.visible_wall_points(viewpoints_n3[:, :2])
         if len(floor_n3) and not self.camera_depth and not self.config.floor_scan_with_stereo_walls:
             return floor_n3, True     # the TSDF's surface is not extracted at all
-        return np.vstack([self.map.wall_points(), floor_n3]), False
+        return np.vstack([self._tsdf_walls(viewpoints_n3), floor_n3]), False
+
+    def _tsdf_walls(self, viewpoints_n3: np.ndarray) -> np.ndarray:
+        """The TSDF's wall points less those seen only through a doorway (the walls of a hall seen
+        through an open door: `seen_only_through_doorways`, the floor scan's doorway test)."""
+        points_n3 = self.map.wall_points()
+        return points_n3[~seen_only_through_doorways(points_n3[:, :2], viewpoints_n3[:, :2], self.scan_map.config)]
 
     def diagnostics(self) -> tuple[dict[str, str], dict[str, int]]:
         """(values, counters) for /diagnostics."""
