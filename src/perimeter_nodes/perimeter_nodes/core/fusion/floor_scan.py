@@ -583,8 +583,8 @@ def seen_only_through_doorways(points_n2: np.ndarray, viewpoints_v2: np.ndarray,
     """(n,) bool: the points (their own occluders) that some viewpoint sees, but none with its
     doorways closed (`visible_from`): the walls of a hall or of the next room, seen through an open
     door. A point hidden from every viewpoint is not one of them (a sensor's cloud holds walls
-    behind interior partitions and furniture, which are walls all the same). None without
-    viewpoints or with doorway_max_m 0."""
+    behind interior partitions and furniture, which are walls all the same). No point is one of
+    them without viewpoints or with doorway_max_m 0."""
     seen = _seen_from(points_n2, points_n2, viewpoints_v2, config) if config.doorway_max_m > 0 else None
     if seen is None:
         return np.zeros(len(np.asarray(points_n2).reshape(-1, 2)), bool)
