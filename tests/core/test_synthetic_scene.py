@@ -243,10 +243,10 @@ def test_halls_stay_outside_the_room_and_leave_the_rest_of_the_scene_as_it_was(k
 
 def _in_room(depth_hw, intrinsics, world_T_cam, plan):
     """(H, W) bool: the pixel's surface point lies inside the room's outline (not in a hall beyond a door)."""
+    from perimeter_nodes.core.geometry import pixels_to_camera
     v_hw, u_hw = np.mgrid[:intrinsics.height, :intrinsics.width]
-    cam_3n = np.stack([(u_hw - intrinsics.cx) / intrinsics.fx, (v_hw - intrinsics.cy) / intrinsics.fy,
-                       np.ones_like(depth_hw)]).reshape(3, -1) * depth_hw.reshape(1, -1)
-    xy_n2 = (world_T_cam[:2, :3] @ cam_3n + world_T_cam[:2, 3:]).T
+    cam_n3 = pixels_to_camera(u_hw.ravel(), v_hw.ravel(), depth_hw.ravel(), intrinsics)
+    xy_n2 = cam_n3 @ world_T_cam[:2, :3].T + world_T_cam[:2, 3]
     return shapely.contains_xy(Polygon(plan.polygon_n2).buffer(1e-3), xy_n2[:, 0], xy_n2[:, 1]).reshape(depth_hw.shape)
 
 
