@@ -230,16 +230,19 @@ def test_what_is_seen_only_through_a_doorway_is_no_wall_of_the_room():
 
 
 def test_a_sensor_cloud_loses_the_walls_seen_only_through_a_doorway_and_keeps_hidden_ones():
-    """The TSDF's walls (`seen_only_through_doorways`): a hall's walls seen through the door go,
-    the room's stay, and so does a wall no viewpoint sees (behind a partition, say); seen from in
-    the hall too, the hall's walls are walls."""
+    """The TSDF's walls (`seen_only_through_doorways`): a hall's walls seen through the door go, and
+    so does a wall behind the hall's, which no viewpoint sees even through the door; the room's
+    walls stay, and so does a wall that no viewpoint sees, behind no door (behind a partition, say);
+    seen from in the hall too, the hall's walls are walls."""
     from perimeter_nodes.core.fusion.floor_scan import FloorScanConfig, seen_only_through_doorways
     room, hall = _room_and_hall(1.5, 2.4)
+    behind_the_hall = _segment((1.0, -3.0), (2.9, -3.0))
     hidden = _segment((3.6, -1.0), (3.95, -1.0))
-    points = np.vstack([room, hall, hidden])
-    k = np.cumsum([len(room), len(hall)])
+    points = np.vstack([room, hall, behind_the_hall, hidden])
+    k = np.cumsum([len(room), len(hall), len(behind_the_hall)])
     flagged = seen_only_through_doorways(points, ROOM_VIEWPOINTS)
-    assert not flagged[:k[0]].any() and flagged[k[0]:k[1]].mean() > 0.4 and not flagged[k[1]:].any()
+    assert not flagged[:k[0]].any() and flagged[k[0]:k[1]].mean() > 0.4 and flagged[k[1]:k[2]].mean() > 0.9
+    assert not flagged[k[2]:].any()
     assert not seen_only_through_doorways(points, ROOM_VIEWPOINTS, FloorScanConfig(doorway_max_m=0.0)).any()
     from_the_hall = seen_only_through_doorways(points, np.vstack([ROOM_VIEWPOINTS, [[2.0, -1.2]]]))
     assert from_the_hall[k[0]:k[1]].mean() < 0.1

@@ -582,13 +582,22 @@ def seen_only_through_doorways(points_n2: np.ndarray, viewpoints_v2: np.ndarray,
                                config: FloorScanConfig = FloorScanConfig()) -> np.ndarray:
     """(n,) bool: the points (their own occluders) that some viewpoint sees, but none with its
     doorways closed (`visible_from`): the walls of a hall or of the next room, seen through an open
-    door. A point hidden from every viewpoint is not one of them (a sensor's cloud holds walls
-    behind interior partitions and furniture, which are walls all the same). No point is one of
-    them without viewpoints or with doorway_max_m 0."""
-    seen = _seen_from(points_n2, points_n2, viewpoints_v2, config) if config.doorway_max_m > 0 else None
-    if seen is None:
-        return np.zeros(len(np.asarray(points_n2).reshape(-1, 2)), bool)
-    return seen[0] & ~seen[1]
+    door. The test is repeated without the points it found, up to DOORWAY_PASSES times, so that
+    what those walls hid (a hall's far walls behind its near ones) goes too. A point hidden from
+    every viewpoint, by no wall seen through a doorway, is not one of them (a sensor's cloud holds
+    walls behind interior partitions and furniture, which are walls all the same). No point is one
+    of them without viewpoints or with doorway_max_m 0."""
+    points_n2 = np.asarray(points_n2, np.float64).reshape(-1, 2)
+    flagged = np.zeros(len(points_n2), bool)
+    if config.doorway_max_m <= 0:
+        return flagged
+    for _ in range(DOORWAY_PASSES):
+        left = np.flatnonzero(~flagged)
+        seen = _seen_from(points_n2[left], points_n2[left], viewpoints_v2, config)
+        if seen is None or not (found := seen[0] & ~seen[1]).any():
+            break
+        flagged[left[found]] = True
+    return flagged
 
 
 def _seen_from(points_n2: np.ndarray, occluders_k2: np.ndarray, viewpoints_v2: np.ndarray,
@@ -631,6 +640,7 @@ def _seen_from(points_n2: np.ndarray, occluders_k2: np.ndarray, viewpoints_v2: n
     return seen, seen_closed
 
 
+DOORWAY_PASSES = 3                   # `seen_only_through_doorways`: a hall's near walls, then what they hid
 DOORWAY_SIDE_M = (0.1, 0.2, 0.3)     # the wall must run on in line at these arc lengths beyond each side of a doorway
 DOORWAY_REVEAL_M = 0.3               # a doorway's ends may lie this far beyond that line (the jambs' faces)
 
