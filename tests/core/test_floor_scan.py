@@ -229,6 +229,23 @@ def test_what_is_seen_only_through_a_doorway_is_no_wall_of_the_room():
     assert keep[:len(room)].all() and keep[len(room):].mean() > 0.3
 
 
+def test_a_hall_wall_running_on_from_the_jamb_is_hidden_by_the_doorway():
+    """A hall whose side wall runs on from the door's jamb, seen obliquely through the door: the
+    profile jumps out at one jamb and comes back to the wall's line gradually at the other, and
+    the doorway is closed all the same; the room's walls all stay."""
+    from perimeter_nodes.core.fusion.floor_scan import visible_from
+    room = np.vstack([_segment((0, 0), (1.5, 0)), _segment((2.4, 0), (4, 0)), _segment((4, 0), (4, 5)),
+                      _segment((4, 5), (0, 5)), _segment((0, 5), (0, 0))])
+    flush = _segment((2.4, -0.02), (2.4, -3.0))
+    hall = np.vstack([flush, _segment((0.5, -3.0), (2.4, -3.0)), _segment((0.5, -0.2), (0.5, -3.0))])
+    points = np.vstack([room, hall])
+    viewpoints = np.array([[0.6, 2.0], [0.8, 3.0]])
+    keep = visible_from(points, points, viewpoints)
+    assert keep[:len(room)].all()
+    beyond = len(room) + np.flatnonzero(flush[:, 1] < -0.4)
+    assert keep[beyond].mean() < 0.1 and keep[len(room):].mean() < 0.1
+
+
 def test_a_sensor_cloud_loses_the_walls_seen_only_through_a_doorway_and_keeps_hidden_ones():
     """The TSDF's walls (`seen_only_through_doorways`): a hall's walls seen through the door go, and
     so does a wall behind the hall's, which no viewpoint sees even through the door; the room's

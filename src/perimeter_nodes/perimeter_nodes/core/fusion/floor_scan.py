@@ -648,19 +648,31 @@ DOORWAY_REVEAL_M = 0.3               # a doorway's ends may lie this far beyond 
 def close_doorways(first_b: np.ndarray, max_gap_m: float, line_tolerance_m: float, jump_m: float) -> np.ndarray:
     """A viewpoint's nearest-occluder range per bearing bin, (n,) metres (inf: none; bin b spans
     the bearings [b, b + 1) 2 pi / n from the viewpoint), with its doorways closed. A doorway is a
-    run of bins whose range jumps out by more than jump_m (or to nothing) between two ends at most
-    max_gap_m apart, where the wall runs on in one line on both sides: the profile at
-    DOORWAY_SIDE_M beyond each end lies within line_tolerance_m of a line fitted to it, and the
-    ends within DOORWAY_REVEAL_M of that line. Its bins get the range of that line. A corner of
-    the room seen across a short chord is no doorway: the walls either side of it are not in one
-    line. So what is seen only through a door (the far wall of a hall, a room beyond) is hidden,
-    as a wall with a door in it hides what is behind it."""
+    run of bins between two ends at most max_gap_m apart, where the wall runs on in one line on
+    both sides: the profile at DOORWAY_SIDE_M beyond each end lies within line_tolerance_m of a
+    line fitted to it, and the ends within DOORWAY_REVEAL_M of that line. At one end at least
+    the range jumps out by more than jump_m (or to nothing); at the other it may return to the
+    line gradually, as it does where a hall's side wall runs on from the jamb, seen obliquely
+    through the door. Its bins get the range of that line. A corner of the room seen across a
+    short chord is no doorway: the walls either side of it are not in one line. So what is seen
+    only through a door (the far wall of a hall, a room beyond) is hidden, as a wall with a door
+    in it hides what is behind it."""
+    n = len(first_b)
+    if np.isfinite(first_b).sum() < 4:
+        return first_b
+    theta_b = (np.arange(n) + 0.5) * (2 * np.pi / n)
+    # each way round: a jump out at the doorway's first end, its second a jump back or a gradual return
+    forward = _close_doorways_from_rising(first_b, theta_b, max_gap_m, line_tolerance_m, jump_m)
+    backward = _close_doorways_from_rising(first_b[::-1], theta_b[::-1], max_gap_m, line_tolerance_m, jump_m)
+    return np.minimum(forward, backward[::-1])
+
+
+def _close_doorways_from_rising(first_b: np.ndarray, theta_b: np.ndarray, max_gap_m: float, line_tolerance_m: float,
+                                jump_m: float) -> np.ndarray:
+    """`close_doorways` for the doorways whose first end, in the order of the bins, jumps out."""
     n = len(first_b)
     finite_b = np.isfinite(first_b)
-    if finite_b.sum() < 4:
-        return first_b
     bin_rad = 2 * np.pi / n
-    theta_b = (np.arange(n) + 0.5) * bin_rad
     unit_b2 = np.column_stack([np.cos(theta_b), np.sin(theta_b)])
     points_b2 = np.where(finite_b[:, None], first_b[:, None] * unit_b2, np.nan)
     rising = np.flatnonzero(finite_b & ~(np.roll(first_b, -1) <= first_b + jump_m))
@@ -668,7 +680,8 @@ def close_doorways(first_b: np.ndarray, max_gap_m: float, line_tolerance_m: floa
     out_b = first_b.copy()
     for i in rising:
         # the gap's far end: a falling edge after i within the bearings a gap of max_gap_m spans at
-        # this range, the nearest that closes a doorway (a hall's far wall may come first)
+        # this range, the nearest that closes a doorway (a hall's far wall may come first); else
+        # where the profile first comes back to the line of the wall before i
         span = int(np.ceil(2 * np.arcsin(min(1.0, max_gap_m / (2 * first_b[i]))) / bin_rad)) + 1
         ahead = np.sort((falling - i) % n)
         for step in ahead[(ahead >= 2) & (ahead <= span)]:
@@ -676,25 +689,57 @@ def close_doorways(first_b: np.ndarray, max_gap_m: float, line_tolerance_m: floa
             if gap_b is not None:
                 out_b[(i + np.arange(1, int(step))) % n] = gap_b
                 break
+        else:
+            j = _return_to_line(i, span, first_b, points_b2, line_tolerance_m)
+            gap_b = None if j is None else _doorway(i, j, first_b, points_b2, unit_b2, max_gap_m, line_tolerance_m,
+                                                    jump_m, gradual=True)
+            if gap_b is not None:
+                out_b[(i + np.arange(1, (j - i) % n)) % n] = gap_b
     return out_b
 
 
+def _return_to_line(i: int, span: int, first_b: np.ndarray, points_b2: np.ndarray, line_tolerance_m: float) -> int | None:
+    """The first bin from 2 to span bins after i whose profile point lies within line_tolerance_m
+    of the line of the wall before i (fitted to i and its points at DOORWAY_SIDE_M before it);
+    None where that wall is not straight or nothing comes back."""
+    side_k2 = points_b2[_side_bins(i, -1, first_b) + [i]]
+    if not np.isfinite(side_k2).all():
+        return None
+    normal_2, offset_m = _line(side_k2)
+    if np.abs(side_k2 @ normal_2 - offset_m).max() > line_tolerance_m:
+        return None
+    ahead = (i + np.arange(2, span + 1)) % len(first_b)
+    with np.errstate(invalid='ignore'):
+        hits = np.flatnonzero(np.abs(points_b2[ahead] @ normal_2 - offset_m) <= line_tolerance_m)
+    return int(ahead[hits[0]]) if len(hits) else None
+
+
+def _side_bins(end: int, sign: int, first_b: np.ndarray) -> list[int]:
+    """The bins DOORWAY_SIDE_M of arc beyond bin `end` of the profile, on the side `sign` (+1: after it)."""
+    bin_rad = 2 * np.pi / len(first_b)
+    return [(end + sign * max(1, int(round(side_m / (first_b[end] * bin_rad))))) % len(first_b)
+            for side_m in DOORWAY_SIDE_M]
+
+
+def _line(points_k2: np.ndarray) -> tuple[np.ndarray, float]:
+    """(unit normal (2,), offset m) of the total least squares line through points (k, 2)."""
+    centre_2 = points_k2.mean(axis=0)
+    normal_2 = np.linalg.svd(points_k2 - centre_2)[2][1]
+    return normal_2, float(normal_2 @ centre_2)
+
+
 def _doorway(i: int, j: int, first_b: np.ndarray, points_b2: np.ndarray, unit_b2: np.ndarray, max_gap_m: float,
-             line_tolerance_m: float, jump_m: float) -> np.ndarray | None:
+             line_tolerance_m: float, jump_m: float, gradual: bool = False) -> np.ndarray | None:
     """The ranges on the wall's line of the bins between ends i and j of a doorway (`close_doorways`),
-    or None where i and j are no doorway's ends."""
+    or None where i and j are no doorway's ends. The bins between lie more than jump_m beyond the
+    line; with gradual (j a return to the line, `_return_to_line`), beyond it, and some by jump_m."""
     n = len(first_b)
     if not np.linalg.norm(points_b2[j] - points_b2[i]) <= max_gap_m:
         return None
-    bin_rad = 2 * np.pi / n
-    sides = [(end + sign * max(1, int(round(side_m / (first_b[end] * bin_rad))))) % n
-             for end, sign in ((i, -1), (j, 1)) for side_m in DOORWAY_SIDE_M]
-    side_k2 = points_b2[sides]
+    side_k2 = points_b2[_side_bins(i, -1, first_b) + _side_bins(j, 1, first_b)]
     if not np.isfinite(side_k2).all():
         return None
-    centre_2 = side_k2.mean(axis=0)
-    normal_2 = np.linalg.svd(side_k2 - centre_2)[2][1]        # total least squares line through both sides
-    offset_m = float(normal_2 @ centre_2)
+    normal_2, offset_m = _line(side_k2)        # through both sides
     if not (np.abs(side_k2 @ normal_2 - offset_m).max() <= line_tolerance_m
             and np.abs(points_b2[[i, j]] @ normal_2 - offset_m).max() <= DOORWAY_REVEAL_M):
         return None
@@ -702,7 +747,10 @@ def _doorway(i: int, j: int, first_b: np.ndarray, points_b2: np.ndarray, unit_b2
     along_g = unit_b2[gap] @ normal_2
     with np.errstate(divide='ignore', invalid='ignore'):
         on_line_g = np.where(along_g * offset_m > 0, offset_m / along_g, np.inf)
-    return on_line_g if np.all(first_b[gap] > on_line_g + jump_m) else None
+    beyond_g = first_b[gap] > on_line_g + jump_m
+    if gradual:
+        return on_line_g if beyond_g.any() and np.all(first_b[gap] > on_line_g - line_tolerance_m) else None
+    return on_line_g if beyond_g.all() else None
 
 
 def _spread(points_n2: np.ndarray, spacing_m: float, cap: int) -> np.ndarray:
