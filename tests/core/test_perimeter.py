@@ -196,6 +196,22 @@ def test_ransac_separates_collinear_walls_across_a_wide_gap():
     assert len(set(labels_n[:300])) == 1 and len(set(labels_n[300:])) == 1 and labels_n[0] != labels_n[-1]
 
 
+def test_ransac_keeps_short_runs_of_a_line_seen_either_side_of_a_gap_a_door_wide():
+    """Two 0.3 m runs of one line (shorter than min_length_m, 0.4 m, each): one wall where they
+    are 0.8 m apart (the wall either side of a door, a wall seen only near its corners), none
+    where they are 3 m apart, nor of a 0.3 m run alone."""
+    rng = np.random.default_rng(9)
+
+    def runs(*starts_m):
+        return np.vstack([np.column_stack([rng.uniform(a, a + 0.3, 60), rng.normal(0, 0.005, 60)]) for a in starts_m])
+
+    for points_n2, walls in ((runs(0.0, 1.1), 1), (runs(0.0, 3.3), 0), (runs(0.0), 0)):
+        labels_n = RansacLineClusterer().cluster(points_n2, rng)
+        assert len(set(labels_n[labels_n >= 0])) == walls and ((labels_n >= 0).all() if walls else (labels_n < 0).all())
+    with pytest.raises(ConfigError, match='bridge_m'):
+        RansacLineClusterer(bridge_m=-1.0)
+
+
 def test_line_fit_intersection_tour_and_orientation():
     rng = np.random.default_rng(8)
     t = rng.uniform(-1, 1, 200)

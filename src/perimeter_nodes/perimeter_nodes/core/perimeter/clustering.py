@@ -62,16 +62,20 @@ class RansacLineClusterer:
     inlier_m: point-to-line tolerance; min_points / min_length_m: smallest wall kept;
     gap_m: an along-line gap wider than this splits a line into two walls (collinear walls
     of a U room, or one wall interrupted by a door, which the polygon stage merges again);
+    min_run_m / bridge_m: a run of a line shorter than min_length_m is kept too, down to
+    min_run_m, where the line's runs at most bridge_m apart are together min_length_m long (the
+    wall either side of a door, a wall seen only near its corners), and those runs are one wall;
     n_hypotheses: line hypotheses per round, scored on score_sample random points; max_walls:
     rounds at most.
     """
 
     def __init__(self, inlier_m: float = 0.06, min_points: int = 15, min_length_m: float = 0.4,
                  gap_m: float = 0.4, n_hypotheses: int = 256, score_sample: int = 320,
-                 max_walls: int = 40) -> None:
-        if inlier_m <= 0 or min_length_m < 0 or gap_m <= 0:
-            raise ConfigError(f'RANSAC clusterer needs inlier_m > 0, gap_m > 0, min_length_m >= 0; got '
-                              f'inlier_m={inlier_m}, gap_m={gap_m}, min_length_m={min_length_m}')
+                 max_walls: int = 40, min_run_m: float = 0.15, bridge_m: float = 1.2) -> None:
+        if inlier_m <= 0 or min_length_m < 0 or gap_m <= 0 or min_run_m < 0 or bridge_m < 0:
+            raise ConfigError(f'RANSAC clusterer needs inlier_m > 0, gap_m > 0, min_length_m, min_run_m and '
+                              f'bridge_m >= 0; got inlier_m={inlier_m}, gap_m={gap_m}, min_length_m={min_length_m}, '
+                              f'min_run_m={min_run_m}, bridge_m={bridge_m}')
         if min_points < 2 or n_hypotheses < 1 or score_sample < 2 or max_walls < 1:
             raise ConfigError(f'RANSAC clusterer needs min_points >= 2, n_hypotheses >= 1, score_sample >= 2, '
                               f'max_walls >= 1; got {min_points}, {n_hypotheses}, {score_sample}, {max_walls}')
@@ -79,6 +83,8 @@ class RansacLineClusterer:
         self.min_points = min_points
         self.min_length_m = min_length_m
         self.gap_m = gap_m
+        self.min_run_m = min_run_m
+        self.bridge_m = bridge_m
         self.n_hypotheses = n_hypotheses
         self.score_sample = score_sample
         self.max_walls = max_walls
@@ -107,12 +113,29 @@ class RansacLineClusterer:
             return inliers
         return fit_line(points_m2[inliers]).distances_m(points_m2) <= self.inlier_m
 
-    def _split_contiguous(self, points_k2: np.ndarray) -> list[np.ndarray]:
-        """Index arrays of the runs of points whose along-line gaps are <= gap_m."""
+    def _walls_of_line(self, points_k2: np.ndarray) -> list[np.ndarray]:
+        """Index arrays of the walls among one line's inliers: its runs of points whose along-line
+        gaps are <= gap_m, of min_points, at least min_length_m long, or at least min_run_m long
+        where the runs at most bridge_m apart on the line are together min_length_m long; such a
+        chain of runs is one wall."""
         t_k = fit_line(points_k2).project_m(points_k2)
         order = np.argsort(t_k)
-        breaks = np.flatnonzero(np.diff(t_k[order]) > self.gap_m) + 1
-        return np.split(order, breaks)
+        runs = [run for run in np.split(order, np.flatnonzero(np.diff(t_k[order]) > self.gap_m) + 1)
+                if len(run) >= self.min_points]
+        if not runs:
+            return []
+        extents_m = np.array([np.ptp(fit_line(points_k2[run]).project_m(points_k2[run])) for run in runs])
+        gaps_m = np.array([t_k[b].min() - t_k[a].max() for a, b in zip(runs, runs[1:])])
+        chain_r = np.concatenate([[0], np.cumsum(gaps_m > self.bridge_m)]).astype(np.int64)
+        chain_long_r = (np.bincount(chain_r, weights=extents_m) >= self.min_length_m)[chain_r]
+        long_r = extents_m >= self.min_length_m
+        short_r = ~long_r & chain_long_r & (extents_m >= self.min_run_m)
+        walls = [run for run, keep, chain in zip(runs, long_r, chain_r) if keep and chain not in chain_r[short_r]]
+        # a chain with short runs is one wall: a short run's own line is too uncertain to stand alone
+        for chain in np.unique(chain_r[short_r]):
+            walls.append(np.concatenate([run for run, c, keep in zip(runs, chain_r, long_r | short_r)
+                                         if c == chain and keep]))
+        return walls
 
     def cluster(self, points_n2: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         labels_n = np.full(len(points_n2), -1, dtype=np.int64)
@@ -125,12 +148,9 @@ class RansacLineClusterer:
             if inliers.sum() < self.min_points:
                 break
             members = remaining[inliers]
-            for run in self._split_contiguous(points_n2[members]):
-                run_idx = members[run]
-                extent_m = np.ptp(fit_line(points_n2[run_idx]).project_m(points_n2[run_idx])) if len(run) > 1 else 0.0
-                if len(run_idx) >= self.min_points and extent_m >= self.min_length_m:
-                    labels_n[run_idx] = n_walls
-                    n_walls += 1
+            for run in self._walls_of_line(points_n2[members]):
+                labels_n[members[run]] = n_walls
+                n_walls += 1
             remaining = remaining[~inliers]
         return labels_n
 
