@@ -38,6 +38,7 @@ import numpy as np
 from ..config import setting
 from ..errors import ConfigError, InputError
 from ..geometry import pixel_rays, spaced_viewpoints
+from ..perimeter.lines import fit_line
 from ..types import LABEL_CEILING, LABEL_FLOOR, LABEL_OTHER, LABEL_WALL
 
 CEILING_SAMPLES_KEPT = 20_000
@@ -705,12 +706,12 @@ def _return_to_line(i: int, span: int, first_b: np.ndarray, points_b2: np.ndarra
     side_k2 = points_b2[_side_bins(i, -1, first_b) + [i]]
     if not np.isfinite(side_k2).all():
         return None
-    normal_2, offset_m = _line(side_k2)
-    if np.abs(side_k2 @ normal_2 - offset_m).max() > line_tolerance_m:
+    line = fit_line(side_k2)
+    if line.distances_m(side_k2).max() > line_tolerance_m:
         return None
     ahead = (i + np.arange(2, span + 1)) % len(first_b)
     with np.errstate(invalid='ignore'):
-        hits = np.flatnonzero(np.abs(points_b2[ahead] @ normal_2 - offset_m) <= line_tolerance_m)
+        hits = np.flatnonzero(line.distances_m(points_b2[ahead]) <= line_tolerance_m)
     return int(ahead[hits[0]]) if len(hits) else None
 
 
@@ -719,13 +720,6 @@ def _side_bins(end: int, sign: int, first_b: np.ndarray) -> list[int]:
     bin_rad = 2 * np.pi / len(first_b)
     return [(end + sign * max(1, int(round(side_m / (first_b[end] * bin_rad))))) % len(first_b)
             for side_m in DOORWAY_SIDE_M]
-
-
-def _line(points_k2: np.ndarray) -> tuple[np.ndarray, float]:
-    """(unit normal (2,), offset m) of the total least squares line through points (k, 2)."""
-    centre_2 = points_k2.mean(axis=0)
-    normal_2 = np.linalg.svd(points_k2 - centre_2)[2][1]
-    return normal_2, float(normal_2 @ centre_2)
 
 
 def _doorway(i: int, j: int, first_b: np.ndarray, points_b2: np.ndarray, unit_b2: np.ndarray, max_gap_m: float,
@@ -739,10 +733,11 @@ def _doorway(i: int, j: int, first_b: np.ndarray, points_b2: np.ndarray, unit_b2
     side_k2 = points_b2[_side_bins(i, -1, first_b) + _side_bins(j, 1, first_b)]
     if not np.isfinite(side_k2).all():
         return None
-    normal_2, offset_m = _line(side_k2)        # through both sides
-    if not (np.abs(side_k2 @ normal_2 - offset_m).max() <= line_tolerance_m
-            and np.abs(points_b2[[i, j]] @ normal_2 - offset_m).max() <= DOORWAY_REVEAL_M):
+    line = fit_line(side_k2)        # through both sides
+    if not (line.distances_m(side_k2).max() <= line_tolerance_m
+            and line.distances_m(points_b2[[i, j]]).max() <= DOORWAY_REVEAL_M):
         return None
+    normal_2, offset_m = line.normal_2, line.offset_m
     gap = (i + np.arange(1, int((j - i) % n))) % n
     along_g = unit_b2[gap] @ normal_2
     with np.errstate(divide='ignore', invalid='ignore'):

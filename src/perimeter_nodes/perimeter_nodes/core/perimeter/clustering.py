@@ -130,9 +130,10 @@ class RansacLineClusterer:
         chain_long_r = (np.bincount(chain_r, weights=extents_m) >= self.min_length_m)[chain_r]
         long_r = extents_m >= self.min_length_m
         short_r = ~long_r & chain_long_r & (extents_m >= self.min_run_m)
-        walls = [run for run, keep, chain in zip(runs, long_r, chain_r) if keep and chain not in chain_r[short_r]]
         # a chain with short runs is one wall: a short run's own line is too uncertain to stand alone
-        for chain in np.unique(chain_r[short_r]):
+        joined = set(chain_r[short_r].tolist())
+        walls = [run for run, keep, chain in zip(runs, long_r, chain_r) if keep and chain not in joined]
+        for chain in sorted(joined):
             walls.append(np.concatenate([run for run, c, keep in zip(runs, chain_r, long_r | short_r)
                                          if c == chain and keep]))
         return walls
