@@ -7,9 +7,11 @@ from perimeter_nodes.core.errors import ConfigError, InputError
 from perimeter_nodes.core.evaluation.metrics import evaluate_polygon
 from perimeter_nodes.core.perimeter.clustering import (RansacLineClusterer, available_clusterers, make_clusterer,
                                                         register_clusterer)
-from perimeter_nodes.core.perimeter.estimator import PerimeterConfig, estimate_perimeter, without_furniture
+from perimeter_nodes.core.perimeter.estimator import (PerimeterConfig, _most_agreeing, estimate_perimeter,
+                                                      without_furniture)
 from perimeter_nodes.core.perimeter.lines import angle_between_rad, fit_line, intersect
-from perimeter_nodes.core.perimeter.polygon import corners_from_walls, merge_consecutive, polygon_from_walls, shortest_tour, wall_tour
+from perimeter_nodes.core.perimeter.polygon import (corners_from_walls, merge_consecutive, polygon_from_walls, shortest_tour,
+                                                    straighten, wall_tour)
 from perimeter_nodes.core.perimeter.walls import (dominant_orientation_rad, drop_stubs, fit_wall, merge_overlapping,
                                                  snap_walls)
 from perimeter_nodes.core.synthetic.clouds import sample_room_cloud
@@ -137,11 +139,38 @@ def test_walls_of_a_partly_seen_room_whose_lines_cross_are_bridged_into_a_simple
     assert sum(not s.measured for s in supports) == 2         # the two bridges are inferred edges
 
 
+def test_straighten_drops_corners_within_the_support_band_and_keeps_real_ones():
+    # A 6 x 4 m room: its bottom wall fitted as two parts bent 0.1 m out (one part measured, one
+    # inferred), a 45-degree cut at its top right corner, and a jog of 0.3 m in its left wall.
+    vertices_n2 = np.array([[0, 0], [2, -0.1], [6, 0], [6, 3.5], [5.5, 4], [0, 4], [0, 2.5], [-0.3, 2.5],
+                            [-0.3, 1.5], [0, 1.5]], float)
+    measured_n = np.array([True, False, True, True, True, True, True, True, True, True])
+    straight_n2, straight_measured_n = straighten(vertices_n2, measured_n, tol_m=0.15, max_turn_rad=np.deg2rad(20))
+    assert [2, -0.1] not in straight_n2.tolist() and len(straight_n2) == len(vertices_n2) - 1
+    assert straight_measured_n[0]                         # the bottom wall, measured in part: measured
+    for kept in ([5.5, 4], [-0.3, 2.5], [0, 1.5]):        # the cut corner and the jog stay
+        assert kept in straight_n2.tolist()
+    # bent farther out than the band, or turning more than the limit: a corner
+    assert len(straighten(vertices_n2 * [1, 3], measured_n, 0.15, np.deg2rad(20))[0]) == len(vertices_n2)
+    assert len(straighten(vertices_n2, measured_n, 0.15, np.deg2rad(2))[0]) == len(vertices_n2)
+
+
 def test_config_validates_its_values():
     for kw in ({'z_min_m': 2.0, 'z_max_m': 1.0}, {'alpha_per_m': 0.0}, {'orientation': 'diagonal'},
-               {'theta_merge_deg': 95.0}, {'tour_through': 'random'}, {'alpha_fine_per_m': 0.1}):
+               {'theta_merge_deg': 95.0}, {'tour_through': 'random'}, {'alpha_fine_per_m': 0.1},
+               {'straight_deg': 95.0}):
         with pytest.raises(ConfigError):
             PerimeterConfig(**kw)
+
+
+def test_of_trials_that_agree_equally_the_one_with_fewest_corners_wins():
+    square_n2 = np.array([[0, 0], [5, 0], [5, 4], [0, 4]], float)
+    notched_n2 = np.array([[0, 0], [2, 0], [2, 0.05], [2.1, 0.05], [2.1, 0], [5, 0], [5, 4], [0, 4]], float)
+    shifted_n2 = square_n2 + [0.6, 0.0]
+    # the notched outline agrees a little better (three of four trials have it), but within the tie
+    assert _most_agreeing([notched_n2, notched_n2, notched_n2, square_n2]) == 3
+    # one trial far off is no tie: the trials that agree win
+    assert _most_agreeing([shifted_n2, square_n2, square_n2 + [0.01, 0]]) in (1, 2)
 
 
 def test_the_polygon_most_trials_agree_on_wins_over_one_unlucky_clustering():

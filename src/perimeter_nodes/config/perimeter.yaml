@@ -298,6 +298,8 @@ perimeter_estimator:
     parallel_deg: 10.0
     # distance of the points counted as support of an edge (m) [0.01, 1]
     support_band_m: 0.15
+    # a corner turning by less than this, within support_band_m of the line through its neighbours, is dropped (deg; 0: off) [0, 89.9]
+    straight_deg: 20.0
     # weak edges move out until the camera centres are this far inside (m; 0: off) [0, 3]
     viewpoint_clearance_m: 0.3
     # an edge covered by its points over less than this fraction of its length is weak [0, 1]

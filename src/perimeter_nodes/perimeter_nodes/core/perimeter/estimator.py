@@ -18,7 +18,7 @@ from .bounding import bound_to_observations
 from .clustering import make_clusterer
 from .culling import alpha_cull, subsample_exactly
 from .lines import angle_between_rad
-from .polygon import TOUR_MODES, merge_consecutive, polygon_from_walls, wall_tour
+from .polygon import TOUR_MODES, edge_supports, merge_consecutive, polygon_from_walls, straighten, wall_tour
 from .viewpoints import enclose_viewpoints, thin_viewpoints
 from .walls import ORIENTATION_MODES, Wall, drop_stubs, merge_overlapping, snap_walls, walls_from_labels
 
@@ -35,8 +35,9 @@ class PerimeterConfig:
     the outer contour are dropped.
     n_points: culled points kept (exactly). use_culling: False skips culling (ablation).
     n_trials: clustering trials, each on its own random subsample of n_points of the culled points;
-    the polygon that agrees best with the others (largest summed IoU) is returned, so that one
-    unlucky subsample of a sparse, noisy cloud does not decide the room (1: one trial, the paper).
+    the polygon that agrees best with the others (largest mean IoU; of equals, the fewest corners)
+    is returned, so that one unlucky subsample of a sparse, noisy cloud does not decide the room (1:
+    one trial, the paper).
     clusterer / clusterer_params: name in the clusterer registry and its keyword parameters.
     theta_merge_deg / e_merge_m: the paper's merge test. shadow_m: a parallel overlapping wall
     closer than this to a larger one is a face in front of it and is dropped.
@@ -50,6 +51,8 @@ class PerimeterConfig:
     error) of a snapping angle, that tolerance clipped to [auto_snap_min_deg, auto_snap_deg].
     parallel_deg: consecutive walls closer to parallel are joined by an orthogonal segment.
     support_band_m: distance of the points counted as support of a polygon edge.
+    straight_deg: a corner where the outline turns by less than this, lying within support_band_m
+    of the line through its neighbours, is no corner and is dropped (polygon.straighten; 0: off).
     viewpoint_clearance_m: with viewpoints (camera centres) given, every weak edge (inferred, or
     covered by its points over less than weak_edge_cover of its length), and every edge with at
     least min_views_beyond_wall viewpoints (10 cm cells) outside beyond it, is moved out until the
@@ -102,6 +105,10 @@ class PerimeterConfig:
     parallel_deg: float = setting(10.0,
                                   'consecutive walls closer to parallel get an orthogonal joint (deg)', (0.0, 44.9))
     support_band_m: float = setting(0.15, 'distance of the points counted as support of an edge (m)', (0.01, 1.0))
+    straight_deg: float = setting(20.0,
+                                  'a corner turning by less than this, within support_band_m of the line through '
+                                  'its neighbours, is dropped (deg; 0: off)',
+                                  (0.0, 89.9))
     viewpoint_clearance_m: float = setting(0.3,
                                            'weak edges move out until the camera centres are this far inside (m; '
                                            '0: off)',
@@ -150,11 +157,12 @@ class PerimeterConfig:
         if self.alpha_fine_per_m is not None and not self.alpha_fine_per_m >= self.alpha_per_m:
             raise ConfigError(f'alpha_fine_per_m={self.alpha_fine_per_m} must be >= alpha_per_m='
                               f'{self.alpha_per_m} (a finer scale), or None for the single-scale alpha shape')
-        angles_ok = (0 < self.theta_merge_deg < 90 and 0 <= self.parallel_deg < 45
+        angles_ok = (0 < self.theta_merge_deg < 90 and 0 <= self.parallel_deg < 45 and 0 <= self.straight_deg < 90
                      and 0 <= self.auto_snap_min_deg <= self.auto_snap_deg)
         if not angles_ok:
             raise ConfigError(f'angles out of range: theta_merge_deg={self.theta_merge_deg} (0..90), '
-                              f'parallel_deg={self.parallel_deg} (0..45), 0 <= auto_snap_min_deg='
+                              f'parallel_deg={self.parallel_deg} (0..45), straight_deg={self.straight_deg} (0..90), '
+                              f'0 <= auto_snap_min_deg='
                               f'{self.auto_snap_min_deg} <= auto_snap_deg={self.auto_snap_deg}')
         if self.tour_through not in TOUR_MODES:
             raise ConfigError(f'unknown tour mode {self.tour_through!r}; use one of {", ".join(TOUR_MODES)}')
@@ -164,6 +172,7 @@ class PerimeterConfig:
 
 
 FURNITURE_MARGIN_M = 0.2       # see PerimeterConfig.furniture_top_m
+AGREEMENT_TIE = 0.005          # mean IoUs this close are equal agreement (see _most_agreeing)
 
 
 def _band_heights(points_n3: np.ndarray, z_min_m: float, z_max_m: float) -> tuple[np.ndarray, np.ndarray, float]:
@@ -245,7 +254,10 @@ def _culled_band(points_n3: np.ndarray, config: PerimeterConfig,
 
 
 def _most_agreeing(polygons: list[np.ndarray]) -> int:
-    """Index of the polygon (n, 2) with the largest summed IoU with the others (the first of equals)."""
+    """Index of the polygon (n, 2) that agrees best with the others (the largest mean IoU with
+    them); of those within AGREEMENT_TIE of the best, the best agreeing of those with the fewest
+    corners: trials that agree equally well are equally supported, and the simpler outline does
+    not invent a corner out of one subsample's noise."""
     if len(polygons) == 1:
         return 0
     shapes = [Polygon(p) for p in polygons]
@@ -255,7 +267,11 @@ def _most_agreeing(polygons: list[np.ndarray]) -> int:
             iou = shapes[i].intersection(shapes[j]).area / shapes[i].union(shapes[j]).area
             agreement[i] += iou
             agreement[j] += iou
-    return int(np.argmax(agreement))
+    agreement /= len(shapes) - 1
+    tied = np.flatnonzero(agreement >= agreement.max() - AGREEMENT_TIE)
+    corners = np.array([len(polygons[i]) for i in tied])
+    simplest = tied[corners == corners.min()]
+    return int(simplest[np.argmax(agreement[simplest])])
 
 
 def room_walls(points_k2: np.ndarray, labels_k: np.ndarray, config: PerimeterConfig) -> list[Wall]:
@@ -339,6 +355,10 @@ def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = Perimete
                     polygon_n2, supports, viewpoints_n2, points_k2, clearance_m=config.viewpoint_clearance_m,
                     min_cover=config.weak_edge_cover, support_band_m=config.support_band_m,
                     min_views_beyond_wall=int(config.min_views_beyond_wall))
+            if config.straight_deg > 0:
+                polygon_n2, measured_n = straighten(polygon_n2, np.array([s.measured for s in supports]),
+                                                    config.support_band_m, np.deg2rad(config.straight_deg))
+                supports = edge_supports(polygon_n2, measured_n, points_k2, config.support_band_m)
             trials.append((polygon_n2, supports, points_k2))
         except InputError as err:
             refusal = refusal or err

@@ -13,7 +13,7 @@ from shapely.geometry import Polygon
 
 from ..errors import ConfigError, InputError
 from ..types import WallSupport
-from .lines import Line2, angle_between_rad, intersect
+from .lines import Line2, angle_between_rad, intersect, line_through
 from .walls import Wall, can_merge, merge
 
 
@@ -181,6 +181,32 @@ def _drop_redundant_vertices(vertices_n2: np.ndarray, measured_n: np.ndarray,
                 del vertices[i], measured[i]
                 changed = True
                 break
+    return np.array(vertices), np.array(measured, dtype=bool)
+
+
+def straighten(vertices_n2: np.ndarray, measured_n: np.ndarray, tol_m: float,
+               max_turn_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """The polygon without its corners that are none: a vertex where the outline turns by less
+    than max_turn_rad and that lies within tol_m of the line through its two neighbours (one wall
+    fitted twice, bent by the noise of its points), the flattest first; an edge made of a measured
+    and an inferred part counts as measured. Used only within a wall's support band, so the
+    outline moves by less than the evidence could tell."""
+    vertices, measured = list(vertices_n2), list(measured_n)
+    while len(vertices) > 3:
+        n, flattest, least_m = len(vertices), -1, tol_m
+        for i in range(n):
+            prev_2, cur_2, next_2 = vertices[i - 1], vertices[i], vertices[(i + 1) % n]
+            in_2, out_2 = cur_2 - prev_2, next_2 - cur_2
+            norms = float(np.linalg.norm(in_2) * np.linalg.norm(out_2))
+            if norms <= 0 or np.arccos(np.clip(float(in_2 @ out_2) / norms, -1.0, 1.0)) >= max_turn_rad:
+                continue
+            off_m = float(line_through(prev_2, next_2).distances_m(cur_2[None])[0])
+            if off_m < least_m:
+                flattest, least_m = i, off_m
+        if flattest < 0:
+            break
+        measured[flattest - 1] = measured[flattest - 1] or measured[flattest]
+        del vertices[flattest], measured[flattest]
     return np.array(vertices), np.array(measured, dtype=bool)
 
 
