@@ -356,9 +356,11 @@ def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = Perimete
                     min_cover=config.weak_edge_cover, support_band_m=config.support_band_m,
                     min_views_beyond_wall=int(config.min_views_beyond_wall))
             if config.straight_deg > 0:
-                polygon_n2, measured_n = straighten(polygon_n2, np.array([s.measured for s in supports]),
-                                                    config.support_band_m, np.deg2rad(config.straight_deg))
-                supports = edge_supports(polygon_n2, measured_n, points_k2, config.support_band_m)
+                straight_n2, measured_n = straighten(polygon_n2, np.array([s.measured for s in supports]),
+                                                     config.support_band_m, np.deg2rad(config.straight_deg))
+                if Polygon(straight_n2).is_valid:       # a dropped corner never lets the outline cross
+                    polygon_n2 = straight_n2
+                    supports = edge_supports(polygon_n2, measured_n, points_k2, config.support_band_m)
             trials.append((polygon_n2, supports, points_k2))
         except InputError as err:
             refusal = refusal or err

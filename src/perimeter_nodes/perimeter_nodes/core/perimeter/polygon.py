@@ -189,8 +189,8 @@ def straighten(vertices_n2: np.ndarray, measured_n: np.ndarray, tol_m: float,
     """The polygon without its corners that are none: a vertex where the outline turns by less
     than max_turn_rad and that lies within tol_m of the line through its two neighbours (one wall
     fitted twice, bent by the noise of its points), the flattest first; an edge made of a measured
-    and an inferred part counts as measured. Used only within a wall's support band, so the
-    outline moves by less than the evidence could tell."""
+    and an inferred part counts as measured. The estimator gives its support band as tol_m, so
+    the outline moves by less than the points could tell."""
     vertices, measured = list(vertices_n2), list(measured_n)
     while len(vertices) > 3:
         n, flattest, least_m = len(vertices), -1, tol_m
