@@ -358,7 +358,8 @@ def estimate_perimeter(points_n3: np.ndarray, config: PerimeterConfig = Perimete
             if config.straight_deg > 0:
                 straight_n2, measured_n = straighten(polygon_n2, np.array([s.measured for s in supports]),
                                                      config.support_band_m, np.deg2rad(config.straight_deg))
-                if Polygon(straight_n2).is_valid:       # a dropped corner never lets the outline cross
+                # only when a corner went, and never letting the outline cross
+                if len(straight_n2) < len(polygon_n2) and Polygon(straight_n2).is_valid:
                     polygon_n2 = straight_n2
                     supports = edge_supports(polygon_n2, measured_n, points_k2, config.support_band_m)
             trials.append((polygon_n2, supports, points_k2))
